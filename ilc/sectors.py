@@ -1,0 +1,95 @@
+"""Heading sectors: the circle split into N equal sectors, each a polytope of LPV vertices.
+
+Sector i covers [i*2pi/N, (i+1)*2pi/N). Its polytope has M vertices at the angles
+lo + w*(j + 0.5)/M, j = 0..M-1 (w = 2pi/N), or an explicit list of angles inside it.
+N=1, M=4 gives {pi/4, 3pi/4, 5pi/4, 7pi/4} (the paper's single polytope); N=4, M=1 the
+quadrant centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ilc.errors import JetracerError
+
+TWO_PI = 2.0 * np.pi
+
+
+def sector_index(theta: np.ndarray | float, n_sectors: int) -> np.ndarray:
+    """Index of the sector holding each heading theta (rad, any winding), as int array."""
+    wrapped = np.mod(np.asarray(theta, dtype=float), TWO_PI)
+    idx = np.floor(wrapped / (TWO_PI / n_sectors)).astype(int)
+    # mod can return exactly 2pi for tiny negative inputs; fold it back into sector N-1.
+    return np.minimum(idx, n_sectors - 1)
+
+
+@dataclass(frozen=True)
+class Sector:
+    """One heading sector [lo, hi) (rad) and the vertex headings of its polytope (rad)."""
+
+    index: int
+    lo: float
+    hi: float
+    vertices: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SectorPartition:
+    """The circle split into `n_sectors` equal sectors with their polytope vertices."""
+
+    sectors: tuple[Sector, ...]
+
+    @property
+    def n_sectors(self) -> int:
+        return len(self.sectors)
+
+    def index(self, theta: np.ndarray | float) -> np.ndarray:
+        """Sector index of each heading (rad)."""
+        return sector_index(theta, self.n_sectors)
+
+
+def make_partition(
+    n_sectors: int,
+    vertices_per_sector: int | None = None,
+    vertex_angles: list[float] | None = None,
+) -> SectorPartition:
+    """Build the partition; `vertex_angles` (rad) are sorted into their sectors.
+
+    With explicit angles every sector must receive at least one and every angle must lie in
+    [0, 2pi). Without either option each sector gets one vertex at its centre.
+    """
+    if isinstance(n_sectors, bool) or not isinstance(n_sectors, int | np.integer):
+        raise JetracerError(f"sectors must be an integer >= 1, got {n_sectors!r}")
+    if n_sectors < 1:
+        raise JetracerError(f"sectors must be >= 1, got {n_sectors}")
+    if vertices_per_sector is not None and vertex_angles is not None:
+        raise JetracerError("give either vertices_per_sector or vertex_angles, not both")
+    w = TWO_PI / n_sectors
+    bounds = [(i * w, (i + 1) * w) for i in range(n_sectors)]
+    if vertex_angles is not None:
+        angles = [float(a) for a in vertex_angles]
+        per: list[list[float]] = [[] for _ in range(n_sectors)]
+        for a in angles:
+            if not np.isfinite(a) or a < 0.0 or a >= TWO_PI:
+                raise JetracerError(
+                    f"vertex angle {a} rad is outside [0, 2pi); give angles in radians"
+                )
+            per[int(sector_index(a, n_sectors))].append(a)
+        for i, vs in enumerate(per):
+            if not vs:
+                lo, hi = bounds[i]
+                raise JetracerError(
+                    f"sector {i} [{lo:.4f}, {hi:.4f}) rad has no vertex angle; "
+                    "give at least one angle inside every sector"
+                )
+        verts = [tuple(sorted(v)) for v in per]
+    else:
+        m = 1 if vertices_per_sector is None else vertices_per_sector
+        if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
+            raise JetracerError(f"vertices_per_sector must be an integer >= 1, got {m!r}")
+        verts = [tuple(lo + w * (j + 0.5) / m for j in range(m)) for lo, _ in bounds]
+    return SectorPartition(
+        tuple(Sector(i, lo, hi, verts[i]) for i, (lo, hi) in enumerate(bounds))
+    )

@@ -1,0 +1,180 @@
+"""The trial-to-trial update: switched gains and the paper's control law (eq. 4, 12, 28).
+
+    u_{k+1}(t) = u_k(t) + K1(theta) (x_{k+1}(t) - x_k(t)) + K2(theta) edot_k(t)
+
+The first two terms and the D-type correction are known before trial k+1 starts, so they
+are precomputed per sector on the trial grid; only K1 (x - x_k) runs in the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.sectors import sector_index
+from ilc.trial import TrialData, error_derivative
+
+ScheduleOn = Literal["measured", "reference"]
+
+
+@dataclass(frozen=True)
+class GainSchedule:
+    """Gains per heading sector: K1, K2 of shape (sector, 2, 3). Sector i is active while
+    the scheduling heading lies in [i*2pi/N, (i+1)*2pi/N)."""
+
+    K1: np.ndarray
+    K2: np.ndarray
+
+    def __post_init__(self) -> None:
+        K1, K2 = np.asarray(self.K1, float), np.asarray(self.K2, float)
+        if K1.ndim == 2:
+            K1 = K1[None]
+        if K2.ndim == 2:
+            K2 = K2[None]
+        if K1.shape != K2.shape or K1.shape[1:] != (2, 3):
+            raise JetracerError(
+                f"gain schedule needs K1, K2 of shape (sectors, 2, 3); got {K1.shape}, {K2.shape}"
+            )
+        object.__setattr__(self, "K1", K1)
+        object.__setattr__(self, "K2", K2)
+
+    @property
+    def n_sectors(self) -> int:
+        return int(self.K1.shape[0])
+
+    def sector(self, theta: np.ndarray | float) -> np.ndarray:
+        """Active sector index for heading(s) theta (rad)."""
+        return sector_index(theta, self.n_sectors)
+
+
+class TrialController(Protocol):
+    """The input of one trial as a function of time (s) and measured state [x, y, theta]."""
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray: ...
+
+
+class LearningLaw(Protocol):
+    """Turns the previous trial into the controller of the next one."""
+
+    name: str
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> TrialController:
+        """Controller for trial k+1 from trial k and the reference (S, 3) on the same grid."""
+        ...
+
+
+class _UniformTable:
+    """Piecewise-linear lookup of a table sampled at t_j = j*dt; exact at grid times.
+
+    Far cheaper per call than numpy.interp on every channel, which matters in the
+    per-step loop of the plants.
+    """
+
+    def __init__(self, dt: float, values: np.ndarray) -> None:
+        self.dt = dt
+        self.values = values
+        self.last = values.shape[-2] - 1
+
+    def index(self, t: float) -> tuple[int, float]:
+        f = t / self.dt
+        i = int(f)
+        if i >= self.last:
+            return self.last, 0.0
+        if i < 0:
+            return 0, 0.0
+        frac = f - i
+        if frac < 1e-9:
+            return i, 0.0
+        if frac > 1.0 - 1e-9:
+            return i + 1, 0.0
+        return i, frac
+
+    def at(self, i: int, frac: float, table: np.ndarray | None = None) -> np.ndarray:
+        v = self.values if table is None else table
+        if frac == 0.0:
+            return v[..., i, :]
+        return v[..., i, :] * (1.0 - frac) + v[..., i + 1, :] * frac
+
+
+class FeedforwardController:
+    """Open-loop input u(t) from a table (S, 2) on the trial grid (the first trial)."""
+
+    def __init__(self, time: np.ndarray, inputs: np.ndarray) -> None:
+        self._table = _UniformTable(float(time[1] - time[0]), np.asarray(inputs, float))
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        return self._table.at(*self._table.index(t))
+
+
+class DLRPController:
+    """u(t) = FF_s(t) + K1_s (x - x_k(t)), s the active sector (eq. 28).
+
+    FF_s = u_k + K2_s edot_k is precomputed per sector, shape (sector, S, 2).
+    """
+
+    def __init__(
+        self,
+        schedule: GainSchedule,
+        time: np.ndarray,
+        feedforward: np.ndarray,
+        prev_state: np.ndarray,
+        schedule_on: ScheduleOn,
+        reference_theta: np.ndarray,
+    ) -> None:
+        dt = float(time[1] - time[0])
+        self._ff = _UniformTable(dt, feedforward)
+        self._prev = np.asarray(prev_state, float)
+        self._K1 = schedule.K1
+        self._n = schedule.n_sectors
+        self._on_reference = schedule_on == "reference"
+        self._ref_theta = np.asarray(reference_theta, float)[:, None]
+        self._w = 2.0 * np.pi / self._n
+
+    def sector(self, t: float, x: np.ndarray) -> int:
+        i, frac = self._ff.index(t)
+        theta = (
+            float(self._ff.at(i, frac, self._ref_theta)[0]) if self._on_reference else x[2]
+        )
+        return min(int((theta % (2.0 * np.pi)) // self._w), self._n - 1)
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        i, frac = self._ff.index(t)
+        if self._on_reference:
+            theta = float(self._ff.at(i, frac, self._ref_theta)[0])
+        else:
+            theta = float(x[2])
+        s = min(int((theta % (2.0 * np.pi)) // self._w), self._n - 1)
+        ff = self._ff.at(i, frac, self._ff.values[s])
+        dx = np.asarray(x, float) - self._ff.at(i, frac, self._prev)
+        return ff + self._K1[s] @ dx
+
+
+@dataclass(frozen=True)
+class DLRPLaw:
+    """The paper's law (eq. 28) with switched gains.
+
+    schedule_on: which heading selects the sector, the measured theta of the running trial
+    (the paper's choice, evaluated inside the solver) or the reference theta.
+    """
+
+    schedule: GainSchedule
+    schedule_on: ScheduleOn = "measured"
+    name: str = "dlrp"
+
+    def feedforward(self, prev: TrialData) -> np.ndarray:
+        """u_k + K2_s edot_k for every sector s, shape (sector, S, 2)."""
+        edot = error_derivative(prev.error, prev.time)
+        return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> DLRPController:
+        return DLRPController(
+            self.schedule,
+            prev.time,
+            self.feedforward(prev),
+            prev.state,
+            self.schedule_on,
+            reference[:, 2],
+        )

@@ -1,0 +1,51 @@
+"""The `jetracer-ilc` command line.
+
+Each subcommand lives in its own module `scenarios/cmd_<name>.py` exposing
+`register(subparsers)`, which adds its parser and sets `func(args) -> int`.
+User errors (JetracerError) become one line on stderr and exit code 2; bugs are not caught.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ilc.errors import JetracerError
+
+COMMANDS = (
+    "scenarios.cmd_design",
+    "scenarios.cmd_run",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad arguments as one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"jetracer-ilc: error: {message} (see 'jetracer-ilc --help')\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jetracer-ilc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in COMMANDS:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except JetracerError as exc:
+        sys.stderr.write(f"jetracer-ilc: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("jetracer-ilc: interrupted; finished trials are kept\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,48 @@
+"""The interface every plant implements, and what one control period returns.
+
+A plant is reset to an initial pose at the start of each trial, then advanced one control
+period at a time with an input held over that period (zero-order hold, as on the robot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What the plant reports after one control period.
+
+    pose: measured [x, y, theta] (m, m, rad), theta unwrapped (continuous over the trial).
+    applied: the (v, omega) the vehicle actually received after its limits.
+    saturated: whether a limit clipped the input.
+    extras: per-step channels the plant knows (name -> scalar or 1-D array); every step of
+        one plant returns the same names and shapes.
+    failed: None, or why the trial cannot go on (non-finite state, flipped car, ...).
+    """
+
+    pose: np.ndarray
+    applied: np.ndarray
+    saturated: bool = False
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+    failed: str | None = None
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """Shared plant interface (kinematic and MuJoCo pass one conformance test)."""
+
+    name: str
+    control_period: float  # s
+
+    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
+        """Put the car at pose0 = [x, y, theta] at rest for trial `trial` (1-based); the
+        result's pose is the first measured sample, `applied` is zero."""
+        ...
+
+    def step(self, u: np.ndarray) -> StepResult:
+        """Hold input u = [v, omega] for one control period and report the new sample."""
+        ...
