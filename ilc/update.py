@@ -169,6 +169,11 @@ class DLRPLaw:
         edot = error_derivative(prev.error, prev.time)
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
 
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Sector in force at each sample (S,) for a trial's state and reference (S, 3)."""
+        heading = reference[:, 2] if self.schedule_on == "reference" else state[:, 2]
+        return self.schedule.sector(heading)
+
     def controller(self, prev: TrialData, reference: np.ndarray) -> DLRPController:
         return DLRPController(
             self.schedule,

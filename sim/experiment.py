@@ -1,0 +1,163 @@
+"""The ILC experiment loop, plant-agnostic: trial after trial, learn between trials.
+
+Every trial starts on the reference (x_k(0) = s_ref(0), NOTES.md section 4). Trial 1 plays
+the initial input; after each trial the error e_k (theta unwrapped), its derivative and the
+learning law give the controller of the next trial.
+
+Status of a run (the rule, applied after the last trial):
+- "failed": a trial could not finish (plant divergence, flipped car); finished trials kept.
+- "diverged": a non-finite error, or the last trial's rms_error above the first trial's.
+- "converged": the last trial's rms_error at or below `tolerance`.
+- "stalled": otherwise (bounded, but not below the tolerance).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ilc.trial import TrialData, tracking_error, trial_metrics
+from ilc.update import FeedforwardController, LearningLaw, TrialController
+from sim.plant import Plant
+
+TrialCallback = Callable[[int, TrialData, dict], None]
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """All trials of one run, their metrics (one dict per trial, 1-based `trial` key) and
+    the status with the reason it was given."""
+
+    trials: tuple[TrialData, ...]
+    metrics: tuple[dict, ...]
+    status: str
+    reason: str
+    extras: dict = field(default_factory=dict)
+
+
+def run_trial(
+    plant: Plant,
+    controller: TrialController,
+    time: np.ndarray,
+    reference: np.ndarray,
+    trial: int = 1,
+) -> TrialData:
+    """One trial on the control grid `time`: sample j is measured, then u_j is held for one
+    period. The RK45 kinematic plant instead integrates with the law inside the solver."""
+    simulate = getattr(plant, "simulate", None)
+    if simulate is not None and getattr(plant.params, "integrator", "fixed") == "rk45":
+        state, cmd, applied, saturated = simulate(controller, time, reference[0])
+        failed = None if np.all(np.isfinite(state)) else "RK45 integration failed (non-finite state)"
+        extras = {"applied_input": applied, "saturated": saturated.astype(float)}
+        return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
+
+    n = len(time)
+    state = np.full((n, 3), np.nan)
+    cmd = np.full((n, 2), np.nan)
+    applied = np.zeros((n, 2))
+    saturated = np.zeros(n)
+    extras: dict[str, np.ndarray] = {}
+    res = plant.reset(reference[0], trial=trial)
+    failed = res.failed
+    j_done = 0
+    for j in range(n):
+        state[j] = res.pose
+        _store_extras(extras, res.extras, j, n)
+        applied[j] = res.applied
+        saturated[j] = res.saturated
+        j_done = j
+        if failed:
+            break
+        u = np.asarray(controller(float(time[j]), res.pose), float)
+        cmd[j] = u
+        if j == n - 1:
+            break
+        res = plant.step(u)
+        failed = res.failed
+    # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
+    applied = np.vstack([applied[1:], applied[-1:]])
+    saturated = np.r_[saturated[1:], saturated[-1]]
+    extras["applied_input"] = applied
+    extras["saturated"] = saturated
+    if failed:
+        failed = f"{failed} at t = {time[j_done]:.3f} s"
+    return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
+
+
+def _store_extras(store: dict[str, np.ndarray], new: dict, j: int, n: int) -> None:
+    for key, value in new.items():
+        arr = np.asarray(value, float)
+        if key not in store:
+            store[key] = np.full((n, *arr.shape), np.nan)
+        store[key][j] = arr
+
+
+def run_experiment(
+    plant: Plant,
+    law: LearningLaw,
+    time: np.ndarray,
+    reference: np.ndarray,
+    first_input: np.ndarray,
+    n_trials: int,
+    tolerance: float = 1e-2,
+    on_trial: TrialCallback | None = None,
+) -> ExperimentResult:
+    """Run n_trials trials of ILC.
+
+    time (S,) s and reference (S, 3) define the grid; first_input (S, 2) is u_1. The
+    callback is called after every finished trial with (k, trial, metrics) — recorders and
+    writers hook in there, so a crash loses at most the trial in progress.
+    """
+    trials: list[TrialData] = []
+    metrics: list[dict] = []
+    controller: TrialController = FeedforwardController(time, first_input)
+    for k in range(1, n_trials + 1):
+        t0 = _time.perf_counter()
+        trial = run_trial(plant, controller, time, reference, trial=k)
+        active = getattr(law, "active_sector", None)
+        if active is not None:
+            trial.extras["sector"] = active(trial.state, reference).astype(float)
+        m = {"trial": k, **_safe_metrics(trial)}
+        m["wall_time"] = _time.perf_counter() - t0
+        if "saturated" in trial.extras:
+            m["saturated_fraction"] = float(np.nanmean(trial.extras["saturated"]))
+        if trial.failed:
+            m["failed"] = trial.failed
+        trials.append(trial)
+        metrics.append(m)
+        if on_trial is not None:
+            on_trial(k, trial, m)
+        if trial.failed:
+            break
+        if k < n_trials:
+            controller = law.controller(trial, reference)
+    status, reason = classify(metrics, tolerance)
+    return ExperimentResult(tuple(trials), tuple(metrics), status, reason)
+
+
+def _safe_metrics(trial: TrialData) -> dict[str, float]:
+    if trial.failed or not np.all(np.isfinite(trial.error)):
+        finite = np.all(np.isfinite(trial.error), axis=1)
+        if not finite.any():
+            return {k: float("nan") for k in ("rms_error", "max_error", "rms_position_error", "final_error")}
+        part = TrialData(trial.time[finite], trial.state[finite], trial.input[finite], trial.error[finite])
+        return trial_metrics(part)
+    return trial_metrics(trial)
+
+
+def classify(metrics: list[dict], tolerance: float) -> tuple[str, str]:
+    """The status rule in the module docstring."""
+    last = metrics[-1]
+    if last.get("failed"):
+        return "failed", f"trial {last['trial']} failed: {last['failed']}"
+    rms = np.array([m["rms_error"] for m in metrics])
+    if not np.all(np.isfinite(rms)):
+        return "diverged", "non-finite error"
+    if rms[-1] > rms[0]:
+        return "diverged", f"rms_error grew from {rms[0]:.3g} (trial 1) to {rms[-1]:.3g}"
+    if rms[-1] <= tolerance:
+        return "converged", f"rms_error {rms[-1]:.3g} <= tolerance {tolerance:.3g}"
+    return "stalled", f"rms_error {rms[-1]:.3g} above tolerance {tolerance:.3g}"

@@ -1,0 +1,129 @@
+"""The kinematic plant: the paper's own simulation (eq. 23), as a unicycle or with the
+JetRacer's limits.
+
+Two integrators:
+- "rk45": scipy solve_ivp RK45 with the control law evaluated inside the right-hand side
+  (current-trial feedback, as the paper's ode45 run). Tolerances rtol, atol below.
+- "fixed": the input held over each control period (the robot's loop); integrated exactly
+  (constant v, omega trace a circular arc), so no integration error at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ilc.errors import JetracerError
+from ilc.update import TrialController
+from sim.plant import StepResult
+from sim.vehicle import VehicleParams, apply_limits, steering_from_omega
+
+Integrator = Literal["rk45", "fixed"]
+
+
+@dataclass(frozen=True)
+class KinematicParams:
+    """Settings of the kinematic plant."""
+
+    control_period: float = 0.02  # s, sample period of the stored trial (and ZOH in "fixed")
+    integrator: Integrator = "rk45"  # "rk45" (paper, ode45-like) or "fixed" (ZOH, exact arcs)
+    limits: bool = False  # apply steering/speed limits; False = the paper's unicycle
+    rtol: float = 1e-8  # RK45 relative tolerance (MATLAB ode45 default is 1e-3; we are tighter)
+    atol: float = 1e-10  # RK45 absolute tolerance, m and rad
+    max_step: float = 0.01  # s, RK45 step cap so sector switches are not stepped over
+
+    def __post_init__(self) -> None:
+        if not (self.control_period > 0 and np.isfinite(self.control_period)):
+            raise JetracerError(f"plant.control_period must be > 0 s, got {self.control_period}")
+        if self.integrator not in ("rk45", "fixed"):
+            raise JetracerError(
+                f"plant.integrator must be 'rk45' or 'fixed', got {self.integrator!r}"
+            )
+
+
+def arc_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
+    """Exact solution of eq. (23) over dt for constant (v, omega)."""
+    x, y, th = pose
+    th1 = th + omega * dt
+    if abs(omega * dt) > 1e-9:
+        r = v / omega
+        return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)), th1])
+    # Straight-line limit, second-order in omega*dt.
+    thm = th + 0.5 * omega * dt
+    return np.array([x + v * dt * np.cos(thm), y + v * dt * np.sin(thm), th1])
+
+
+class KinematicPlant:
+    """Eq. (23) with u = [v, omega]; optional vehicle limits (steering, speed)."""
+
+    name = "kinematic"
+
+    def __init__(self, vehicle: VehicleParams | None = None, params: KinematicParams | None = None):
+        self.vehicle = vehicle or VehicleParams()
+        self.params = params or KinematicParams()
+        self.control_period = self.params.control_period
+        self._pose = np.zeros(3)
+
+    def _limit(self, u: np.ndarray) -> tuple[float, float, bool]:
+        v, w = float(u[0]), float(u[1])
+        if not self.params.limits:
+            return v, w, False
+        return apply_limits(v, w, self.vehicle)
+
+    def _result(self, applied: tuple[float, float], saturated: bool) -> StepResult:
+        v, w = applied
+        failed = None if np.all(np.isfinite(self._pose)) else "non-finite state"
+        return StepResult(
+            pose=self._pose.copy(),
+            applied=np.array([v, w]),
+            saturated=saturated,
+            extras={"delta": np.float64(steering_from_omega(v, w, self.vehicle.wheelbase))},
+            failed=failed,
+        )
+
+    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
+        del trial
+        self._pose = np.asarray(pose0, float).copy()
+        return self._result((0.0, 0.0), False)
+
+    def step(self, u: np.ndarray) -> StepResult:
+        v, w, sat = self._limit(u)
+        self._pose = arc_step(self._pose, v, w, self.control_period)
+        return self._result((v, w), sat)
+
+    def simulate(
+        self, controller: TrialController, time: np.ndarray, pose0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate one trial with RK45, evaluating controller(t, x) inside the RHS.
+
+        Returns (state (S, 3), commanded input (S, 2), applied input (S, 2), saturated (S,))
+        at the grid `time`.
+        """
+
+        def rhs(t: float, x: np.ndarray) -> np.ndarray:
+            v, w, _ = self._limit(controller(t, x))
+            return np.array([v * np.cos(x[2]), v * np.sin(x[2]), w])
+
+        sol = solve_ivp(
+            rhs,
+            (float(time[0]), float(time[-1])),
+            np.asarray(pose0, float),
+            method="RK45",
+            t_eval=time,
+            rtol=self.params.rtol,
+            atol=self.params.atol,
+            max_step=self.params.max_step,
+        )
+        if not sol.success or sol.y.shape[1] != len(time):
+            state = np.full((len(time), 3), np.nan)
+            state[: sol.y.shape[1]] = sol.y.T
+        else:
+            state = sol.y.T
+        cmd = np.array([controller(float(t), x) for t, x in zip(time, state, strict=True)])
+        lim = [self._limit(u) for u in cmd]
+        applied = np.array([[v, w] for v, w, _ in lim])
+        saturated = np.array([s for *_, s in lim])
+        return state, cmd, applied, saturated
