@@ -113,7 +113,12 @@ def run_experiment(
     """
     trials: list[TrialData] = []
     metrics: list[dict] = []
-    controller: TrialController = FeedforwardController(time, first_input)
+    first = getattr(law, "first_controller", None)
+    controller: TrialController = (
+        first(time, first_input, reference)
+        if first is not None
+        else FeedforwardController(time, first_input)
+    )
     for k in range(1, n_trials + 1):
         t0 = _time.perf_counter()
         trial = run_trial(plant, controller, time, reference, trial=k)
