@@ -90,6 +90,4 @@ def make_partition(
         if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
             raise JetracerError(f"vertices_per_sector must be an integer >= 1, got {m!r}")
         verts = [tuple(lo + w * (j + 0.5) / m for j in range(m)) for lo, _ in bounds]
-    return SectorPartition(
-        tuple(Sector(i, lo, hi, verts[i]) for i, (lo, hi) in enumerate(bounds))
-    )
+    return SectorPartition(tuple(Sector(i, lo, hi, verts[i]) for i, (lo, hi) in enumerate(bounds)))

@@ -135,9 +135,7 @@ class DLRPController:
 
     def sector(self, t: float, x: np.ndarray) -> int:
         i, frac = self._ff.index(t)
-        theta = (
-            float(self._ff.at(i, frac, self._ref_theta)[0]) if self._on_reference else x[2]
-        )
+        theta = float(self._ff.at(i, frac, self._ref_theta)[0]) if self._on_reference else x[2]
         return min(int((theta % (2.0 * np.pi)) // self._w), self._n - 1)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:

@@ -37,8 +37,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    return run_guarded(lambda: args.func(args))
+
+
+def run_guarded(fn) -> int:
+    """Run a command: user errors become one line on stderr and exit code 2."""
     try:
-        return int(args.func(args) or 0)
+        return int(fn() or 0)
     except JetracerError as exc:
         sys.stderr.write(f"jetracer-ilc: error: {exc}\n")
         return 2

@@ -50,7 +50,9 @@ def run_trial(
     simulate = getattr(plant, "simulate", None)
     if simulate is not None and getattr(plant.params, "integrator", "fixed") == "rk45":
         state, cmd, applied, saturated = simulate(controller, time, reference[0])
-        failed = None if np.all(np.isfinite(state)) else "RK45 integration failed (non-finite state)"
+        failed = (
+            None if np.all(np.isfinite(state)) else "RK45 integration failed (non-finite state)"
+        )
         extras = {"applied_input": applied, "saturated": saturated.astype(float)}
         return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
 
@@ -147,8 +149,13 @@ def _safe_metrics(trial: TrialData) -> dict[str, float]:
     if trial.failed or not np.all(np.isfinite(trial.error)):
         finite = np.all(np.isfinite(trial.error), axis=1)
         if not finite.any():
-            return {k: float("nan") for k in ("rms_error", "max_error", "rms_position_error", "final_error")}
-        part = TrialData(trial.time[finite], trial.state[finite], trial.input[finite], trial.error[finite])
+            return {
+                k: float("nan")
+                for k in ("rms_error", "max_error", "rms_position_error", "final_error")
+            }
+        part = TrialData(
+            trial.time[finite], trial.state[finite], trial.input[finite], trial.error[finite]
+        )
         return trial_metrics(part)
     return trial_metrics(trial)
 

@@ -50,7 +50,9 @@ def arc_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
     th1 = th + omega * dt
     if abs(omega * dt) > 1e-9:
         r = v / omega
-        return np.array([x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)), th1])
+        return np.array(
+            [x + r * (np.sin(th1) - np.sin(th)), y - r * (np.cos(th1) - np.cos(th)), th1]
+        )
     # Straight-line limit, second-order in omega*dt.
     thm = th + 0.5 * omega * dt
     return np.array([x + v * dt * np.cos(thm), y + v * dt * np.sin(thm), th1])

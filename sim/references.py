@@ -97,7 +97,9 @@ class Reference:
 
 def _check_duration(duration: float) -> float:
     if not (np.isfinite(duration) and duration > 0):
-        raise JetracerError(f"reference duration must be a positive number of seconds, got {duration}")
+        raise JetracerError(
+            f"reference duration must be a positive number of seconds, got {duration}"
+        )
     return float(duration)
 
 
@@ -134,9 +136,7 @@ def lissajous(a: float = 1.0, b: float = 2.0, delta: float = np.pi / 2, duration
         s = k * t
         pos = np.column_stack([a * np.sin(a * s + delta), b * np.sin(b * s)])
         vel = k * np.column_stack([a * a * np.cos(a * s + delta), b * b * np.cos(b * s)])
-        acc = -(k**2) * np.column_stack(
-            [a**3 * np.sin(a * s + delta), b**3 * np.sin(b * s)]
-        )
+        acc = -(k**2) * np.column_stack([a**3 * np.sin(a * s + delta), b**3 * np.sin(b * s)])
         return pos, vel, acc
 
     return Reference("lissajous", T, path)
@@ -226,3 +226,35 @@ def time_grid(duration: float, dt: float) -> np.ndarray:
         # Not a whole number of periods: the grid ends at the last whole period.
         steps = int(np.floor(n))
     return np.arange(steps + 1) * dt
+
+
+def build_reference(cfg) -> Reference:
+    """The Reference a [reference] config section describes (see sim.config)."""
+    if cfg.kind == "ellipse":
+        return ellipse(cfg.a, cfg.b, cfg.alpha_deg, cfg.duration)
+    if cfg.kind == "lissajous":
+        return lissajous(cfg.a, cfg.b, cfg.delta, cfg.duration)
+    if cfg.kind == "u_shape":
+        return u_shape(cfg.duration)
+    if cfg.kind == "waypoints":
+        return waypoints(cfg.file, cfg.duration)
+    raise JetracerError(f"unknown reference kind '{cfg.kind}'")
+
+
+def path_length(ref: Reference, samples: int = 20001) -> float:
+    """Arc length of the path, m (trapezoidal on the speed)."""
+    t = np.linspace(0.0, ref.duration, samples)
+    _, vel, _ = ref.path(t)
+    return float(np.trapezoid(np.hypot(vel[:, 0], vel[:, 1]), t))
+
+
+def first_input(cfg_init, ref: ReferenceSamples) -> np.ndarray:
+    """u_1 on the grid (S, 2) from an [initial_input] config section (resolved)."""
+    if cfg_init.from_reference:
+        return ref.inputs.copy()
+    u = np.empty((len(ref.time), 2))
+    u[:, 0] = cfg_init.v
+    u[:, 1] = cfg_init.omega
+    if cfg_init.omega_flip_at is not None:
+        u[ref.time >= cfg_init.omega_flip_at, 1] *= -1.0
+    return u

@@ -1,0 +1,94 @@
+"""`jetracer-ilc run SCENARIO`: run the ILC experiment of a built-in or TOML scenario."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sim import config
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run an ILC experiment",
+        description=f"Run the ILC experiment of a scenario: a built-in name "
+        f"({', '.join(config.BUILTINS)}) or a TOML file. Writes scenario.toml, summary.json, "
+        "trials.npz, recording.rrd and figures/ into the run directory.",
+    )
+    p.add_argument("scenario", nargs="?", help="built-in name or path to a .toml scenario")
+    add_run_options(p)
+    p.set_defaults(func=main)
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant", choices=("kinematic", "mujoco"), help="override plant.kind")
+    p.add_argument("--trials", type=int, help="override ilc.trials")
+    p.add_argument("--seed", type=int, help="override seed")
+    p.add_argument("--out", type=Path, help="run directory (default runs/<name>-<plant>)")
+    p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
+    p.add_argument("--no-figures", action="store_true", help="do not render figures")
+    p.add_argument(
+        "--connect",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        default=None,
+        metavar="URL",
+        help="also stream live to a running rerun viewer (default URL %(const)s)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no per-trial progress lines")
+    p.add_argument("--keys", action="store_true", help="list every scenario key and exit")
+
+
+def main(args: argparse.Namespace, name: str | None = None) -> int:
+    from ilc.errors import JetracerError
+    from sim.runner import execute, prepare, progress_printer
+
+    if args.keys:
+        for key, default, unit, doc in config.key_table():
+            print(f"{key:32s} {default:22s} {unit:6s} {doc}")
+        return 0
+    source = name or args.scenario
+    if source is None:
+        raise JetracerError("name a scenario: a built-in name or a .toml file")
+    overrides = {}
+    if args.plant:
+        overrides["plant.kind"] = args.plant
+    if args.trials is not None:
+        overrides["ilc.trials"] = args.trials
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    scenario = config.load(source, overrides)
+    prep = prepare(scenario)
+    out = args.out or Path("runs") / f"{scenario.name}-{scenario.plant.kind}"
+    for problem in prep.feasibility.problems():
+        sys.stderr.write(f"feasibility: {problem}\n")
+    summary = execute(
+        prep,
+        out,
+        recording=not args.no_recording,
+        figures=not args.no_figures,
+        connect=args.connect,
+        progress=None if args.quiet else progress_printer(),
+    )
+    last = summary["trials"][-1]
+    print(
+        f"{summary['status']}: {summary['status_reason']}; trial {last['trial']} "
+        f"rms_error {last['rms_error']:.3e}, rms_position_error "
+        f"{last['rms_position_error']:.3e} m -> {out}"
+    )
+    return 0
+
+
+def script(name: str) -> int:
+    """Entry point of the scripts in scenarios/: `python -m scenarios.<name> [options]`."""
+    from scenarios.cli import _Parser
+
+    parser = _Parser(
+        prog=f"python -m scenarios.{name}", description=f"Run the built-in '{name}' scenario."
+    )
+    add_run_options(parser)
+    from scenarios.cli import run_guarded
+
+    return run_guarded(lambda: main(parser.parse_args(), name=name))

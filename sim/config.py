@@ -1,0 +1,526 @@
+"""Scenario files: strict TOML schema, built-in scenarios, defaults resolved once.
+
+A scenario is a TOML file (or a built-in name) with the sections below. Unknown keys, wrong
+types and bad values are errors that name the key. Every field carries its unit and meaning
+in `metadata` (the README's key table is generated from it: `jetracer-ilc run --keys`).
+`resolve` fills every default, so the resolved scenario written to a run directory runs again
+to the same result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ilc.errors import JetracerError
+
+TWO_PI = 2.0 * math.pi
+
+
+def _f(default, unit: str, doc: str, **kw):
+    return field(default=default, metadata={"unit": unit, "doc": doc, **kw})
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    kind: str = _f("ellipse", "", "ellipse | lissajous | u_shape | waypoints")
+    duration: float | None = _f(
+        None,
+        "s",
+        "time to drive the path (default: 2 pi for ellipse and lissajous, "
+        "20 for u_shape; waypoints: from the t column)",
+    )
+    a: float | None = _f(
+        None, "m", "ellipse semi-axis (2.0) / lissajous x amplitude and frequency (1.0)"
+    )
+    b: float | None = _f(
+        None, "m", "ellipse semi-axis (1.0) / lissajous y amplitude and frequency (2.0)"
+    )
+    alpha_deg: float | None = _f(None, "deg", "ellipse rotation (25.0)")
+    delta: float | None = _f(None, "rad", "lissajous phase (pi/2)")
+    file: str | None = _f(
+        None, "", "waypoints: CSV of x,y or t,x,y rows (relative to the scenario file)"
+    )
+
+
+REFERENCE_PARAMS = {
+    "ellipse": {"a": 2.0, "b": 1.0, "alpha_deg": 25.0, "duration": TWO_PI},
+    "lissajous": {"a": 1.0, "b": 2.0, "delta": math.pi / 2, "duration": TWO_PI},
+    "u_shape": {"duration": 20.0},
+    "waypoints": {"file": None, "duration": None},
+}
+
+
+@dataclass(frozen=True)
+class InitialInputConfig:
+    v: float | None = _f(
+        None,
+        "m/s",
+        "speed of trial 1 (default: ellipse/lissajous 2 pi / T, "
+        "as the paper's v = 1 at T = 2 pi; others the mean path speed)",
+    )
+    omega: float | None = _f(
+        None, "rad/s", "yaw rate of trial 1 (default: ellipse and lissajous 2 pi / T; others 0)"
+    )
+    omega_flip_at: float | None = _f(
+        None,
+        "s",
+        "from this time on omega changes sign (default: lissajous T/2, the paper's +1 then -1)",
+    )
+    from_reference: bool = _f(False, "", "trial 1 plays the reference's own v, omega instead")
+
+
+@dataclass(frozen=True)
+class ILCConfig:
+    trials: int = _f(30, "", "number of trials")
+    law: str = _f("dlrp", "", "learning law: dlrp (the paper's)")
+    gains: str = _f(
+        "designed", "", "designed (LMI, this rig) | paper (the printed gains; sectors 1 or 4)"
+    )
+    sectors: int = _f(4, "", "heading sectors N, each with its own K1, K2")
+    vertices_per_sector: int | None = _f(
+        None, "", "polytope vertices M per sector (default 1 for N >= 4, else 4 / N rounded up)"
+    )
+    vertex_angles: tuple[float, ...] | None = _f(
+        None, "rad", "explicit vertex headings instead of vertices_per_sector"
+    )
+    lemma: int = _f(2, "", "LMI of the design: 2 (eq. 17) or 3 (slack variables)")
+    schedule_on: str = _f("measured", "", "heading that selects the sector: measured | reference")
+    tolerance: float = _f(1e-2, "", "rms_error (m and rad, eq. 3 norm) counted as converged")
+
+
+@dataclass(frozen=True)
+class PatchConfig:
+    x_min: float = _f(None, "m", "patch rectangle, world frame")
+    x_max: float = _f(None, "m", "")
+    y_min: float = _f(None, "m", "")
+    y_max: float = _f(None, "m", "")
+    friction: float = _f(None, "", "sliding friction inside the patch")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    kind: str = _f("kinematic", "", "kinematic | mujoco")
+    control_period: float | None = _f(
+        None, "s", "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop)"
+    )
+    integrator: str = _f(
+        "rk45",
+        "",
+        "kinematic only: rk45 (law inside the solver, the paper's "
+        "ode45) | fixed (input held per period)",
+    )
+    limits: bool | None = _f(
+        None,
+        "",
+        "kinematic only: apply steering and speed limits "
+        "(default false: the paper's unicycle). MuJoCo always has them",
+    )
+    friction: float = _f(1.0, "", "floor sliding friction mu (also the mu g lateral check)")
+    friction_per_trial: tuple[float, ...] | None = _f(
+        None, "", "mu of trial k = entry k (the last repeats); mujoco"
+    )
+    model: str | None = _f(None, "", "MJCF file (default models/jetracer.xml); mujoco")
+    patches: tuple[PatchConfig, ...] = _f(
+        (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
+    )
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    wheelbase: float = _f(0.15, "m", "L, the paper")
+    track: float = _f(0.16, "m", "front track width D (JetRacer estimate)")
+    steering_limit_deg: float = _f(30.0, "deg", "bicycle steering limit delta_max")
+    speed_max: float = _f(2.5, "m/s", "top speed (JetRacer estimate)")
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    world_every: int = _f(10, "", "animate the car for trial 1, the last and every Nth")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A resolved scenario: every default filled in."""
+
+    name: str = _f("scenario", "", "run name (used for the run directory)")
+    seed: int = _f(0, "", "seed of every random draw of the run")
+    allow_infeasible: bool = _f(
+        False,
+        "",
+        "run even when the reference exceeds a limit the "
+        "plant enforces (the check's findings are still reported)",
+    )
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    initial_input: InitialInputConfig = field(default_factory=InitialInputConfig)
+    ilc: ILCConfig = field(default_factory=ILCConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    source: str = field(default="", metadata={"internal": True})
+    base_dir: str = field(default=".", metadata={"internal": True})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain dict (TOML/JSON-ready), internal fields left out."""
+        return _to_dict(self)
+
+
+SECTIONS = {
+    "reference": ReferenceConfig,
+    "initial_input": InitialInputConfig,
+    "ilc": ILCConfig,
+    "plant": PlantConfig,
+    "vehicle": VehicleConfig,
+    "recording": RecordingConfig,
+}
+
+BUILTINS: dict[str, dict[str, Any]] = {
+    # The paper's Sec. 5.1 case study.
+    "ellipse": {"name": "ellipse", "reference": {"kind": "ellipse"}},
+    # Sec. 5.2; the unicycle abstraction (the JetRacer cannot steer its loop tips).
+    "lissajous": {"name": "lissajous", "reference": {"kind": "lissajous"}},
+    # Sec. 6.2 at robot speed: peak 0.40 m/s over T = 20 s.
+    "u_shape": {"name": "u_shape", "reference": {"kind": "u_shape", "duration": 20.0}},
+    # The ellipse slowed to robot speed: peak 2 * 2pi/T = 0.45 m/s at T = 28 s.
+    "ellipse_slow": {
+        "name": "ellipse_slow",
+        "reference": {"kind": "ellipse", "duration": 28.0},
+    },
+}
+
+
+def _to_dict(obj) -> Any:
+    if dataclasses.is_dataclass(obj):
+        out = {}
+        for f in dataclasses.fields(obj):
+            if f.metadata.get("internal"):
+                continue
+            value = _to_dict(getattr(obj, f.name))
+            if value is not None:
+                out[f.name] = value
+        return out
+    if isinstance(obj, tuple):
+        return [_to_dict(v) for v in obj]
+    return obj
+
+
+def _type_name(tp) -> str:
+    return str(tp).replace("typing.", "").replace("<class '", "").replace("'>", "")
+
+
+def _coerce(value: Any, tp: str, where: str) -> Any:
+    """Check a TOML value against the field's declared type (a string under
+    `from __future__ import annotations`)."""
+    optional = "None" in tp
+    base = tp.replace(" | None", "").strip()
+    if value is None and optional:
+        return None
+    if base == "bool":
+        if isinstance(value, bool):
+            return value
+        raise JetracerError(f"{where} must be true or false, got {value!r}")
+    if base == "int":
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise JetracerError(f"{where} must be an integer, got {value!r}")
+    if base == "float":
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            v = float(value)
+            if not math.isfinite(v):
+                raise JetracerError(f"{where} must be a finite number, got {value!r}")
+            return v
+        raise JetracerError(f"{where} must be a number, got {value!r}")
+    if base == "str":
+        if isinstance(value, str):
+            return value
+        raise JetracerError(f"{where} must be a string, got {value!r}")
+    if base == "tuple[float, ...]":
+        if isinstance(value, list | tuple):
+            return tuple(_coerce(v, "float", f"{where}[{i}]") for i, v in enumerate(value))
+        raise JetracerError(f"{where} must be a list of numbers, got {value!r}")
+    if base == "tuple[PatchConfig, ...]":
+        if isinstance(value, list | tuple):
+            return tuple(
+                _build(PatchConfig, v, f"{where}[{i}]", required=True) for i, v in enumerate(value)
+            )
+        raise JetracerError(f"{where} must be an array of tables [[...]], got {value!r}")
+    raise AssertionError(f"unhandled field type {tp}")  # a bug, not user input
+
+
+def _build(cls, table: Any, where: str, required: bool = False):
+    if isinstance(table, cls):
+        return table
+    if not isinstance(table, dict):
+        raise JetracerError(f"[{where}] must be a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise JetracerError(
+            f"unknown key '{where}.{unknown[0]}'; allowed in [{where}]: {', '.join(fields)}"
+        )
+    kwargs = {}
+    for name, f in fields.items():
+        if name in table:
+            kwargs[name] = _coerce(table[name], str(f.type), f"{where}.{name}")
+        elif required:
+            raise JetracerError(f"missing key '{where}.{name}'")
+    return cls(**kwargs)
+
+
+def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> Scenario:
+    """Strictly validate a raw scenario table and resolve every default."""
+    if not isinstance(raw, dict):
+        raise JetracerError(f"{source}: a scenario must be a TOML table")
+    top = {f.name for f in dataclasses.fields(Scenario) if not f.metadata.get("internal")}
+    unknown = sorted(set(raw) - top)
+    if unknown:
+        raise JetracerError(
+            f"{source}: unknown key '{unknown[0]}'; allowed: {', '.join(sorted(top))}"
+        )
+    kwargs: dict[str, Any] = {}
+    for key in ("name", "seed", "allow_infeasible"):
+        if key in raw:
+            f = next(f for f in dataclasses.fields(Scenario) if f.name == key)
+            kwargs[key] = _coerce(raw[key], str(f.type), key)
+    for key, cls in SECTIONS.items():
+        kwargs[key] = _build(cls, raw.get(key, {}), key)
+    try:
+        return resolve(Scenario(**kwargs, source=source, base_dir=base_dir))
+    except JetracerError as exc:
+        raise JetracerError(f"{source}: {exc}") from None
+
+
+def resolve(s: Scenario) -> Scenario:
+    """Fill kind-dependent defaults and check values; returns a new Scenario."""
+    rep = dataclasses.replace
+    ref = s.reference
+    if ref.kind not in REFERENCE_PARAMS:
+        raise JetracerError(
+            f"reference.kind '{ref.kind}' is unknown; use one of {', '.join(REFERENCE_PARAMS)}"
+        )
+    allowed = REFERENCE_PARAMS[ref.kind]
+    for key in ("a", "b", "alpha_deg", "delta", "file"):
+        if getattr(ref, key) is not None and key not in allowed:
+            raise JetracerError(f"reference.{key} does not apply to kind '{ref.kind}'")
+    filled = {
+        k: (getattr(ref, k) if getattr(ref, k) is not None else v) for k, v in allowed.items()
+    }
+    if ref.kind == "waypoints" and filled["file"] is None:
+        raise JetracerError("reference.file is required for kind 'waypoints'")
+    if filled.get("duration") is not None and not filled["duration"] > 0:
+        raise JetracerError(f"reference.duration must be > 0 s, got {filled['duration']}")
+    ref = rep(ref, **filled)
+
+    ilc = s.ilc
+    if ilc.trials < 1:
+        raise JetracerError(f"ilc.trials must be >= 1, got {ilc.trials}")
+    if ilc.sectors < 1:
+        raise JetracerError(f"ilc.sectors must be >= 1, got {ilc.sectors}")
+    if ilc.lemma not in (2, 3):
+        raise JetracerError(f"ilc.lemma must be 2 or 3, got {ilc.lemma}")
+    if ilc.gains not in ("designed", "paper"):
+        raise JetracerError(f"ilc.gains must be 'designed' or 'paper', got '{ilc.gains}'")
+    if ilc.gains == "paper" and ilc.sectors not in (1, 4):
+        raise JetracerError("ilc.gains = 'paper' exists only for sectors = 1 or 4")
+    if ilc.schedule_on not in ("measured", "reference"):
+        raise JetracerError(
+            f"ilc.schedule_on must be 'measured' or 'reference', got '{ilc.schedule_on}'"
+        )
+    if ilc.law != "dlrp":
+        raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use 'dlrp'")
+    if not ilc.tolerance > 0:
+        raise JetracerError(f"ilc.tolerance must be > 0, got {ilc.tolerance}")
+    if ilc.vertices_per_sector is not None and ilc.vertex_angles is not None:
+        raise JetracerError("give ilc.vertices_per_sector or ilc.vertex_angles, not both")
+    if ilc.vertices_per_sector is None and ilc.vertex_angles is None:
+        ilc = rep(ilc, vertices_per_sector=max(1, math.ceil(4 / ilc.sectors)))
+    if ilc.vertices_per_sector is not None and ilc.vertices_per_sector < 1:
+        raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
+
+    plant = s.plant
+    if plant.kind not in ("kinematic", "mujoco"):
+        raise JetracerError(f"plant.kind '{plant.kind}' is unknown; use kinematic or mujoco")
+    if plant.integrator not in ("rk45", "fixed"):
+        raise JetracerError(f"plant.integrator must be 'rk45' or 'fixed', got '{plant.integrator}'")
+    if plant.control_period is None:
+        plant = rep(plant, control_period=0.02 if plant.kind == "kinematic" else 0.06)
+    if not plant.control_period > 0:
+        raise JetracerError(f"plant.control_period must be > 0 s, got {plant.control_period}")
+    if plant.limits is None:
+        plant = rep(plant, limits=plant.kind == "mujoco")
+    if plant.kind == "mujoco" and not plant.limits:
+        raise JetracerError(
+            "plant.limits = false is impossible on the mujoco plant: the car "
+            "steers at most steering_limit_deg"
+        )
+    if plant.kind == "mujoco":
+        plant = rep(plant, integrator="fixed")
+    if not plant.friction > 0:
+        raise JetracerError(f"plant.friction must be > 0, got {plant.friction}")
+    for i, mu in enumerate(plant.friction_per_trial or ()):
+        if not mu > 0:
+            raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu}")
+    for i, p in enumerate(plant.patches):
+        if not (p.x_min < p.x_max and p.y_min < p.y_max):
+            raise JetracerError(f"plant.patches[{i}] needs x_min < x_max and y_min < y_max")
+        if not p.friction > 0:
+            raise JetracerError(f"plant.patches[{i}].friction must be > 0, got {p.friction}")
+
+    ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
+
+    veh = s.vehicle
+    for key in ("wheelbase", "track", "speed_max"):
+        if not getattr(veh, key) > 0:
+            raise JetracerError(f"vehicle.{key} must be > 0, got {getattr(veh, key)}")
+    if not 0 < veh.steering_limit_deg < 90:
+        raise JetracerError(
+            f"vehicle.steering_limit_deg must be in (0, 90), got {veh.steering_limit_deg}"
+        )
+    if s.recording.world_every < 1:
+        raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
+    return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
+
+
+def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_dir: str):
+    """Make the waypoint path absolute and fill trial 1's input (NOTES.md section 4: the
+    paper's v = omega = 1 at T = 2 pi, scaled as 2 pi / T when the path is driven in T)."""
+    if ref.kind == "waypoints":
+        path = Path(ref.file)
+        if not path.is_absolute():
+            path = Path(base_dir) / path
+        ref = dataclasses.replace(ref, file=str(path.resolve()))
+    if init.from_reference:
+        if init.v is not None or init.omega is not None or init.omega_flip_at is not None:
+            raise JetracerError("initial_input.from_reference excludes v, omega, omega_flip_at")
+        return ref, init
+    rate = None
+    if ref.kind in ("ellipse", "lissajous"):
+        rate = TWO_PI / ref.duration
+        v_default, w_default = rate, rate
+    else:
+        from sim.references import build_reference, path_length
+
+        built = build_reference(ref)
+        v_default, w_default = path_length(built) / built.duration, 0.0
+        ref = dataclasses.replace(ref, duration=built.duration)
+    flip = init.omega_flip_at
+    if flip is None and ref.kind == "lissajous":
+        flip = ref.duration / 2
+    init = dataclasses.replace(
+        init,
+        v=v_default if init.v is None else init.v,
+        omega=w_default if init.omega is None else init.omega,
+        omega_flip_at=flip,
+    )
+    if flip is not None and not 0 <= flip <= ref.duration:
+        raise JetracerError(
+            f"initial_input.omega_flip_at must lie in [0, {ref.duration:.4g}] s, got {flip}"
+        )
+    return ref, init
+
+
+def load(source: str, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A built-in name or a TOML path, with optional dotted-key overrides applied to the raw
+    table before validation (e.g. {"plant.kind": "mujoco", "ilc.trials": 5})."""
+    path = Path(source)
+    if source in BUILTINS:
+        raw = _deep_copy(BUILTINS[source])
+        origin, base = f"built-in scenario '{source}'", "."
+    elif path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise JetracerError(f"scenario file {source} not found")
+        try:
+            raw = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise JetracerError(f"{source} is not valid TOML: {exc}") from None
+        except UnicodeDecodeError:
+            raise JetracerError(f"{source} is not a UTF-8 text file") from None
+        origin, base = str(path), str(path.resolve().parent)
+    else:
+        raise JetracerError(
+            f"'{source}' is neither a built-in scenario ({', '.join(BUILTINS)}) nor a .toml file"
+        )
+    for key, value in (overrides or {}).items():
+        set_dotted(raw, key, value)
+    return parse(raw, origin, base)
+
+
+def set_dotted(raw: dict[str, Any], key: str, value: Any) -> None:
+    """raw["a"]["b"] = value for key "a.b" (tables created as needed)."""
+    parts = key.split(".")
+    node = raw
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise JetracerError(f"cannot set '{key}': '{p}' is not a table")
+    node[parts[-1]] = value
+
+
+def _deep_copy(d):
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
+
+
+def to_toml(data: dict[str, Any]) -> str:
+    """Write a resolved scenario dict as TOML (scalars, lists of numbers, tables, arrays of
+    tables: all the schema uses)."""
+    lines: list[str] = []
+
+    def scalar(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        raise TypeError(v)
+
+    def emit(table: dict, prefix: str) -> None:
+        subs = []
+        for k, v in table.items():
+            if isinstance(v, dict):
+                subs.append((k, v))
+            elif isinstance(v, list) and v and isinstance(v[0], dict):
+                subs.append((k, v))
+            else:
+                lines.append(f"{k} = {scalar(v)}")
+        for k, v in subs:
+            name = f"{prefix}{k}"
+            if isinstance(v, dict):
+                lines.extend(["", f"[{name}]"])
+                emit(v, name + ".")
+            else:
+                for item in v:
+                    lines.extend(["", f"[[{name}]]"])
+                    emit(item, name + ".")
+
+    emit(data, "")
+    return "\n".join(lines) + "\n"
+
+
+def key_table() -> list[tuple[str, str, str, str]]:
+    """(key, default, unit, meaning) for every scenario key, for the README."""
+    rows = []
+    for f in dataclasses.fields(Scenario):
+        if f.metadata.get("internal"):
+            continue
+        if f.name in SECTIONS:
+            for g in dataclasses.fields(SECTIONS[f.name]):
+                d = g.default if g.default is not dataclasses.MISSING else ""
+                rows.append((f"{f.name}.{g.name}", repr(d), g.metadata["unit"], g.metadata["doc"]))
+        else:
+            rows.append((f.name, repr(f.default), f.metadata["unit"], f.metadata["doc"]))
+    for g in dataclasses.fields(PatchConfig):
+        rows.append(
+            (f"plant.patches[].{g.name}", "required", g.metadata["unit"], g.metadata["doc"])
+        )
+    return rows

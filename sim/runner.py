@@ -1,0 +1,378 @@
+"""One run end to end: scenario -> gains -> plant -> trials -> run directory.
+
+`prepare` does every check that can fail on user input (scenario values, design
+feasibility, reference feasibility, model file) before anything is written; `execute` then
+writes the run directory as the run goes:
+
+    scenario.toml   the scenario as resolved (runs again to the same result)
+    summary.json    rewritten atomically after every trial (status "running" until the end)
+    trials.npz      every finished trial, rewritten atomically after every trial; axes
+                    (trial, sample, channel): time (S,), reference (S, 3), state (K, S, 3),
+                    input (K, S, 2), error (K, S, 3), extra_<name> (K, S, ...)
+    recording.rrd   the rerun recording, flushed after every trial
+    figures/*.png   the paper's figures for this run
+
+So a crash or a kill loses at most the trial in progress.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+import sys
+import time as _time
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.trial import TrialData
+from ilc.update import DLRPLaw, GainSchedule, LearningLaw
+from sim.config import Scenario, to_toml
+from sim.experiment import classify, run_experiment
+from sim.feasibility import Feasibility, check_reference
+from sim.kinematic import KinematicParams, KinematicPlant
+from sim.plant import Plant
+from sim.references import Reference, ReferenceSamples, build_reference, first_input, time_grid
+from sim.vehicle import VehicleParams
+
+RUN_FILES = ("scenario.toml", "summary.json", "trials.npz", "recording.rrd")
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Everything a run needs, built and checked before any file is written."""
+
+    scenario: Scenario
+    reference: Reference
+    samples: ReferenceSamples
+    first_input: np.ndarray
+    vehicle: VehicleParams
+    plant: Plant
+    law: LearningLaw
+    design: dict[str, Any]
+    feasibility: Feasibility
+    run_id: str
+
+
+def vehicle_params(s: Scenario) -> VehicleParams:
+    v = s.vehicle
+    return VehicleParams(
+        wheelbase=v.wheelbase,
+        track=v.track,
+        delta_max=float(np.deg2rad(v.steering_limit_deg)),
+        v_max=v.speed_max,
+    )
+
+
+def make_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
+    p = s.plant
+    if p.kind == "kinematic":
+        return KinematicPlant(
+            vehicle,
+            KinematicParams(
+                control_period=p.control_period, integrator=p.integrator, limits=bool(p.limits)
+            ),
+        )
+    from sim.mujoco_plant import make_mujoco_plant
+
+    return make_mujoco_plant(s, vehicle)
+
+
+def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
+    """The switched gains of the scenario and a JSON-ready description with certificates."""
+    from ilc.certificate import certify_schedule
+
+    from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
+
+    ilc = s.ilc
+    if ilc.gains == "paper":
+        if ilc.sectors == 4:
+            K1, K2 = paper_quadrant_gains()
+        else:
+            K1, K2 = K1_SINGLE[None], K2_SINGLE[None]
+        schedule = GainSchedule(K1, K2)
+        info = {"source": "paper", **certify_schedule(schedule)}
+        return schedule, info
+    from ilc.design import design_gains
+
+    design = design_gains(
+        ilc.sectors,
+        vertices_per_sector=ilc.vertices_per_sector,
+        vertex_angles=list(ilc.vertex_angles) if ilc.vertex_angles else None,
+        lemma=ilc.lemma,
+    )
+    return design.schedule, {"source": "designed", **design.to_dict()}
+
+
+def make_law(s: Scenario, schedule: GainSchedule) -> LearningLaw:
+    return DLRPLaw(schedule, schedule_on=s.ilc.schedule_on)  # type: ignore[arg-type]
+
+
+def enforced_limits(s: Scenario) -> tuple[str, ...]:
+    """Limits the plant applies (reference checks against the others are information)."""
+    if s.plant.kind == "mujoco":
+        return ("steering", "speed", "lateral_accel")
+    return ("steering", "speed") if s.plant.limits else ()
+
+
+def run_id_of(s: Scenario) -> str:
+    digest = hashlib.sha1(json.dumps(s.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
+    return f"{s.name}-{s.plant.kind}-{digest}"
+
+
+def prepare(s: Scenario) -> Prepared:
+    """Build and check everything; raises JetracerError before any output exists."""
+    vehicle = vehicle_params(s)
+    reference = build_reference(s.reference)
+    time = time_grid(reference.duration, s.plant.control_period)
+    samples = reference.sample(time)
+    feas = check_reference(samples, vehicle, s.plant.friction, enforced_limits(s))
+    if not feas.feasible and not s.allow_infeasible:
+        raise JetracerError(
+            f"reference '{s.reference.kind}' is infeasible for the {s.plant.kind} plant: "
+            + "; ".join(feas.problems(only_enforced=True))
+            + ". Slow it down (reference.duration) or set allow_infeasible = true to measure "
+            "what the ILC does anyway"
+        )
+    schedule, design = design_schedule(s)
+    plant = make_plant(s, vehicle)
+    return Prepared(
+        scenario=s,
+        reference=reference,
+        samples=samples,
+        first_input=first_input(s.initial_input, samples),
+        vehicle=vehicle,
+        plant=plant,
+        law=make_law(s, schedule),
+        design=design,
+        feasibility=feas,
+        run_id=run_id_of(s),
+    )
+
+
+def versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("jetracer-ilc", "numpy", "scipy", "cvxpy", "mujoco", "rerun-sdk", "control"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def prepare_out_dir(out: Path) -> None:
+    """Create `out`, or clear the files of an earlier run in it; refuse other folders."""
+    if out.exists():
+        if not out.is_dir():
+            raise JetracerError(f"output path {out} exists and is not a directory")
+        entries = {p.name for p in out.iterdir()}
+        if entries and "summary.json" not in entries:
+            raise JetracerError(
+                f"output directory {out} is not empty and holds no earlier run; "
+                "choose another --out"
+            )
+        for name in RUN_FILES:
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "figures", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, mode) as fh:
+        write(fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_trials(path: Path, samples: ReferenceSamples, trials: list[TrialData]) -> None:
+    """trials.npz with axes (trial, sample, channel); see the module docstring."""
+    arrays: dict[str, np.ndarray] = {
+        "time": samples.time,
+        "reference": samples.state,
+        "state": np.stack([t.state for t in trials]),
+        "input": np.stack([t.input for t in trials]),
+        "error": np.stack([t.error for t in trials]),
+    }
+    for key in trials[0].extras:
+        if all(key in t.extras for t in trials):
+            arrays[f"extra_{key}"] = np.stack([t.extras[key] for t in trials])
+    _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), mode="wb")
+
+
+def trials_to(metrics: list[dict], key: str, level: float) -> int | None:
+    """First trial (1-based) whose `key` is at or below `level`, or None."""
+    for m in metrics:
+        if np.isfinite(m[key]) and m[key] <= level:
+            return int(m["trial"])
+    return None
+
+
+def _clean(obj):
+    """JSON-ready: numpy to Python, NaN to None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _clean(obj.item())
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def summarize(prep: Prepared, metrics: list[dict], status: str, reason: str, wall: float) -> dict:
+    s = prep.scenario
+    return _clean(
+        {
+            "scenario": s.name,
+            "run_id": prep.run_id,
+            "plant": s.plant.kind,
+            "status": status,
+            "status_reason": reason,
+            "config": s.to_dict(),
+            "feasibility": prep.feasibility.to_dict(),
+            "gains": {
+                "source": prep.design.get("source"),
+                "K1": prep.law.schedule.K1 if hasattr(prep.law, "schedule") else None,
+                "K2": prep.law.schedule.K2 if hasattr(prep.law, "schedule") else None,
+            },
+            "certificate": prep.design,
+            "trials_to": {
+                "rms_error_1e-2": trials_to(metrics, "rms_error", 1e-2),
+                "rms_error_1e-3": trials_to(metrics, "rms_error", 1e-3),
+                "rms_position_error_5cm": trials_to(metrics, "rms_position_error", 0.05),
+                "rms_position_error_1cm": trials_to(metrics, "rms_position_error", 0.01),
+            },
+            "wall_time": wall,
+            "versions": versions(),
+            "trials": metrics,
+        }
+    )
+
+
+def execute(
+    prep: Prepared,
+    out: Path,
+    *,
+    recording: bool = True,
+    figures: bool = True,
+    connect: str | None = None,
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Run the trials, writing the run directory as they finish; returns the summary."""
+    s = prep.scenario
+    prepare_out_dir(out)
+    (out / "scenario.toml").write_text(to_toml(s.to_dict()))
+    recorder = None
+    if recording:
+        from sim.recording import Recorder
+
+        recorder = Recorder(
+            out / "recording.rrd",
+            prep.run_id,
+            properties={"scenario": s.to_dict(), "gains": prep.design, "versions": versions()},
+            reference=prep.samples,
+            n_trials=s.ilc.trials,
+            world=world_spec(prep),
+            connect=connect,
+        )
+    trials: list[TrialData] = []
+    metrics: list[dict] = []
+    t_start = _time.perf_counter()
+
+    def on_trial(k: int, trial: TrialData, m: dict) -> None:
+        trials.append(trial)
+        metrics.append(m)
+        if recorder is not None:
+            recorder.log_trial(k, trial, m)
+        save_trials(out / "trials.npz", prep.samples, trials)
+        summary = summarize(
+            prep,
+            metrics,
+            "running",
+            f"{k} of {s.ilc.trials} trials done",
+            _time.perf_counter() - t_start,
+        )
+        _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
+        if progress is not None:
+            progress(k, s.ilc.trials, m)
+
+    try:
+        result = run_experiment(
+            prep.plant,
+            prep.law,
+            prep.samples.time,
+            prep.samples.state,
+            prep.first_input,
+            s.ilc.trials,
+            tolerance=s.ilc.tolerance,
+            on_trial=on_trial,
+        )
+        status, reason = result.status, result.reason
+    except KeyboardInterrupt:
+        status, reason = classify(metrics, s.ilc.tolerance) if metrics else ("failed", "")
+        status, reason = "interrupted", f"interrupted after {len(metrics)} trials ({reason})"
+        _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures)
+        raise
+    return _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures)
+
+
+def _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures) -> dict:
+    if recorder is not None:
+        recorder.close()
+    if figures and trials:
+        from sim.figures import render_figures
+
+        render_figures(
+            out / "figures",
+            prep.samples,
+            trials,
+            metrics,
+            getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
+        )
+    summary = summarize(prep, metrics, status, reason, _time.perf_counter() - t_start)
+    _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
+    return summary
+
+
+def world_spec(prep: Prepared):
+    from sim.recording import WorldSpec
+
+    s = prep.scenario
+    model = getattr(prep.plant, "model_path", None)
+    return WorldSpec(
+        plant=s.plant.kind,
+        model_path=Path(model) if model else None,
+        patches=tuple(s.plant.patches),
+        wheelbase=prep.vehicle.wheelbase,
+        track=prep.vehicle.track,
+        world_every=s.recording.world_every,
+    )
+
+
+def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
+    """One line per trial."""
+
+    def show(k: int, n: int, m: dict) -> None:
+        line = (
+            f"trial {k:3d}/{n}  rms_error {m['rms_error']:.3e}  "
+            f"rms_position {m['rms_position_error']:.3e} m  {m['wall_time']:.2f} s"
+        )
+        if m.get("failed"):
+            line += f"  FAILED: {m['failed']}"
+        stream.write(line + "\n")
+        stream.flush()
+
+    return show
