@@ -26,6 +26,14 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", choices=("kinematic", "mujoco"), help="override plant.kind")
     p.add_argument("--trials", type=int, help="override ilc.trials")
     p.add_argument("--seed", type=int, help="override seed")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any scenario key by dotted name, value in TOML syntax "
+        "(e.g. --set plant.friction=0.5 --set ilc.gains='\"paper\"'; bare words are strings)",
+    )
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>-<plant>)")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-figures", action="store_true", help="do not render figures")
@@ -52,7 +60,7 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
     source = name or args.scenario
     if source is None:
         raise JetracerError("name a scenario: a built-in name or a .toml file")
-    overrides = {}
+    overrides = dict(config.parse_assignment(item) for item in args.set)
     if args.plant:
         overrides["plant.kind"] = args.plant
     if args.trials is not None:

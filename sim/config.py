@@ -96,9 +96,9 @@ class ILCConfig:
 @dataclass(frozen=True)
 class PatchConfig:
     x_min: float = _f(None, "m", "patch rectangle, world frame")
-    x_max: float = _f(None, "m", "")
-    y_min: float = _f(None, "m", "")
-    y_max: float = _f(None, "m", "")
+    x_max: float = _f(None, "m", "patch rectangle, world frame")
+    y_min: float = _f(None, "m", "patch rectangle, world frame")
+    y_max: float = _f(None, "m", "patch rectangle, world frame")
     friction: float = _f(None, "", "sliding friction inside the patch")
 
 
@@ -458,6 +458,20 @@ def set_dotted(raw: dict[str, Any], key: str, value: Any) -> None:
         if not isinstance(node, dict):
             raise JetracerError(f"cannot set '{key}': '{p}' is not a table")
     node[parts[-1]] = value
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """'plant.friction=0.5' -> ("plant.friction", 0.5); the value is read as TOML, and a
+    bare word that is not valid TOML is taken as a string."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise JetracerError(f"--set takes KEY=VALUE, got '{text}'")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return key, parsed
 
 
 def _deep_copy(d):

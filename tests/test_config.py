@@ -1,0 +1,110 @@
+"""Scenario files: strict validation (issue 3 item 6), defaults resolved once."""
+
+import dataclasses
+import math
+import tomllib
+
+import pytest
+
+from ilc.errors import JetracerError
+from sim import config
+
+
+def test_issue_example_parses_and_resolves():
+    text = """
+name = "my-ellipse"
+[reference]
+kind = "ellipse"
+a = 2.0
+b = 1.0
+alpha_deg = 25.0
+duration = 6.283185307
+[initial_input]
+v = 1.0
+omega = 1.0
+[ilc]
+trials = 30
+sectors = 4
+vertices_per_sector = 1
+lemma = 2
+[plant]
+kind = "kinematic"
+control_period = 0.02
+"""
+    s = config.parse(tomllib.loads(text))
+    assert s.name == "my-ellipse" and s.ilc.trials == 30 and s.plant.limits is False
+    assert s.initial_input.omega_flip_at is None
+
+
+def test_resolved_scenario_round_trips_through_toml():
+    for name in config.BUILTINS:
+        s = config.load(name)
+        again = config.parse(tomllib.loads(config.to_toml(s.to_dict())))
+        assert dataclasses.replace(again, source=s.source) == s
+
+
+def test_paper_initial_inputs():
+    # NOTES.md section 4: ellipse v = omega = 1; Lissajous omega = +1 then -1 at pi (T = 2 pi).
+    e = config.load("ellipse").initial_input
+    assert (e.v, e.omega, e.omega_flip_at) == (1.0, 1.0, None)
+    li = config.load("lissajous").initial_input
+    assert li.v == 1.0 and li.omega == 1.0 and li.omega_flip_at == pytest.approx(math.pi)
+    # Scaled with T: the same path in twice the time starts at half the rates.
+    slow = config.load("ellipse", {"reference.duration": 4 * math.pi}).initial_input
+    assert slow.v == pytest.approx(0.5) and slow.omega == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        ({"colour": 1}, "unknown key 'colour'"),
+        ({"plant": {"frction": 0.5}}, "unknown key 'plant.frction'"),
+        ({"plant": {"friction": -0.3}}, "plant.friction must be > 0"),
+        ({"plant": {"friction": "dry"}}, "plant.friction must be a number"),
+        ({"plant": {"kind": "gazebo"}}, "plant.kind 'gazebo' is unknown"),
+        ({"ilc": {"trials": 0}}, "ilc.trials must be >= 1"),
+        ({"ilc": {"trials": 2.5}}, "ilc.trials must be an integer"),
+        ({"ilc": {"lemma": 4}}, "ilc.lemma must be 2 or 3"),
+        ({"ilc": {"sectors": 0}}, "ilc.sectors must be >= 1"),
+        ({"reference": {"kind": "circle"}}, "reference.kind 'circle' is unknown"),
+        ({"reference": {"kind": "u_shape", "a": 1.0}}, "reference.a does not apply"),
+        ({"reference": {"duration": -1.0}}, "reference.duration must be > 0"),
+        ({"reference": {"kind": "waypoints"}}, "reference.file is required"),
+        ({"plant": {"patches": [{"x_min": 0}]}}, "missing key 'plant.patches\\[0\\].x_max'"),
+        ({"plant": {"kind": "mujoco", "limits": False}}, "impossible on the mujoco plant"),
+        ({"allow_infeasible": "yes"}, "allow_infeasible must be true or false"),
+        ({"initial_input": {"omega_flip_at": 99.0}}, "omega_flip_at must lie in"),
+    ],
+)
+def test_bad_values_name_the_key(raw, match):
+    with pytest.raises(JetracerError, match=match):
+        config.parse(raw)
+
+
+def test_bad_files(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant\nkind = 1")
+    with pytest.raises(JetracerError, match="not valid TOML"):
+        config.load(str(bad))
+    with pytest.raises(JetracerError, match="not found"):
+        config.load(str(tmp_path / "missing.toml"))
+    with pytest.raises(JetracerError, match="neither a built-in"):
+        config.load("no-such-scenario")
+
+
+def test_dotted_overrides_and_assignments():
+    assert config.parse_assignment("plant.friction=0.5") == ("plant.friction", 0.5)
+    assert config.parse_assignment("ilc.gains=paper") == ("ilc.gains", "paper")
+    assert config.parse_assignment("plant.friction_per_trial=[1, 0.5]")[1] == [1, 0.5]
+    s = config.load("ellipse", {"plant.friction": 0.4, "ilc.trials": 3})
+    assert s.plant.friction == 0.4 and s.ilc.trials == 3
+    with pytest.raises(JetracerError, match="KEY=VALUE"):
+        config.parse_assignment("oops")
+
+
+def test_key_table_documents_every_key():
+    keys = {row[0] for row in config.key_table()}
+    for section, cls in config.SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            assert f"{section}.{f.name}" in keys
+    assert all(row[3] for row in config.key_table())
