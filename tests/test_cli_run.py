@@ -1,0 +1,105 @@
+"""`jetracer-ilc run` end to end: run directory contents, bad input handling (issue 3)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "scenarios", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
+
+
+def test_run_writes_the_run_directory(tmp_path):
+    out = tmp_path / "run"
+    r = _cli(
+        "run",
+        "ellipse",
+        "--trials",
+        "3",
+        "--set",
+        "plant.integrator=fixed",
+        "--out",
+        str(out),
+        "--no-recording",
+        "--no-figures",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    for key in (
+        "scenario",
+        "plant",
+        "status",
+        "config",
+        "feasibility",
+        "gains",
+        "certificate",
+        "trials",
+    ):
+        assert key in s
+    assert [t["trial"] for t in s["trials"]] == [1, 2, 3]
+    for key in ("rms_error", "max_error", "rms_position_error", "final_error"):
+        assert all(np.isfinite(t[key]) for t in s["trials"])
+    z = np.load(out / "trials.npz")
+    assert z["state"].shape == (3, len(z["time"]), 3)
+    assert z["input"].shape == (3, len(z["time"]), 2)
+    # rms_error is the RMS over time of ||e|| (issue 3 item 7).
+    e = z["error"][2]
+    assert s["trials"][2]["rms_error"] == pytest.approx(np.sqrt(np.mean(np.sum(e**2, 1))))
+    # The resolved scenario runs again to the same numbers.
+    again = tmp_path / "again"
+    r = _cli(
+        "run",
+        str(out / "scenario.toml"),
+        "--out",
+        str(again),
+        "--no-recording",
+        "--no-figures",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    s2 = json.loads((again / "summary.json").read_text())
+    assert [t["rms_error"] for t in s2["trials"]] == [t["rms_error"] for t in s["trials"]]
+
+
+BAD = {
+    "unknown.toml": '[plant]\nkind = "kinematic"\nfrction = 1.0\n',
+    "negative.toml": "[plant]\nfriction = -0.5\n",
+    "malformed.toml": "[plant\nkind=",
+    "infeasible.toml": '[reference]\nkind = "lissajous"\n[plant]\nlimits = true\n',
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_scenarios_one_line_exit_2_nothing_written(tmp_path, name):
+    f = tmp_path / name
+    f.write_text(BAD[name])
+    out = tmp_path / "out"
+    r = _cli("run", str(f), "--out", str(out))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jetracer-ilc: error:"), r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    for args in (
+        ["run"],
+        ["run", "ellipse", "--trials", "x"],
+        ["run", "nosuch"],
+        ["run", "ellipse", "--set", "ilc.trials=0"],
+    ):
+        r = _cli(*args, "--out", str(tmp_path / "o"))
+        assert r.returncode == 2, args
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o").exists()

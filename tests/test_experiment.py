@@ -1,0 +1,98 @@
+"""The ILC experiment loop on the kinematic plant: the paper's Sec. 5 reproduced.
+
+Targets (issue 3): ellipse, 30 trials, rms_error of trial 30 below 5e-3 and falling trial
+over trial (a rise of at most 5 percent between consecutive trials allowed, the jumps the
+paper attributes to sector switching, Fig. 7); Lissajous, 30 trials, unicycle: below 2e-2
+(Fig. 11). Both with the gains this rig designs for 4 sectors (Lemma 2).
+"""
+
+import numpy as np
+import pytest
+
+from sim import config
+from sim.experiment import classify
+from sim.runner import prepare, run_experiment
+
+
+def _run(name, **over):
+    prep = prepare(config.load(name, over))
+    s = prep.scenario
+    return run_experiment(
+        prep.plant,
+        prep.law,
+        prep.samples.time,
+        prep.samples.state,
+        prep.first_input,
+        s.ilc.trials,
+        tolerance=s.ilc.tolerance,
+    )
+
+
+def _rms(res):
+    return np.array([m["rms_error"] for m in res.metrics])
+
+
+@pytest.fixture(scope="module")
+def ellipse_rk45():
+    return _run("ellipse")
+
+
+def test_ellipse_converges_like_fig7(ellipse_rk45):
+    rms = _rms(ellipse_rk45)
+    assert len(rms) == 30
+    assert rms[-1] < 5e-3, rms[-1]
+    assert np.all(rms[1:] <= 1.05 * rms[:-1]), np.max(rms[1:] / rms[:-1])
+    assert ellipse_rk45.status == "converged"
+
+
+def test_lissajous_unicycle_converges_like_fig11():
+    rms = _rms(_run("lissajous"))
+    assert rms[-1] < 2e-2, rms[-1]
+    assert rms[-1] < 0.01 * rms[0]
+
+
+def test_fixed_step_matches_rk45_convergence(ellipse_rk45):
+    # ZOH at 20 ms against RK45 with the law inside the solver: the learned trajectory
+    # differs by the hold, so the error level differs a little, not the convergence.
+    fixed = _rms(_run("ellipse", **{"plant.integrator": "fixed"}))
+    assert fixed[-1] < 5e-3
+    np.testing.assert_allclose(fixed[:5], _rms(ellipse_rk45)[:5], rtol=0.1)
+
+
+def test_u_shape_at_robot_speed_converges():
+    # Sec. 6.2 at T = 20 s: peak speed 0.40 m/s (< 0.5 m/s, the paper's robot regime).
+    prep = prepare(config.load("u_shape"))
+    assert prep.samples.speed.max() < 0.5
+    res = _run("u_shape")
+    pos = np.array([m["rms_position_error"] for m in res.metrics])
+    assert pos[-1] < 0.01, pos[-1]
+    assert res.status == "converged"
+
+
+def test_lissajous_with_the_steering_limit_is_flagged_and_measured():
+    # NOTES.md fact 5: the loop tips need ~67.6 deg; the JetRacer steers 30 deg.
+    from ilc.errors import JetracerError
+
+    with pytest.raises(JetracerError, match="steering 67.6 deg exceeds the limit 30 deg"):
+        prepare(config.load("lissajous", {"plant.limits": True}))
+    res = _run(
+        "lissajous",
+        **{
+            "plant.limits": True,
+            "allow_infeasible": True,
+            "ilc.trials": 10,
+            "plant.integrator": "fixed",
+        },
+    )
+    sat = np.array([m["saturated_fraction"] for m in res.metrics])
+    assert np.all(sat > 0)  # the limit is hit in every trial
+    assert res.metrics[-1]["rms_error"] > 2e-2  # and the paper's tolerance is not reached
+
+
+def test_status_rule():
+    m = [{"trial": 1, "rms_error": 1.0}, {"trial": 2, "rms_error": 0.005}]
+    assert classify(m, 1e-2)[0] == "converged"
+    assert classify(m, 1e-3)[0] == "stalled"
+    assert classify([*m, {"trial": 3, "rms_error": 2.0}], 1e-2)[0] == "diverged"
+    assert classify([*m, {"trial": 3, "rms_error": float("nan")}], 1e-2)[0] == "diverged"
+    assert classify([*m, {"trial": 3, "rms_error": 0.1, "failed": "x"}], 1e-2)[0] == "failed"
