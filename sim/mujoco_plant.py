@@ -1,0 +1,532 @@
+"""The MuJoCo JetRacer (models/jetracer.xml) behind the Plant interface of sim/plant.py.
+
+One control period = an integer number of physics steps with the input held (zero-order
+hold, as on the robot's 60 ms loop). The input u = [v, omega] goes through the vehicle
+limits (sim/vehicle.apply_limits), the bicycle angle delta = arctan(omega L / v) (eq. 25)
+and the Ackermann split (eq. 21) to the two knuckle servos; v / r is the speed command of
+the two rear DC motors.
+
+Timing of what a step reports: `pose` is exact at the end of the period (from qpos);
+the extras come from MuJoCo's sensors and contacts, which are evaluated at the start of
+the last physics step, i.e. one timestep (2 ms) before the end of the period.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ilc.errors import JetracerError
+from sim.plant import StepResult
+from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "jetracer.xml"
+
+WHEELS = ("fl", "fr", "rl", "rr")  # order of every per-wheel channel: FL, FR, RL, RR
+EXTRAS_SHAPES: dict[str, tuple[int, ...]] = {
+    "delta": (),  # rad, bicycle angle commanded (eq. 25)
+    "delta_cmd_left": (),  # rad, left knuckle servo target (eq. 21)
+    "delta_cmd_right": (),  # rad, right knuckle servo target (eq. 21)
+    "delta_left": (),  # rad, left knuckle angle (sensor)
+    "delta_right": (),  # rad, right knuckle angle (sensor)
+    "wheel_speed": (4,),  # rad/s, spin rate of each wheel, FL, FR, RL, RR
+    "sideslip": (),  # rad, beta = atan2(v_lat, v_long) at the CoG, body frame
+    "slip_angle": (4,),  # rad, wheel heading -> hub velocity, counter-clockwise positive
+    "slip_ratio": (4,),  # 1, (omega r - v_x) / max(|v_x|, SLIP_EPS), v_x along the wheel
+    "normal_force": (4,),  # N, tyre-floor normal force per wheel
+}
+
+SETTLE_TIME = 0.6  # s, zero-input settle on the tyres at construction (sink converges in ~0.3 s)
+SLIP_EPS = 0.05  # m/s, speed floor of slip angle / ratio / sideslip: below it they are 0
+FLIP_UP_Z = 0.25  # 1, failed when the chassis z axis' world z component is below this (75.5 deg)
+Z_MAX = 0.5  # m, failed when the chassis origin (axle height) is above this (airborne)
+Z_MIN = -0.05  # m, failed when the chassis origin is below this (fell through the floor)
+PATCH_REACH_ACC = 30.0  # m/s^2, bound on wheel acceleration used to decide fine stepping (3 g)
+PATCH_REACH_MARGIN = 0.01  # m, extra distance to a patch edge that triggers fine stepping
+WHEEL_REACH_ARM = 0.25  # m, bound on a wheel's distance from the chassis origin (yaw term)
+
+_WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
+
+PhysicsHook = Callable[[mujoco.MjModel, mujoco.MjData], None]
+
+
+@dataclass(frozen=True)
+class FrictionPatch:
+    """An axis-aligned rectangle of the floor with its own sliding friction (a wet patch)."""
+
+    x_min: float  # m, world frame
+    x_max: float  # m, world frame
+    y_min: float  # m, world frame
+    y_max: float  # m, world frame
+    friction: float  # 1, sliding mu of the tyres on the patch
+
+    def __post_init__(self) -> None:
+        for name in ("x_min", "x_max", "y_min", "y_max", "friction"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise JetracerError(f"friction patch {name} must be a finite number, got {value!r}")
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise JetracerError(f"friction patch needs x_min < x_max and y_min < y_max, got {self}")
+        if not self.friction > 0:
+            raise JetracerError(f"friction patch friction must be > 0, got {self.friction}")
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether the point (x, y) (m) lies on the patch (edges included)."""
+        return self.x_min <= x <= self.x_max and self.y_min <= y <= self.y_max
+
+    def edge_distance(self, x: float, y: float) -> float:
+        """m, a lower bound on the distance from (x, y) to the patch edge (inside or out)."""
+        dx = max(self.x_min - x, x - self.x_max)
+        dy = max(self.y_min - y, y - self.y_max)
+        if dx <= 0 and dy <= 0:
+            return min(-dx, -dy)
+        return max(dx, dy)
+
+
+def _as_patch(item: object) -> FrictionPatch:
+    if isinstance(item, FrictionPatch):
+        return item
+    if isinstance(item, Mapping):
+        keys = {"x_min", "x_max", "y_min", "y_max", "friction"}
+        unknown = set(item) - keys
+        missing = keys - set(item)
+        if unknown or missing:
+            raise JetracerError(
+                f"friction patch keys must be {sorted(keys)}; unknown {sorted(unknown)}, "
+                f"missing {sorted(missing)}"
+            )
+        return FrictionPatch(**{k: item[k] for k in keys})
+    raise JetracerError(f"friction patch must be a table of x_min..friction, got {item!r}")
+
+
+@dataclass(frozen=True)
+class MujocoParams:
+    """Settings of the MuJoCo plant (the scenario's [plant] section)."""
+
+    model_path: Path = DEFAULT_MODEL_PATH  # MJCF file; default the repo's models/jetracer.xml
+    control_period: float = 0.06  # s, robot loop period; NOTES.md sec. 5 (60 ms)
+    friction: float = 1.0  # 1, sliding mu of tyre on floor; dry floor (estimate)
+    patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
+    friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1; last repeats
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "model_path", Path(self.model_path))
+        if not (isinstance(self.control_period, int | float) and self.control_period > 0):
+            raise JetracerError(f"plant control_period must be > 0 s, got {self.control_period!r}")
+        _check_mu("plant friction", self.friction)
+        if isinstance(self.patches, FrictionPatch | Mapping) or not isinstance(
+            self.patches, Sequence
+        ):
+            raise JetracerError("plant patches must be a list of friction patches")
+        object.__setattr__(self, "patches", tuple(_as_patch(p) for p in self.patches))
+        if self.friction_per_trial is not None:
+            if isinstance(self.friction_per_trial, str) or not isinstance(
+                self.friction_per_trial, Sequence
+            ):
+                raise JetracerError("plant friction_per_trial must be a list of numbers")
+            mus = tuple(self.friction_per_trial)
+            if not mus:
+                raise JetracerError("plant friction_per_trial must not be empty (omit it instead)")
+            for k, mu in enumerate(mus, start=1):
+                _check_mu(f"plant friction_per_trial entry {k}", mu)
+            object.__setattr__(self, "friction_per_trial", tuple(float(mu) for mu in mus))
+
+    def friction_for_trial(self, trial: int) -> float:
+        """Floor mu of trial `trial` (1-based): friction_per_trial[trial-1], the last repeats."""
+        if self.friction_per_trial is None:
+            return float(self.friction)
+        return self.friction_per_trial[min(trial, len(self.friction_per_trial)) - 1]
+
+
+def _check_mu(what: str, mu: object) -> None:
+    if not isinstance(mu, int | float) or not math.isfinite(mu) or not mu > 0:
+        raise JetracerError(f"{what} must be a number > 0, got {mu!r}")
+
+
+def load_model(path: Path) -> mujoco.MjModel:
+    """Compile the MJCF at `path`; a missing or malformed file is a JetracerError."""
+    path = Path(path)
+    if not path.is_file():
+        raise JetracerError(
+            f"model file {path} not found; set [plant] model_path or restore models/jetracer.xml"
+        )
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise JetracerError(f"model file {path} is not valid MJCF: {first}") from None
+
+
+def _mat_from_quat(q: Sequence[float]) -> tuple[float, ...]:
+    """Row-major 3x3 rotation of the unit quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    return (
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    )  # fmt: skip
+
+
+class MujocoPlant:
+    """Plant protocol over models/jetracer.xml; see the module docstring for the timing.
+
+    Elements are looked up by name once here. `model` and `data` are exposed for hooks,
+    tests and figures; a caller that changes them is responsible for the consequences.
+    """
+
+    name = "mujoco"
+
+    def __init__(self, vehicle: VehicleParams, params: MujocoParams) -> None:
+        self.vehicle = vehicle
+        self.params = params
+        self.model = m = load_model(params.model_path)
+        self.data = d = mujoco.MjData(m)
+
+        n = round(params.control_period / m.opt.timestep)
+        if n < 1 or abs(n * m.opt.timestep - params.control_period) > 1e-9 * params.control_period:
+            raise JetracerError(
+                f"plant control_period {params.control_period} s is not an integer multiple of "
+                f"the model timestep {m.opt.timestep} s"
+            )
+        self.nstep = n  # physics steps per control period
+        self.control_period = n * m.opt.timestep  # s
+
+        try:
+            self._lookup(m)
+        except KeyError as exc:
+            raise JetracerError(
+                f"model file {params.model_path} lacks an element the plant needs: {exc}"
+            ) from None
+        self._check_vehicle()
+
+        # held views into d: valid for the life of d (reset uses mj_resetData, not a new MjData)
+        self._qpos = d.qpos
+        self._qvel = d.qvel
+        self._ctrl = d.ctrl
+        self._sd = d.sensordata
+        self._geom_xpos = d.geom_xpos
+        self._geom_friction = m.geom_friction
+        self._warnings = d.warning.number
+        self._no_warnings = np.zeros_like(self._warnings).tobytes()
+        self._hooks: list[PhysicsHook] = []
+        self._settled_qpos = self._settle()
+        self._wheel_mu = [params.friction] * 4
+        self._trial_mu = params.friction
+        self._theta = 0.0
+        self._yaw = 0.0
+        self._failed: str | None = None
+        self._last_pose = np.zeros(3)
+
+    # -- construction ------------------------------------------------------------------
+
+    def _lookup(self, m: mujoco.MjModel) -> None:
+        """Ids and addresses of every element the plant uses, by name."""
+        self._body_chassis = m.body("chassis").id
+        jnt = m.joint("root")
+        if int(jnt.type[0]) != mujoco.mjtJoint.mjJNT_FREE:
+            raise JetracerError("model joint 'root' must be a free joint")
+        self._qadr_root = int(jnt.qposadr[0])
+        self._vadr_root = int(jnt.dofadr[0])
+        site = m.site("rear_axle")
+        if site.bodyid[0] != self._body_chassis or not np.allclose(site.quat, [1, 0, 0, 0]):
+            raise JetracerError("model site 'rear_axle' must sit on 'chassis' with its axes")
+        self._axle_offset = tuple(float(c) for c in site.pos)  # m, in the chassis frame
+        self._act = [m.actuator(f"servo_{w}").id for w in ("fl", "fr")]
+        self._act += [m.actuator(f"motor_{w}").id for w in ("rl", "rr")]
+        self._tyre = [m.geom(f"tyre_{w}").id for w in WHEELS]
+        floor = m.geom("floor")
+        if int(floor.type[0]) != mujoco.mjtGeom.mjGEOM_PLANE:
+            raise JetracerError("model geom 'floor' must be a plane (REFERENCE.md)")
+        self._floor_half = (float(floor.size[0]), float(floor.size[1]))  # m; 0 = infinite
+
+        def adr(name: str, dim: int) -> int:
+            s = m.sensor(name)
+            if s.dim[0] != dim:
+                raise JetracerError(f"model sensor {name!r} has dim {s.dim[0]}, expected {dim}")
+            return int(s.adr[0])
+
+        # sensordata addresses, read with one tolist() per step
+        self._s_cog = adr("cog_vel", 3)
+        self._s_hub = [adr(f"hub_{w}_vel", 3) for w in WHEELS]
+        self._s_steer = [adr(f"steer_{w}_pos", 1) for w in ("fl", "fr")]
+        self._s_spin = [adr(f"spin_{w}_vel", 1) for w in WHEELS]
+        self._s_contact = [adr(f"tyre_{w}_contact", 7) for w in WHEELS]
+
+    def _check_vehicle(self) -> None:
+        """Read L, track and wheel radius from the model; refuse a disagreeing vehicle."""
+        m = self.model
+        kl, kr = m.body("knuckle_fl").pos, m.body("knuckle_fr").pos
+        for b in ("knuckle_fl", "knuckle_fr"):
+            if m.body(b).parentid[0] != self._body_chassis:
+                raise JetracerError(f"model body {b!r} must be a child of 'chassis'")
+        self.wheelbase = float(0.5 * (kl[0] + kr[0]) - self._axle_offset[0])  # m
+        self.track = float(kl[1] - kr[1])  # m, between the steering pivots
+        tyre = m.geom("tyre_rl")
+        if int(tyre.type[0]) not in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+            raise JetracerError("model tyre geoms must be spheres or ellipsoids (REFERENCE.md)")
+        self.wheel_radius = float(tyre.size[0])  # m
+        for what, model_v, veh_v in (
+            ("wheelbase", self.wheelbase, self.vehicle.wheelbase),
+            ("track", self.track, self.vehicle.track),
+        ):
+            if abs(model_v - veh_v) > 1e-9:
+                raise JetracerError(
+                    f"vehicle {what} {veh_v} m disagrees with the model's {model_v:.6g} m "
+                    f"({self.params.model_path}); make them equal"
+                )
+        left, right = ackermann_angles(self.vehicle.delta_max, self.wheelbase, self.track)
+        for a, name in ((self._act[0], "servo_fl"), (self._act[1], "servo_fr")):
+            lo, hi = m.actuator_ctrlrange[a]
+            if not (lo <= -left and left <= hi):
+                raise JetracerError(
+                    f"model actuator {name} range [{lo}, {hi}] rad cannot reach the inner wheel "
+                    f"angle {float(left):.3f} rad of vehicle delta_max; lower delta_max"
+                )
+        w_top = self.vehicle.v_max / self.wheel_radius
+        for a, name in ((self._act[2], "motor_rl"), (self._act[3], "motor_rr")):
+            lo, hi = m.actuator_ctrlrange[a]
+            if not (w_top <= hi and lo <= self.vehicle.v_min / self.wheel_radius):
+                raise JetracerError(
+                    f"model actuator {name} range [{lo}, {hi}] rad/s cannot reach vehicle "
+                    f"v_max / r = {w_top:.1f} rad/s; lower v_max"
+                )
+
+    def _settle(self) -> np.ndarray:
+        """qpos of the car resting on its tyres at the origin, heading +x (deterministic).
+
+        The chassis is dropped from the height where the lowest tyre just touches z = 0 and
+        left for SETTLE_TIME with zero inputs, so the soft contacts reach their static sink.
+        """
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        q = self._qadr_root
+        d.qpos[q + 2] = 0.0
+        mujoco.mj_kinematics(m, d)
+        sizes = m.geom_size[self._tyre, 0]
+        bottom = float(np.min(d.geom_xpos[self._tyre, 2] - sizes))
+        d.qpos[q + 2] = -bottom
+        for g in self._tyre:
+            self._geom_friction[g, 0] = self.params.friction
+        mujoco.mj_step(m, d, nstep=round(SETTLE_TIME / m.opt.timestep))
+        if not np.all(np.isfinite(d.qpos)) or self._warnings.any():  # a broken model file
+            raise JetracerError(f"model {self.params.model_path} does not settle on its tyres")
+        return d.qpos.copy()
+
+    # -- hooks -------------------------------------------------------------------------
+
+    def add_physics_hook(self, hook: PhysicsHook) -> None:
+        """Call hook(model, data) before every physics step (e.g. to set xfrc_applied for a
+        tyre-force model or a payload). With a hook the period is stepped one physics step
+        at a time; the hook must be deterministic for trials to stay bit-identical."""
+        self._hooks.append(hook)
+
+    # -- Plant protocol ----------------------------------------------------------------
+
+    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
+        """Place the settled car with its rear axle at pose0 = [x, y, theta] (m, m, rad), at
+        rest, with trial `trial`'s friction (1-based); returns the first sample."""
+        pose0 = np.asarray(pose0, float)
+        if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
+            raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
+        if int(trial) != trial or trial < 1:
+            raise ValueError(f"trial must be an integer >= 1, got {trial}")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        qs = self._settled_qpos
+        d.qpos[:] = qs
+        q = self._qadr_root
+        # planar rigid motion mapping the settled rear axle (a, yaw_s) onto pose0
+        r = _mat_from_quat(qs[q + 3 : q + 7])
+        sx, sy, sz = self._axle_offset
+        ax = qs[q] + r[0] * sx + r[1] * sy + r[2] * sz
+        ay = qs[q + 1] + r[3] * sx + r[4] * sy + r[5] * sz
+        dpsi = float(pose0[2]) - math.atan2(r[3], r[0])
+        c, s = math.cos(dpsi), math.sin(dpsi)
+        bx, by = qs[q] - ax, qs[q + 1] - ay
+        d.qpos[q] = pose0[0] + c * bx - s * by
+        d.qpos[q + 1] = pose0[1] + s * bx + c * by
+        qz = np.array([math.cos(0.5 * dpsi), 0.0, 0.0, math.sin(0.5 * dpsi)])
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
+        d.qpos[q + 3 : q + 7] = quat
+        d.qvel[:] = 0.0
+
+        self._trial_mu = self.params.friction_for_trial(int(trial))
+        self._wheel_mu = [math.nan] * 4
+        mujoco.mj_kinematics(m, d)
+        self._update_patch_friction()
+        mujoco.mj_forward(m, d)
+        self._yaw = 0.0
+        self._theta = float(pose0[2])
+        pose, failed = self._measure(first=True)
+        self._failed = failed
+        return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
+
+    def step(self, u: np.ndarray) -> StepResult:
+        """Hold u = [v, omega] (m/s, rad/s) for one control period; see the module docstring."""
+        u = np.asarray(u, float)
+        if u.shape != (2,):
+            raise ValueError(f"input u must have shape (2,) [v, omega], got {u.shape}")
+        v_in, w_in = float(u[0]), float(u[1])
+        if self._failed is not None:
+            return self._failed_result(self._failed)
+        if not (math.isfinite(v_in) and math.isfinite(w_in)):
+            return self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
+        v, w, saturated = apply_limits(v_in, w_in, self.vehicle)
+        delta = float(steering_from_omega(v, w, self.wheelbase))
+        left, right = ackermann_angles(delta, self.wheelbase, self.track)
+        left, right = float(left), float(right)
+        ctrl, act = self._ctrl, self._act
+        ctrl[act[0]] = left
+        ctrl[act[1]] = right
+        ctrl[act[2]] = ctrl[act[3]] = v / self.wheel_radius
+
+        self._advance()
+        pose, failed = self._measure()
+        self._failed = failed
+        return StepResult(
+            pose, np.array((v, w)), saturated, self._extras(delta, left, right), failed
+        )
+
+    # -- stepping ----------------------------------------------------------------------
+
+    def _advance(self) -> None:
+        """One control period: nstep physics steps, fine-grained only when needed."""
+        m, d = self.model, self.data
+        fine = bool(self._hooks)
+        if self.params.patches:
+            fine = self._update_patch_friction(reach=self._reach()) or fine
+        if not fine:
+            mujoco.mj_step(m, d, nstep=self.nstep)
+            return
+        hooks = self._hooks
+        patches = bool(self.params.patches)
+        for _ in range(self.nstep):
+            if patches:
+                self._update_patch_friction()
+            for hook in hooks:
+                hook(m, d)
+            mujoco.mj_step(m, d)
+
+    def _reach(self) -> float:
+        """m, bound on how far any wheel can travel during the coming control period."""
+        qv = self._qvel
+        a = self._vadr_root
+        speed = math.sqrt(qv[a] ** 2 + qv[a + 1] ** 2 + qv[a + 2] ** 2)
+        spin = math.sqrt(qv[a + 3] ** 2 + qv[a + 4] ** 2 + qv[a + 5] ** 2)
+        t = self.control_period
+        return (
+            (speed + WHEEL_REACH_ARM * spin) * t
+            + 0.5 * PATCH_REACH_ACC * t * t
+            + (PATCH_REACH_MARGIN)
+        )
+
+    def _update_patch_friction(self, reach: float = -1.0) -> bool:
+        """Set each tyre's mu to the surface under its centre: the trial's floor mu, or the
+        last patch listed that contains it. Uses geom_xpos (positions of the last
+        kinematics pass, at most one timestep old). Returns whether some wheel is within
+        `reach` (m) of a patch edge, i.e. may change surface during the coming period."""
+        xp = self._geom_xpos
+        near = False
+        for i, g in enumerate(self._tyre):
+            x, y = xp[g, 0], xp[g, 1]
+            mu = self._trial_mu
+            for patch in self.params.patches:
+                if patch.contains(x, y):
+                    mu = patch.friction
+                if reach >= 0 and not near and patch.edge_distance(x, y) < reach:
+                    near = True
+            if mu != self._wheel_mu[i]:
+                self._geom_friction[g, 0] = mu
+                self._wheel_mu[i] = mu
+        return near
+
+    # -- measurement -------------------------------------------------------------------
+
+    def _measure(self, first: bool = False) -> tuple[np.ndarray, str | None]:
+        """Rear-axle [x, y, theta] at the current qpos (theta unwrapped over the trial) and
+        why the trial cannot go on, if so: non-finite state, a MuJoCo warning (MuJoCo checks
+        qpos, qvel and qacc every step and resets on a bad value), flipped, off the floor."""
+        q = self._qadr_root
+        px, py, pz, qw, qx, qy, qz = self._qpos[q : q + 7].tolist()
+        r = _mat_from_quat((qw, qx, qy, qz))
+        sx, sy, sz = self._axle_offset
+        x = px + r[0] * sx + r[1] * sy + r[2] * sz
+        y = py + r[3] * sx + r[4] * sy + r[5] * sz
+        yaw = math.atan2(r[3], r[0])
+        t = self.data.time
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw + pz)):
+            return self._last_pose.copy(), f"non-finite MuJoCo state at t = {t:.3f} s"
+        step = yaw - (self._theta if first else self._yaw)
+        self._theta += (step + math.pi) % (2 * math.pi) - math.pi
+        self._yaw = yaw
+        pose = np.array((x, y, self._theta))
+        self._last_pose = pose
+        failed = None
+        hx, hy = self._floor_half
+        if self._warnings.tobytes() != self._no_warnings:
+            which = [
+                f"{_WARNING_NAMES[i]} x{n}" for i, n in enumerate(self._warnings.tolist()) if n
+            ]
+            failed = f"MuJoCo warning at t = {t:.3f} s: {', '.join(which)} (simulation diverged)"
+        elif r[8] < FLIP_UP_Z:
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, r[8]))))
+            failed = f"car flipped at t = {t:.3f} s: chassis tilted {tilt:.0f} deg from upright"
+        elif hx > 0 and hy > 0 and (abs(x) > hx or abs(y) > hy):
+            failed = (
+                f"car left the floor at t = {t:.3f} s: rear axle at ({x:.2f}, {y:.2f}) m, "
+                f"floor is +-{hx:g} x +-{hy:g} m"
+            )
+        elif not Z_MIN <= pz <= Z_MAX:
+            failed = f"car left the floor at t = {t:.3f} s: chassis height {pz:.3f} m"
+        return pose, failed
+
+    def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
+        """The per-step channels of EXTRAS_SHAPES from one read of the sensors."""
+        sd = self._sd.tolist()
+        radius = self.wheel_radius
+        vx, vy = sd[self._s_cog], sd[self._s_cog + 1]
+        beta = math.atan2(vy, vx) if vx * vx + vy * vy > SLIP_EPS * SLIP_EPS else 0.0
+        spin = [sd[a] for a in self._s_spin]
+        alpha = [0.0] * 4
+        kappa = [0.0] * 4
+        for i, a in enumerate(self._s_hub):
+            hx, hy = sd[a], sd[a + 1]
+            if hx * hx + hy * hy > SLIP_EPS * SLIP_EPS:
+                alpha[i] = math.atan2(hy, hx)
+            kappa[i] = (spin[i] * radius - hx) / max(abs(hx), SLIP_EPS)
+        # contact sensor slot: [found, f_normal, f_t1, f_t2, px, py, pz]; 0 when not found
+        normal = [sd[a + 1] for a in self._s_contact]
+        return {
+            "delta": delta,
+            "delta_cmd_left": left,
+            "delta_cmd_right": right,
+            "delta_left": sd[self._s_steer[0]],
+            "delta_right": sd[self._s_steer[1]],
+            "wheel_speed": np.array(spin),
+            "sideslip": beta,
+            "slip_angle": np.array(alpha),
+            "slip_ratio": np.array(kappa),
+            "normal_force": np.array(normal),
+        }
+
+    def _failed_result(self, reason: str) -> StepResult:
+        self._failed = reason
+        extras = {k: (np.full(s, np.nan) if s else math.nan) for k, s in EXTRAS_SHAPES.items()}
+        return StepResult(self._last_pose.copy(), np.zeros(2), False, extras, reason)
+
+
+__all__ = [
+    "DEFAULT_MODEL_PATH",
+    "EXTRAS_SHAPES",
+    "FrictionPatch",
+    "MujocoParams",
+    "MujocoPlant",
+    "WHEELS",
+    "load_model",
+]
