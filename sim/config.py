@@ -136,6 +136,9 @@ class VehicleConfig:
     track: float = _f(0.16, "m", "front track width D (JetRacer estimate)")
     steering_limit_deg: float = _f(30.0, "deg", "bicycle steering limit delta_max")
     speed_max: float = _f(2.5, "m/s", "top speed (JetRacer estimate)")
+    wheel_radius: float = _f(
+        0.033, "m", "tyre radius (JetRacer estimate; the exported wheel speed is v / r)"
+    )
 
 
 @dataclass(frozen=True)
@@ -373,7 +376,7 @@ def resolve(s: Scenario) -> Scenario:
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
 
     veh = s.vehicle
-    for key in ("wheelbase", "track", "speed_max"):
+    for key in ("wheelbase", "track", "speed_max", "wheel_radius"):
         if not getattr(veh, key) > 0:
             raise JetracerError(f"vehicle.{key} must be > 0, got {getattr(veh, key)}")
     if not 0 < veh.steering_limit_deg < 90:
