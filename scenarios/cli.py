@@ -16,6 +16,8 @@ from ilc.errors import JetracerError
 COMMANDS = (
     "scenarios.cmd_design",
     "scenarios.cmd_run",
+    "scenarios.cmd_compare",
+    "scenarios.cmd_export",
 )
 
 

@@ -1,0 +1,81 @@
+"""Compare finished runs: one table row per run, error per trial side by side."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ilc.errors import JetracerError
+
+FLOOR_TRIALS = 5  # the converged error floor is the mean over the last 5 trials (issue 6)
+
+
+def load_summary(run_dir: Path) -> dict:
+    path = Path(run_dir) / "summary.json"
+    if not path.is_file():
+        raise JetracerError(f"{run_dir} is not a run directory (no summary.json)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise JetracerError(f"{path} is not valid JSON: {exc}") from None
+
+
+def floor(values: list[float], n: int = FLOOR_TRIALS) -> float:
+    """Mean of the last n finite values (the converged error floor)."""
+    v = np.array([x for x in values if x is not None and np.isfinite(x)], float)
+    return float(np.mean(v[-n:])) if len(v) else float("nan")
+
+
+def row(run_dir: Path, label: str | None = None) -> dict:
+    s = load_summary(run_dir)
+    trials = s["trials"]
+    rms = [t["rms_error"] for t in trials]
+    pos = [t["rms_position_error"] for t in trials]
+    walls = [t["wall_time"] for t in trials if t.get("wall_time") is not None]
+    return {
+        "run": label or Path(run_dir).name,
+        "plant": s["plant"],
+        "law": s["config"]["ilc"].get("law", "dlrp"),
+        "status": s["status"],
+        "trials": len(trials),
+        "final_rms_error": rms[-1],
+        "floor_rms_error": floor(rms),
+        "final_rms_position_error": pos[-1],
+        "floor_rms_position_error": floor(pos),
+        "trials_to_1e-2": s["trials_to"]["rms_error_1e-2"],
+        "trials_to_1e-3": s["trials_to"]["rms_error_1e-3"],
+        "trials_to_5cm": s["trials_to"]["rms_position_error_5cm"],
+        "trials_to_1cm": s["trials_to"]["rms_position_error_1cm"],
+        "wall_time_per_trial": float(np.mean(walls)) if walls else float("nan"),
+        "rms_error": rms,
+        "rms_position_error": pos,
+    }
+
+
+def markdown_table(rows: list[dict]) -> str:
+    cols = [
+        ("run", "run", "{}"),
+        ("plant", "plant", "{}"),
+        ("law", "law", "{}"),
+        ("status", "status", "{}"),
+        ("trials", "trials", "{}"),
+        ("final_rms_error", "final rms_error", "{:.3g}"),
+        ("floor_rms_position_error", "floor pos. (m)", "{:.3g}"),
+        ("trials_to_1e-2", "to 1e-2", "{}"),
+        ("trials_to_1e-3", "to 1e-3", "{}"),
+        ("trials_to_5cm", "to 5 cm", "{}"),
+        ("trials_to_1cm", "to 1 cm", "{}"),
+        ("wall_time_per_trial", "s / trial", "{:.3f}"),
+    ]
+    out = ["| " + " | ".join(h for _, h, _ in cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = []
+        for key, _, fmt in cols:
+            v = r[key]
+            cells.append(
+                "-" if v is None or (isinstance(v, float) and np.isnan(v)) else fmt.format(v)
+            )
+        out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
