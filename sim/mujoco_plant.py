@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -24,6 +25,9 @@ import numpy as np
 from ilc.errors import JetracerError
 from sim.plant import StepResult
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
+
+if TYPE_CHECKING:
+    from sim.config import Scenario
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "jetracer.xml"
 
@@ -270,6 +274,10 @@ class MujocoPlant:
         if int(tyre.type[0]) not in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
             raise JetracerError("model tyre geoms must be spheres or ellipsoids (REFERENCE.md)")
         self.wheel_radius = float(tyre.size[0])  # m
+        cog = m.site("cog")
+        if cog.bodyid[0] != self._body_chassis:
+            raise JetracerError("model site 'cog' must sit on 'chassis'")
+        self.cog_distance = float(cog.pos[0] - self._axle_offset[0])  # m, CoG ahead of rear axle
         for what, model_v, veh_v in (
             ("wheelbase", self.wheelbase, self.vehicle.wheelbase),
             ("track", self.track, self.vehicle.track),
@@ -459,9 +467,8 @@ class MujocoPlant:
         x = px + r[0] * sx + r[1] * sy + r[2] * sz
         y = py + r[3] * sx + r[4] * sy + r[5] * sz
         yaw = math.atan2(r[3], r[0])
-        t = self.data.time
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw + pz)):
-            return self._last_pose.copy(), f"non-finite MuJoCo state at t = {t:.3f} s"
+            return self._last_pose.copy(), "non-finite MuJoCo state"
         step = yaw - (self._theta if first else self._yaw)
         self._theta += (step + math.pi) % (2 * math.pi) - math.pi
         self._yaw = yaw
@@ -473,17 +480,17 @@ class MujocoPlant:
             which = [
                 f"{_WARNING_NAMES[i]} x{n}" for i, n in enumerate(self._warnings.tolist()) if n
             ]
-            failed = f"MuJoCo warning at t = {t:.3f} s: {', '.join(which)} (simulation diverged)"
+            failed = f"MuJoCo warning {', '.join(which)} (simulation diverged)"
         elif r[8] < FLIP_UP_Z:
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, r[8]))))
-            failed = f"car flipped at t = {t:.3f} s: chassis tilted {tilt:.0f} deg from upright"
+            failed = f"car flipped: chassis tilted {tilt:.0f} deg from upright"
         elif hx > 0 and hy > 0 and (abs(x) > hx or abs(y) > hy):
             failed = (
-                f"car left the floor at t = {t:.3f} s: rear axle at ({x:.2f}, {y:.2f}) m, "
+                f"car left the floor: rear axle at ({x:.2f}, {y:.2f}) m, "
                 f"floor is +-{hx:g} x +-{hy:g} m"
             )
         elif not Z_MIN <= pz <= Z_MAX:
-            failed = f"car left the floor at t = {t:.3f} s: chassis height {pz:.3f} m"
+            failed = f"car left the floor: chassis height {pz:.3f} m"
         return pose, failed
 
     def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
@@ -521,6 +528,37 @@ class MujocoPlant:
         return StepResult(self._last_pose.copy(), np.zeros(2), False, extras, reason)
 
 
+def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant:
+    """The MuJoCo plant of a resolved scenario's [plant] section (sim/config.py).
+
+    A relative `model` path is taken relative to the scenario file's folder. The
+    scenario's vehicle.wheel_radius must agree with the model's tyre radius.
+    """
+    p = scenario.plant
+    model = DEFAULT_MODEL_PATH
+    if p.model is not None:
+        model = Path(p.model)
+        if not model.is_absolute():
+            model = Path(scenario.base_dir) / model
+    params = MujocoParams(
+        model_path=model,
+        control_period=p.control_period if p.control_period is not None else 0.06,
+        friction=p.friction,
+        patches=tuple(
+            FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction) for q in p.patches
+        ),
+        friction_per_trial=p.friction_per_trial,
+    )
+    plant = MujocoPlant(vehicle, params)
+    r = scenario.vehicle.wheel_radius
+    if abs(r - plant.wheel_radius) > 1e-9:
+        raise JetracerError(
+            f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
+            f"{plant.wheel_radius:g} m ({model}); make them equal"
+        )
+    return plant
+
+
 __all__ = [
     "DEFAULT_MODEL_PATH",
     "EXTRAS_SHAPES",
@@ -529,4 +567,5 @@ __all__ = [
     "MujocoPlant",
     "WHEELS",
     "load_model",
+    "make_mujoco_plant",
 ]
