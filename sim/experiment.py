@@ -21,6 +21,7 @@ import numpy as np
 
 from ilc.trial import TrialData, tracking_error, trial_metrics
 from ilc.update import FeedforwardController, LearningLaw, TrialController
+from sim.metrics import mismatch_metrics
 from sim.plant import Plant
 
 TrialCallback = Callable[[int, TrialData, dict], None]
@@ -129,6 +130,7 @@ def run_experiment(
             trial.extras["sector"] = active(trial.state, reference).astype(float)
         m = {"trial": k, **_safe_metrics(trial)}
         m["wall_time"] = _time.perf_counter() - t0
+        m.update(mismatch_metrics(trial))
         if "saturated" in trial.extras:
             m["saturated_fraction"] = float(np.nanmean(trial.extras["saturated"]))
         if trial.failed:

@@ -1,0 +1,62 @@
+"""Slip and model-mismatch metrics of one trial (issue 6), from what the plant reported.
+
+Every metric is computed only when its channels exist, so the kinematic plant reports the
+kinematic residual (exactly 0 there) and saturation, the MuJoCo plant everything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ilc.trial import TrialData
+from sim.kinematic import arc_step
+
+
+def kinematic_residual(trial: TrialData) -> np.ndarray:
+    """||x_{j+1} - arc(x_j, u_applied_j, dt)|| / dt per control period (S-1,): how far the
+    plant moved from where the kinematic model (eq. 23), fed the input the car actually
+    received, says it should be. m/s and rad/s in one norm, like the error norm (eq. 3)."""
+    u = trial.extras.get("applied_input")
+    if u is None:
+        return np.zeros(0)
+    dt = trial.dt
+    x = trial.state
+    pred = np.array([arc_step(x[j], u[j, 0], u[j, 1], dt) for j in range(len(x) - 1)])
+    return np.linalg.norm(x[1:] - pred, axis=1) / dt
+
+
+def _rms(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(a**2))) if a.size else float("nan")
+
+
+def _peak(a: np.ndarray) -> float:
+    a = np.abs(a[np.isfinite(a)])
+    return float(a.max()) if a.size else float("nan")
+
+
+def mismatch_metrics(trial: TrialData) -> dict[str, float]:
+    """Per-trial slip and mismatch figures (rad, m/s^2, 1), for summary.json and recording:
+    sideslip RMS / peak, peak |slip angle| and |slip ratio| over the four wheels,
+    kinematic residual RMS, peak lateral acceleration v * thetadot of the measured path."""
+    ex = trial.extras
+    out: dict[str, float] = {}
+    if "sideslip" in ex:
+        out["sideslip_rms"] = _rms(ex["sideslip"])
+        out["sideslip_peak"] = _peak(ex["sideslip"])
+    if "slip_angle" in ex:
+        out["slip_angle_peak"] = _peak(ex["slip_angle"])
+        out["slip_angle_rms"] = _rms(ex["slip_angle"])
+    if "slip_ratio" in ex:
+        out["slip_ratio_peak"] = _peak(ex["slip_ratio"])
+    res = kinematic_residual(trial)
+    if res.size:
+        out["kinematic_residual_rms"] = _rms(res)
+    x = trial.state
+    finite = np.all(np.isfinite(x), axis=1)
+    if finite.sum() > 2:
+        t, xf = trial.time[finite], x[finite]
+        vel = np.gradient(xf, t, axis=0)
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        out["lateral_accel_peak"] = _peak(speed * vel[:, 2])
+    return out
