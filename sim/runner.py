@@ -17,7 +17,6 @@ So a crash or a kill loses at most the trial in progress.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -82,19 +81,9 @@ def make_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
                 control_period=p.control_period, integrator=p.integrator, limits=bool(p.limits)
             ),
         )
-    from sim.mujoco_plant import DEFAULT_MODEL_PATH, FrictionPatch, MujocoParams, MujocoPlant
+    from sim.mujoco_plant import make_mujoco_plant
 
-    model = Path(p.model) if p.model else DEFAULT_MODEL_PATH
-    if not model.is_absolute():
-        model = Path(s.base_dir) / model
-    params = MujocoParams(
-        model_path=model,
-        control_period=p.control_period,
-        friction=p.friction,
-        patches=tuple(FrictionPatch(**dataclasses.asdict(q)) for q in p.patches),
-        friction_per_trial=p.friction_per_trial,
-    )
-    return MujocoPlant(vehicle, params)
+    return make_mujoco_plant(s, vehicle)
 
 
 def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
