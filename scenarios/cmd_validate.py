@@ -1,0 +1,72 @@
+"""`jetracer-ilc validate-model`: the MuJoCo JetRacer against the kinematic bicycle."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "validate-model",
+        help="check the MuJoCo model against the kinematic bicycle",
+        description="Drive the MuJoCo JetRacer in steady-state circles over a grid of speed, "
+        "steering angle and floor friction, and one straight-line speed step; compare the "
+        "turning radius, yaw rate and sideslip with the kinematic bicycle (eq. 23-24). "
+        "Exit code 1 when an issue-#4 target is missed.",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument(
+        "--out", type=Path, help="write validate_model.png and validate_model.json into DIR"
+    )
+    p.add_argument("--model", type=Path, help="MJCF file (default models/jetracer.xml)")
+    p.set_defaults(func=main)
+
+
+def _fmt(x: float, spec: str) -> str:
+    return "nan" if not math.isfinite(x) else format(x, spec)
+
+
+def main(args: argparse.Namespace) -> int:
+    from sim.mujoco_plant import MujocoParams
+    from sim.validate import validate_model
+
+    params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
+    result = validate_model(params=params)
+    doc = result.to_json()
+    if args.out is not None:
+        from sim.figures_validate import plot_validation
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
+        figure = plot_validation(result, args.out / "validate_model.png")
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(
+            f"{'v':>5} {'delta':>5} {'mu':>4}  {'R':>7} {'R_kin':>7} {'err%':>8} "
+            f"{'yaw/kin':>7} {'speed':>6} {'beta':>6} {'beta_kin':>8}  note"
+        )
+        for c in result.circles:
+            note = c.failed or ("slides" if c.grip_use >= 1 else "")
+            print(
+                f"{c.v:5.2f} {c.delta:5.2f} {c.mu:4.2f}  {_fmt(c.radius, '7.3f')} "
+                f"{c.radius_kinematic:7.3f} {_fmt(100 * c.radius_error, '+8.2f')} "
+                f"{_fmt(c.yaw_rate_ratio, '7.3f')} {_fmt(c.speed, '6.3f')} "
+                f"{_fmt(c.sideslip_deg, '6.2f')} {c.sideslip_kinematic_deg:8.2f}  {note}"
+            )
+        s = result.speed_step
+        print(
+            f"speed step to {s.v_cmd:g} m/s: rise time {s.rise_time:.3f} s (10-90 %), steady "
+            f"{s.steady_speed:.3f} m/s ({100 * s.steady_speed / s.v_cmd:.1f} % of command), "
+            f"overshoot {100 * s.overshoot:.2f} %"
+        )
+        for t in result.targets:
+            print(f"{'PASS' if t.passed else 'FAIL'}: {t.name}: {t.detail}")
+        if args.out is not None:
+            print(f"figure: {figure}")
+    return 0 if all(t.passed for t in result.targets) else 1
