@@ -14,6 +14,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.options import LearningOptions, learned_feedforward
 from ilc.sectors import sector_index
 from ilc.trial import TrialData, error_derivative
 
@@ -156,15 +157,24 @@ class DLRPLaw:
 
     schedule_on: which heading selects the sector, the measured theta of the running trial
     (the paper's choice, evaluated inside the solver) or the reference theta.
+    options: Q-filter, gain scale, forgetting, phase lead, projection (ilc.options, eq. O);
+    the default is the paper's law, bit for bit. first_input: u_1 (S, 2), which
+    forgetting pulls towards (needed only when options.forgetting > 0).
     """
 
     schedule: GainSchedule
     schedule_on: ScheduleOn = "measured"
     name: str = "dlrp"
+    options: LearningOptions = LearningOptions()
+    first_input: np.ndarray | None = None
 
     def feedforward(self, prev: TrialData) -> np.ndarray:
-        """u_k + K2_s edot_k for every sector s, shape (sector, S, 2)."""
+        """u_k + K2_s edot_k for every sector s, shape (sector, S, 2); with options, eq. (O)."""
         edot = error_derivative(prev.error, prev.time)
+        if self.options.active:
+            return learned_feedforward(
+                prev.input, edot, self.schedule.K2, prev.time, self.options, self.first_input
+            )
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray:

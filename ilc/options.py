@@ -1,0 +1,200 @@
+"""Learning options of real ILC practice around the paper's D-type update (issue 6).
+
+All are off by default, which leaves the paper's law (eq. 28) bit for bit. With options
+the feedforward of trial k+1 for sector s (shape (sector, S, 2), as DLRPLaw.feedforward) is
+
+    FF_s(t) = P( Q[ (1 - lambda) u_k + lambda u_1 + g K2_s edot_k(t + tau) ] )(t)    (O)
+
+read inside out:
+
+- edot_k(t + tau), phase lead tau >= 0 s: the derivative of the previous error read tau
+  later. On the trial grid it is an index shift when tau is a multiple of dt (within
+  1e-9 dt) and linear interpolation between samples otherwise; past the end, edot_k(T) is
+  held. Compensates the lag between an input and the error it causes (here the
+  integrator theta -> (x, y) and, with a camera, its latency).
+- g K2_s, learning-gain scale g >= 0: the D-type gain scaled, K2 -> g K2 (K1 untouched).
+- (1 - lambda) u_k + lambda u_1, forgetting factor lambda in [0, 1): the learned input
+  pulled towards the first trial's input u_1 by lambda per trial (Heinzinger et al. 1992,
+  IEEE TAC 37(1), "Stability of learning control with disturbances and uncertain initial
+  conditions"). With e_k = 0 it gives u_{k+1} - u_1 = (1 - lambda) (u_k - u_1); it bounds
+  what noise can accumulate, at the price of a non-zero error at the fixed point.
+- Q, zero-phase low-pass: a digital Butterworth filter of order n and cutoff f_c (Hz)
+  run forward and backward over the trial (scipy.signal.sosfiltfilt), per sector and
+  channel. Its gain is |H|^2 with no phase, for the bilinear (prewarped) Butterworth
+
+      |Q(f)| = 1 / (1 + (tan(pi f dt) / tan(pi f_c dt))^(2 n)),               (Q)
+
+  so -6 dB at f_c. Edges: odd extension (2 u(0) - u(-t) before the start, likewise after
+  the end; value and slope continuous, so a ramp passes unchanged) of
+  min(S - 1, max(scipy's default, ceil(3 / (f_c dt)))) samples: three cutoff periods, over
+  which the start-up transient of the filter decays.
+  Cuts the high-frequency part of the update that the plant cannot follow and that
+  noise excites (Bristow, Tharayil, Alleyne 2006, IEEE CSM 26(3), sec. "Q-filter").
+- P, projection onto the inputs the car can execute: v clipped to [v_min, v_max], then
+  omega to |omega| <= |v| tan(delta_max) / L, the same map the vehicle applies
+  (sim.vehicle.apply_limits), so FF is what the car would receive. The feasible set is
+  closed under P and P is idempotent; it is not the Euclidean-nearest point (v and omega
+  have different units, no metric is natural). Without it, the error the limits make
+  persistent keeps adding to FF trial after trial (wind-up).
+
+Q and P act on the whole feedforward, after the correction is added; the current-trial
+feedback K1_s (x - x_k) of the controller is added on top in the running trial, unfiltered
+and unprojected (the plant's own limits clip the sum).
+
+Scheduling the gains on the measured or the reference heading is DLRPLaw.schedule_on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from ilc.errors import JetracerError
+
+
+@dataclass(frozen=True)
+class LearningOptions:
+    """Options of eq. (O); the defaults switch every one off (the paper's law).
+
+    The vehicle limits are plain floats so that ilc/ knows nothing of sim/; they are needed
+    only with project_inputs.
+    """
+
+    q_filter_cutoff: float | None = None  # Hz, Butterworth cutoff f_c of Q; None = no Q
+    q_filter_order: int = 2  # n, Butterworth order (forward-backward doubles it to 2n)
+    gain_scale: float = 1.0  # g in K2 -> g K2, >= 0
+    forgetting: float = 0.0  # lambda in [0, 1), pull of u_{k+1} towards u_1
+    phase_lead: float = 0.0  # s, tau >= 0 in edot_k(t + tau)
+    project_inputs: bool = False  # apply P (the vehicle limits below) to the feedforward
+    v_min: float | None = None  # m/s, lowest speed (P only)
+    v_max: float | None = None  # m/s, top speed (P only)
+    delta_max: float | None = None  # rad, bicycle steering limit (P only)
+    wheelbase: float | None = None  # m, L (P only)
+
+    def __post_init__(self) -> None:
+        c = self.q_filter_cutoff
+        if c is not None and not (c > 0 and math.isfinite(c)):
+            raise JetracerError(f"learning q_filter_cutoff must be > 0 Hz, got {c}")
+        if not (isinstance(self.q_filter_order, int) and self.q_filter_order >= 1):
+            raise JetracerError(
+                f"learning q_filter_order must be an integer >= 1, got {self.q_filter_order}"
+            )
+        if not (self.gain_scale >= 0 and math.isfinite(self.gain_scale)):
+            raise JetracerError(f"learning gain_scale must be >= 0, got {self.gain_scale}")
+        if not 0 <= self.forgetting < 1:
+            raise JetracerError(f"learning forgetting must lie in [0, 1), got {self.forgetting}")
+        if not (self.phase_lead >= 0 and math.isfinite(self.phase_lead)):
+            raise JetracerError(f"learning phase_lead must be >= 0 s, got {self.phase_lead}")
+        if self.project_inputs:
+            missing = [
+                k for k in ("v_min", "v_max", "delta_max", "wheelbase") if getattr(self, k) is None
+            ]
+            if missing:
+                raise JetracerError(
+                    "learning project_inputs needs the vehicle limits; missing "
+                    + ", ".join(missing)
+                )
+            if not self.v_min <= self.v_max:
+                raise JetracerError("learning projection needs v_min <= v_max")
+            if not (0 < self.delta_max < math.pi / 2 and self.wheelbase > 0):
+                raise JetracerError("learning projection needs 0 < delta_max < pi/2, wheelbase > 0")
+
+    @property
+    def active(self) -> bool:
+        """Whether any option changes the paper's law."""
+        return (
+            self.q_filter_cutoff is not None
+            or self.gain_scale != 1.0
+            or self.forgetting != 0.0
+            or self.phase_lead != 0.0
+            or self.project_inputs
+        )
+
+
+def lead(signal: np.ndarray, time: np.ndarray, tau: float) -> np.ndarray:
+    """signal(t + tau) on the grid `time` (S,), signal (S, C); the last sample is held past
+    the end. Index shift when tau is a whole number of samples, else linear interpolation."""
+    if tau == 0.0:
+        return signal
+    n = len(time)
+    dt = float(time[1] - time[0])
+    m = tau / dt
+    if abs(m - round(m)) < 1e-9:
+        return signal[np.minimum(np.arange(n) + round(m), n - 1)]
+    f = np.minimum(np.arange(n) + m, n - 1)
+    i = np.minimum(np.floor(f).astype(int), n - 2)
+    frac = (f - i)[:, None]
+    return signal[i] * (1.0 - frac) + signal[i + 1] * frac
+
+
+def q_filter_sos(cutoff: float, order: int, dt: float) -> np.ndarray:
+    """Second-order sections of the digital Butterworth low-pass (fs = 1/dt) behind Q."""
+    nyquist = 0.5 / dt
+    if not cutoff < nyquist:
+        raise JetracerError(
+            f"learning q_filter_cutoff {cutoff} Hz must lie below the Nyquist frequency "
+            f"{nyquist:.4g} Hz of the {dt} s trial grid"
+        )
+    return butter(order, cutoff, btype="low", fs=1.0 / dt, output="sos")
+
+
+def q_filter(signal: np.ndarray, dt: float, cutoff: float, order: int) -> np.ndarray:
+    """Zero-phase Butterworth low-pass Q along the sample axis (-2) of (..., S, C); eq. (Q).
+
+    Odd-extension padding of min(S - 1, max(scipy's default, ceil(3 / (cutoff dt))))
+    samples at each end (module docstring)."""
+    sos = q_filter_sos(cutoff, order, dt)
+    n = signal.shape[-2]
+    default = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    padlen = min(n - 1, max(int(default), math.ceil(3.0 / (cutoff * dt))))
+    if padlen < 1:
+        raise JetracerError(f"the Q-filter needs a trial of at least 2 samples, got {n}")
+    return sosfiltfilt(sos, signal, axis=-2, padtype="odd", padlen=padlen)
+
+
+def project(u: np.ndarray, v_min: float, v_max: float, delta_max: float, wheelbase: float):
+    """P: (..., 2) inputs [v, omega] mapped into v_min <= v <= v_max,
+    |omega| <= |v| tan(delta_max) / L, exactly as sim.vehicle.apply_limits does per sample."""
+    u = np.asarray(u, float)
+    v = np.clip(u[..., 0], v_min, v_max)
+    w_lim = np.abs(v) * np.tan(delta_max) / wheelbase
+    w = np.clip(u[..., 1], -w_lim, w_lim)
+    return np.stack([v, w], axis=-1)
+
+
+def learned_feedforward(
+    u_k: np.ndarray,
+    edot: np.ndarray,
+    K2: np.ndarray,
+    time: np.ndarray,
+    options: LearningOptions,
+    u_1: np.ndarray | None = None,
+) -> np.ndarray:
+    """Eq. (O): the feedforward of trial k+1 for every sector, (sector, S, 2).
+
+    u_k (S, 2) the previous trial's input, edot (S, 3) its error derivative, K2
+    (sector, 2, 3), time (S,) s, u_1 (S, 2) the first trial's input (needed when
+    forgetting > 0). Every step that is off is skipped, so the default options return
+    u_k + K2_s edot_k with the plain law's arithmetic.
+    """
+    o = options
+    if o.phase_lead != 0.0:
+        edot = lead(edot, time, o.phase_lead)
+    gain = K2 if o.gain_scale == 1.0 else o.gain_scale * K2
+    base = u_k
+    if o.forgetting != 0.0:
+        if u_1 is None or np.shape(u_1) != np.shape(u_k):
+            raise JetracerError(
+                "learning forgetting needs the first trial's input u_1 with the shape of u_k "
+                f"{np.shape(u_k)}; got {None if u_1 is None else np.shape(u_1)}"
+            )
+        base = (1.0 - o.forgetting) * u_k + o.forgetting * np.asarray(u_1, float)
+    ff = base[None] + np.einsum("sij,tj->sti", gain, edot)
+    if o.q_filter_cutoff is not None:
+        ff = q_filter(ff, float(time[1] - time[0]), o.q_filter_cutoff, o.q_filter_order)
+    if o.project_inputs:
+        ff = project(ff, o.v_min, o.v_max, o.delta_max, o.wheelbase)
+    return ff
