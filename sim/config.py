@@ -147,6 +147,37 @@ class RecordingConfig:
 
 
 @dataclass(frozen=True)
+class LearningConfig:
+    """Learning options of ilc/options.py (eq. O there); the defaults are the paper's law."""
+
+    q_filter_cutoff_hz: float | None = _f(
+        None, "Hz", "zero-phase Butterworth Q-filter on the learned input (absent = off)"
+    )
+    q_filter_order: int = _f(2, "", "Butterworth order n of the Q-filter (gain |H|^2)")
+    gain_scale: float = _f(1.0, "", "learning-gain scale g: K2 -> g K2")
+    forgetting: float = _f(
+        0.0, "", "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1"
+    )
+    phase_lead: float = _f(0.0, "s", "phase lead tau: the update uses edot_k(t + tau)")
+    project_inputs: bool = _f(
+        False, "", "project the learned feedforward onto the speed and steering limits"
+    )
+
+
+@dataclass(frozen=True)
+class MeasurementConfig:
+    """The pose as the robot's overhead camera gives it (sim/measurement.py)."""
+
+    enabled: bool = _f(False, "", "measure the pose by camera frames instead of exactly")
+    period: float = _f(
+        0.06, "s", "frame period (>= plant.control_period; frames between samples interpolated)"
+    )
+    noise_xy: float = _f(0.0, "m", "std of the Gaussian noise on x and on y, per frame")
+    noise_theta: float = _f(0.0, "rad", "std of the Gaussian noise on theta, per frame")
+    latency: float = _f(0.0, "s", "time from a frame's capture to its arrival")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A resolved scenario: every default filled in."""
 
@@ -164,6 +195,8 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
     source: str = field(default="", metadata={"internal": True})
     base_dir: str = field(default=".", metadata={"internal": True})
 
@@ -179,6 +212,8 @@ SECTIONS = {
     "plant": PlantConfig,
     "vehicle": VehicleConfig,
     "recording": RecordingConfig,
+    "learning": LearningConfig,
+    "measurement": MeasurementConfig,
 }
 
 BUILTINS: dict[str, dict[str, Any]] = {
@@ -385,7 +420,45 @@ def resolve(s: Scenario) -> Scenario:
         )
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
+    _check_learning(s.learning, plant)
+    _check_measurement(s.measurement, plant)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
+
+
+def _check_learning(lc: LearningConfig, plant: PlantConfig) -> None:
+    nyquist = 0.5 / plant.control_period
+    c = lc.q_filter_cutoff_hz
+    if c is not None and not 0 < c < nyquist:
+        raise JetracerError(
+            f"learning.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the Nyquist "
+            f"frequency 1 / (2 plant.control_period); got {c}"
+        )
+    if lc.q_filter_order < 1:
+        raise JetracerError(f"learning.q_filter_order must be >= 1, got {lc.q_filter_order}")
+    if not lc.gain_scale >= 0:
+        raise JetracerError(f"learning.gain_scale must be >= 0, got {lc.gain_scale}")
+    if not 0 <= lc.forgetting < 1:
+        raise JetracerError(f"learning.forgetting must lie in [0, 1), got {lc.forgetting}")
+    if not lc.phase_lead >= 0:
+        raise JetracerError(f"learning.phase_lead must be >= 0 s, got {lc.phase_lead}")
+
+
+def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
+    for key in ("noise_xy", "noise_theta", "latency"):
+        if not getattr(mc, key) >= 0:
+            raise JetracerError(f"measurement.{key} must be >= 0, got {getattr(mc, key)}")
+    # Frames faster than the loop would never be seen; frames at instants between control
+    # samples are fine (the true pose is interpolated there).
+    if not mc.period >= plant.control_period - 1e-9:
+        raise JetracerError(
+            f"measurement.period must be >= plant.control_period "
+            f"({plant.control_period} s), got {mc.period}"
+        )
+    if mc.enabled and plant.kind == "kinematic" and plant.integrator != "fixed":
+        raise JetracerError(
+            "measurement.enabled needs the sampled loop: set plant.integrator = 'fixed' "
+            "(rk45 evaluates the law on the exact state inside the solver)"
+        )
 
 
 def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_dir: str):
