@@ -1,0 +1,189 @@
+"""Norm-optimal ILC (Amann, Owens and Rogers 1996) on a lifted model, as plain functions.
+
+With the lifted model e_{k+1} = e_k - G du (ilc.lifted) the update du = u_{k+1} - u_k
+minimises
+
+    J(du) = ||e_k - G du||_Q^2 + ||du||_R^2 + ||u_k + du||_S^2,              (NOILC)
+
+Q, R, S diagonal (weights per lifted entry), Q >= 0, R > 0, S >= 0. Unconstrained, the
+minimiser solves the normal equations
+
+    (G' Q G + R + S) du = G' Q e_k - S u_k,
+
+solved here by a Cholesky factorisation, never an explicit inverse. With input
+constraints P u_{k+1}(t_j) <= h at every sample it is a QP, written in sparse state-space
+form (the deviation states as variables, so the matrices stay banded) and solved by cvxpy.
+
+e_k is the measured error of the last trial; the model only gives the update direction.
+Properties with an exact model (Amann et al. 1996; Owens 2016, ch. 9), the test suite's
+theory: ||e_{k+1}||_Q^2 + ||du||_R^2 <= ||e_k||_Q^2 (monotone, also with constraints when
+u_k is feasible, since du = 0 is feasible); with S = 0 the error converges to the part of
+e_1 that no input can remove, with S > 0 to the fixed point (G'QG + S) u = G'Q (e_1 + G u_1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from ilc.errors import JetracerError
+from ilc.lifted import LTVModel
+
+_OK = (cp.OPTIMAL,)
+
+
+def _weights(w: np.ndarray | float | None, size: int, name: str) -> np.ndarray:
+    """A diagonal weight as a (size,) vector: from a scalar, a per-channel vector that
+    tiles over samples, or a full vector."""
+    if w is None:
+        return np.zeros(size)
+    arr = np.atleast_1d(np.asarray(w, float))
+    if arr.ndim != 1 or size % arr.size:
+        raise ValueError(f"weight {name} of shape {arr.shape} does not tile a vector of {size}")
+    return np.tile(arr, size // arr.size)
+
+
+def noilc_hessian(
+    G: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray | None = None
+) -> np.ndarray:
+    """H = G' Q G + R + S, shape (N m, N m), the matrix of the normal equations."""
+    q = _weights(q, G.shape[0], "q")
+    H = G.T @ (q[:, None] * G)
+    H[np.diag_indices_from(H)] += _weights(r, G.shape[1], "r") + _weights(s, G.shape[1], "s")
+    return H
+
+
+@dataclass(frozen=True)
+class NOILCStep:
+    """The closed-form NOILC update for a fixed lifted G: H factored once, each trial one
+    matrix-vector product and two triangular solves.
+
+    G (N p, N m); q (N p,) or per channel (p,); r, s (N m,) or per channel (m,).
+    """
+
+    G: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    s: np.ndarray | None = None
+    _factor: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        G = np.asarray(self.G, float)
+        q = _weights(self.q, G.shape[0], "q")
+        r = _weights(self.r, G.shape[1], "r")
+        s = _weights(self.s, G.shape[1], "s")
+        if np.any(q < 0) or np.any(r <= 0) or np.any(s < 0):
+            raise ValueError("NOILC needs q >= 0, r > 0, s >= 0")
+        object.__setattr__(self, "G", G)
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "r", r)
+        object.__setattr__(self, "s", s)
+        H = noilc_hessian(G, q, r, s)
+        object.__setattr__(self, "_factor", sla.cho_factor(H, check_finite=False))
+
+    def __call__(self, e: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
+        """du (N m,) from the previous error e (N p,) and input u (N m,) (u needed if S > 0)."""
+        rhs = self.G.T @ (self.q * np.ravel(e))
+        if np.any(self.s):
+            rhs -= self.s * np.ravel(u)
+        return sla.cho_solve(self._factor, rhs, check_finite=False)
+
+
+def noilc_update(
+    G: np.ndarray,
+    e: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    s: np.ndarray | None = None,
+    u: np.ndarray | None = None,
+) -> np.ndarray:
+    """One closed-form NOILC step du (module docstring) for lifted G, error e, input u."""
+    return NOILCStep(G, q, r, s)(e, u)
+
+
+@dataclass(frozen=True)
+class InputPolytope:
+    """Per-sample input constraints P u(t_j) <= h: P (c, m), h (c,)."""
+
+    P: np.ndarray
+    h: np.ndarray
+
+    def violation(self, u: np.ndarray) -> float:
+        """Largest constraint violation max_j,i (P u_j - h)_i over inputs u (N, m); <= 0 if
+        feasible."""
+        return float(np.max(np.asarray(u, float) @ np.asarray(self.P, float).T - self.h))
+
+
+def vehicle_polytope(v_min: float, v_max: float, kappa_max: float) -> InputPolytope:
+    """Speed range and steering limit as linear constraints on u = [v, omega].
+
+    v_min <= v <= v_max and |omega| <= kappa_max v with kappa_max = tan(delta_max)/L (1/m):
+    exact in v, not linearised, because omega = v tan(delta)/L is linear in v at fixed delta
+    and v >= 0 (v_min >= 0 is required).
+    """
+    if v_min < 0:
+        raise JetracerError(f"the NOILC steering limit needs v_min >= 0 m/s, got {v_min}")
+    P = np.array([[1.0, 0.0], [-1.0, 0.0], [-kappa_max, 1.0], [-kappa_max, -1.0]])
+    h = np.array([v_max, -v_min, 0.0, 0.0])
+    return InputPolytope(P, h)
+
+
+class NOILCQP:
+    """Constrained NOILC: minimise J(du) (module docstring) subject to P (u_k + du)_j <= h.
+
+    Sparse state-space form: with deviation states z_{j+1} = A_j z_j + B_j du_j (z_0 = 0)
+    the predicted error is e_k - C z, so the KKT system stays banded (no dense G). Built
+    once per model as a cvxpy problem with parameters e_k, u_k; each trial re-solves it.
+    """
+
+    def __init__(
+        self,
+        model: LTVModel,
+        q: np.ndarray,
+        r: np.ndarray,
+        s: np.ndarray | None,
+        limits: InputPolytope,
+        solver: str = "CLARABEL",
+    ) -> None:
+        N, n, m, p = model.n_steps, model.n_states, model.n_inputs, model.n_outputs
+        self.model, self.limits, self.solver = model, limits, solver
+        sq = np.sqrt(_weights(q, N * p, "q"))
+        sr = np.sqrt(_weights(r, N * m, "r"))
+        ss = np.sqrt(_weights(s, N * m, "s"))
+        self.e = cp.Parameter(N * p)
+        self.u = cp.Parameter(N * m)
+        self.du = cp.Variable(N * m)
+        z = cp.Variable(N * n)  # z_1..z_N stacked
+        # (I - sub-diag(A_1..A_{N-1})) z = blockdiag(B_0..B_{N-1}) du
+        M = sp.eye(N * n, format="csr")
+        if N > 1:  # block (j, j-1) holds A_j, j = 1..N-1
+            sub = sp.block_diag(list(model.A[1:]), format="csr")
+            M = M - sp.bmat([[None, sp.csr_matrix((n, n))], [sub, None]], format="csr")
+        Bblk = sp.block_diag(list(model.B), format="csr")
+        Cblk = sp.kron(sp.eye(N), sp.csr_matrix(model.C), format="csr")
+        P = sp.kron(sp.eye(N), sp.csr_matrix(limits.P), format="csr")
+        h = np.tile(limits.h, N)
+        unext = self.u + self.du
+        cost = cp.sum_squares(cp.multiply(sq, self.e - Cblk @ z)) + cp.sum_squares(
+            cp.multiply(sr, self.du)
+        )
+        if np.any(ss):
+            cost = cost + cp.sum_squares(cp.multiply(ss, unext))
+        self.problem = cp.Problem(cp.Minimize(cost), [M @ z == Bblk @ self.du, P @ unext <= h])
+
+    def __call__(self, e: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """du (N m,) for previous error e (N p,) and previous input u (N m,)."""
+        self.e.value = np.ravel(np.asarray(e, float))
+        self.u.value = np.ravel(np.asarray(u, float))
+        self.problem.solve(solver=self.solver)
+        if self.problem.status not in _OK or self.du.value is None:
+            raise JetracerError(
+                f"constrained NOILC QP ended with status {self.problem.status!r} "
+                f"({self.solver}); check that the previous input satisfies the limits "
+                "or raise the weight r"
+            )
+        return np.asarray(self.du.value, float)
