@@ -4,6 +4,7 @@ and the input limits of the Waveshare JetRacer.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,8 @@ def steering_from_omega(v, omega, wheelbase: float):
     For |v| < V_EPS the ratio is undefined; delta = 0 is returned (the car cannot turn
     standing still, so any angle is as good and 0 keeps the servo still).
     """
+    if type(v) is float and type(omega) is float:  # scalar fast path (per-step plant calls)
+        return math.atan(omega * wheelbase / v) if abs(v) >= V_EPS else 0.0
     v = np.asarray(v, float)
     omega = np.asarray(omega, float)
     safe = np.abs(v) >= V_EPS
@@ -65,6 +68,12 @@ def ackermann_angles(delta, wheelbase: float, track: float):
     The form arctan(L tan d / (L -+ (D/2) tan d)) is continuous at d = 0. For delta > 0
     (left turn) the left wheel is the inner one and turns more. Returns (left, right).
     """
+    if type(delta) is float:  # scalar fast path (per-step plant calls), same formula
+        t, half = math.tan(delta), 0.5 * track
+        return (
+            math.atan2(wheelbase * t, wheelbase - half * t),
+            math.atan2(wheelbase * t, wheelbase + half * t),
+        )
     t = np.tan(np.asarray(delta, float))
     half = 0.5 * track
     left = np.arctan2(wheelbase * t, wheelbase - half * t)
