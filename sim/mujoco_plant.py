@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -260,6 +261,14 @@ class MujocoPlant:
         self._s_steer = [adr(f"steer_{w}_pos", 1) for w in ("fl", "fr")]
         self._s_spin = [adr(f"spin_{w}_vel", 1) for w in WHEELS]
         self._s_contact = [adr(f"tyre_{w}_contact", 7) for w in WHEELS]
+        # one C-level gather per step, in the order _extras unpacks; contact slot =
+        # [found, f_normal, f_t1, f_t2, px, py, pz], all 0 when the tyre is off the floor
+        self._gather = itemgetter(
+            self._s_cog, self._s_cog + 1,
+            *(a + j for a in self._s_hub for j in (0, 1)),
+            *self._s_spin, *self._s_steer,
+            *(a + 1 for a in self._s_contact),
+        )  # fmt: skip
 
     def _check_vehicle(self) -> None:
         """Read L, track and wheel radius from the model; refuse a disagreeing vehicle."""
@@ -494,33 +503,35 @@ class MujocoPlant:
         return pose, failed
 
     def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
-        """The per-step channels of EXTRAS_SHAPES from one read of the sensors."""
-        sd = self._sd.tolist()
-        radius = self.wheel_radius
-        vx, vy = sd[self._s_cog], sd[self._s_cog + 1]
-        beta = math.atan2(vy, vx) if vx * vx + vy * vy > SLIP_EPS * SLIP_EPS else 0.0
-        spin = [sd[a] for a in self._s_spin]
-        alpha = [0.0] * 4
-        kappa = [0.0] * 4
-        for i, a in enumerate(self._s_hub):
-            hx, hy = sd[a], sd[a + 1]
-            if hx * hx + hy * hy > SLIP_EPS * SLIP_EPS:
-                alpha[i] = math.atan2(hy, hx)
-            kappa[i] = (spin[i] * radius - hx) / max(abs(hx), SLIP_EPS)
-        # contact sensor slot: [found, f_normal, f_t1, f_t2, px, py, pz]; 0 when not found
-        normal = [sd[a + 1] for a in self._s_contact]
+        """The per-step channels of EXTRAS_SHAPES from one gather of the sensor data
+        (unrolled over the four wheels: this runs every control period)."""
+        (cx, cy, h0x, h0y, h1x, h1y, h2x, h2y, h3x, h3y,
+         w0, w1, w2, w3, steer_l, steer_r, n0, n1, n2, n3) = self._gather(
+            self._sd.tolist())  # fmt: skip
+        eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
+        atan2 = math.atan2
         return {
             "delta": delta,
             "delta_cmd_left": left,
             "delta_cmd_right": right,
-            "delta_left": sd[self._s_steer[0]],
-            "delta_right": sd[self._s_steer[1]],
-            "wheel_speed": np.array(spin),
-            "sideslip": beta,
-            "slip_angle": np.array(alpha),
-            "slip_ratio": np.array(kappa),
-            "normal_force": np.array(normal),
-        }
+            "delta_left": steer_l,
+            "delta_right": steer_r,
+            "wheel_speed": np.array((w0, w1, w2, w3)),
+            "sideslip": atan2(cy, cx) if cx * cx + cy * cy > eps2 else 0.0,
+            "slip_angle": np.array((
+                atan2(h0y, h0x) if h0x * h0x + h0y * h0y > eps2 else 0.0,
+                atan2(h1y, h1x) if h1x * h1x + h1y * h1y > eps2 else 0.0,
+                atan2(h2y, h2x) if h2x * h2x + h2y * h2y > eps2 else 0.0,
+                atan2(h3y, h3x) if h3x * h3x + h3y * h3y > eps2 else 0.0,
+            )),
+            "slip_ratio": np.array((
+                (w0 * r - h0x) / max(abs(h0x), eps),
+                (w1 * r - h1x) / max(abs(h1x), eps),
+                (w2 * r - h2x) / max(abs(h2x), eps),
+                (w3 * r - h3x) / max(abs(h3x), eps),
+            )),
+            "normal_force": np.array((n0, n1, n2, n3)),
+        }  # fmt: skip
 
     def _failed_result(self, reason: str) -> StepResult:
         self._failed = reason
