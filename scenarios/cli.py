@@ -19,6 +19,7 @@ COMMANDS = (
     "scenarios.cmd_compare",
     "scenarios.cmd_export",
     "scenarios.cmd_validate",
+    "scenarios.cmd_sweep",
 )
 
 
