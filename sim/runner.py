@@ -33,12 +33,14 @@ from typing import Any
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.options import LearningOptions
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
 from sim.config import Scenario, to_toml
 from sim.experiment import classify, run_experiment
 from sim.feasibility import Feasibility, check_reference
 from sim.kinematic import KinematicParams, KinematicPlant
+from sim.measurement import MeasuredPlant, MeasurementParams
 from sim.plant import Plant
 from sim.references import Reference, ReferenceSamples, build_reference, first_input, time_grid
 from sim.vehicle import VehicleParams
@@ -73,6 +75,16 @@ def vehicle_params(s: Scenario) -> VehicleParams:
 
 
 def make_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
+    """The scenario's plant, seen through the camera of [measurement] when enabled."""
+    plant = make_true_plant(s, vehicle)
+    m = s.measurement
+    if not m.enabled:
+        return plant
+    params = MeasurementParams(m.period, m.noise_xy, m.noise_theta, m.latency, seed=s.seed)
+    return MeasuredPlant(plant, params)
+
+
+def make_true_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
     p = s.plant
     if p.kind == "kinematic":
         return KinematicPlant(
@@ -112,8 +124,34 @@ def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
     return design.schedule, {"source": "designed", **design.to_dict()}
 
 
-def make_law(s: Scenario, schedule: GainSchedule) -> LearningLaw:
-    return DLRPLaw(schedule, schedule_on=s.ilc.schedule_on)  # type: ignore[arg-type]
+def learning_options(s: Scenario) -> LearningOptions:
+    """[learning] with the vehicle limits the projection needs, as plain floats."""
+    lc, veh = s.learning, vehicle_params(s)
+    return LearningOptions(
+        q_filter_cutoff=lc.q_filter_cutoff_hz,
+        q_filter_order=lc.q_filter_order,
+        gain_scale=lc.gain_scale,
+        forgetting=lc.forgetting,
+        phase_lead=lc.phase_lead,
+        project_inputs=lc.project_inputs,
+        v_min=veh.v_min,
+        v_max=veh.v_max,
+        delta_max=veh.delta_max,
+        wheelbase=veh.wheelbase,
+    )
+
+
+def make_law(
+    s: Scenario, schedule: GainSchedule, first_input: np.ndarray | None = None
+) -> LearningLaw:
+    """The DLRP law with the scenario's learning options; first_input u_1 (S, 2) is what
+    forgetting pulls towards."""
+    return DLRPLaw(
+        schedule,
+        schedule_on=s.ilc.schedule_on,  # type: ignore[arg-type]
+        options=learning_options(s),
+        first_input=first_input,
+    )
 
 
 def enforced_limits(s: Scenario) -> tuple[str, ...]:
@@ -151,7 +189,7 @@ def prepare(s: Scenario) -> Prepared:
         first_input=first_input(s.initial_input, samples),
         vehicle=vehicle,
         plant=plant,
-        law=make_law(s, schedule),
+        law=make_law(s, schedule, first_input(s.initial_input, samples)),
         design=design,
         feasibility=feas,
         run_id=run_id_of(s),
