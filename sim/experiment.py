@@ -131,6 +131,10 @@ def run_experiment(
         m = {"trial": k, **_safe_metrics(trial)}
         m["wall_time"] = _time.perf_counter() - t0
         m.update(mismatch_metrics(trial))
+        true = trial.extras.get("true_pose")
+        if true is not None:  # a camera-measured plant: the position error it does not see
+            pos = np.linalg.norm(reference[:, :2] - true[:, :2], axis=1)
+            m["rms_position_error_true"] = float(np.sqrt(np.nanmean(pos**2)))
         if "saturated" in trial.extras:
             m["saturated_fraction"] = float(np.nanmean(trial.extras["saturated"]))
         if trial.failed:

@@ -8,9 +8,9 @@ import pytest
 from scipy.stats import chi2
 
 from ilc.errors import JetracerError
-from ilc.update import FeedforwardController
+from ilc.update import DLRPLaw, FeedforwardController, GainSchedule
 from sim import config
-from sim.experiment import run_trial
+from sim.experiment import run_experiment, run_trial
 from sim.kinematic import KinematicParams, KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
 from sim.runner import make_plant, vehicle_params
@@ -141,6 +141,23 @@ def test_run_trial_uses_the_camera_even_on_an_rk45_plant():
     capture = np.maximum(0.06 * np.floor((time - 0.1) / 0.06 + 1e-9), 0.0)
     np.testing.assert_allclose(trial.state[:, 0], capture, atol=1e-12)
     np.testing.assert_allclose(trial.error[:, 0], time - capture, atol=1e-12)
+
+
+def test_experiment_reports_the_true_error_beside_the_measured_one():
+    # Trial 1 drives the reference exactly; the camera's 0.1 s latency makes the measured
+    # error v * lag > 0 while the true position error is 0 (to the arcs' rounding).
+    time = np.arange(100) * DT
+    ref = np.column_stack([time, np.zeros_like(time), np.zeros_like(time)])
+    cam = MeasuredPlant(_kinematic(), MeasurementParams(latency=0.1))
+    law = DLRPLaw(GainSchedule(np.zeros((2, 3)), np.zeros((2, 3))))
+    res = run_experiment(cam, law, time, ref, np.tile([1.0, 0.0], (100, 1)), n_trials=1)
+    m = res.metrics[0]
+    assert m["rms_position_error_true"] < 1e-12
+    capture = np.maximum(0.06 * np.floor((time - 0.1) / 0.06 + 1e-9), 0.0)
+    expected = np.sqrt(np.mean((time - capture) ** 2))
+    assert m["rms_position_error"] == pytest.approx(expected, rel=1e-12)
+    plain = run_experiment(_kinematic(), law, time, ref, np.tile([1.0, 0.0], (100, 1)), 1)
+    assert "rms_position_error_true" not in plain.metrics[0]
 
 
 def test_scenario_measurement_section():
