@@ -1,0 +1,398 @@
+"""The MuJoCo JetRacer plant (sim/mujoco_plant.py, models/jetracer.xml)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from ilc.errors import JetracerError
+from sim.mujoco_plant import (
+    DEFAULT_MODEL_PATH,
+    EXTRAS_SHAPES,
+    WHEELS,
+    FrictionPatch,
+    MujocoParams,
+    MujocoPlant,
+)
+from sim.plant import Plant, StepResult
+from sim.vehicle import G, VehicleParams, ackermann_angles
+
+VEH = VehicleParams()
+
+
+@pytest.fixture(scope="module")
+def plant() -> MujocoPlant:
+    return MujocoPlant(VEH, MujocoParams())
+
+
+def drive(plant: MujocoPlant, inputs, pose0=(0.0, 0.0, 0.0), trial=1) -> list[StepResult]:
+    """Reset, then step through `inputs` ((n, 2) array); stops at a failure."""
+    out = [plant.reset(np.asarray(pose0, float), trial)]
+    for u in inputs:
+        out.append(plant.step(np.asarray(u, float)))
+        if out[-1].failed:
+            break
+    return out
+
+
+def wavy_inputs(n: int = 40) -> np.ndarray:
+    """A non-trivial input sequence: speed ramp and alternating turns."""
+    t = 0.06 * np.arange(n)
+    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
+
+
+def tyre_contact_friction(plant: MujocoPlant) -> dict[str, float]:
+    """Sliding mu of each tyre's floor contact in d.contact, looked up by geom name."""
+    m, d = plant.model, plant.data
+    ids = {m.geom(f"tyre_{w}").id: w for w in WHEELS}
+    out = {}
+    for i in range(d.ncon):
+        c = d.contact[i]
+        for g in c.geom:
+            if g in ids:
+                out[ids[g]] = float(c.friction[0])
+    return out
+
+
+# -- the model ---------------------------------------------------------------------------
+
+
+def test_model_geometry_is_the_vehicle(plant):
+    # models/jetracer.xml header: L = 0.15 m (paper), track 0.16 m (vehicle.py),
+    # r = 0.033 m, 1.2 kg, CoG 0.06 m ahead of the rear axle and 0.063 m above ground.
+    # Exact to rounding (1e-12): numbers typed into the file, read back by name.
+    assert plant.wheelbase == pytest.approx(VEH.wheelbase, abs=1e-12)
+    assert plant.track == pytest.approx(VEH.track, abs=1e-12)
+    assert plant.wheel_radius == pytest.approx(0.033, abs=1e-12)
+    assert plant.cog_distance == pytest.approx(0.06, abs=1e-12)
+    m = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    chassis = m.body("chassis").id
+    assert m.body_subtreemass[chassis] == pytest.approx(1.2, abs=1e-12)
+    np.testing.assert_allclose(d.subtree_com[chassis], d.site_xpos[m.site("cog").id], atol=1e-12)
+    # REFERENCE.md's solver settings
+    assert m.opt.timestep == 0.002
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert m.opt.impratio == 10
+    assert m.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
+    for w in WHEELS:
+        assert m.geom(f"tyre_{w}").type[0] == mujoco.mjtGeom.mjGEOM_SPHERE
+
+
+def test_conformance(plant):
+    # sim/plant.py: the Protocol, the first sample at pose0 with zero `applied`, and the
+    # same extras names and shapes on every step (Gymnasium env_checker style).
+    assert isinstance(plant, Plant)
+    assert plant.name == "mujoco"
+    assert plant.control_period == pytest.approx(0.06, abs=1e-15) and plant.nstep == 30
+    pose0 = np.array([1.0, -2.0, 7.0])  # theta beyond 2 pi stays as given (unwrapped)
+    res = drive(plant, wavy_inputs(10), pose0)
+    first = res[0]
+    np.testing.assert_allclose(first.pose, pose0, atol=1e-12)
+    np.testing.assert_array_equal(first.applied, [0.0, 0.0])
+    for r in res:
+        assert r.failed is None
+        assert set(r.extras) == set(EXTRAS_SHAPES)
+        for name, shape in EXTRAS_SHAPES.items():
+            value = np.asarray(r.extras[name])
+            assert value.shape == shape, name
+            assert np.all(np.isfinite(value)), name
+        assert r.pose.shape == (3,) and r.applied.shape == (2,)
+
+
+def test_rest_on_the_tyres(plant):
+    # Settled at rest: the four normal forces carry m g, split 60/40 rear/front by the CoG
+    # 0.06 m ahead of the rear axle (0.06 / 0.15). 0.2 percent: the settle leaves the
+    # chassis moving vertically by ~1e-5 m/s, the soft contacts still slightly off static.
+    res = plant.reset(np.zeros(3), 1)
+    f = res.extras["normal_force"]
+    weight = 1.2 * G
+    assert f.sum() == pytest.approx(weight, rel=2e-3)
+    assert f[2] + f[3] == pytest.approx(0.6 * weight, rel=2e-3)
+    assert f[0] == pytest.approx(f[1], rel=1e-9)  # left-right symmetric
+    z = plant.data.qpos[2]
+    assert 0.0 < plant.wheel_radius - z < 1e-3  # sinks < 1 mm into the floor
+
+
+def test_normal_force_is_the_contact_force(plant):
+    # The extras come from the model's contact sensors; check them against the contact
+    # list looked up by the tyre geoms' ids (mj_contactForce, normal component first).
+    res = drive(plant, wavy_inputs(25))[-1]
+    m, d = plant.model, plant.data
+    ids = [m.geom(f"tyre_{w}").id for w in WHEELS]
+    ref = np.zeros(4)
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        g1, g2 = d.contact[i].geom
+        for k, g in enumerate(ids):
+            if g in (g1, g2):
+                mujoco.mj_contactForce(m, d, i, f6)
+                ref[k] += f6[0]
+    np.testing.assert_allclose(res.extras["normal_force"], ref, rtol=1e-12)
+    assert np.all(ref > 0)
+
+
+def test_servo_tracks_the_ackermann_angles(plant):
+    # Knuckle servos (model: ~13 Hz small-signal, 8.75 rad/s slew): two control periods
+    # (120 ms) after a steering step the wheel angles are within 1 percent of the eq. 21
+    # targets, and inner > outer.
+    v, delta = 0.5, 0.3
+    w = v * math.tan(delta) / VEH.wheelbase
+    res = drive(plant, [[v, w]] * 2)[-1]
+    left, right = ackermann_angles(delta, VEH.wheelbase, VEH.track)
+    assert res.extras["delta_cmd_left"] == pytest.approx(left, abs=1e-15)
+    assert res.extras["delta_cmd_right"] == pytest.approx(right, abs=1e-15)
+    assert res.extras["delta_left"] == pytest.approx(left, rel=1e-2)
+    assert res.extras["delta_right"] == pytest.approx(right, rel=1e-2)
+    assert res.extras["delta_left"] > res.extras["delta_right"]
+    assert res.extras["delta"] == pytest.approx(delta, abs=1e-12)
+
+
+def test_straight_line_rolls_without_slip(plant):
+    # 3 s straight at 1 m/s: the wheels spin at about v / r (1.5 percent: the back-EMF motors
+    # droop ~1 percent under rolling drag), slip angles and sideslip vanish by symmetry.
+    res = drive(plant, [[1.0, 0.0]] * 50)[-1]
+    np.testing.assert_allclose(res.extras["wheel_speed"], 1.0 / 0.033, rtol=1.5e-2)
+    np.testing.assert_allclose(res.extras["slip_angle"], 0.0, atol=1e-9)
+    assert abs(res.extras["sideslip"]) < 1e-9
+    assert np.all(np.abs(res.extras["slip_ratio"]) < 1e-2)
+    assert abs(res.pose[1]) < 1e-9 and abs(res.pose[2]) < 1e-9
+
+
+def test_theta_is_unwrapped(plant):
+    # A tight circle (v = 1 m/s, delta = 0.4 rad: about 2.6 rad/s) for 6 s turns > 2 pi
+    # twice; theta must grow continuously instead of wrapping at pi.
+    w = 1.0 * math.tan(0.4) / VEH.wheelbase
+    theta = np.array([r.pose[2] for r in drive(plant, [[1.0, w]] * 100)])
+    assert np.all(np.diff(theta) > 0)
+    assert theta[-1] > 4 * math.pi
+
+
+def test_limits_are_applied(plant):
+    res = drive(plant, [[10.0, 100.0]])[-1]
+    assert res.saturated
+    assert res.applied[0] == VEH.v_max
+    assert res.applied[1] == pytest.approx(VEH.v_max * math.tan(VEH.delta_max) / VEH.wheelbase)
+    assert res.extras["delta"] == pytest.approx(VEH.delta_max, abs=1e-12)
+
+
+def test_wrong_input_shape_is_a_bug(plant):
+    plant.reset(np.zeros(3), 1)
+    with pytest.raises(ValueError, match="shape"):
+        plant.step(np.zeros(3))
+
+
+# -- determinism ---------------------------------------------------------------------------
+
+
+def _signature(results: list[StepResult]) -> list[np.ndarray]:
+    out = []
+    for r in results:
+        out.append(r.pose)
+        out.append(r.applied)
+        out.extend(np.atleast_1d(np.asarray(r.extras[k], float)) for k in EXTRAS_SHAPES)
+    return out
+
+
+def test_trials_are_bit_identical(plant):
+    # Same inputs -> the same trial, bit for bit: twice on one plant, and on a fresh one.
+    a = _signature(drive(plant, wavy_inputs()))
+    b = _signature(drive(plant, wavy_inputs()))
+    c = _signature(drive(MujocoPlant(VEH, MujocoParams()), wavy_inputs()))
+    for x, y, z in zip(a, b, c, strict=True):
+        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(x, z)
+
+
+def test_fine_stepping_changes_nothing():
+    # A patch with the floor's own mu forces the one-step-at-a-time path near its edges;
+    # mj_step(nstep=n) and n single steps are the same computation, so the trial must be
+    # bit-identical to the plant without patches.
+    inputs = wavy_inputs()
+    plain = _signature(drive(MujocoPlant(VEH, MujocoParams()), inputs))
+    same_mu = MujocoParams(patches=(FrictionPatch(0.2, 0.5, -1.0, 1.0, 1.0),))
+    patched = _signature(drive(MujocoPlant(VEH, same_mu), inputs))
+    for x, y in zip(plain, patched, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+# -- friction ------------------------------------------------------------------------------
+
+
+def test_friction_per_trial():
+    # Trial k uses entry k-1; the last one repeats.
+    p = MujocoPlant(VEH, MujocoParams(friction=0.9, friction_per_trial=(0.8, 0.5)))
+    for trial, mu in ((1, 0.8), (2, 0.5), (7, 0.5)):
+        p.reset(np.zeros(3), trial)
+        assert tyre_contact_friction(p) == {w: mu for w in WHEELS}
+    p = MujocoPlant(VEH, MujocoParams(friction=0.7))
+    p.reset(np.zeros(3), 3)
+    assert tyre_contact_friction(p) == {w: 0.7 for w in WHEELS}
+
+
+def test_patch_sets_the_contact_friction_under_each_wheel():
+    # A wet patch x in [0.3, 3] m: driving straight onto it at 0.5 m/s, each tyre contact
+    # carries the patch mu exactly when its contact point is on the patch. The surface is
+    # chosen from the wheel position one physics step earlier (0.5 m/s * 2 ms = 1 mm), so
+    # contacts within 2 mm of the edge are not judged.
+    patch = FrictionPatch(0.3, 3.0, -1.0, 1.0, 0.2)
+    p = MujocoPlant(VEH, MujocoParams(friction=1.0, patches=(patch,)))
+    p.reset(np.zeros(3), 1)
+    assert tyre_contact_friction(p) == {w: 1.0 for w in WHEELS}
+    m, d = p.model, p.data
+    ids = {m.geom(f"tyre_{w}").id: w for w in WHEELS}
+    seen_on = set()
+    for _ in range(20):  # 1.2 s: the front wheels cross x = 0.3 m, the rear ones too
+        assert p.step(np.array([0.5, 0.0])).failed is None
+        for i in range(d.ncon):
+            c = d.contact[i]
+            wheel = next((ids[g] for g in c.geom if g in ids), None)
+            if wheel is None or abs(c.pos[0] - patch.x_min) < 2e-3:
+                continue
+            on = patch.contains(c.pos[0], c.pos[1])
+            assert c.friction[0] == (0.2 if on else 1.0), (wheel, c.pos)
+            if on:
+                seen_on.add(wheel)
+    assert seen_on == set(WHEELS)
+
+
+def test_patch_changes_the_dynamics():
+    # The same launch at full command: on mu = 1 the rear wheels grip, on a mu = 0.1 patch
+    # under the whole car they spin (slip ratio >> 0.1) and the car gains less speed.
+    launch = [[VEH.v_max, 0.0]] * 5
+    dry = drive(MujocoPlant(VEH, MujocoParams()), launch)[-1]
+    wet = MujocoParams(patches=(FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1),))
+    slick = drive(MujocoPlant(VEH, wet), launch)[-1]
+    assert slick.extras["slip_ratio"][2:].min() > 0.1
+    assert slick.pose[0] < dry.pose[0]
+
+
+# -- user errors ---------------------------------------------------------------------------
+
+
+def test_missing_model_file(tmp_path):
+    path = tmp_path / "nope.xml"
+    with pytest.raises(JetracerError, match=r"model file .*nope\.xml not found") as err:
+        MujocoPlant(VEH, MujocoParams(model_path=path))
+    assert "\n" not in str(err.value)
+
+
+def test_malformed_model_file(tmp_path):
+    path = tmp_path / "bad.xml"
+    path.write_text("<mujoco><worldbody><body></mujoco>\n")
+    with pytest.raises(JetracerError, match=r"model file .*bad\.xml is not valid MJCF: ") as err:
+        MujocoPlant(VEH, MujocoParams(model_path=path))
+    assert "\n" not in str(err.value)
+
+
+def test_model_without_the_cars_elements(tmp_path):
+    path = tmp_path / "ball.xml"
+    path.write_text(
+        "<mujoco><worldbody><body name='chassis'><freejoint name='root'/>"
+        "<geom size='0.1'/></body></worldbody></mujoco>"
+    )
+    with pytest.raises(JetracerError, match="lacks an element"):
+        MujocoPlant(VEH, MujocoParams(model_path=path))
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"control_period": 0.061}, "integer multiple"),
+        ({"control_period": 0.0}, "control_period must be > 0"),
+        ({"friction": 0.0}, "friction must be a number > 0"),
+        ({"friction": -1.0}, "friction must be a number > 0"),
+        ({"friction": math.nan}, "friction must be a number > 0"),
+        ({"friction_per_trial": ()}, "must not be empty"),
+        ({"friction_per_trial": (1.0, 0.0)}, "entry 2 must be a number > 0"),
+        ({"patches": ({"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1},)}, "missing"),
+        ({"patches": (FrictionPatch(0, 1, 0, 1, 0.5), "wet")}, "friction patch must be"),
+    ],
+)
+def test_bad_parameters(kwargs, message):
+    with pytest.raises(JetracerError, match=message):
+        MujocoPlant(VEH, MujocoParams(**kwargs))
+
+
+def test_bad_patch():
+    with pytest.raises(JetracerError, match="x_min < x_max"):
+        FrictionPatch(1.0, 0.0, 0.0, 1.0, 0.5)
+    with pytest.raises(JetracerError, match="friction must be > 0"):
+        FrictionPatch(0.0, 1.0, 0.0, 1.0, 0.0)
+    p = MujocoParams(patches=[{"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "friction": 0.4}])
+    assert p.patches == (FrictionPatch(0, 1, 0, 1, 0.4),)
+
+
+def test_vehicle_must_agree_with_the_model():
+    with pytest.raises(JetracerError, match="track 0.18 m disagrees with the model's 0.16"):
+        MujocoPlant(dataclasses.replace(VEH, track=0.18), MujocoParams())
+    with pytest.raises(JetracerError, match="cannot reach the inner wheel"):
+        MujocoPlant(dataclasses.replace(VEH, delta_max=math.radians(40)), MujocoParams())
+
+
+def test_scenario_factory():
+    from sim.config import parse
+    from sim.mujoco_plant import make_mujoco_plant
+
+    raw = {"plant": {"kind": "mujoco", "patches": [dict(x_min=0, x_max=1, y_min=0, y_max=1,
+                                                        friction=0.3)]}}  # fmt: skip
+    s = parse(raw)
+    p = make_mujoco_plant(s, VEH)
+    assert p.params.patches == (FrictionPatch(0, 1, 0, 1, 0.3),)
+    assert p.control_period == pytest.approx(0.06)
+    s = parse({"plant": {"kind": "mujoco"}, "vehicle": {"wheel_radius": 0.05}})
+    with pytest.raises(JetracerError, match="wheel_radius"):
+        make_mujoco_plant(s, VEH)
+
+
+# -- failures are reasons, not exceptions ----------------------------------------------------
+
+
+def test_non_finite_input_fails_cleanly(plant):
+    plant.reset(np.zeros(3), 1)
+    res = plant.step(np.array([math.nan, 0.0]))
+    assert res.failed is not None and "non-finite input" in res.failed
+    assert np.all(np.isfinite(res.pose))
+    assert set(res.extras) == set(EXTRAS_SHAPES)
+    again = plant.step(np.array([0.5, 0.0]))
+    assert again.failed == res.failed  # sticky until the next reset
+    assert plant.reset(np.zeros(3), 2).failed is None
+
+
+def test_flipped_car_fails_cleanly(plant):
+    plant.reset(np.zeros(3), 1)
+    d = plant.data
+    d.qpos[2] = 0.15
+    d.qpos[3:7] = (0.0, 1.0, 0.0, 0.0)  # 180 deg about x: wheels up
+    mujoco.mj_forward(plant.model, d)
+    res = plant.step(np.array([0.0, 0.0]))
+    assert res.failed is not None and "flipped" in res.failed
+
+
+def test_divergence_fails_cleanly():
+    # A hook that pushes a non-finite force: MuJoCo flags bad qacc, resets the data and
+    # counts a warning; the plant reports it instead of carrying on from the reset state.
+    p = MujocoPlant(VEH, MujocoParams())
+    chassis = p.model.body("chassis").id
+
+    def poison(m, d):
+        if d.time > 0.1:
+            d.xfrc_applied[chassis, 0] = math.inf
+
+    p.add_physics_hook(poison)
+    res = drive(p, [[0.5, 0.0]] * 5)
+    assert res[-1].failed is not None and "MuJoCo warning" in res[-1].failed
+    assert "BADQACC" in res[-1].failed
+
+
+def test_leaving_the_floor_fails_cleanly(plant):
+    # The floor is +-10 m: start 0.1 m before its edge and drive off it.
+    res = drive(plant, [[1.0, 0.0]] * 10, pose0=(9.9, 0.0, 0.0))
+    assert res[-1].failed is not None and "left the floor" in res[-1].failed
+    assert len(res) < 11
