@@ -1,0 +1,129 @@
+"""The MuJoCo JetRacer against the kinematic bicycle (sim/validate.py, issue #4 targets)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim import validate
+from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.validate import (
+    ValidationGrid,
+    check_targets,
+    fit_circle,
+    run_circle,
+    run_speed_step,
+)
+from sim.vehicle import VehicleParams
+
+VEH = VehicleParams()
+GRID = ValidationGrid()
+
+
+@pytest.fixture(scope="module")
+def dry() -> MujocoPlant:
+    return MujocoPlant(VEH, MujocoParams(friction=1.0))
+
+
+@pytest.fixture(scope="module")
+def icy() -> MujocoPlant:
+    return MujocoPlant(VEH, MujocoParams(friction=0.3))
+
+
+def test_fit_circle_is_exact_on_an_arc():
+    # Kasa's algebraic fit solves a linear system that points on a circle satisfy exactly.
+    phi = np.linspace(0.3, 1.8, 40)
+    xy = np.c_[1.5 + 0.7 * np.cos(phi), -2.0 + 0.7 * np.sin(phi)]
+    cx, cy, r = fit_circle(xy)
+    assert (cx, cy, r) == pytest.approx((1.5, -2.0, 0.7), abs=1e-9)
+
+
+@pytest.mark.parametrize("v", [0.2, 0.3])
+@pytest.mark.parametrize("delta", [0.1, 0.25, 0.4])
+def test_low_speed_radius_is_kinematic(dry, v, delta):
+    # The paper's no-slip regime (Sec. 3, eq. 24): at v <= 0.3 m/s on mu = 1 the rear axle
+    # turns on R = L / tan(delta). Issue #4's tolerance is 3 percent. REFERENCE.md:
+    # native soft contacts creep by ~a_c solref/2, i.e. an apparent slip angle under
+    # 1 deg, so the sideslip at the CoG is the kinematic atan(l_r tan(delta) / L) within
+    # 1 deg.
+    c = run_circle(dry, v, delta, GRID)
+    assert c.failed is None
+    assert abs(c.radius_error) <= 0.03
+    assert c.fit_rms < 1e-3 * c.radius  # a circle, not a spiral
+    assert abs(c.sideslip_deg - c.sideslip_kinematic_deg) < 1.0
+
+
+def test_friction_limit_understeers(icy):
+    # Issue #4: v = 2 m/s, mu = 0.3, delta = 0.3 rad demands a_c = v^2 tan(delta) / L
+    # = 8.2 m/s^2, 2.8 times mu g = 2.9 m/s^2: the front tyres saturate and the car
+    # understeers, yaw rate below 80 percent of v tan(delta) / L, on a wider circle whose
+    # centripetal acceleration v^2 / R cannot exceed mu g (5 percent: the friction cone
+    # plus the soft-contact compliance).
+    c = run_circle(icy, 2.0, 0.3, GRID)
+    assert c.failed is None
+    assert c.grip_use > 2.5
+    assert c.yaw_rate_ratio < 0.8
+    assert c.radius > 1.5 * c.radius_kinematic
+    assert c.speed**2 / c.radius <= 1.05 * 0.3 * 9.81
+
+
+def test_same_speed_below_the_limit_is_kinematic(dry):
+    # Control for the case above: the same v = 2 m/s with delta = 0.1 on mu = 1 uses a
+    # quarter of the grip and stays within the 3 percent no-slip band, so the understeer
+    # comes from friction, not from speed.
+    c = run_circle(dry, 2.0, 0.1, GRID)
+    assert c.grip_use < 0.3
+    assert abs(c.radius_error) <= 0.03
+
+
+def test_speed_step():
+    # Model: rear DC motors with speed time constant m r^2 / (2 kv) = 0.22 s, so a 10-90
+    # percent rise of 2.2 tau = 0.48 s for a first-order lag (0.35..0.7 s leaves room for
+    # the wheel inertia and the motors' torque limit); the steady speed droops by the
+    # rolling drag only (within 2 percent of the command), with no overshoot beyond 1 percent.
+    s = run_speed_step(VEH, MujocoParams(), GRID)
+    assert 0.35 < s.rise_time < 0.7
+    assert s.steady_speed == pytest.approx(GRID.step_speed, rel=2e-2)
+    assert s.overshoot < 0.01
+
+
+def test_targets_are_checked(dry, icy):
+    circles = (
+        run_circle(dry, 0.3, 0.4, GRID),
+        run_circle(icy, 2.0, 0.3, GRID),
+    )
+    targets = check_targets(circles)
+    assert [t.passed for t in targets] == [True, True]
+    # and a target can fail: a circle with the friction-limit inputs on dry floor grips
+    gripping = dataclasses.replace(run_circle(dry, 2.0, 0.3, GRID), mu=0.3)
+    fake = (circles[0], gripping)
+    assert [t.passed for t in check_targets(fake)] == [True, False]
+
+
+def test_validate_model_command_json(monkeypatch, capsys, tmp_path):
+    # The CLI's JSON: one object with "circles" (the issue's keys) and "speed_step";
+    # run on a two-circle grid to keep the test short, with the figure written.
+    from scenarios import cmd_validate
+
+    small = ValidationGrid(speeds=(0.3, 2.0), deltas=(0.3,), frictions=(0.3,), step_time=1.5)
+    monkeypatch.setattr(validate, "ValidationGrid", lambda: small)
+    parser = argparse.ArgumentParser()
+    cmd_validate.register(parser.add_subparsers())
+    args = parser.parse_args(["validate-model", "--json", "--out", str(tmp_path)])
+    rc = args.func(args)
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert len(doc["circles"]) == 2
+    keys = {"v", "delta", "mu", "radius", "radius_kinematic", "yaw_rate_ratio", "sideslip_deg"}
+    assert keys <= set(doc["circles"][0])
+    assert {"rise_time", "steady_speed", "v_cmd"} <= set(doc["speed_step"])
+    fast = next(c for c in doc["circles"] if c["v"] == 2.0)
+    assert fast["yaw_rate_ratio"] < 0.8
+    assert math.isclose(fast["radius_kinematic"], 0.15 / math.tan(0.3))
+    assert (tmp_path / "validate_model.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "validate_model.json").read_text()) == doc
