@@ -396,3 +396,24 @@ def test_leaving_the_floor_fails_cleanly(plant):
     res = drive(plant, [[1.0, 0.0]] * 10, pose0=(9.9, 0.0, 0.0))
     assert res[-1].failed is not None and "left the floor" in res[-1].failed
     assert len(res) < 11
+
+
+def test_cli_reports_a_missing_model_on_one_line(tmp_path, capsys):
+    # STYLE.md habit 9: a user error is one line on stderr and exit code 2. Skipped while
+    # the CLI cannot be built (a subcommand module of a colleague not yet in the tree).
+    from scenarios import cli
+
+    try:
+        cli.build_parser()
+    except ModuleNotFoundError as exc:
+        pytest.skip(f"CLI incomplete: {exc}")
+    argv = ["run", "ellipse", "--plant", "mujoco", "--trials", "1", "--out", str(tmp_path / "r"),
+            "--no-recording", "--no-figures", "--quiet",
+            "--set", f"plant.model='{tmp_path}/no.xml'"]  # fmt: skip
+    try:
+        rc = cli.main(argv)
+    except ModuleNotFoundError as exc:
+        pytest.skip(f"run pipeline incomplete: {exc}")
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "no.xml not found" in err
