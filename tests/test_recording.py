@@ -1,0 +1,611 @@
+"""The rerun recording: entities, timelines, values read back equal to what was logged,
+the blueprint, `rerun rrd verify`, reproducibility, and survival of a SIGKILL.
+
+Everything is read back with rerun.chunk.RrdReader (shared/REFERENCE.md, rerun 0.41).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from ilc.paper import paper_quadrant_gains
+from ilc.trial import TrialData
+from ilc.update import DLRPLaw, GainSchedule
+from sim.colors import trial_rgb8
+from sim.experiment import run_experiment
+from sim.kinematic import KinematicParams, KinematicPlant
+from sim.recording import (
+    WHEELS,
+    Recorder,
+    WorldSpec,
+    box_car,
+    mjcf_car,
+    trial_path,
+    wheel_motion,
+)
+from sim.references import ellipse, time_grid
+
+REPO = Path(__file__).resolve().parent.parent
+DT = 0.05  # s, control period of the small experiment (126 samples per trial)
+N_TRIALS = 3
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+def _experiment():
+    ref = ellipse()
+    t = time_grid(ref.duration, DT)
+    samples = ref.sample(t)
+    K1, K2 = paper_quadrant_gains()
+    plant = KinematicPlant(params=KinematicParams(control_period=DT, integrator="fixed"))
+    result = run_experiment(
+        plant,
+        DLRPLaw(GainSchedule(K1, K2)),
+        t,
+        samples.state,
+        np.ones((len(t), 2)),  # u_1: v = omega = 1 (NOTES.md section 4)
+        N_TRIALS,
+    )
+    return samples, result
+
+
+PROPERTIES = {
+    "scenario": {"name": "ellipse", "plant": {"kind": "kinematic", "control_period": DT}},
+    "gains": {"K1": paper_quadrant_gains()[0], "source": "paper"},
+    "versions": {"numpy": np.__version__},
+}
+
+
+def _record(path: Path, samples, result, world: WorldSpec | None = None, **kw) -> Path:
+    world = world or WorldSpec("kinematic", world_every=2)
+    rec = Recorder(path, "test-run", PROPERTIES, samples, N_TRIALS, world, **kw)
+    for k, (trial, m) in enumerate(zip(result.trials, result.metrics, strict=True), start=1):
+        rec.log_trial(k, trial, m)
+    rec.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    samples, result = _experiment()
+    path = _record(tmp_path_factory.mktemp("rec") / "rec.rrd", samples, result)
+    return path, samples, result
+
+
+# ---------------------------------------------------------------------------------------
+# reading helpers
+
+
+def _chunks(path: Path, entity: str, static: bool | None = None):
+    stream = RrdReader(path).stream()
+    if static is None:
+        return stream.filter(content=entity).to_chunks()
+    return stream.filter(content=entity, is_static=static).to_chunks()
+
+
+def _column(path: Path, entity: str, component: str, static: bool = False) -> list:
+    """All rows of one component of one entity, in logging order (RowIds are monotonic)."""
+    rows = []
+    for c in _chunks(path, entity, static):
+        rb = c.to_record_batch()
+        if component in rb.schema.names:
+            ids = rb.column("rerun.controls.RowId").to_pylist()
+            rows += list(zip(ids, rb.column(component).to_pylist(), strict=True))
+    return [v for _, v in sorted(rows, key=lambda r: r[0])]
+
+
+def _times(path: Path, entity: str, timeline: str) -> np.ndarray:
+    out = []
+    for c in _chunks(path, entity, False):
+        rb = c.to_record_batch()
+        out.append(rb.column(timeline).to_numpy())
+    return np.concatenate(out)
+
+
+def _scalars(path: Path, entity: str) -> np.ndarray:
+    return np.array(_column(path, entity, "Scalars:scalars"), float)
+
+
+def _static(path: Path, entity: str, component: str):
+    """The last value of a static component (what the viewer shows)."""
+    values = _column(path, entity, component, static=True)
+    assert values, f"{entity} has no static {component}"
+    return values[-1]
+
+
+def _packed(rgb: tuple[int, int, int]) -> int:
+    r, g, b = rgb
+    return (r << 24) | (g << 16) | (b << 8) | 0xFF
+
+
+def _entities(path: Path) -> set[str]:
+    return {c.entity_path for c in RrdReader(path).stream().to_chunks()}
+
+
+# ---------------------------------------------------------------------------------------
+# content
+
+
+def test_entities_present(run):
+    path, _, _ = run
+    ents = _entities(path)
+    required = {"/reference/path", "/world/floor", "/world/reference"}
+    required |= {"/convergence/rms_error", "/error_surface/norm", "/error_surface/log10_norm"}
+    required |= {f"/metrics/{m}" for m in ("rms_error", "max_error", "rms_position_error")}
+    required |= {"/metrics/final_error", "/metrics/wall_time"}
+    for k in range(1, N_TRIALS + 1):
+        leaf = trial_path(k)
+        required |= {f"/trials/path/{leaf}", f"/world/paths/{leaf}", f"/world/car/{leaf}"}
+        required |= {f"/signals/{g}/{leaf}" for g in ("error", "input", "sector")}
+        required |= {f"/world/car/{leaf}/wheel_{w}" for w in WHEELS}
+    assert required <= ents, sorted(required - ents)
+    # the kinematic plant reports no slip or contact forces: those entities are absent
+    assert not any(e.startswith(("/signals/slip", "/signals/normal_force")) for e in ents)
+
+
+def test_signals_one_row_per_sample_on_time(run):
+    path, _, result = run
+    for k, trial in enumerate(result.trials, start=1):
+        entity = f"/signals/error/{trial_path(k)}"
+        chunks = _chunks(path, entity, False)
+        assert {tuple(c.timeline_names) for c in chunks} == {("time",)}
+        t_ns = _times(path, entity, "time").astype("timedelta64[ns]").astype(np.int64)
+        # durations are stored in whole ns: the trial grid to within 1 ns
+        np.testing.assert_allclose(t_ns * 1e-9, trial.time, atol=1e-9, rtol=0)
+        assert len(t_ns) == len(trial.time)
+
+
+def test_signal_values_equal_trial_arrays(run):
+    path, _, result = run
+    for k, trial in enumerate(result.trials, start=1):
+        leaf = trial_path(k)
+        # float64 all the way: exact equality
+        np.testing.assert_array_equal(_scalars(path, f"/signals/error/{leaf}"), trial.error)
+        expected_input = np.column_stack(
+            [trial.input, trial.extras["applied_input"], trial.extras["delta"]]
+        )
+        np.testing.assert_array_equal(_scalars(path, f"/signals/input/{leaf}"), expected_input)
+        np.testing.assert_array_equal(
+            _scalars(path, f"/signals/sector/{leaf}")[:, 0], trial.extras["sector"]
+        )
+        names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
+        assert names == ["v", "omega", "v_applied", "omega_applied", "delta"]
+        names = _static(path, f"/signals/error/{leaf}", "SeriesLines:names")
+        assert names == ["e_x", "e_y", "e_theta"]
+
+
+def test_trial_colours_consistent(run):
+    path, _, _ = run
+    seen = set()
+    for k in range(1, N_TRIALS + 1):
+        leaf = trial_path(k)
+        want = _packed(trial_rgb8(k, N_TRIALS))
+        for group in ("error", "input", "sector"):
+            colors = _static(path, f"/signals/{group}/{leaf}", "SeriesLines:colors")
+            assert set(colors) == {want}
+        assert _static(path, f"/trials/path/{leaf}", "LineStrips2D:colors") == [want]
+        seen.add(want)
+    assert len(seen) == N_TRIALS  # graded: every trial its own colour
+
+
+def test_paths_equal_states(run):
+    path, samples, result = run
+    ref = np.array(_static(path, "/reference/path", "LineStrips2D:strips")[0])
+    np.testing.assert_allclose(ref, samples.state[:, :2], rtol=1e-6, atol=1e-6)  # float32
+    for k, trial in enumerate(result.trials, start=1):
+        strip = np.array(_static(path, f"/trials/path/{trial_path(k)}", "LineStrips2D:strips")[0])
+        np.testing.assert_allclose(strip, trial.state[:, :2], rtol=1e-6, atol=1e-6)
+
+
+def test_metrics_on_trial_timeline(run):
+    path, _, result = run
+    for key in ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time"):
+        entity = f"/metrics/{key}"
+        assert {tuple(c.timeline_names) for c in _chunks(path, entity, False)} == {("trial",)}
+        np.testing.assert_array_equal(_times(path, entity, "trial"), np.arange(1, N_TRIALS + 1))
+        np.testing.assert_array_equal(
+            _scalars(path, entity)[:, 0], [m[key] for m in result.metrics]
+        )
+
+
+def test_convergence_chart_and_error_surface(run):
+    path, samples, result = run
+    rms = [m["rms_error"] for m in result.metrics]
+    # re-logged after every trial: N_TRIALS static versions, the last one complete
+    charts = _column(path, "/convergence/rms_error", "BarChart:values", static=True)
+    assert len(charts) == N_TRIALS
+    assert [c[0]["shape"] for c in charts] == [[k] for k in range(1, N_TRIALS + 1)]
+    np.testing.assert_array_equal(charts[-1][0]["buffer"], rms)
+    abscissa = _static(path, "/convergence/rms_error", "BarChart:abscissa")[0]
+    np.testing.assert_array_equal(abscissa["buffer"], np.arange(1, N_TRIALS + 1))
+    log10 = _static(path, "/convergence/log10_rms_error", "BarChart:values")[0]
+    np.testing.assert_allclose(log10["buffer"], np.log10(rms), rtol=1e-12)
+    tensor = _static(path, "/error_surface/norm", "Tensor:data")[0]
+    assert tensor["names"] == ["trial", "time"]
+    assert tensor["shape"] == [N_TRIALS, len(samples.time)]
+    norm = np.linalg.norm(np.stack([t.error for t in result.trials]), axis=2)
+    got = np.reshape(np.array(tensor["buffer"], np.float32), tensor["shape"])
+    np.testing.assert_array_equal(got, norm.astype(np.float32))  # stored as float32
+
+
+def test_car_animation_follows_state(run):
+    path, _, result = run
+    height = box_car(0.15, 0.16).height
+    for k, trial in enumerate(result.trials, start=1):
+        entity = f"/world/car/{trial_path(k)}"
+        # one transform per row: (S, 1, 3) and (S, 1, 4)
+        tr = np.array(_column(path, entity, "Transform3D:translation"))[:, 0]
+        q = np.array(_column(path, entity, "Transform3D:quaternion"))[:, 0]
+        assert len(tr) == len(trial.time)
+        np.testing.assert_allclose(tr[:, :2], trial.state[:, :2], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(tr[:, 2], height, rtol=1e-6)
+        yaw = 2.0 * np.arctan2(q[:, 2], q[:, 3])  # rotation about z only
+        np.testing.assert_allclose(np.angle(np.exp(1j * (yaw - trial.state[:, 2]))), 0, atol=1e-6)
+        wheel = np.array(_column(path, f"{entity}/wheel_fl", "Transform3D:quaternion"))
+        assert len(wheel) == len(trial.time)
+
+
+def test_properties(run):
+    path, _, _ = run
+    props = {}
+    for c in _chunks(path, "/__properties/**"):
+        rb = c.to_record_batch()
+        props[c.entity_path] = {n: rb.column(n).to_pylist()[0] for n in rb.schema.names[1:]}
+    assert props["/__properties/scenario"]["plant.control_period"] == [DT]
+    gains = props["/__properties/gains"]
+    assert gains["K1.shape"] == [4.0, 2.0, 3.0]
+    np.testing.assert_array_equal(gains["K1"], paper_quadrant_gains()[0].ravel())
+    assert props["/__properties/run"]["n_trials"] == [N_TRIALS]
+    assert props["/__properties"]["RecordingInfo:name"] == ["test-run"]
+
+
+def test_recording_id_and_blueprint(run):
+    path, _, _ = run
+    reader = RrdReader(path)
+    (store,) = reader.recordings()
+    assert store.recording_id == "test-run"
+    blueprints = reader.blueprints()
+    assert blueprints
+    views = set()
+    for c in reader.stream(store=blueprints[-1]).to_chunks():
+        rb = c.to_record_batch()
+        if "ViewBlueprint:class_identifier" in rb.schema.names:
+            views.add(
+                (
+                    rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0],
+                    rb.column("ViewBlueprint:space_origin").to_pylist()[0][0],
+                )
+            )
+    for view in [
+        ("3D", "/world"),
+        ("2D", "/"),
+        ("TimeSeries", "/signals/error"),
+        ("TimeSeries", "/signals/input"),
+        ("TimeSeries", "/signals/sector"),
+        ("BarChart", "/convergence/log10_rms_error"),
+        ("BarChart", "/convergence/rms_error"),
+        ("Tensor", "/error_surface/log10_norm"),
+    ]:
+        assert view in views, (view, sorted(views))
+
+
+@pytest.fixture(scope="module")
+def rerun_cli(tmp_path_factory):
+    """The rerun CLI with a scratch HOME and analytics off (shared/REFERENCE.md)."""
+    if not RERUN.exists():
+        pytest.skip("rerun CLI not installed next to the interpreter")
+    env = {**os.environ, "HOME": str(tmp_path_factory.mktemp("home"))}
+    subprocess.run([RERUN, "analytics", "disable"], env=env, check=True, capture_output=True)
+    return env
+
+
+def test_rrd_verify(run, rerun_cli):
+    path, _, _ = run
+    out = subprocess.run(
+        [RERUN, "rrd", "verify", path], env=rerun_cli, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+# ---------------------------------------------------------------------------------------
+# reproducibility
+
+
+def _canonical(path: Path) -> dict:
+    """Per (entity, static): the rows in logging order, every column but the RowId.
+
+    Chunk boundaries depend on the batcher's timing and chunk/row ids are time-based
+    TUIDs, so files of identical runs differ in bytes; this is what they must agree on.
+    """
+    rows: dict[tuple[str, bool], list] = {}
+    for c in RrdReader(path).stream().to_chunks():
+        rb = c.to_record_batch()
+        ids = rb.column("rerun.controls.RowId").to_pylist()
+        names = [n for n in rb.schema.names if n != "rerun.controls.RowId"]
+        cols = {n: rb.column(n).to_pylist() for n in names}
+        key = (c.entity_path, c.is_static)
+        for i, rid in enumerate(ids):
+            rows.setdefault(key, []).append((rid, {n: cols[n][i] for n in names}))
+    return {k: [r for _, r in sorted(v, key=lambda r: r[0])] for k, v in rows.items()}
+
+
+def test_same_inputs_same_data(run, tmp_path):
+    path, samples, result = run
+    again = _record(tmp_path / "again.rrd", samples, result)
+    a, b = _canonical(path), _canonical(again)
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key] == b[key], key
+
+
+# ---------------------------------------------------------------------------------------
+# a killed run keeps its finished trials
+
+KILL_SCRIPT = textwrap.dedent(
+    """
+    import os, signal, sys
+    sys.path.insert(0, {tests!r})
+    from pathlib import Path
+    import test_recording as t
+    from sim.recording import Recorder, WorldSpec
+
+    samples, result = t._experiment()
+    rec = Recorder(Path({path!r}), "killed", {{}}, samples, 5, WorldSpec("kinematic"))
+    for k, (trial, m) in enumerate(zip(result.trials, result.metrics), start=1):
+        rec.log_trial(k, trial, m)
+    # pretend to go on with trial 4 (no close(), no footer) and die in the middle of it
+    busy = sum(i * i for i in range(10000))
+    os.kill(os.getpid(), signal.SIGKILL)
+    """
+)
+
+
+def test_sigkill_after_log_trial_keeps_finished_trials(tmp_path):
+    path = tmp_path / "killed.rrd"
+    script = KILL_SCRIPT.format(tests=str(Path(__file__).parent), path=str(path))
+    proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()
+    samples, result = _experiment()
+    with pytest.warns(Warning, match="footer"):  # a hard kill leaves no footer
+        ents = _entities(path)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*footer")
+        for k, trial in enumerate(result.trials, start=1):
+            entity = f"/signals/error/{trial_path(k)}"
+            assert entity in ents
+            np.testing.assert_array_equal(_scalars(path, entity), trial.error)
+    assert f"/world/car/{trial_path(1)}" in ents  # trial 1 is always animated
+    assert f"/signals/error/{trial_path(N_TRIALS + 1)}" not in ents
+
+
+# ---------------------------------------------------------------------------------------
+# extras: whatever subset a plant reports
+
+
+def _synthetic_trial(n: int = 50, extras: dict | None = None) -> TrialData:
+    t = np.arange(n) * 0.06
+    state = np.column_stack([np.cos(t), np.sin(t), t + np.pi / 2])
+    return TrialData(t, state, np.ones((n, 2)), 0.01 * state, extras or {})
+
+
+def _synthetic_reference(trial: TrialData):
+    ref = ellipse()
+    return ref.sample(np.linspace(0, ref.duration, len(trial.time)))
+
+
+def test_mujoco_extras_logged(tmp_path):
+    n = 50
+    rng = np.random.default_rng(1)
+    extras = {
+        "applied_input": np.ones((n, 2)),
+        "delta": rng.normal(size=n),
+        "delta_cmd_left": rng.normal(size=n),
+        "delta_cmd_right": rng.normal(size=n),
+        "delta_left": rng.normal(size=n),
+        "delta_right": rng.normal(size=n),
+        "wheel_speed": rng.normal(size=(n, 4)),
+        "sideslip": rng.normal(size=n),
+        "slip_angle": rng.normal(size=(n, 4)),
+        "slip_ratio": rng.normal(size=(n, 4)),
+        "normal_force": rng.normal(size=(n, 4)),
+        "sector": np.zeros(n),
+    }
+    trial = _synthetic_trial(n, extras)
+    world = WorldSpec("mujoco", model_path=REPO / "models" / "jetracer.xml")
+    path = tmp_path / "mj.rrd"
+    rec = Recorder(path, "mj", {}, _synthetic_reference(trial), 1, world)
+    rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
+    rec.close()
+    leaf = trial_path(1)
+    slip = _scalars(path, f"/signals/slip/{leaf}")
+    np.testing.assert_array_equal(
+        slip, np.column_stack([extras["sideslip"], extras["slip_angle"], extras["slip_ratio"]])
+    )
+    names = _static(path, f"/signals/slip/{leaf}", "SeriesLines:names")
+    assert names == ["sideslip", *(f"slip_angle_{w}" for w in WHEELS)] + [
+        f"slip_ratio_{w}" for w in WHEELS
+    ]
+    inputs = _scalars(path, f"/signals/input/{leaf}")
+    assert inputs.shape == (n, 13)
+    np.testing.assert_array_equal(inputs[:, -4:], extras["wheel_speed"])
+    np.testing.assert_array_equal(
+        _scalars(path, f"/signals/normal_force/{leaf}"), extras["normal_force"]
+    )
+    # the MJCF car: steered front knuckles follow delta_left / delta_right
+    q = np.array(_column(path, f"/world/car/{leaf}/wheel_fl", "Transform3D:quaternion"))
+    assert len(q) == n
+    assert f"/world/car/{leaf}/shell" in _entities(path)
+
+
+def test_no_extras_logs_error_and_input_only(tmp_path):
+    trial = _synthetic_trial()
+    path = tmp_path / "bare.rrd"
+    rec = Recorder(path, "bare", {}, _synthetic_reference(trial), 1, WorldSpec("kinematic"))
+    rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1, "failed": "text is not logged"})
+    rec.close()
+    groups = {e.split("/")[2] for e in _entities(path) if e.startswith("/signals/")}
+    assert groups == {"error", "input"}
+    assert _static(path, f"/signals/input/{trial_path(1)}", "SeriesLines:names") == ["v", "omega"]
+    assert "/metrics/failed" not in _entities(path)
+
+
+def test_failed_trial_path_skips_nan_rows(tmp_path):
+    trial = _synthetic_trial()
+    trial.state[30:] = np.nan
+    path = tmp_path / "failed.rrd"
+    rec = Recorder(path, "failed", {}, _synthetic_reference(trial), 5, WorldSpec("kinematic"))
+    rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
+    rec.close()
+    strip = _static(path, f"/trials/path/{trial_path(1)}", "LineStrips2D:strips")[0]
+    assert len(strip) == 30
+    assert len(_scalars(path, f"/signals/error/{trial_path(1)}")) == len(trial.time)
+
+
+# ---------------------------------------------------------------------------------------
+# the car geometry and its motion
+
+SMALL_CAR = """
+<mujoco>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="car" pos="0 0 0.05">
+      <freejoint/>
+      <site name="rear_axle" pos="-0.1 0 0"/>
+      <geom name="deck" type="box" size="0.15 0.06 0.01" pos="0 0 0.02" rgba="1 0 0 1"/>
+      <geom name="mast" type="capsule" fromto="0 0 0.03 0 0 0.13" size="0.01"/>
+      <geom name="hidden" type="box" size="0.1 0.1 0.1" rgba="0 0 0 0"/>
+      {wheels}
+    </body>
+  </worldbody>
+</mujoco>
+"""
+KNUCKLE = """
+<body name="k_{n}" pos="0.1 {y} 0">
+  <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>
+  <joint type="hinge" axis="0 0 1"/>
+  <body name="w_{n}">
+    <joint type="hinge" axis="0 1 0"/>
+    <geom type="cylinder" size="0.05 0.02" zaxis="0 1 0"/>
+    <geom type="sphere" size="0.05" rgba="0 0 0 0"/>
+  </body>
+</body>"""
+REAR = """
+<body name="w_{n}" pos="-0.1 {y} 0">
+  <joint type="hinge" axis="0 1 0"/>
+  <geom type="ellipsoid" size="0.05 0.02 0.05"/>
+</body>"""
+
+
+def test_mjcf_car_from_geoms(tmp_path):
+    wheels = KNUCKLE.format(n="a", y=0.07) + KNUCKLE.format(n="b", y=-0.07)
+    wheels += REAR.format(n="c", y=0.07) + REAR.format(n="d", y=-0.07)
+    xml = tmp_path / "car.xml"
+    xml.write_text(SMALL_CAR.format(wheels=wheels))
+    car = mjcf_car(xml)
+    assert car.height == pytest.approx(0.05)  # rear-axle site height at qpos0
+    body = {s.name: s for s in car.body}
+    assert set(body) == {"deck", "mast"}  # floor (plane) and alpha-0 geoms skipped
+    np.testing.assert_allclose(body["deck"].center, [0.1, 0.0, 0.02], atol=1e-12)
+    np.testing.assert_allclose(body["deck"].size, [0.15, 0.06, 0.01])
+    assert body["mast"].kind == "capsule"
+    np.testing.assert_allclose(body["mast"].center, [0.1, 0.0, 0.08], atol=1e-12)
+    np.testing.assert_allclose(body["mast"].size, [0.01, 0.05])
+    assert [w.name for w in car.wheels] == list(WHEELS)
+    fl, _, rl, rr = car.wheels
+    np.testing.assert_allclose(fl.pivot, [0.2, 0.07, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rr.pivot, [0.0, -0.07, 0.0], atol=1e-12)
+    np.testing.assert_allclose(fl.steer_axis, [0, 0, 1])
+    assert rl.steer_axis is None
+    assert rl.shapes[0].kind == "ellipsoid"
+    assert fl.radius == pytest.approx(0.05)
+
+
+def test_jetracer_model_draws_four_wheels():
+    car = mjcf_car(REPO / "models" / "jetracer.xml")
+    assert [w.name for w in car.wheels] == list(WHEELS)
+    assert [w.steer_axis is not None for w in car.wheels] == [True, True, False, False]
+    assert car.body  # the shell
+
+
+def test_wheel_motion_steer_and_spin():
+    car = box_car(0.15, 0.16)
+    n = 101
+    t = np.linspace(0.0, 1.0, n)
+    trial = TrialData(
+        t,
+        np.zeros((n, 3)),
+        np.zeros((n, 2)),
+        np.zeros((n, 3)),
+        {"delta_left": np.full(n, 0.3), "wheel_speed": np.full((n, 4), 2.0)},
+    )
+    fl = car.wheels[0]
+    tr, q = wheel_motion(fl, trial)
+    np.testing.assert_allclose(tr, np.tile(fl.pivot, (n, 1)), atol=1e-12)  # hub at the pivot
+    # q = q_z(0.3) q_y(phi), phi = 2 rad/s * t (trapezoid rule, exact for a constant rate)
+    phi = 2.0 * t
+    cz, sz, cy, sy = np.cos(0.15), np.sin(0.15), np.cos(phi / 2), np.sin(phi / 2)
+    expected = np.column_stack([-sz * sy, cz * sy, sz * cy, cz * cy])
+    np.testing.assert_allclose(q, expected, atol=1e-12)
+    # the box car's front right wheel has no delta_right: the Ackermann split of delta
+    trial.extras["delta"] = np.full(n, 0.2)
+    _, q_fr = wheel_motion(car.wheels[1], trial)
+    from sim.vehicle import ackermann_angles
+
+    _, right = ackermann_angles(0.2, 0.15, 0.16)
+    yaw = 2.0 * np.arctan2(q_fr[0, 2], q_fr[0, 3])
+    assert yaw == pytest.approx(right, abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# live streaming to a viewer (a headless gRPC server standing in for it)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_connect_streams_and_still_writes_file(run, rerun_cli, tmp_path):
+    _, samples, result = run
+    port = _free_port()
+    served = tmp_path / "served.rrd"
+    server = subprocess.Popen(
+        [RERUN, "--serve-grpc", "--port", str(port), "--save", served],
+        env=rerun_cli,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # its own process group: the CLI wrapper and the server
+    )
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.2)
+        path = _record(
+            tmp_path / "file.rrd", samples, result, connect=f"rerun+http://127.0.0.1:{port}/proxy"
+        )
+        time.sleep(1.0)  # let the server write what it received
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=10)
+    last = f"/signals/error/{trial_path(N_TRIALS)}"
+    assert last in _entities(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the server's file may lack a footer
+        assert last in _entities(served)
+        np.testing.assert_array_equal(_scalars(served, last), result.trials[-1].error)
