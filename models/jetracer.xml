@@ -91,10 +91,12 @@
            at x = +L/2 = 0.075 m (paper L = 0.15 m), y = +D/2 = 0.08 m (vehicle.py D = 0.16 m).
            Servo (est., standard hobby servo, 0.12 s / 60 deg): small-signal response of
            I s^2 + b s + kp with armature I = 1e-4 kg m^2, joint damping b = 0.032 N m s/rad,
-           kp = 2 N m/rad: poles at -85 and -235 rad/s, i.e. about 13 Hz bandwidth
-           (time constant b / kp = 16 ms); torque limit 0.28 N m gives a slew limit of
-           0.28 / 0.032 = 8.75 rad/s (about 0.12 s / 60 deg). Range +-0.75 rad covers the
-           inner wheel at the bicycle limit 30 deg (eq. 21: 39.8 deg). -->
+           kp = 2 N m/rad: poles at -85 and -235 rad/s, -3 dB bandwidth about 12 Hz,
+           equivalent first-order time constant b / kp = 16 ms (measured: 63 percent of a
+           0.02 rad step in 18 ms); torque limit 0.28 N m gives a slew limit of
+           0.28 / 0.032 = 8.75 rad/s (about 0.12 s / 60 deg; 90 percent of a 0.5 rad step in
+           58 ms). Range +-0.75 rad covers the inner wheel at the bicycle limit 30 deg
+           (eq. 21: 39.8 deg). -->
       <body name="knuckle_fl" pos="0.075 0.08 0">
         <inertial pos="0 0 0" mass="0.02" diaginertia="2e-6 2e-6 2e-6"/>
         <joint name="steer_fl" type="hinge" axis="0 0 1" range="-0.75 0.75" damping="0.032"

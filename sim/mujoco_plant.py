@@ -117,7 +117,8 @@ class MujocoParams:
     control_period: float = 0.06  # s, robot loop period; NOTES.md sec. 5 (60 ms)
     friction: float = 1.0  # 1, sliding mu of tyre on floor; dry floor (estimate)
     patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
-    friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1; last repeats
+    friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1 (last repeats);
+    # when given it replaces `friction` (the floor mu between trials); patches keep theirs
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model_path", Path(self.model_path))

@@ -417,3 +417,28 @@ def test_cli_reports_a_missing_model_on_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "no.xml not found" in err
+
+
+def test_servo_bandwidth_is_as_stated():
+    # models/jetracer.xml, knuckle comment: I s^2 + b s + kp with poles at -85 and
+    # -235 rad/s (equivalent time constant 1/85 + 1/235 = 16 ms) and a slew limit of
+    # 0.28 N m / 0.032 N m s/rad = 8.75 rad/s. Small step: 63 percent within 12..25 ms
+    # (one-timestep resolution around 16 ms); large step: peak rate 8.75 rad/s to 1 percent.
+    p = MujocoPlant(VEH, MujocoParams())
+    m, d = p.model, p.data
+    q = m.joint("steer_fl").qposadr[0]
+    servo = m.actuator("servo_fl").id
+    for amp in (0.02, 0.5):
+        p.reset(np.zeros(3), 1)
+        d.ctrl[servo] = amp
+        angle = np.empty(100)
+        for k in range(100):
+            mujoco.mj_step(m, d)
+            angle[k] = d.qpos[q]
+        t63 = m.opt.timestep * (1 + np.argmax(angle >= 0.632 * amp))
+        rate = np.max(np.diff(angle)) / m.opt.timestep
+        if amp == 0.02:
+            assert 0.012 <= t63 <= 0.025
+        else:
+            assert rate == pytest.approx(8.75, rel=1e-2)
+        assert angle.max() <= amp * 1.001  # overdamped: no overshoot
