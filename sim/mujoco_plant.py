@@ -441,7 +441,7 @@ class MujocoPlant:
         return (
             (speed + WHEEL_REACH_ARM * spin) * t
             + 0.5 * PATCH_REACH_ACC * t * t
-            + (PATCH_REACH_MARGIN)
+            + PATCH_REACH_MARGIN
         )
 
     def _update_patch_friction(self, reach: float = -1.0) -> bool:
