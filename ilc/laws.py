@@ -1,0 +1,544 @@
+"""Baseline learning laws a user would pick instead of the paper's DLRP law, and a factory.
+
+Every law implements `ilc.update.LearningLaw` (a `name` and `controller(prev, reference)`):
+
+- "p", "pd": Arimoto-type ILC with learning matrices in the reference heading frame and
+  an optional current-trial feedback like the paper's K1 (`ArimotoLaw`).
+- "noilc": norm-optimal ILC on the lifted linearisation of eq. (23) (`NormOptimalLaw`),
+  closed form or, with input limits, a QP.
+- "feedback": no learning: pure pursuit with the reference speed (`PurePursuitLaw`), the
+  floor a user gets without ILC.
+- "dlrp": the paper's law (`ilc.update.DLRPLaw`), built here so one factory serves all.
+
+All laws work on the uniform trial grid t_j = j dt, j = 0..S-1, with the conventions of
+the package docstring. ilc/ does not import sim/: the factory takes any reference with
+`time`, `state`, `inputs` (sim.references.ReferenceSamples) and any vehicle with
+`wheelbase`, `delta_max`, `v_min`, `v_max` (sim.vehicle.VehicleParams).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.lifted import LTVModel, lifted_unicycle, unicycle_model
+from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, vehicle_polytope
+from ilc.trial import TrialData
+from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
+
+Frame = Literal["body", "world"]
+Linearize = Literal["reference", "previous"]
+
+
+class ReferenceLike(Protocol):
+    """What the factory needs of a sampled reference (sim.references.ReferenceSamples)."""
+
+    time: np.ndarray  # (S,) s
+    state: np.ndarray  # (S, 3) [x, y, theta]
+
+    @property
+    def inputs(self) -> np.ndarray: ...  # (S, 2) [v, omega] driving the reference
+
+
+class VehicleLike(Protocol):
+    """What the factory needs of the car (sim.vehicle.VehicleParams)."""
+
+    wheelbase: float  # m
+    delta_max: float  # rad
+    v_min: float  # m/s
+    v_max: float  # m/s
+
+
+def heading_frame(theta: np.ndarray) -> np.ndarray:
+    """T(theta) (S, 3, 3): world error [e_x, e_y, e_theta] -> [e_long, e_lat, e_theta].
+
+    e_long = cos(th) e_x + sin(th) e_y (along the reference heading, positive when the car
+    lags), e_lat = -sin(th) e_x + cos(th) e_y (to the left of the reference heading).
+    """
+    th = np.asarray(theta, float)
+    c, s = np.cos(th), np.sin(th)
+    T = np.zeros((th.size, 3, 3))
+    T[:, 0, 0], T[:, 0, 1] = c, s
+    T[:, 1, 0], T[:, 1, 1] = -s, c
+    T[:, 2, 2] = 1.0
+    return T
+
+
+def arimoto_update(
+    u: np.ndarray,
+    e: np.ndarray,
+    gamma_p: np.ndarray,
+    gamma_d: np.ndarray | None = None,
+    dt: float = 1.0,
+    lead: int = 1,
+) -> np.ndarray:
+    """P/PD-type update on a sampled trial (Arimoto et al. 1984; Bristow et al. 2006, eq. 8):
+
+        u_{k+1}(t_j) = u_k(t_j) + Gamma_p e_k(t_{j+l})
+                       + Gamma_d (e_k(t_{j+l}) - e_k(t_{j+l-1})) / dt
+
+    with l = `lead` samples (l = 1 for a plant of relative degree one under zero-order hold,
+    whose e(t_{j+1}) is the first sample u(t_j) moves). Indices past the end are held at the
+    last sample. u (S, m), e (S, p); gamma (m, p) or time-varying (S, m, p), the entry at
+    the sample of the error it multiplies; gamma_p in input units per error unit, gamma_d
+    in s times that. Works for any m, p (the linear test plants use it directly).
+    """
+    u, e = np.asarray(u, float), np.asarray(e, float)
+    S, m = u.shape
+    p = e.shape[1]
+    j = np.arange(S)
+    i1 = np.clip(j + lead, 0, S - 1)
+    i0 = np.clip(j + lead - 1, 0, S - 1)
+    gp = np.broadcast_to(np.asarray(gamma_p, float), (S, m, p))
+    out = u + np.einsum("sij,sj->si", gp[i1], e[i1])
+    if gamma_d is not None:
+        gd = np.broadcast_to(np.asarray(gamma_d, float), (S, m, p))
+        out += np.einsum("sij,sj->si", gd[i1], (e[i1] - e[i0]) / dt)
+    return out
+
+
+class FeedbackILCController:
+    """u(t) = u_ff(t) + K(t) (x - x_k(t)): learned feedforward plus current-trial feedback
+    on the trial-to-trial state difference (the form of the paper's K1 term, eq. 28).
+
+    ff (S, 2), prev_state (S, 3), K (S, 2, 3); all linearly interpolated on the grid.
+    """
+
+    def __init__(self, time: np.ndarray, ff: np.ndarray, prev_state: np.ndarray, K: np.ndarray):
+        dt = float(time[1] - time[0])
+        self._ff = _UniformTable(dt, np.asarray(ff, float))
+        self._prev = np.asarray(prev_state, float)
+        self._K = np.asarray(K, float).reshape(len(time), 6)
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        i, frac = self._ff.index(t)
+        dx = np.asarray(x, float) - self._ff.at(i, frac, self._prev)
+        K = self._ff.at(i, frac, self._K).reshape(2, 3)
+        return self._ff.at(i, frac) + K @ dx
+
+
+def _zeros23() -> np.ndarray:
+    return np.zeros((2, 3))
+
+
+@dataclass(frozen=True)
+class ArimotoLaw:
+    """P-type (gamma_d = 0) or PD-type ILC (Arimoto, Kawamura and Miyazaki 1984):
+
+        u_{k+1}(t_j) = u_k(t_j) + Gamma_p(t) e_k(t_{j+l}) + Gamma_d(t) edot_k(t_{j+l})
+                       + K(t) (x_{k+1}(t_j) - x_k(t_j)),
+
+    edot_k the backward difference at t_{j+l} (`arimoto_update`), l = `lead` samples.
+
+    frame "body": the matrices act on the error in the reference heading frame,
+    Gamma(t) = Gamma_body T(theta_ref(t)) (`heading_frame`): columns [e_long, e_lat,
+    e_theta], so row v = [k_long, 0, 0] turns the along-track error into speed and row
+    omega = [0, k_lat, k_head] the lateral and heading errors into turn rate. frame
+    "world": columns [e_x, e_y, e_theta] as for the paper's K2.
+
+    Defaults of the factory (2, 3), body frame, rows [v, omega]:
+    "p":  gamma_p = [[0.5, 0, 0], [0, 0, 0.5]] (1/s): along-track error -> v, heading
+          error -> omega, the two relative-degree-one channels; the lateral error is left
+          to the coupling theta -> (x, y), as in the paper's K2.
+    "pd": gamma_p = [[0.1, 0, 0], [0, 0, 0.1]] (1/s), gamma_d = [[0.5, 0, 0], [0, 0.2, 0.5]]
+          (s/s, rad s/m, s/s). The D part on e_long and e_theta is Arimoto's D-type on a
+          relative-degree-one (integrator) channel, |1 - CB Gamma_d| = 0.5: it removes about
+          half of that error per trial at every frequency; e_lat gets a smaller D weight.
+    P on an integrator channel is not monotone: |1 - gamma/(i w)| > 1 at every frequency
+    w, so the error can grow for a while before the finite horizon makes it converge
+    (Bristow, Tharayil and Alleyne 2006, sec. III); keep gamma_p T of order one for a trial
+    of T seconds, or add current-trial feedback.
+
+    feedback K_body (2, 3) (body or world frame as above), default 0: current-trial
+    feedback on x_{k+1} - x_k; like the paper's K1 it must be negative (damping), e.g.
+    [[-1, 0, 0], [0, -1, -1]]. It vanishes once trials repeat, so the learned input is
+    pure feedforward.
+    """
+
+    gamma_p: np.ndarray
+    gamma_d: np.ndarray = field(default_factory=_zeros23)
+    feedback: np.ndarray = field(default_factory=_zeros23)
+    frame: Frame = "body"
+    lead: int = 1
+    name: str = "pd"
+
+    def __post_init__(self) -> None:
+        for key in ("gamma_p", "gamma_d", "feedback"):
+            M = np.asarray(getattr(self, key), float)
+            if M.shape != (2, 3) or not np.all(np.isfinite(M)):
+                raise JetracerError(f"law '{self.name}': {key} must be a finite 2x3 matrix")
+            object.__setattr__(self, key, M)
+        if self.frame not in ("body", "world"):
+            raise JetracerError(f"law '{self.name}': frame must be 'body' or 'world'")
+        if not (isinstance(self.lead, int) and self.lead >= 0):
+            raise JetracerError(f"law '{self.name}': lead must be an integer >= 0 samples")
+
+    def gains(self, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gamma_p(t), Gamma_d(t), K(t) in the world frame, each (S, 2, 3)."""
+        S = len(reference)
+        if self.frame == "world":
+            T = np.broadcast_to(np.eye(3), (S, 3, 3))
+        else:
+            T = heading_frame(np.asarray(reference, float)[:, 2])
+        return tuple(M @ T for M in (self.gamma_p, self.gamma_d, self.feedback))
+
+    def feedforward(self, prev: TrialData, reference: np.ndarray) -> np.ndarray:
+        """u_k + Gamma_p e_k + Gamma_d edot_k, shifted by the lead, shape (S, 2)."""
+        gp, gd, _ = self.gains(reference)
+        return arimoto_update(prev.input, prev.error, gp, gd, prev.dt, self.lead)
+
+    def controller(self, prev: TrialData, reference: np.ndarray):
+        ff = self.feedforward(prev, reference)
+        if not np.any(self.feedback):
+            return FeedforwardController(prev.time, ff)
+        _, _, K = self.gains(reference)
+        return FeedbackILCController(prev.time, ff, prev.state, K)
+
+
+def _lifted_pair(trial_state: np.ndarray, trial_input: np.ndarray, dt: float):
+    """Lifted unicycle model along samples 0..S-2 (the steps of an S-sample trial)."""
+    return (
+        unicycle_model(trial_state[:-1], trial_input[:-1], dt),
+        lifted_unicycle(trial_state[:-1], trial_input[:-1], dt),
+    )
+
+
+@dataclass(frozen=True)
+class NormOptimalLaw:
+    """Norm-optimal ILC (Amann, Owens and Rogers 1996) on the linearised unicycle.
+
+    Model: eq. (23) linearised along a trajectory, A(t) = [[0, 0, -v sin th],
+    [0, 0, v cos th], [0, 0, 0]], B(t) = B(th), discretised exactly for the zero-order-hold
+    step (the Jacobian of the exact arc, `ilc.lifted.unicycle_arc_jacobians`), lifted to
+    e = e0 - G du over outputs t_1..t_{S-1} and inputs t_0..t_{S-2}. Update (ilc.noilc):
+
+        u_{k+1} = u_k + argmin_du ||e_k - G du||_Q^2 + ||du||_R^2 + ||u_k + du||_S^2,
+
+    e_k the measured error of trial k. The last input sample (never applied under ZOH)
+    copies the one before it.
+
+    q (3,) weights on [e_x, e_y, e_theta] per sample (1/m^2, 1/m^2, 1/rad^2), default
+    [1, 1, 1]; r (2,) on [dv, domega] per sample ((s/m)^2, (s/rad)^2), default
+    [1e-3, 1e-3]. For an integrator channel G has singular values ~ 1/w at frequency w
+    (rad/s), so a mode contracts per trial by 1/(1 + q / (r w^2)): the default q/r = 1000
+    halves the error per trial up to about sqrt(q/r) ~ 30 rad/s and leaves higher
+    frequencies (model error, noise) nearly alone. Per-sample sums, so the same weights
+    mean the same on any sample period. s (2,) on [v, omega], default 0 (with s > 0 the
+    error no longer goes to zero: the fixed point trades error against input size).
+
+    linearize "reference" (default): along the reference states and the inputs that drive
+    it; G and the Cholesky factor are built once. "previous": along the last trial's
+    measured states and inputs, rebuilt every trial (a Newton-type ILC, more robust to a
+    far first trial, about 0.1 s per trial for 400 samples).
+
+    limits: None (closed form) or per-sample constraints on u_{k+1} (`vehicle_polytope`:
+    v_min <= v <= v_max, |omega| <= v tan(delta_max)/L, exact in v); then the update is a
+    QP solved by cvxpy with `solver`.
+    """
+
+    reference_state: np.ndarray
+    reference_input: np.ndarray
+    dt: float
+    q: np.ndarray = field(default_factory=lambda: np.array([1.0, 1.0, 1.0]))
+    r: np.ndarray = field(default_factory=lambda: np.array([1e-3, 1e-3]))
+    s: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    linearize: Linearize = "reference"
+    limits: InputPolytope | None = None
+    solver: str = "CLARABEL"
+    name: str = "noilc"
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for key, n, positive in (("q", 3, False), ("r", 2, True), ("s", 2, False)):
+            w = np.asarray(getattr(self, key), float)
+            if w.shape != (n,) or not np.all(np.isfinite(w)):
+                raise JetracerError(f"law 'noilc': {key} must be {n} finite numbers")
+            if np.any(w <= 0) if positive else np.any(w < 0):
+                raise JetracerError(
+                    f"law 'noilc': {key} must be {'> 0' if positive else '>= 0'}, got {w.tolist()}"
+                )
+            object.__setattr__(self, key, w)
+        if self.linearize not in ("reference", "previous"):
+            raise JetracerError("law 'noilc': linearize must be 'reference' or 'previous'")
+        xs = np.asarray(self.reference_state, float)
+        us = np.asarray(self.reference_input, float)
+        if xs.ndim != 2 or xs.shape[1] != 3 or us.shape != (len(xs), 2) or len(xs) < 3:
+            raise JetracerError("law 'noilc': reference state (S, 3) and input (S, 2), S >= 3")
+        object.__setattr__(self, "reference_state", xs)
+        object.__setattr__(self, "reference_input", us)
+
+    def solver_for(self, model: LTVModel, G: np.ndarray):
+        """The update du(e, u) for one lifted model: closed form or the constrained QP."""
+        if self.limits is None:
+            return NOILCStep(G, self.q, self.r, self.s)
+        return NOILCQP(model, self.q, self.r, self.s, self.limits, self.solver)
+
+    def _update(self, prev: TrialData):
+        if self.linearize == "previous":
+            return self.solver_for(*_lifted_pair(prev.state, prev.input, self.dt))
+        if "reference" not in self._cache:
+            pair = _lifted_pair(self.reference_state, self.reference_input, self.dt)
+            self._cache["reference"] = self.solver_for(*pair)
+        return self._cache["reference"]
+
+    def next_input(self, prev: TrialData) -> np.ndarray:
+        """u_{k+1} (S, 2) from trial k."""
+        if len(prev.time) != len(self.reference_state):
+            raise JetracerError(
+                f"law 'noilc' was built for {len(self.reference_state)} samples, "
+                f"the trial has {len(prev.time)}"
+            )
+        du = self._update(prev)(prev.error[1:].ravel(), prev.input[:-1].ravel())
+        u = np.array(prev.input, float)
+        u[:-1] += du.reshape(-1, 2)
+        u[-1] = u[-2]
+        return u
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
+        del reference  # the model holds it (linearize="reference") or uses the last trial
+        return FeedforwardController(prev.time, self.next_input(prev))
+
+
+class PurePursuitController:
+    """Pure pursuit on the reference path with the reference speed (no learning).
+
+    v = v_ref(t). Steering: the closest reference point to the car within +-window
+    samples of the time index, then the first point ahead of it at least L_d from the car
+    (L_d = max(lookahead_min, lookahead_time v_ref(t))); with alpha the bearing of that
+    point from the car's heading and l its distance, curvature kappa = 2 sin(alpha) / l
+    (Coulter 1992), clipped to +-kappa_max = tan(delta_max)/L; omega = v kappa, which is
+    v tan(delta)/L with delta = arctan(L kappa) (eq. 24).
+    """
+
+    def __init__(
+        self,
+        time: np.ndarray,
+        reference: np.ndarray,
+        speed: np.ndarray,
+        kappa_max: float,
+        lookahead_min: float,
+        lookahead_time: float,
+        window: int,
+    ) -> None:
+        dt = float(time[1] - time[0])
+        self._speed = _UniformTable(dt, np.asarray(speed, float)[:, None])
+        self._path = np.asarray(reference, float)[:, :2]
+        self._kmax = kappa_max
+        self._lmin, self._ltime = lookahead_min, lookahead_time
+        self._window = window
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        i, frac = self._speed.index(t)
+        v = float(self._speed.at(i, frac)[0])
+        S, W = len(self._path), self._window
+        lo, hi = max(0, i - W), min(S, i + W + 1)
+        d2 = np.sum((self._path[lo:hi] - x[:2]) ** 2, axis=1)
+        near = lo + int(np.argmin(d2))
+        ahead = self._path[near : min(S, near + 2 * W + 1)] - x[:2]
+        dist = np.hypot(ahead[:, 0], ahead[:, 1])
+        look = max(self._lmin, self._ltime * v)
+        far = np.flatnonzero(dist >= look)
+        k = int(far[0]) if far.size else len(dist) - 1
+        gx, gy = ahead[k]
+        ell = dist[k]
+        if ell < 1e-9:
+            return np.array([v, 0.0])
+        alpha = np.arctan2(gy, gx) - x[2]
+        kappa = min(max(2.0 * np.sin(alpha) / ell, -self._kmax), self._kmax)
+        return np.array([v, v * kappa])
+
+
+@dataclass(frozen=True)
+class PurePursuitLaw:
+    """The no-learning floor: every trial, including the first, runs the same pure-pursuit
+    tracker (`PurePursuitController`); nothing is learned between trials.
+
+    speed (S,) m/s: v_ref on the trial grid; kappa_max (1/m) = tan(delta_max)/L;
+    lookahead_min 0.25 m and lookahead_time 0.25 s: L_d = max(0.25 m, 0.25 s * v_ref),
+    about one car length at 1 m/s; search_window 1 s: the
+    closest point is searched within +-1 s of the reference time, so crossing paths
+    (Lissajous) do not make it jump to the other branch.
+    """
+
+    speed: np.ndarray
+    dt: float
+    kappa_max: float
+    lookahead_min: float = 0.25
+    lookahead_time: float = 0.25
+    search_window: float = 1.0
+    name: str = "feedback"
+
+    def __post_init__(self) -> None:
+        for key in ("lookahead_min", "lookahead_time", "search_window", "kappa_max"):
+            val = getattr(self, key)
+            if not (np.isfinite(val) and val > 0):
+                raise JetracerError(f"law 'feedback': {key} must be > 0, got {val}")
+
+    def tracker(self, time: np.ndarray, reference: np.ndarray) -> PurePursuitController:
+        window = max(1, int(round(self.search_window / self.dt)))
+        return PurePursuitController(
+            time,
+            reference,
+            self.speed,
+            self.kappa_max,
+            self.lookahead_min,
+            self.lookahead_time,
+            window,
+        )
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> PurePursuitController:
+        del first_input  # the tracker ignores u_1
+        return self.tracker(time, reference)
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> PurePursuitController:
+        return self.tracker(prev.time, reference)
+
+
+# ---------------------------------------------------------------------------------------
+# Factory
+
+LAW_NAMES = ("dlrp", "p", "pd", "noilc", "feedback")
+_OPTIONS: dict[str, tuple[str, ...]] = {
+    "dlrp": ("schedule_on",),
+    "p": ("gamma_p", "feedback", "frame", "lead"),
+    "pd": ("gamma_p", "gamma_d", "feedback", "frame", "lead"),
+    "noilc": ("q", "r", "s", "linearize", "limits", "solver"),
+    "feedback": ("lookahead_min", "lookahead_time", "search_window"),
+}
+# Default learning matrices (body frame), see ArimotoLaw: (gamma_p, gamma_d) per law.
+DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "p": (np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]]), np.zeros((2, 3))),
+    "pd": (
+        np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]]),
+        np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]]),
+    ),
+}
+
+
+def _matrix(name: str, key: str, value: Any) -> np.ndarray:
+    try:
+        M = np.asarray(value, float)
+    except (TypeError, ValueError):
+        M = None
+    if M is None or M.shape != (2, 3) or not np.all(np.isfinite(M)):
+        raise JetracerError(
+            f"[ilc] {key} for law '{name}' must be a 2x3 array of numbers "
+            f"(rows v, omega; columns e_x|e_long, e_y|e_lat, e_theta), got {value!r}"
+        )
+    return M
+
+
+def _vector(name: str, key: str, value: Any, n: int) -> np.ndarray:
+    try:
+        w = np.asarray(value, float)
+    except (TypeError, ValueError):
+        w = None
+    if w is None or w.shape != (n,) or not np.all(np.isfinite(w)):
+        raise JetracerError(f"[ilc] {key} for law '{name}' must be {n} numbers, got {value!r}")
+    return w
+
+
+def _number(name: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise JetracerError(f"[ilc] {key} for law '{name}' must be a number > 0, got {value!r}")
+    return float(value)
+
+
+def _choice(name: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise JetracerError(
+            f"[ilc] {key} for law '{name}' must be one of {', '.join(allowed)}; got {value!r}"
+        )
+    return str(value)
+
+
+def _check_grid(reference: ReferenceLike, dt: float) -> None:
+    t = np.asarray(reference.time, float)
+    if len(t) < 3 or abs((t[1] - t[0]) - dt) > 1e-9 * max(1.0, dt):
+        step = t[1] - t[0] if len(t) > 1 else float("nan")
+        raise JetracerError(
+            f"the reference is sampled every {step:g} s but the trial period is {dt:g} s; "
+            "sample it on the trial grid (sim.references.time_grid(duration, dt))"
+        )
+
+
+def make_law(
+    name: str,
+    *,
+    schedule: GainSchedule | None = None,
+    reference: ReferenceLike,
+    vehicle: VehicleLike,
+    dt: float,
+    options: Mapping[str, Any] | None = None,
+) -> LearningLaw:
+    """The law `name` ("dlrp", "p", "pd", "noilc", "feedback") for one reference on the
+    trial grid of period dt (s); `options` are the law-specific keys of the scenario's
+    [ilc] table (see `_OPTIONS`); "dlrp" needs `schedule`. Unknown names or keys and bad
+    values raise JetracerError naming them."""
+    opts = dict(options or {})
+    if name not in _OPTIONS:
+        raise JetracerError(
+            f"[ilc] law = {name!r} is unknown; choose one of {', '.join(LAW_NAMES)}"
+        )
+    bad = sorted(set(opts) - set(_OPTIONS[name]))
+    if bad:
+        allowed = ", ".join(_OPTIONS[name]) or "none"
+        raise JetracerError(
+            f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: {allowed})"
+        )
+    _check_grid(reference, dt)
+
+    if name == "dlrp":
+        if schedule is None:
+            raise JetracerError("[ilc] law 'dlrp' needs a gain schedule (K1, K2); none given")
+        on = _choice(
+            name, "schedule_on", opts.get("schedule_on", "measured"), ("measured", "reference")
+        )
+        return DLRPLaw(schedule, schedule_on=on)  # type: ignore[arg-type]
+
+    if name in ("p", "pd"):
+        gp0, gd0 = DEFAULT_GAINS[name]
+        gp = _matrix(name, "gamma_p", opts.get("gamma_p", gp0))
+        gd = _matrix(name, "gamma_d", opts.get("gamma_d", gd0))
+        fb = _matrix(name, "feedback", opts.get("feedback", np.zeros((2, 3))))
+        frame = _choice(name, "frame", opts.get("frame", "body"), ("body", "world"))
+        lead = opts.get("lead", 1)
+        if isinstance(lead, bool) or not isinstance(lead, int) or lead < 0:
+            raise JetracerError(
+                f"[ilc] lead for law '{name}' must be an integer >= 0 (samples), got {lead!r}"
+            )
+        return ArimotoLaw(gp, gd, fb, frame=frame, lead=lead, name=name)  # type: ignore[arg-type]
+
+    kappa_max = float(np.tan(vehicle.delta_max) / vehicle.wheelbase)
+    if name == "noilc":
+        kw: dict[str, Any] = {}
+        for key, n in (("q", 3), ("r", 2), ("s", 2)):
+            if key in opts:
+                kw[key] = _vector(name, key, opts[key], n)
+        if "linearize" in opts:
+            kw["linearize"] = _choice(
+                name, "linearize", opts["linearize"], ("reference", "previous")
+            )
+        limits = opts.get("limits", False)
+        if not isinstance(limits, bool):
+            raise JetracerError(
+                f"[ilc] limits for law 'noilc' must be true or false, got {limits!r}"
+            )
+        if limits:
+            kw["limits"] = vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
+        if "solver" in opts:
+            kw["solver"] = _choice(name, "solver", opts["solver"], ("CLARABEL", "OSQP"))
+        return NormOptimalLaw(
+            np.asarray(reference.state, float), np.asarray(reference.inputs, float), dt, **kw
+        )
+
+    # name == "feedback"
+    kw = {key: _number(name, key, opts[key]) for key in _OPTIONS["feedback"] if key in opts}
+    speed = np.asarray(reference.inputs, float)[:, 0]
+    return PurePursuitLaw(speed, dt, kappa_max, **kw)
