@@ -1,0 +1,326 @@
+"""Learning options (issue 6, ilc/options.py eq. O): off by default, each doing what its
+equation says, and the ellipse still learned with each one switched on."""
+
+import numpy as np
+import pytest
+
+from ilc.errors import JetracerError
+from ilc.options import LearningOptions, lead, learned_feedforward, project, q_filter
+from ilc.trial import TrialData, error_derivative
+from ilc.update import DLRPLaw, GainSchedule
+from sim import config
+from sim.experiment import run_experiment
+from sim.runner import prepare
+from sim.vehicle import VehicleParams, apply_limits
+
+DT = 0.02
+TIME = np.arange(315) * DT  # the ellipse grid: T = 2 pi at 20 ms
+RNG = np.random.default_rng(6)
+VEH = VehicleParams()
+LIMITS = {
+    "v_min": VEH.v_min,
+    "v_max": VEH.v_max,
+    "delta_max": VEH.delta_max,
+    "wheelbase": VEH.wheelbase,
+}
+
+
+def _schedule(n: int = 4) -> GainSchedule:
+    return GainSchedule(RNG.normal(size=(n, 2, 3)) * 0.1, RNG.normal(size=(n, 2, 3)) * 0.4)
+
+
+def _trial() -> TrialData:
+    t = TIME[:, None]
+    error = 0.05 * np.sin(np.array([0.7, 1.3, 2.1]) * t + np.array([0.1, 0.5, 1.0]))
+    error += 1e-3 * RNG.normal(size=error.shape)  # rough parts, so filters have work
+    state = np.column_stack([np.cos(TIME), np.sin(TIME), TIME])
+    u = np.column_stack([1.0 + 0.2 * np.sin(TIME), 1.0 + 0.3 * np.cos(2 * TIME)])
+    return TrialData(TIME, state, u + 0.01 * RNG.normal(size=u.shape), error)
+
+
+PREV = _trial()
+SCHED = _schedule()
+U1 = np.ones((len(TIME), 2))
+
+
+def _ff(**opts) -> np.ndarray:
+    law = DLRPLaw(SCHED, options=LearningOptions(**opts), first_input=U1)
+    return law.feedforward(PREV)
+
+
+def _correction(**opts) -> np.ndarray:
+    return _ff(**opts) - PREV.input[None]
+
+
+def test_default_options_are_the_plain_law_bit_for_bit():
+    # The paper's eq. (28) feedforward as it was written before the options existed.
+    edot = error_derivative(PREV.error, PREV.time)
+    plain = PREV.input[None] + np.einsum("sij,tj->sti", SCHED.K2, edot)
+    assert np.array_equal(DLRPLaw(SCHED).feedforward(PREV), plain)
+    # Options present but all off (vehicle limits given): still the same bits ...
+    assert not LearningOptions(**LIMITS).active
+    assert np.array_equal(_ff(**LIMITS), plain)
+    # ... and the full option pipeline with everything off reproduces them too.
+    full = learned_feedforward(PREV.input, edot, SCHED.K2, TIME, LearningOptions(), U1)
+    assert np.array_equal(full, plain)
+    # The controller of the next trial is the same function of (t, x).
+    a = DLRPLaw(SCHED).controller(PREV, PREV.state)
+    b = DLRPLaw(SCHED, options=LearningOptions(**LIMITS)).controller(PREV, PREV.state)
+    for t, x in zip(TIME[::7], PREV.state[::7] + 0.01, strict=True):
+        assert np.array_equal(a(float(t), x), b(float(t), x))
+
+
+def _fit(signal: np.ndarray, f: float, keep: slice) -> tuple[float, float]:
+    """Least-squares (sin, cos) amplitudes of frequency f (Hz) over samples `keep`."""
+    w = 2 * np.pi * f * TIME[keep]
+    basis = np.column_stack([np.sin(w), np.cos(w), np.ones_like(w)])
+    coef, *_ = np.linalg.lstsq(basis, signal[keep], rcond=None)
+    return float(coef[0]), float(coef[1])
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_q_filter_is_zero_phase_butterworth(order):
+    fc = 4.0  # Hz; fs = 50 Hz
+    low, high = 0.8, 10.0  # Hz: one fifth of the cutoff, 2.5 times it
+
+    def gain(f):  # eq. (Q): the prewarped Butterworth, squared by the forward-backward pass
+        return 1.0 / (1.0 + (np.tan(np.pi * f * DT) / np.tan(np.pi * fc * DT)) ** (2 * order))
+
+    keep = slice(50, -50)  # 1 s from each end, where the edge transient has decayed
+    for f in (low, high):
+        x = np.sin(2 * np.pi * f * TIME)[:, None]
+        y = q_filter(x, DT, fc, order)[:, 0]
+        s, c = _fit(y, f, keep)
+        # Zero phase: the cosine part is below 1 mrad of the gain; one sample of delay would
+        # make it sin(2 pi f dt) = 0.10 (0.8 Hz) and 0.95 (10 Hz) of the gain. The sine part
+        # is the gain of eq. (Q) to 2e-3 relative: what is left of the edge transient of
+        # order 4 after 1 s (5e-4 measured); order 2 meets it to 1e-8.
+        assert abs(c) < 1e-3 * gain(f), (f, c, gain(f))
+        assert s == pytest.approx(gain(f), rel=2e-3), (f, s, gain(f))
+    # The Butterworth amounts: pass-band ~1, 2.5 fc down by (2.5^2n)-ish (1.5e-2, 2.4e-4).
+    assert gain(low) > 0.998
+    assert gain(high) == pytest.approx({2: 1.536e-2, 4: 2.432e-4}[order], rel=1e-3)
+    # On the law: FF with Q is Q applied to the plain FF, sector by sector.
+    plain = _ff()
+    np.testing.assert_allclose(
+        _ff(q_filter_cutoff=fc, q_filter_order=order), q_filter(plain, DT, fc, order), atol=1e-15
+    )
+
+
+def test_q_filter_keeps_a_ramp_at_the_edges():
+    # Odd extension: a straight line passes unchanged (the ends are not pulled to 0).
+    # What is left is the start-up transient after three cutoff periods of padding: 8e-8
+    # measured for order 2 at 1 Hz, 3e-5 for order 4 (less damped poles).
+    ramp = np.column_stack([1.0 + 0.3 * TIME, -0.2 * TIME])
+    np.testing.assert_allclose(q_filter(ramp, DT, 1.0, 2), ramp, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(q_filter(ramp, DT, 1.0, 4), ramp, rtol=0, atol=1e-4)
+
+
+def test_q_filter_rejects_cutoff_above_nyquist():
+    with pytest.raises(JetracerError, match="Nyquist"):
+        _ff(q_filter_cutoff=30.0)
+
+
+def test_gain_scale_scales_the_correction_exactly():
+    # With u_k = 0 the feedforward is the correction g K2_s edot_k itself.
+    still = TrialData(TIME, PREV.state, np.zeros_like(PREV.input), PREV.error)
+
+    def corr(g):
+        return DLRPLaw(SCHED, options=LearningOptions(gain_scale=g)).feedforward(still)
+
+    # 0.5 is a power of two: scaling K2 by it scales every product and sum exactly.
+    assert np.array_equal(corr(0.5), 0.5 * corr(1.0))
+    # Otherwise to the rounding of the products and the 3-term sum (a few ulp).
+    np.testing.assert_allclose(corr(0.3), 0.3 * corr(1.0), rtol=1e-14, atol=1e-17)
+    base = _correction()
+    # K1 is not scaled: the running-trial feedback is the same.
+    a = DLRPLaw(SCHED).controller(PREV, PREV.state)
+    b = DLRPLaw(SCHED, options=LearningOptions(gain_scale=0.5)).controller(PREV, PREV.state)
+    x = PREV.state[40] + 0.02
+    np.testing.assert_allclose(
+        b(TIME[40], x) - a(TIME[40], x), -0.5 * base[SCHED.sector(x[2]), 40], atol=1e-14
+    )
+
+
+def test_forgetting_pulls_toward_u1_by_lambda():
+    lam = 0.25
+    # FF(lambda) = FF(0) - lambda (u_k - u_1): the correction itself is untouched.
+    np.testing.assert_allclose(
+        _ff(forgetting=lam), _ff() - lam * (PREV.input - U1)[None], rtol=0, atol=1e-14
+    )
+    # With no error left, each trial shrinks the distance to u_1 by (1 - lambda).
+    zero = TrialData(TIME, PREV.state, PREV.input, np.zeros_like(PREV.error))
+    one = GainSchedule(SCHED.K1[:1], SCHED.K2[:1])
+    law = DLRPLaw(one, options=LearningOptions(forgetting=lam), first_input=U1)
+    u = PREV.input
+    for k in range(1, 6):
+        u = law.feedforward(TrialData(TIME, zero.state, u, zero.error))[0]
+        np.testing.assert_allclose(u - U1, (1 - lam) ** k * (PREV.input - U1), atol=1e-14)
+    with pytest.raises(JetracerError, match="u_1"):
+        DLRPLaw(SCHED, options=LearningOptions(forgetting=lam)).feedforward(PREV)
+
+
+def test_phase_lead_shifts_edot_by_tau():
+    edot = error_derivative(PREV.error, PREV.time)
+    n = len(TIME)
+    # tau = 3 dt: an index shift, the last sample held.
+    idx = np.minimum(np.arange(n) + 3, n - 1)
+    np.testing.assert_array_equal(lead(edot, TIME, 3 * DT), edot[idx])
+    base = _correction()
+    np.testing.assert_allclose(_correction(phase_lead=3 * DT), base[:, idx], atol=1e-15)
+    # tau = 2.5 dt: halfway between samples j+2 and j+3 (linear interpolation).
+    half = lead(edot, TIME, 2.5 * DT)
+    j = np.arange(n - 3)
+    np.testing.assert_allclose(half[j], 0.5 * (edot[j + 2] + edot[j + 3]), atol=1e-15)
+    np.testing.assert_array_equal(half[-3:], edot[[-1, -1, -1]])
+    # A lead of a sinusoid is its phase advance: sin(w (t + tau)).
+    w, tau = 1.1, 0.137
+    s = np.sin(w * TIME)[:, None]
+    np.testing.assert_allclose(
+        lead(s, TIME, tau)[:-10, 0], np.sin(w * (TIME[:-10] + tau)), atol=w**2 * DT**2 / 8
+    )
+
+
+def _feasible(u: np.ndarray) -> bool:
+    v, w = u[..., 0], u[..., 1]
+    w_lim = np.abs(v) * np.tan(VEH.delta_max) / VEH.wheelbase
+    return bool(
+        np.all(v >= VEH.v_min)
+        and np.all(v <= VEH.v_max)
+        and np.all(np.abs(w) <= w_lim * (1 + 1e-12))
+    )
+
+
+def test_projection_lands_on_feasible_inputs():
+    u = np.column_stack([RNG.uniform(-1, 4, 2000), RNG.uniform(-30, 30, 2000)])
+    p = project(u, **LIMITS)
+    assert _feasible(p)
+    np.testing.assert_array_equal(project(p, **LIMITS), p)  # idempotent
+    inside = np.array([_feasible(x) for x in u])
+    assert inside.sum() > 100
+    np.testing.assert_array_equal(p[inside], u[inside])  # feasible inputs untouched
+    # The vehicle's own map, sample by sample (one model of the limits).
+    for x, y in zip(u[:200], p[:200], strict=True):
+        np.testing.assert_array_equal(apply_limits(x[0], x[1], VEH)[:2], y)
+    # On the law: every sector's feedforward is feasible, even from an infeasible u_k.
+    wild = TrialData(TIME, PREV.state, PREV.input * 5 - 2, PREV.error * 20)
+    law = DLRPLaw(SCHED, options=LearningOptions(project_inputs=True, **LIMITS))
+    ff = law.feedforward(wild)
+    assert ff.shape == (SCHED.n_sectors, len(TIME), 2) and _feasible(ff)
+    with pytest.raises(JetracerError, match="vehicle limits"):
+        LearningOptions(project_inputs=True)
+
+
+@pytest.mark.parametrize(
+    "opts, match",
+    [
+        ({"forgetting": 1.0}, "forgetting must lie in"),
+        ({"gain_scale": -0.1}, "gain_scale must be >= 0"),
+        ({"phase_lead": -0.02}, "phase_lead must be >= 0"),
+        ({"q_filter_cutoff": 0.0}, "q_filter_cutoff must be > 0"),
+        ({"q_filter_order": 0}, "q_filter_order must be"),
+    ],
+)
+def test_bad_options_are_refused(opts, match):
+    with pytest.raises(JetracerError, match=match):
+        LearningOptions(**opts)
+
+
+# --- End to end: the paper's ellipse (Sec. 5.1), kinematic plant, input held per 20 ms ---
+
+# The paper's printed quadrant gains (NOTES.md sec. 3): no LMI solve, the published numbers.
+BASE = {"plant.integrator": "fixed", "ilc.trials": 30, "ilc.gains": "paper"}
+# case: (overrides, bound on trial 30's rms_error, measured value). The plain law reaches
+# 6.6e-4; the bounds are the measured values with about 1.5x headroom, so a regression of
+# an option shows. Not every option reaches ilc.tolerance = 1e-2 in 30 trials, and the docs
+# say so: a Q-filter on the whole feedforward and forgetting leave an error at the fixed
+# point, a smaller gain learns more slowly. A lead of one sample is what this plant's
+# hold can use; 0.04 s reaches 2.4e-3 near trial 28 and then grows (docs), so it is not here.
+CASES = {
+    "plain": ({}, 1e-3, 6.58e-4),
+    "q_filter_5hz": ({"learning.q_filter_cutoff_hz": 5.0}, 2e-3, 1.37e-3),
+    "q_filter_2hz": ({"learning.q_filter_cutoff_hz": 2.0}, 2.2e-2, 1.46e-2),
+    "gain_scale_0.5": ({"learning.gain_scale": 0.5}, 4.5e-2, 2.99e-2),
+    "gain_scale_1.5": ({"learning.gain_scale": 1.5}, 1.5e-4, 9.96e-5),
+    "forgetting_0.005": ({"learning.forgetting": 0.005}, 3.2e-2, 2.12e-2),
+    "phase_lead_0.02": ({"learning.phase_lead": 0.02}, 1e-3, 6.44e-4),
+    "project": ({"learning.project_inputs": True, "plant.limits": True}, 1e-3, 6.58e-4),
+}
+
+
+def _run(over, n=None):
+    prep = prepare(config.load("ellipse", {**BASE, **over}))
+    s = prep.scenario
+    return prep, run_experiment(
+        prep.plant,
+        prep.law,
+        prep.samples.time,
+        prep.samples.state,
+        prep.first_input,
+        n or s.ilc.trials,
+        tolerance=s.ilc.tolerance,
+    )
+
+
+def _rms_of(res) -> np.ndarray:
+    return np.array([m["rms_error"] for m in res.metrics])
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_ellipse_still_learns_with_each_option(case):
+    over, bound, measured = CASES[case]
+    prep, res = _run(over)
+    rms = _rms_of(res)
+    assert len(rms) == 30 and np.all(np.isfinite(rms))
+    assert prep.law.options.active == (case != "plain")
+    assert rms[-1] < bound, (case, rms[-1], measured)
+    # Learning, not a lucky last trial: 20x below trial 1 (1.25) and the last 5 trials
+    # each within 1 percent of the one before or lower.
+    assert rms[-1] < rms[0] / 20, (case, rms[0], rms[-1])
+    assert np.all(rms[-5:] <= 1.01 * rms[-6:-1]), (case, rms[-6:])
+
+
+def test_forgetting_floor_grows_with_lambda():
+    # At the fixed point lambda (u* - u_1) balances the correction, so the error cannot go
+    # to 0; measured 2.1e-2 (lambda = 0.005) and 7.9e-2 (0.02) at trial 30.
+    low = _rms_of(_run({"learning.forgetting": 0.005})[1])[-1]
+    high = _rms_of(_run({"learning.forgetting": 0.02})[1])[-1]
+    assert 1.5e-2 < low < high < 1.2e-1, (low, high)
+
+
+def test_projection_stops_wind_up_when_a_limit_binds():
+    # Steering limit 15 deg against the 16.7 deg the ellipse needs (NOTES.md fact 5): the
+    # reference is infeasible, the error stays ~9e-2 either way. Without P the learned
+    # steering runs 2.5 rad/s past the limit (measured); with P it stays on it.
+    over = {"plant.limits": True, "vehicle.steering_limit_deg": 15.0, "allow_infeasible": True}
+    w_lim_of = np.tan(np.deg2rad(15.0)) / VEH.wheelbase
+    excess = {}
+    for project_inputs in (False, True):
+        prep, res = _run({**over, "learning.project_inputs": project_inputs})
+        ff = prep.law.feedforward(res.trials[-1])
+        excess[project_inputs] = float(np.max(np.abs(ff[..., 1]) - w_lim_of * np.abs(ff[..., 0])))
+        assert _rms_of(res)[-1] < 0.1
+    assert excess[False] > 1.0 and excess[True] <= 1e-12, excess
+
+
+def test_phase_lead_compensates_camera_latency():
+    # The robot's loop: 60 ms control and camera frames, the ellipse at robot speed
+    # (ellipse_slow, T = 28 s). 60 ms of latency makes the D-type update act on a stale
+    # error: measured, it diverges (rms 4.3 at trial 30); a lead of the same 60 ms brings
+    # trial 30 to 3.4e-2 (true position error 2.8e-2 m).
+    over = {
+        "plant.control_period": 0.06,
+        "measurement.enabled": True,
+        "measurement.latency": 0.06,
+    }
+
+    def last(extra):
+        prep = prepare(config.load("ellipse_slow", {**BASE, **over, **extra}))
+        res = run_experiment(
+            prep.plant, prep.law, prep.samples.time, prep.samples.state, prep.first_input, 30
+        )
+        return res.metrics[-1]
+
+    lagging, led = last({}), last({"learning.phase_lead": 0.06})
+    assert lagging["rms_error"] > 1.0, lagging["rms_error"]
+    assert led["rms_error"] < 5e-2 and led["rms_position_error_true"] < 4e-2, led
