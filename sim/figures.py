@@ -1,0 +1,215 @@
+"""The paper's run figures (Sec. 5, Figs. 4-11) for one run; all matplotlib calls of the run
+figures live here (model-validation figures are in sim/figures_validate.py).
+
+Headless: figures are matplotlib `Figure` objects saved by the Agg canvas, never pyplot, so
+no global backend is touched. Trial colours come from sim/colors.py, as in the recording.
+
+- fig04_08_trajectories.png   x-y path of every trial, reference dashed, start square
+- fig05_09_switching.png      active sector (controller) over time in the final trial
+- fig06_10_error_surfaces.png e_x, e_y, e_theta over time x trial (3D surfaces)
+- fig07_11_error_norm.png     error norm per trial, log scale
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import BoundaryNorm, ListedColormap, Normalize
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from ilc.trial import TrialData
+from sim.colors import REFERENCE_RGB, grade, trial_rgb
+from sim.references import ReferenceSamples
+
+DPI = 150
+SURFACE_MAX_COLUMNS = 200  # time samples per surface row (picked evenly): keeps files small
+REFERENCE_STYLE = {"color": "black", "linestyle": "--", "linewidth": 1.4}
+
+
+def _trial_cmap(n_trials: int) -> tuple[ListedColormap, Normalize]:
+    """A colour bar that matches sim.colors: trial 1..n graded."""
+    if n_trials <= 12:
+        colors = [trial_rgb(k, n_trials) for k in range(1, n_trials + 1)]
+        cmap = ListedColormap(colors)
+        norm = BoundaryNorm(np.arange(0.5, n_trials + 1.5), cmap.N)
+        return cmap, norm
+    cmap = ListedColormap(grade(np.linspace(0.0, 1.0, 256)))
+    return cmap, Normalize(1, n_trials)
+
+
+def _colorbar(fig: Figure, ax, n_trials: int) -> None:
+    cmap, norm = _trial_cmap(n_trials)
+    sm = ScalarMappable(norm=norm, cmap=cmap)
+    cb = fig.colorbar(sm, ax=ax, pad=0.02, fraction=0.05)
+    cb.set_label("trial k")
+    if n_trials <= 12:
+        cb.set_ticks(np.arange(1, n_trials + 1))
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def trajectories_figure(reference: ReferenceSamples, trials: Sequence[TrialData]) -> Figure:
+    """Figs. 4 and 8: the x-y path of every trial, colour-graded first -> last, over the
+    dashed reference; the common start s_ref(0) marked with a square."""
+    n = len(trials)
+    fig = Figure(figsize=(7.0, 5.6), layout="constrained")
+    ax = fig.add_subplot()
+    for k, tr in enumerate(trials, start=1):
+        ok = np.all(np.isfinite(tr.state[:, :2]), axis=1)
+        label = f"trial {k}" if k in (1, n) else None
+        lw = 1.6 if k == n else 0.9
+        ax.plot(tr.state[ok, 0], tr.state[ok, 1], color=trial_rgb(k, n), lw=lw, label=label)
+    ref = reference.state
+    ax.plot(ref[:, 0], ref[:, 1], label="reference", **REFERENCE_STYLE)
+    ax.plot(ref[0, 0], ref[0, 1], "s", ms=9, mfc="none", mec="black", mew=1.6, label="start")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"Trajectories, trials 1-{n} (cf. paper Figs. 4 and 8)")
+    _colorbar(fig, ax, n)
+    return fig
+
+
+def switching_figure(
+    reference: ReferenceSamples, trial: TrialData, k: int, n_sectors: int
+) -> Figure | None:
+    """Figs. 5 and 9: which controller (heading sector) is active over time in trial k,
+    with the heading that schedules it. None when the trial has no sector record and the
+    law has more than one sector."""
+    sector = trial.extras.get("sector")
+    if sector is None:
+        if n_sectors > 1:
+            return None
+        sector = np.zeros(len(trial.time))
+    sector = np.asarray(sector, float)
+    fig = Figure(figsize=(7.5, 5.0), layout="constrained")
+    ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[1.2, 1.0])
+    color = (0.15, 0.3, 0.7)
+    ax.step(trial.time, sector, where="post", color=color, lw=1.5)
+    ax.set_yticks(np.arange(n_sectors))
+    ax.set_ylim(-0.5, n_sectors - 0.5)
+    ax.set_ylabel("active sector i\n(gains K1[i], K2[i])")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(f"Controller switching in trial {k} (cf. paper Figs. 5 and 9)")
+    width = 360.0 / n_sectors
+    heading = np.rad2deg(np.mod(trial.state[:, 2], 2 * np.pi))
+    ref_heading = np.rad2deg(np.mod(reference.state[:, 2], 2 * np.pi))
+    # break the lines where the heading wraps 360 -> 0
+    for time, h, style, label in (
+        (trial.time, heading, {"color": color, "lw": 1.4}, f"theta, trial {k}"),
+        (reference.time, ref_heading, {"color": "black", "ls": "--", "lw": 1.1}, "theta_ref"),
+    ):
+        h = h.copy()
+        h[1:][np.abs(np.diff(h)) > 180.0] = np.nan
+        ax2.plot(time, h, label=label, **style)
+    for b in np.arange(1, n_sectors) * width:
+        ax2.axhline(b, color=REFERENCE_RGB, lw=0.8, ls=":")
+    ax2.set_ylim(0, 360)
+    ax2.set_yticks(np.arange(0, 361, min(90.0, width)))
+    ax2.set_ylabel("heading mod 360 (deg)")
+    ax2.set_xlabel("time t (s)")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def error_surfaces_figure(trials: Sequence[TrialData]) -> Figure:
+    """Figs. 6 and 10: e_x, e_y, e_theta of every trial over time, as surfaces over the
+    (time, trial) plane. Time is thinned to SURFACE_MAX_COLUMNS samples."""
+    n = len(trials)
+    lengths = {len(t.time) for t in trials}
+    m = min(lengths)
+    idx = np.unique(np.round(np.linspace(0, m - 1, min(m, SURFACE_MAX_COLUMNS))).astype(int))
+    t = trials[0].time[idx]
+    err = np.stack([tr.error[idx] for tr in trials])  # (trial, time, channel)
+    T, K = np.meshgrid(t, np.arange(1, n + 1))
+    fig = Figure(figsize=(15.0, 4.8), layout="constrained")
+    titles = (("e_x", "m"), ("e_y", "m"), ("e_theta", "rad"))
+    for c, (name, unit) in enumerate(titles):
+        ax = fig.add_subplot(1, 3, c + 1, projection="3d")
+        Z = err[:, :, c]
+        if n > 1:
+            ax.plot_surface(
+                T, K, Z, cmap="viridis", linewidth=0, antialiased=True, rstride=1, cstride=1
+            )
+        else:
+            ax.plot(t, np.ones_like(t), Z[0], color=trial_rgb(1, 1))
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("trial k")
+        ax.set_zlabel(f"{name} ({unit})", labelpad=6)
+        ax.set_box_aspect(None, zoom=0.88)  # room for the z label inside the panel
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+        if n > 1:
+            ax.set_ylim(1, n)
+        ax.set_title(f"{name}(t) over trials")
+        ax.view_init(elev=28, azim=-125)
+    fig.suptitle("Tracking error over time and trials (cf. paper Figs. 6 and 10)")
+    return fig
+
+
+def error_norm_figure(metrics: Sequence[dict]) -> Figure:
+    """Figs. 7 and 11: the error norm of each trial on a log scale: RMS over time of
+    ||[e_x, e_y, e_theta]|| and its maximum."""
+    n = len(metrics)
+    k = np.array([m.get("trial", i + 1) for i, m in enumerate(metrics)], float)
+    rms = np.array([m.get("rms_error", np.nan) for m in metrics], float)
+    peak = np.array([m.get("max_error", np.nan) for m in metrics], float)
+    fig = Figure(figsize=(7.0, 4.6), layout="constrained")
+    ax = fig.add_subplot()
+    ax.semilogy(k, peak, color="0.6", lw=1.0, marker="^", ms=4, label="max over t of ||e||")
+    ax.semilogy(k, rms, color="0.25", lw=1.2, label="rms over t of ||e||")
+    ax.scatter(
+        k,
+        rms,
+        c=[trial_rgb(int(i), n) for i in k],
+        s=28,
+        zorder=3,
+        edgecolors="0.2",
+        linewidths=0.5,
+    )
+    ax.set_xlabel("trial k")
+    ax.set_ylabel("error norm ||e_k|| (m, rad)")
+    ax.grid(True, which="both", alpha=0.3)
+    if n <= 20:
+        ax.set_xticks(k)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Error norm per trial (cf. paper Figs. 7 and 11)")
+    return fig
+
+
+def render_figures(
+    out_dir: Path,
+    reference: ReferenceSamples,
+    trials: Sequence[TrialData],
+    metrics: Sequence[dict],
+    n_sectors: int,
+) -> list[Path]:
+    """Write the paper's figures for a run into out_dir (created); returns the PNG paths.
+
+    The switching figure is left out when the final trial has no sector record and the
+    law has more than one sector.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not trials:
+        return []
+    figures = {
+        "fig04_08_trajectories.png": trajectories_figure(reference, trials),
+        "fig05_09_switching.png": switching_figure(
+            reference, trials[-1], len(trials), max(int(n_sectors), 1)
+        ),
+        "fig06_10_error_surfaces.png": error_surfaces_figure(trials),
+        "fig07_11_error_norm.png": error_norm_figure(metrics),
+    }
+    return [_save(fig, out / name) for name, fig in figures.items() if fig is not None]

@@ -1,0 +1,130 @@
+"""The run figures (paper Figs. 4-11): files written, real PNGs of the size asked for, the
+trial colours those of the recording, and robustness to one trial, failed trials and a law
+without sectors."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc.paper import paper_quadrant_gains
+from ilc.trial import TrialData
+from ilc.update import DLRPLaw, GainSchedule
+from sim.colors import to_rgb8, trial_rgb, trial_rgb8
+from sim.experiment import run_experiment
+from sim.figures import (
+    DPI,
+    render_figures,
+    switching_figure,
+    trajectories_figure,
+)
+from sim.kinematic import KinematicParams, KinematicPlant
+from sim.references import ellipse, time_grid
+
+DT = 0.05  # s
+N_TRIALS = 3
+NAMES = [
+    "fig04_08_trajectories.png",
+    "fig05_09_switching.png",
+    "fig06_10_error_surfaces.png",
+    "fig07_11_error_norm.png",
+]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def run():
+    ref = ellipse()
+    t = time_grid(ref.duration, DT)
+    samples = ref.sample(t)
+    K1, K2 = paper_quadrant_gains()
+    plant = KinematicPlant(params=KinematicParams(control_period=DT, integrator="fixed"))
+    result = run_experiment(
+        plant, DLRPLaw(GainSchedule(K1, K2)), t, samples.state, np.ones((len(t), 2)), N_TRIALS
+    )
+    return samples, result
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """Width, height from the IHDR chunk (PNG spec: signature, then IHDR first)."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == PNG_SIGNATURE, f"{path.name} is not a PNG"
+    assert head[12:16] == b"IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_render_figures_writes_four_pngs(run, tmp_path):
+    samples, result = run
+    paths = render_figures(tmp_path / "figures", samples, result.trials, result.metrics, 4)
+    assert [p.name for p in paths] == NAMES
+    for p in paths:
+        assert p.is_file()
+        size = p.stat().st_size
+        assert 20_000 < size < 3_000_000, (p.name, size)
+        w, h = _png_size(p)
+        # every figure at least 6 x 4 inches at DPI, none absurdly large
+        assert 6 * DPI <= w <= 16 * DPI and 4 * DPI <= h <= 8 * DPI, (p.name, w, h)
+
+
+def test_trajectory_colours_match_recording(run):
+    samples, result = run
+    fig = trajectories_figure(samples, result.trials)
+    ax = fig.axes[0]
+    lines = ax.get_lines()
+    for k in range(1, N_TRIALS + 1):
+        # the recording's colour of trial k (sim.colors) is the figure's colour of trial k
+        assert to_rgb8(lines[k - 1].get_color()) == trial_rgb8(k, N_TRIALS)
+    assert lines[N_TRIALS].get_linestyle() == "--"  # the reference, dashed
+    assert lines[N_TRIALS + 1].get_marker() == "s"  # the start, a square
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert "Figs. 4 and 8" in ax.get_title()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["trial 1", f"trial {N_TRIALS}", "reference", "start"]
+
+
+def test_switching_shows_sector_of_final_trial(run):
+    samples, result = run
+    trial = result.trials[-1]
+    fig = switching_figure(samples, trial, N_TRIALS, 4)
+    step = fig.axes[0].get_lines()[0]
+    np.testing.assert_array_equal(step.get_ydata(), trial.extras["sector"])
+    assert "Figs. 5 and 9" in fig.axes[0].get_title()
+    assert fig.axes[1].get_xlabel() == "time t (s)"
+
+
+def test_no_sector_record(run, tmp_path):
+    samples, result = run
+    bare = [
+        TrialData(t.time, t.state, t.input, t.error, {"delta": t.extras["delta"]})
+        for t in result.trials
+    ]
+    # a switched law whose trials carry no sector record: no switching figure
+    paths = render_figures(tmp_path / "a", samples, bare, result.metrics, 4)
+    assert [p.name for p in paths] == [n for n in NAMES if "switching" not in n]
+    # a single-sector law: the switching figure shows sector 0 throughout
+    paths = render_figures(tmp_path / "b", samples, bare, result.metrics, 1)
+    assert [p.name for p in paths] == NAMES
+
+
+def test_one_trial_and_failed_trial(run, tmp_path):
+    samples, result = run
+    failed = result.trials[1]
+    state = failed.state.copy()
+    state[60:] = np.nan  # the trial stopped at sample 60
+    err = failed.error.copy()
+    err[60:] = np.nan
+    broken = TrialData(failed.time, state, failed.input, err, failed.extras, "flipped")
+    metrics = [*result.metrics[:1], {"trial": 2, "rms_error": float("nan")}]
+    paths = render_figures(tmp_path / "f", samples, [result.trials[0], broken], metrics, 4)
+    assert [p.name for p in paths] == NAMES
+    paths = render_figures(tmp_path / "one", samples, result.trials[:1], result.metrics[:1], 4)
+    assert [p.name for p in paths] == NAMES
+    assert trial_rgb(1, 1) == trial_rgb(1, 30)  # the first trial's colour never depends on n
+
+
+def test_no_trials_writes_nothing(run, tmp_path):
+    samples, _ = run
+    assert render_figures(tmp_path / "none", samples, [], [], 4) == []
