@@ -25,7 +25,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.lifted import LTVModel, lifted_unicycle, unicycle_model
+from ilc.lifted import lifted_unicycle, unicycle_model
 from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, vehicle_polytope
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
@@ -108,7 +108,9 @@ class FeedbackILCController:
     ff (S, 2), prev_state (S, 3), K (S, 2, 3); all linearly interpolated on the grid.
     """
 
-    def __init__(self, time: np.ndarray, ff: np.ndarray, prev_state: np.ndarray, K: np.ndarray):
+    def __init__(
+        self, time: np.ndarray, ff: np.ndarray, prev_state: np.ndarray, K: np.ndarray
+    ) -> None:
         dt = float(time[1] - time[0])
         self._ff = _UniformTable(dt, np.asarray(ff, float))
         self._prev = np.asarray(prev_state, float)
@@ -141,11 +143,12 @@ class ArimotoLaw:
     "world": columns [e_x, e_y, e_theta] as for the paper's K2.
 
     Defaults of the factory (2, 3), body frame, rows [v, omega]:
-    "p":  gamma_p = [[0.5, 0, 0], [0, 0, 0.5]] (1/s): along-track error -> v, heading
+    "p":  gamma_p = [[0.5, 0, 0], [0, 0, 0.5]] (units of [[1/s, -, -], [-, rad/(m s),
+          1/s]], the same for every gamma_p below): along-track error -> v, heading
           error -> omega, the two relative-degree-one channels; the lateral error is left
           to the coupling theta -> (x, y), as in the paper's K2.
     "pd": gamma_p = [[0.1, 0, 0], [0, 0, 0.1]] (1/s), gamma_d = [[0.5, 0, 0], [0, 0.2, 0.5]]
-          (s/s, rad s/m, s/s). The D part on e_long and e_theta is Arimoto's D-type on a
+          (-, rad/m, -). The D part on e_long and e_theta is Arimoto's D-type on a
           relative-degree-one (integrator) channel, |1 - CB Gamma_d| = 0.5: it removes about
           half of that error per trial at every frequency; e_lat gets a smaller D weight.
     P on an integrator channel is not monotone: |1 - gamma/(i w)| > 1 at every frequency
@@ -164,7 +167,7 @@ class ArimotoLaw:
     feedback: np.ndarray = field(default_factory=_zeros23)
     frame: Frame = "body"
     lead: int = 1
-    name: str = "pd"
+    name: str = "p"
 
     def __post_init__(self) -> None:
         for key in ("gamma_p", "gamma_d", "feedback"):
@@ -191,20 +194,14 @@ class ArimotoLaw:
         gp, gd, _ = self.gains(reference)
         return arimoto_update(prev.input, prev.error, gp, gd, prev.dt, self.lead)
 
-    def controller(self, prev: TrialData, reference: np.ndarray):
+    def controller(
+        self, prev: TrialData, reference: np.ndarray
+    ) -> FeedforwardController | FeedbackILCController:
         ff = self.feedforward(prev, reference)
         if not np.any(self.feedback):
             return FeedforwardController(prev.time, ff)
         _, _, K = self.gains(reference)
         return FeedbackILCController(prev.time, ff, prev.state, K)
-
-
-def _lifted_pair(trial_state: np.ndarray, trial_input: np.ndarray, dt: float):
-    """Lifted unicycle model along samples 0..S-2 (the steps of an S-sample trial)."""
-    return (
-        unicycle_model(trial_state[:-1], trial_input[:-1], dt),
-        lifted_unicycle(trial_state[:-1], trial_input[:-1], dt),
-    )
 
 
 @dataclass(frozen=True)
@@ -271,18 +268,21 @@ class NormOptimalLaw:
         object.__setattr__(self, "reference_state", xs)
         object.__setattr__(self, "reference_input", us)
 
-    def solver_for(self, model: LTVModel, G: np.ndarray):
-        """The update du(e, u) for one lifted model: closed form or the constrained QP."""
+    def solver_for(self, state: np.ndarray, inputs: np.ndarray) -> NOILCStep | NOILCQP:
+        """The update du(e, u) for the model linearised along a trial's state (S, 3) and
+        input (S, 2) (its steps 0..S-2): closed form on G, or the constrained QP."""
         if self.limits is None:
-            return NOILCStep(G, self.q, self.r, self.s)
+            return NOILCStep(
+                lifted_unicycle(state[:-1], inputs[:-1], self.dt), self.q, self.r, self.s
+            )
+        model = unicycle_model(state[:-1], inputs[:-1], self.dt)
         return NOILCQP(model, self.q, self.r, self.s, self.limits, self.solver)
 
-    def _update(self, prev: TrialData):
+    def _update(self, prev: TrialData) -> NOILCStep | NOILCQP:
         if self.linearize == "previous":
-            return self.solver_for(*_lifted_pair(prev.state, prev.input, self.dt))
+            return self.solver_for(prev.state, prev.input)
         if "reference" not in self._cache:
-            pair = _lifted_pair(self.reference_state, self.reference_input, self.dt)
-            self._cache["reference"] = self.solver_for(*pair)
+            self._cache["reference"] = self.solver_for(self.reference_state, self.reference_input)
         return self._cache["reference"]
 
     def next_input(self, prev: TrialData) -> np.ndarray:
