@@ -77,7 +77,15 @@ class InitialInputConfig:
 @dataclass(frozen=True)
 class ILCConfig:
     trials: int = _f(30, "", "number of trials")
-    law: str = _f("dlrp", "", "learning law: dlrp (the paper's)")
+    law: str = _f(
+        "dlrp",
+        "",
+        "learning law: dlrp (the paper's) | p | pd | noilc (norm-optimal) "
+        "| feedback (pure pursuit, no learning)",
+    )
+    options: dict | None = _f(
+        None, "", "[ilc.options] table: options of the chosen law other than dlrp (docs/laws.md)"
+    )
     gains: str = _f(
         "designed", "", "designed (LMI, this rig) | paper (the printed gains; sectors 1 or 4)"
     )
@@ -272,6 +280,10 @@ def _coerce(value: Any, tp: str, where: str) -> Any:
                 raise JetracerError(f"{where} must be a finite number, got {value!r}")
             return v
         raise JetracerError(f"{where} must be a number, got {value!r}")
+    if base == "dict":
+        if isinstance(value, dict):
+            return dict(value)
+        raise JetracerError(f"{where} must be a table, got {value!r}")
     if base == "str":
         if isinstance(value, str):
             return value
@@ -368,8 +380,14 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"ilc.schedule_on must be 'measured' or 'reference', got '{ilc.schedule_on}'"
         )
-    if ilc.law != "dlrp":
-        raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use 'dlrp'")
+    from ilc.laws import LAW_NAMES
+
+    if ilc.law not in LAW_NAMES:
+        raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use one of {', '.join(LAW_NAMES)}")
+    if ilc.options and ilc.law == "dlrp":
+        raise JetracerError(
+            "[ilc.options] is for the other laws; the dlrp law takes ilc.* and [learning] keys"
+        )
     if not ilc.tolerance > 0:
         raise JetracerError(f"ilc.tolerance must be > 0, got {ilc.tolerance}")
     if ilc.vertices_per_sector is not None and ilc.vertex_angles is not None:
@@ -421,6 +439,10 @@ def resolve(s: Scenario) -> Scenario:
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
     _check_learning(s.learning, plant)
+    if ilc.law != "dlrp" and s.learning != LearningConfig():
+        raise JetracerError(
+            f"[learning] options shape the dlrp law; law '{ilc.law}' takes [ilc.options] instead"
+        )
     _check_measurement(s.measurement, plant)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
 

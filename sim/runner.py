@@ -180,16 +180,30 @@ def prepare(s: Scenario) -> Prepared:
             + ". Slow it down (reference.duration) or set allow_infeasible = true to measure "
             "what the ILC does anyway"
         )
-    schedule, design = design_schedule(s)
+    u1 = first_input(s.initial_input, samples)
+    if s.ilc.law == "dlrp":
+        schedule, design = design_schedule(s)
+        law = make_law(s, schedule, u1)
+    else:
+        from ilc.laws import make_law as make_baseline
+
+        law = make_baseline(
+            s.ilc.law,
+            reference=samples,
+            vehicle=vehicle,
+            dt=s.plant.control_period,
+            options=s.ilc.options,
+        )
+        design = {"source": f"law '{s.ilc.law}' (no LMI design)"}
     plant = make_plant(s, vehicle)
     return Prepared(
         scenario=s,
         reference=reference,
         samples=samples,
-        first_input=first_input(s.initial_input, samples),
+        first_input=u1,
         vehicle=vehicle,
         plant=plant,
-        law=make_law(s, schedule, first_input(s.initial_input, samples)),
+        law=law,
         design=design,
         feasibility=feas,
         run_id=run_id_of(s),
