@@ -150,6 +150,17 @@ class VehicleConfig:
 
 
 @dataclass(frozen=True)
+class ProtocolConfig:
+    kind: str = _f(
+        "in_loop",
+        "",
+        "in_loop (every trial on the plant) | replay (learn on the "
+        "kinematic plant, play each learned schedule open loop on mujoco: the "
+        "paper's Sec. 6) | both (the two side by side in one summary)",
+    )
+
+
+@dataclass(frozen=True)
 class RecordingConfig:
     world_every: int = _f(10, "", "animate the car for trial 1, the last and every Nth")
 
@@ -202,6 +213,7 @@ class Scenario:
     ilc: ILCConfig = field(default_factory=ILCConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     learning: LearningConfig = field(default_factory=LearningConfig)
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
@@ -219,6 +231,7 @@ SECTIONS = {
     "ilc": ILCConfig,
     "plant": PlantConfig,
     "vehicle": VehicleConfig,
+    "protocol": ProtocolConfig,
     "recording": RecordingConfig,
     "learning": LearningConfig,
     "measurement": MeasurementConfig,
@@ -435,6 +448,15 @@ def resolve(s: Scenario) -> Scenario:
     if not 0 < veh.steering_limit_deg < 90:
         raise JetracerError(
             f"vehicle.steering_limit_deg must be in (0, 90), got {veh.steering_limit_deg}"
+        )
+    if s.protocol.kind not in ("in_loop", "replay", "both"):
+        raise JetracerError(
+            f"protocol.kind must be in_loop, replay or both, got '{s.protocol.kind}'"
+        )
+    if s.protocol.kind != "in_loop" and plant.kind != "mujoco":
+        raise JetracerError(
+            f"protocol.kind = '{s.protocol.kind}' replays on the mujoco plant: set plant.kind = "
+            "'mujoco' (the kinematic plant is the learner)"
         )
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")

@@ -107,12 +107,18 @@ def run_experiment(
     n_trials: int,
     tolerance: float = 1e-2,
     on_trial: TrialCallback | None = None,
+    report: Callable[[int, TrialData], TrialData] | None = None,
 ) -> ExperimentResult:
     """Run n_trials trials of ILC.
 
     time (S,) s and reference (S, 3) define the grid; first_input (S, 2) is u_1. The
     callback is called after every finished trial with (k, trial, metrics) — recorders and
     writers hook in there, so a crash loses at most the trial in progress.
+
+    `report` maps each learning trial to the trial that is measured and reported (the
+    replay protocol: learn on one plant, play the learned input on another). The law learns
+    from the learning trial; metrics, callbacks and the result hold the reported one, and
+    the learning trial's errors are kept as learning_rms_error, learning_rms_position_error.
     """
     trials: list[TrialData] = []
     metrics: list[dict] = []
@@ -124,11 +130,16 @@ def run_experiment(
     )
     for k in range(1, n_trials + 1):
         t0 = _time.perf_counter()
-        trial = run_trial(plant, controller, time, reference, trial=k)
+        learned = run_trial(plant, controller, time, reference, trial=k)
+        trial = learned if report is None or learned.failed else report(k, learned)
         active = getattr(law, "active_sector", None)
         if active is not None:
             trial.extras["sector"] = active(trial.state, reference).astype(float)
         m = {"trial": k, **_safe_metrics(trial)}
+        if trial is not learned:
+            lm = _safe_metrics(learned)
+            m["learning_rms_error"] = lm["rms_error"]
+            m["learning_rms_position_error"] = lm["rms_position_error"]
         m["wall_time"] = _time.perf_counter() - t0
         m.update(mismatch_metrics(trial))
         true = trial.extras.get("true_pose")
@@ -143,10 +154,10 @@ def run_experiment(
         metrics.append(m)
         if on_trial is not None:
             on_trial(k, trial, m)
-        if trial.failed:
+        if learned.failed or trial.failed:
             break
         if k < n_trials:
-            controller = law.controller(trial, reference)
+            controller = law.controller(learned, reference)
     status, reason = classify(metrics, tolerance)
     return ExperimentResult(tuple(trials), tuple(metrics), status, reason)
 

@@ -37,7 +37,7 @@ from ilc.options import LearningOptions
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
 from sim.config import Scenario, to_toml
-from sim.experiment import classify, run_experiment
+from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
 from sim.kinematic import KinematicParams, KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
@@ -62,6 +62,16 @@ class Prepared:
     design: dict[str, Any]
     feasibility: Feasibility
     run_id: str
+    learner: Plant | None = None  # the kinematic plant that learns in the replay protocols
+
+
+def learner_plant(s: Scenario, vehicle: VehicleParams) -> KinematicPlant:
+    """The paper's offline learner for the replay protocol: the kinematic model at the
+    robot's control period with the car's steering and speed limits."""
+    return KinematicPlant(
+        vehicle,
+        KinematicParams(control_period=s.plant.control_period, integrator="fixed", limits=True),
+    )
 
 
 def vehicle_params(s: Scenario) -> VehicleParams:
@@ -100,9 +110,9 @@ def make_true_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
 
 def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
     """The switched gains of the scenario and a JSON-ready description with certificates."""
-    from ilc.certificate import certify_schedule
-
+    from ilc.certificate import certify_sector
     from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
+    from ilc.sectors import make_partition
 
     ilc = s.ilc
     if ilc.gains == "paper":
@@ -110,9 +120,29 @@ def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
             K1, K2 = paper_quadrant_gains()
         else:
             K1, K2 = K1_SINGLE[None], K2_SINGLE[None]
-        schedule = GainSchedule(K1, K2)
-        info = {"source": "paper", **certify_schedule(schedule)}
-        return schedule, info
+        part = make_partition(
+            ilc.sectors,
+            ilc.vertices_per_sector,
+            list(ilc.vertex_angles) if ilc.vertex_angles else None,
+        )
+        sectors = [
+            {
+                "index": sec.index,
+                "lo": sec.lo,
+                "hi": sec.hi,
+                "vertices": list(sec.vertices),
+                "K1": K1[sec.index],
+                "K2": K2[sec.index],
+                "certificate": certify_sector(
+                    K1[sec.index], K2[sec.index], sec.lo, sec.hi, sec.vertices
+                ).to_dict(),
+            }
+            for sec in part.sectors
+        ]
+        return GainSchedule(K1, K2), {
+            "source": "paper (Sec. 4, NOTES.md section 3)",
+            "sectors": sectors,
+        }
     from ilc.design import design_gains
 
     design = design_gains(
@@ -207,6 +237,7 @@ def prepare(s: Scenario) -> Prepared:
         design=design,
         feasibility=feas,
         run_id=run_id_of(s),
+        learner=learner_plant(s, vehicle) if s.protocol.kind != "in_loop" else None,
     )
 
 
@@ -284,10 +315,18 @@ def _clean(obj):
     return obj
 
 
-def summarize(prep: Prepared, metrics: list[dict], status: str, reason: str, wall: float) -> dict:
+def summarize(
+    prep: Prepared,
+    metrics: list[dict],
+    status: str,
+    reason: str,
+    wall: float,
+    extra: dict | None = None,
+) -> dict:
     s = prep.scenario
     return _clean(
         {
+            "protocol": s.protocol.kind,
             "scenario": s.name,
             "run_id": prep.run_id,
             "plant": s.plant.kind,
@@ -310,6 +349,7 @@ def summarize(prep: Prepared, metrics: list[dict], status: str, reason: str, wal
             "wall_time": wall,
             "versions": versions(),
             "trials": metrics,
+            **(extra or {}),
         }
     )
 
@@ -323,7 +363,13 @@ def execute(
     connect: str | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
-    """Run the trials, writing the run directory as they finish; returns the summary."""
+    """Run the trials, writing the run directory as they finish; returns the summary.
+
+    Protocol in_loop: every trial on the plant. replay: the kinematic learner learns and
+    every learned schedule is played open loop on the plant; the reported trials are those
+    replays. both: in_loop first (recorded), then the replay experiment, whose per-trial
+    metrics go to summary["replay"] and its trials to replay_trials.npz.
+    """
     s = prep.scenario
     prepare_out_dir(out)
     (out / "scenario.toml").write_text(to_toml(s.to_dict()))
@@ -343,6 +389,7 @@ def execute(
     trials: list[TrialData] = []
     metrics: list[dict] = []
     t_start = _time.perf_counter()
+    extra: dict[str, Any] = {}
 
     def on_trial(k: int, trial: TrialData, m: dict) -> None:
         trials.append(trial)
@@ -356,32 +403,70 @@ def execute(
             "running",
             f"{k} of {s.ilc.trials} trials done",
             _time.perf_counter() - t_start,
+            extra,
         )
         _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
         if progress is not None:
             progress(k, s.ilc.trials, m)
 
+    status, reason = "interrupted", "interrupted before the first trial finished"
     try:
-        result = run_experiment(
-            prep.plant,
-            prep.law,
-            prep.samples.time,
-            prep.samples.state,
-            prep.first_input,
-            s.ilc.trials,
-            tolerance=s.ilc.tolerance,
-            on_trial=on_trial,
-        )
+        result = _experiment(prep, on_trial, replay=s.protocol.kind == "replay")
         status, reason = result.status, result.reason
+        if s.protocol.kind == "both":
+            replayed: list[TrialData] = []
+
+            def on_replay(k: int, trial: TrialData, m: dict) -> None:
+                replayed.append(trial)
+                save_trials(out / "replay_trials.npz", prep.samples, replayed)
+
+            rep = _experiment(prep, on_replay, replay=True)
+            extra["replay"] = {
+                "status": rep.status,
+                "status_reason": rep.reason,
+                "trials": list(rep.metrics),
+            }
     except KeyboardInterrupt:
-        status, reason = classify(metrics, s.ilc.tolerance) if metrics else ("failed", "")
-        status, reason = "interrupted", f"interrupted after {len(metrics)} trials ({reason})"
-        _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures)
+        reason = f"interrupted after {len(metrics)} trials"
+        _finish(
+            prep, out, trials, metrics, "interrupted", reason, t_start, recorder, figures, extra
+        )
         raise
-    return _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures)
+    return _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures, extra)
 
 
-def _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures) -> dict:
+def _experiment(prep: Prepared, on_trial, replay: bool):
+    """The trial loop of the scenario: on the plant, or learned on the kinematic learner and
+    replayed open loop on the plant (the paper's Sec. 6 protocol)."""
+    s = prep.scenario
+    plant, report = prep.plant, None
+    if replay:
+        from sim.schedule import Schedule
+        from sim.schedule import replay as play
+        from sim.vehicle import steering_from_omega
+
+        L = prep.vehicle.wheelbase
+        plant = prep.learner
+
+        def report(k: int, learned: TrialData) -> TrialData:
+            u = learned.extras["applied_input"]
+            sched = Schedule(learned.time, u[:, 0], steering_from_omega(u[:, 0], u[:, 1], L))
+            return play(prep.plant, sched, prep.samples.time, prep.samples.state, L, trial=k)
+
+    return run_experiment(
+        plant,
+        prep.law,
+        prep.samples.time,
+        prep.samples.state,
+        prep.first_input,
+        s.ilc.trials,
+        tolerance=s.ilc.tolerance,
+        on_trial=on_trial,
+        report=report,
+    )
+
+
+def _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures, extra):
     if recorder is not None:
         recorder.close()
     if figures and trials:
@@ -394,7 +479,7 @@ def _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figur
             metrics,
             getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
         )
-    summary = summarize(prep, metrics, status, reason, _time.perf_counter() - t_start)
+    summary = summarize(prep, metrics, status, reason, _time.perf_counter() - t_start, extra)
     _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
     return summary
 

@@ -104,11 +104,16 @@ def load_schedule(path: Path) -> Schedule:
 
 
 def replay(
-    plant: Plant, schedule: Schedule, time: np.ndarray, reference: np.ndarray, wheelbase: float
+    plant: Plant,
+    schedule: Schedule,
+    time: np.ndarray,
+    reference: np.ndarray,
+    wheelbase: float,
+    trial: int = 1,
 ) -> TrialData:
     """Play a schedule open loop on `plant` over the grid `time` (held between samples) and
     return the trial, its error against `reference`."""
-    held = Schedule(schedule.time, schedule.v, schedule.delta)
-    idx = np.clip(np.searchsorted(held.time, time + 1e-9, side="right") - 1, 0, len(held.time) - 1)
-    u = np.column_stack([held.v[idx], omega_from_steering(held.v[idx], held.delta[idx], wheelbase)])
-    return run_trial(plant, FeedforwardController(time, u), time, reference, trial=1)
+    idx = np.searchsorted(schedule.time, time + 1e-9, side="right") - 1
+    idx = np.clip(idx, 0, len(schedule.time) - 1)
+    u = schedule.inputs(wheelbase)[idx]
+    return run_trial(plant, FeedforwardController(time, u), time, reference, trial=trial)
