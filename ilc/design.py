@@ -16,7 +16,7 @@ import numpy as np
 
 from ilc.certificate import SectorCertificate, certify_sector
 from ilc.errors import JetracerError
-from ilc.lmi import LMIResult, ilc_vertices, synthesize
+from ilc.lmi import LMIResult, ilc_vertices, resolve_solvers, synthesize
 from ilc.sectors import SectorPartition, make_partition
 from ilc.update import GainSchedule
 
@@ -141,6 +141,7 @@ def design_gains(
     """
     if isinstance(lemma, bool) or lemma not in (2, 3):
         raise JetracerError(f"lemma must be 2 or 3, got {lemma!r}")
+    resolve_solvers(solver)  # a bad solver name fails before any sector is designed
     partition = make_partition(
         n_sectors,
         vertices_per_sector,

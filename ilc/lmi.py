@@ -670,7 +670,8 @@ class LMIResult:
     lyapunov: dict[str, np.ndarray]
 
 
-def _solver_list(solver: str | None) -> tuple[str, ...]:
+def resolve_solvers(solver: str | None) -> tuple[str, ...]:
+    """The cvxpy solvers to try, in order: the named one, or DEFAULT_SOLVERS installed."""
     if solver is None:
         return tuple(s for s in DEFAULT_SOLVERS if s in cp.installed_solvers())
     name = str(solver).upper()
@@ -778,7 +779,7 @@ def synthesize_lemma2(vertices: Sequence[DLRPPlant], solver: str | None = None) 
     singular, only zero gains) or the solver fails.
     """
     _check_vertices(vertices)
-    solvers = _solver_list(solver)
+    solvers = resolve_solvers(solver)
     system = _lemma2_system(vertices)
 
     def lmi_of(d, j):
@@ -808,7 +809,7 @@ def synthesize_lemma3(
     Raises JetracerError when infeasible for every eps.
     """
     _check_vertices(vertices)
-    solvers = _solver_list(solver)
+    solvers = resolve_solvers(solver)
     grid = EPS_GRID if eps is None else (float(eps),)
     if any(not (np.isfinite(e) and e > 0.0) for e in grid):
         raise JetracerError(f"eps must be a positive number, got {eps!r}")
