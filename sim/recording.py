@@ -18,16 +18,25 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            delta, delta_cmd_left/right, delta_left/right (rad),
                                            wheel_speed_fl..rr (rad/s): those present
 - /signals/sector/trial_NNN                active sector (controller) index, 0-based
-- /signals/slip/trial_NNN                  sideslip, slip_angle_fl..rr (rad), slip_ratio_fl..rr
-- /signals/normal_force/trial_NNN          normal_force_fl..rr (N)
-- /metrics/<name>                          per-trial metrics on `trial` (rms_error, ...)
-- /convergence/rms_error, .../log10_rms_error   static BarChart over trials (Figs. 7, 11)
-- /error_surface/norm, .../log10_norm      static Tensor (trial, time) of ||e|| (Figs. 6, 10)
+- /signals/slip/trial_NNN                  tyres: sideslip, sideslip_kinematic,
+                                           slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
+                                           normal_force_fl..rr (N)
+- /signals/other/trial_NNN                 any other extra (saturated, ...), by its key
+- /metrics/<name>                          rms_error, max_error, rms_position_error,
+                                           final_error, wall_time: one row per trial on `trial`
+- /metrics/other                           the other numeric metrics (saturated_fraction,
+                                           plant metrics), one channel each, on `trial`
+- /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
+                                           (Figs. 7, 11: a log scale; re-logged every trial)
+- /error_surface/log10_norm                static Tensor (trial, time) of log10 ||e||, rows =
+                                           trials (Figs. 6, 10; at most SURFACE_MAX_COLUMNS)
 - /world/floor, /world/patches/patch_I     static Boxes3D: floor and friction patches
-- /world/reference, /world/paths/trial_NNN static LineStrips3D on the floor
-- /world/car/trial_NNN                     Transform3D on `time` (rear-axle pose x, y, theta),
-  /world/car/trial_NNN/<geom>              the car's shapes (static, car frame),
-  /world/car/trial_NNN/wheel_XX            Transform3D on `time` (steer, spin) + its shapes
+- /world/reference, /world/paths/trial_NNN static LineStrips3D on the floor (the paths
+                                           of the animated trials)
+- /world/car/trial_NNN                     Transform3D on `time` (rear-axle pose x, y, theta)
+                                           and the body's shapes (static, car frame)
+- /world/car/trial_NNN/wheel_XX            Transform3D on `time` (steer, spin) and the
+                                           wheel's shapes (static, wheel frame)
 
 Channels that a plant does not report are not logged. Signal rows are one per sample.
 """
@@ -43,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from scipy.spatial.transform import Rotation
@@ -79,20 +89,19 @@ INPUT_CHANNELS: tuple[Channel, ...] = (
     *((f"wheel_speed_{w}", "wheel_speed", i) for i, w in enumerate(WHEELS)),
 )
 SECTOR_CHANNELS: tuple[Channel, ...] = (("sector", "sector", None),)
+# The tyre channels: slip and the contact normal forces (one entity: fewer calls per trial).
 SLIP_CHANNELS: tuple[Channel, ...] = (
     ("sideslip", "sideslip", None),
+    ("sideslip_kinematic", "sideslip_kinematic", None),
     *((f"slip_angle_{w}", "slip_angle", i) for i, w in enumerate(WHEELS)),
     *((f"slip_ratio_{w}", "slip_ratio", i) for i, w in enumerate(WHEELS)),
-)
-FORCE_CHANNELS: tuple[Channel, ...] = tuple(
-    (f"normal_force_{w}", "normal_force", i) for i, w in enumerate(WHEELS)
+    *((f"normal_force_{w}", "normal_force", i) for i, w in enumerate(WHEELS)),
 )
 SIGNAL_GROUPS: dict[str, tuple[Channel, ...]] = {
     "error": ERROR_CHANNELS,
     "input": INPUT_CHANNELS,
     "sector": SECTOR_CHANNELS,
     "slip": SLIP_CHANNELS,
-    "normal_force": FORCE_CHANNELS,
 }
 METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
 
@@ -436,6 +445,70 @@ def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray
 
 
 # ---------------------------------------------------------------------------------------
+# A fast path for tensor components (BarChart values/abscissa, Tensor data)
+
+# The SDK's TensorData converter costs ~0.3 ms a call (attrs converters, casts); a run logs
+# three per trial. This builds the same Arrow array directly (a test checks it equals the
+# SDK's) and logs it as a described component batch.
+_TENSOR_TYPE = rr.components.TensorDataBatch._ARROW_DATATYPE
+_BUFFER_TYPE = _TENSOR_TYPE.field("buffer").type  # dense union over element types
+_EMPTY_CHILDREN = [pa.nulls(0, type=f.type) for f in _BUFFER_TYPE]
+_UNION_CODE = {
+    np.dtype(np.float32): [f.name for f in _BUFFER_TYPE].index("F32"),
+    np.dtype(np.float64): [f.name for f in _BUFFER_TYPE].index("F64"),
+}
+
+
+class _RawBatch:
+    """A prebuilt Arrow array posing as a component batch."""
+
+    def __init__(self, array: pa.Array) -> None:
+        self.array = array
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def tensor_arrow(values: np.ndarray, names: Sequence[str] | None = None) -> pa.Array:
+    """One TensorData (float32 or float64 array of any shape) as the SDK's Arrow array."""
+    flat = np.ascontiguousarray(values).ravel()
+    code = _UNION_CODE[flat.dtype]
+    child = pa.ListArray.from_arrays(
+        pa.array([0, len(flat)], pa.int32()), pa.array(flat), type=_BUFFER_TYPE[code].type
+    )
+    children = list(_EMPTY_CHILDREN)
+    children[code] = child
+    buffer = pa.Array.from_buffers(
+        type=_BUFFER_TYPE,
+        length=1,
+        buffers=[
+            None,
+            pa.py_buffer(np.int8([code]).tobytes()),
+            pa.py_buffer(np.int32([0]).tobytes()),
+        ],
+        children=children,
+    )
+    shape = pa.array([np.asarray(values.shape, np.uint64)], type=_TENSOR_TYPE.field("shape").type)
+    dims = pa.array(
+        [list(names) if names is not None else None], type=_TENSOR_TYPE.field("names").type
+    )
+    return pa.StructArray.from_arrays([shape, dims, buffer], fields=list(_TENSOR_TYPE))
+
+
+def _described(array: pa.Array, descriptor: Any) -> rr.DescribedComponentBatch:
+    return rr.DescribedComponentBatch(_RawBatch(array), descriptor)
+
+
+# descriptors and constant batches, built once
+_SERIES_COLORS = rr.SeriesLines.descriptor_colors()
+_BAR_VALUES = rr.BarChart.descriptor_values()
+_BAR_ABSCISSA = rr.BarChart.descriptor_abscissa()
+_BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.descriptor_color())
+_TENSOR_DATA = rr.Tensor.descriptor_data()
+_TENSOR_RANGE = rr.Tensor.descriptor_value_range()
+
+
+# ---------------------------------------------------------------------------------------
 # The recorder
 
 
@@ -446,6 +519,29 @@ def _source(trial: TrialData, key: str) -> np.ndarray | None:
         return trial.input
     value = trial.extras.get(key)
     return None if value is None else np.asarray(value, float)
+
+
+# extras every group above consumes; any other numeric (S,) or (S, C) extra is logged
+# under /signals/other so new plant channels are never lost
+_KNOWN_EXTRAS = {key for group in SIGNAL_GROUPS.values() for _, key, _ in group} - {
+    "error",
+    "input",
+}
+
+
+def other_channels(trial: TrialData) -> tuple[Channel, ...]:
+    """Channels for the extras no group consumes: `name` for (S,), `name_i` for (S, C)
+    (`name_fl`..`name_rr` for C = 4, the wheel order); sorted by name."""
+    out: list[Channel] = []
+    n = len(trial.time)
+    for key in sorted(set(trial.extras) - _KNOWN_EXTRAS):
+        shape = np.shape(trial.extras[key])
+        if len(shape) == 1 and shape[0] == n:
+            out.append((key, key, None))
+        elif len(shape) == 2 and shape[0] == n:
+            labels = WHEELS if shape[1] == len(WHEELS) else [str(i) for i in range(shape[1])]
+            out += [(f"{key}_{lab}", key, i) for i, lab in enumerate(labels)]
+    return tuple(out)
 
 
 def signal_columns(trial: TrialData, channels: Iterable[Channel]) -> tuple[list[str], np.ndarray]:
@@ -551,10 +647,13 @@ class Recorder:
         self._rms: list[float] = []
         self._trials: list[int] = []
         self._surface_idx = _surface_columns(len(reference.time))
-        self._surface: list[np.ndarray] = []  # per trial (C,) ||e|| at the kept samples
+        self._surface: list[np.ndarray] = []  # per trial (C,) log10 ||e|| at kept samples
         self._animated: set[int] = set()
         self._last: tuple[int, TrialData] | None = None
         self._series_named: set[str] = set()
+        self._other: list[str] = []  # channel names of /metrics/other
+        self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
+        self._wheel_shapes: list[tuple[str, list]] | None = None  # cached wheel batches
         self._closed = False
         self._warned = False
 
@@ -663,13 +762,25 @@ class Recorder:
             static=True,
         )
 
-    def _series_style(self, entity: str, names: list[str], k: int, **extra: Any) -> None:
-        color = trial_rgb8(k, self.n_trials)
-        self.rec.log(
-            entity,
-            rr.SeriesLines(names=names, colors=[color] * len(names), **extra),
-            static=True,
-        )
+    def _series_style(self, entity: str, names: list[str], k: int, step: bool = False) -> None:
+        """Static SeriesLines of one trial's entity: channel names, the trial's colour on
+        every channel, step interpolation for piecewise-constant signals. The names batch
+        is built once per channel list (the SDK's archetype path costs several times more)."""
+        key = (tuple(names), step)
+        parts = self._series_parts.get(key)
+        if parts is None:
+            parts = [rr.components.NameBatch(names).described(rr.SeriesLines.descriptor_names())]
+            if step:
+                parts.append(
+                    rr.components.InterpolationModeBatch("StepAfter").described(
+                        rr.SeriesLines.descriptor_interpolation_mode()
+                    )
+                )
+            self._series_parts[key] = parts
+        r, g, b = trial_rgb8(k, self.n_trials)
+        packed = np.full(len(names), (r << 24) | (g << 16) | (b << 8) | 0xFF, np.uint32)
+        colors = _described(pa.array(packed, pa.uint32()), _SERIES_COLORS)
+        self.rec.log(entity, [*parts, colors], static=True)
 
     # -- per trial ----------------------------------------------------------------------
 
@@ -682,20 +793,17 @@ class Recorder:
         leaf = trial_path(k)
         color = trial_rgb8(k, self.n_trials)
         t = np.asarray(trial.time, float)
-        time_col = [rr.TimeColumn("time", duration=t)]
+        time_col = [_time_column(t)]
 
         layout: dict[str, list[str]] = {}
-        for group, channels in SIGNAL_GROUPS.items():
+        for group, channels in (*SIGNAL_GROUPS.items(), ("other", other_channels(trial))):
             names, values = signal_columns(trial, channels)
             if not names:
                 continue
             layout[group] = names
             entity = f"/signals/{group}/{leaf}"
             rec.send_columns(entity, indexes=time_col, columns=rr.Scalars.columns(scalars=values))
-            extra: dict[str, Any] = {}
-            if group == "sector":
-                extra["interpolation_mode"] = "StepAfter"
-            self._series_style(entity, names, k, **extra)
+            self._series_style(entity, names, k, step=group == "sector")
         if layout != self._layout:
             # the channels differ from what the blueprint expected: re-send it
             self._layout = layout
@@ -708,14 +816,6 @@ class Recorder:
             rr.LineStrips2D([xy], colors=[color], radii=[0.006]),
             static=True,
         )
-        rec.log(
-            f"/world/paths/{leaf}",
-            rr.LineStrips3D(
-                [np.column_stack([xy, np.full(len(xy), 0.003)])], colors=[color], radii=[0.004]
-            ),
-            static=True,
-        )
-
         self._log_metrics(k, metrics)
         self._log_surface(trial)
         if self.world.animated(k, self.n_trials) or trial.failed:
@@ -724,59 +824,71 @@ class Recorder:
         self._flush()
 
     def _log_metrics(self, k: int, metrics: dict) -> None:
+        """The named metrics (METRIC_ORDER) as /metrics/<name>, the others a plant or law
+        adds (saturated_fraction, slip peaks, ...) as channels of /metrics/other; one row
+        per trial on `trial`. Then the convergence chart, re-logged static."""
         rec = self.rec
         trial_col = [rr.TimeColumn("trial", sequence=[k])]
-        keys = [m for m in METRIC_ORDER if m in metrics]
-        keys += sorted(m for m in metrics if m not in METRIC_ORDER and m != "trial")
-        for key in keys:
-            value = metrics[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+        numeric = {
+            key: float(v)
+            for key, v in metrics.items()
+            if key != "trial" and isinstance(v, int | float | np.number) and not isinstance(v, bool)
+        }
+        for key in METRIC_ORDER:
+            if key not in numeric:
                 continue
             entity = f"/metrics/{key}"
             rec.send_columns(
-                entity, indexes=trial_col, columns=rr.Scalars.columns(scalars=[float(value)])
+                entity, indexes=trial_col, columns=rr.Scalars.columns(scalars=[numeric[key]])
             )
             if entity not in self._series_named:
                 rec.log(entity, rr.SeriesLines(names=[key]), static=True)
                 self._series_named.add(entity)
-        rms = float(metrics.get("rms_error", math.nan))
+        # channels of /metrics/other keep their first-seen order; new names are appended
+        new = sorted(key for key in numeric if key not in METRIC_ORDER and key not in self._other)
+        if new:
+            self._other += new
+            rec.log("/metrics/other", rr.SeriesLines(names=self._other), static=True)
+        if self._other:
+            row = np.array([numeric.get(key, math.nan) for key in self._other])
+            rec.send_columns(
+                "/metrics/other", indexes=trial_col, columns=rr.Scalars.columns(scalars=row[None])
+            )
         self._trials.append(k)
-        self._rms.append(rms)
-        trials = np.array(self._trials, float)
-        values = np.array(self._rms, float)
-        rec.log(
-            "/convergence/rms_error",
-            rr.BarChart(values, abscissa=trials, color=(120, 170, 230)),
-            static=True,
-        )
+        self._rms.append(numeric.get("rms_error", math.nan))
+        values = _log10(np.array(self._rms))
         rec.log(
             "/convergence/log10_rms_error",
-            rr.BarChart(_log10(values), abscissa=trials, color=(120, 170, 230)),
+            [
+                _described(tensor_arrow(values), _BAR_VALUES),
+                _described(tensor_arrow(np.array(self._trials, float)), _BAR_ABSCISSA),
+                _BAR_COLOR,
+            ],
             static=True,
         )
 
     def _log_surface(self, trial: TrialData) -> None:
+        """log10 ||e|| of every trial so far, (trial, time) with trial 1 in row 0."""
         idx = self._surface_idx
         err = np.asarray(trial.error, float)
         if len(err) != len(self.reference.time):  # a trial on another grid: resample by index
             idx = np.unique(np.round(np.linspace(0, len(err) - 1, len(idx))).astype(int))
-        self._surface.append(np.linalg.norm(err[idx], axis=1).astype(np.float32))
+        self._surface.append(_log10(np.linalg.norm(err[idx], axis=1)).astype(np.float32))
         width = min(len(s) for s in self._surface)
-        norm = np.stack([s[:width] for s in self._surface])  # (trial, time)
-        for entity, values in (("norm", norm), ("log10_norm", _log10(norm))):
-            finite = values[np.isfinite(values)]
-            # colour range: the 5th percentile up, so the exact zeros at t = 0 (every trial
-            # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
-            lo = float(np.percentile(finite, 5)) if finite.size else 0.0
-            hi = float(finite.max()) if finite.size else 1.0
-            extent = (lo, hi if hi > lo else lo + 1.0)
-            self.rec.log(
-                f"/error_surface/{entity}",
-                rr.Tensor(
-                    values.astype(np.float32), dim_names=["trial", "time"], value_range=extent
-                ),
-                static=True,
-            )
+        values = np.stack([s[:width] for s in self._surface])  # (trial, time)
+        finite = values[np.isfinite(values)]
+        # colour range: the 5th percentile up, so the exact zeros at t = 0 (every trial
+        # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
+        lo = float(np.percentile(finite, 5)) if finite.size else 0.0
+        hi = float(finite.max()) if finite.size else 1.0
+        self.rec.log(
+            "/error_surface/log10_norm",
+            [
+                _described(tensor_arrow(values, ("trial", "time")), _TENSOR_DATA),
+                rr.components.ValueRangeBatch([(lo, max(hi, lo + 1e-6))]).described(_TENSOR_RANGE),
+            ],
+            static=True,
+        )
 
     def _animate(self, k: int, trial: TrialData) -> None:
         """The car of trial k driven along its states on `time` (rear-axle pose)."""
@@ -790,7 +902,16 @@ class Recorder:
             return
         t = np.asarray(trial.time, float)[ok]
         x, y, th = np.asarray(trial.state, float)[ok].T
-        time_col = [rr.TimeColumn("time", duration=t)]
+        rec.log(
+            f"/world/paths/{trial_path(k)}",
+            rr.LineStrips3D(
+                [np.column_stack([x, y, np.full_like(x, 0.003)])],
+                colors=[trial_rgb8(k, self.n_trials)],
+                radii=[0.004],
+            ),
+            static=True,
+        )
+        time_col = [_time_column(t)]
         z = np.zeros_like(th)
         rec.send_columns(
             root,
@@ -800,9 +921,11 @@ class Recorder:
                 quaternion=np.column_stack([z, z, np.sin(0.5 * th), np.cos(0.5 * th)]),
             ),
         )
+        # the body in the trial's colour (keeping the model's alpha), on the car entity
         tint = trial_rgb8(k, self.n_trials)
-        for shape in car.body:
-            _log_shape(rec, f"{root}/{shape.name}", shape, (*tint, shape.rgba[3]))
+        alpha = car.body[0].rgba[3] if car.body else 255
+        if car.body:
+            rec.log(root, shape_batches(car.body, (*tint, alpha)), static=True)
         sub = _subset(trial, ok)
         for wheel in car.wheels:
             entity = f"{root}/wheel_{wheel.name}"
@@ -812,8 +935,12 @@ class Recorder:
                 indexes=time_col,
                 columns=rr.Transform3D.columns(translation=translation, quaternion=quat),
             )
-            for shape in wheel.shapes:
-                _log_shape(rec, f"{entity}/{shape.name}", shape, shape.rgba)
+        if self._wheel_shapes is None:  # the same for every animated trial: built once
+            self._wheel_shapes = [
+                (f"wheel_{wheel.name}", shape_batches(wheel.shapes)) for wheel in car.wheels
+            ]
+        for sub_path, batches in self._wheel_shapes:
+            rec.log(f"{root}/{sub_path}", batches, static=True)
 
     def _flush(self) -> None:
         try:
@@ -856,52 +983,84 @@ def _subset(trial: TrialData, rows: np.ndarray) -> TrialData:
     )
 
 
-def _log_shape(rec: rr.RecordingStream, entity: str, s: Shape, rgba: Sequence[int]) -> None:
-    """One static primitive in its part's frame."""
-    color = [tuple(int(c) for c in rgba)]
-    if s.kind == "box":
-        arch: Any = rr.Boxes3D(
-            half_sizes=[s.size],
-            centers=[s.center],
-            quaternions=[s.quat],
-            colors=color,
-            fill_mode="solid",
-        )
-    elif s.kind == "ellipsoid":
-        arch = rr.Ellipsoids3D(
-            half_sizes=[s.size],
-            centers=[s.center],
-            quaternions=[s.quat],
-            colors=color,
-            fill_mode="solid",
-        )
-    elif s.kind == "cylinder":
-        arch = rr.Cylinders3D(
-            lengths=[2.0 * s.size[1]],
-            radii=[s.size[0]],
-            centers=[s.center],
-            quaternions=[s.quat],
-            colors=color,
-            fill_mode="solid",
-        )
-    elif s.kind == "capsule":
-        # rerun capsules run from their translation along +z; MuJoCo's are centred
-        start = s.center - Rotation.from_quat(s.quat).apply([0.0, 0.0, s.size[1]])
-        arch = rr.Capsules3D(
-            lengths=[2.0 * s.size[1]],
-            radii=[s.size[0]],
-            translations=[start],
-            quaternions=[s.quat],
-            colors=color,
-            fill_mode="solid",
-        )
-    elif s.kind == "mesh" and s.vertices is not None:
-        arch = rr.Mesh3D(
-            vertex_positions=s.vertices, triangle_indices=s.faces, albedo_factor=color[0]
-        )
-    else:
-        return
-    rec.log(entity, arch, static=True)
+def _time_column(t: np.ndarray) -> rr.TimeColumn:
+    """The `time` index (duration) for times t (S,) s, rounded to whole ns (the SDK
+    truncates, so 0.29 s would become 289999999 ns)."""
+    return rr.TimeColumn("time", duration=np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]"))
+
+
+def shape_batches(shapes: Sequence[Shape], rgba: Sequence[int] | None = None) -> list:
+    """Component batches drawing primitives in their part's frame, one archetype per kind
+    with one instance per shape (so a part is one log call). rgba overrides the shapes'
+    own colours (0..255). Meshes are merged into one Mesh3D with vertex colours."""
+
+    def colors(group: list[Shape]) -> list[tuple[int, ...]]:
+        return [tuple(int(c) for c in (rgba if rgba is not None else s.rgba)) for s in group]
+
+    by_kind: dict[str, list[Shape]] = {}
+    for shape in shapes:
+        by_kind.setdefault(shape.kind, []).append(shape)
+    archetypes: list[Any] = []
+    for kind, group in by_kind.items():
+        centers = [s.center for s in group]
+        quats = [s.quat for s in group]
+        if kind in ("box", "ellipsoid"):
+            cls = rr.Boxes3D if kind == "box" else rr.Ellipsoids3D
+            archetypes.append(
+                cls(
+                    half_sizes=[s.size for s in group],
+                    centers=centers,
+                    quaternions=quats,
+                    colors=colors(group),
+                    fill_mode="solid",
+                )
+            )
+        elif kind == "cylinder":
+            archetypes.append(
+                rr.Cylinders3D(
+                    lengths=[2.0 * s.size[1] for s in group],
+                    radii=[s.size[0] for s in group],
+                    centers=centers,
+                    quaternions=quats,
+                    colors=colors(group),
+                    fill_mode="solid",
+                )
+            )
+        elif kind == "capsule":
+            # rerun capsules run from their translation along +z; MuJoCo's are centred
+            starts = [
+                s.center - Rotation.from_quat(s.quat).apply([0.0, 0.0, s.size[1]]) for s in group
+            ]
+            archetypes.append(
+                rr.Capsules3D(
+                    lengths=[2.0 * s.size[1] for s in group],
+                    radii=[s.size[0] for s in group],
+                    translations=starts,
+                    quaternions=quats,
+                    colors=colors(group),
+                    fill_mode="solid",
+                )
+            )
+        elif kind == "mesh":
+            meshes = [s for s in group if s.vertices is not None and s.faces is not None]
+            if not meshes:
+                continue
+            offsets = np.cumsum([0] + [len(s.vertices) for s in meshes[:-1]])
+            archetypes.append(
+                rr.Mesh3D(
+                    vertex_positions=np.concatenate([s.vertices for s in meshes]),
+                    triangle_indices=np.concatenate(
+                        [s.faces + off for s, off in zip(meshes, offsets, strict=True)]
+                    ),
+                    vertex_colors=np.concatenate(
+                        [
+                            np.tile(c, (len(s.vertices), 1))
+                            for s, c in zip(meshes, colors(meshes), strict=True)
+                        ]
+                    ).astype(np.uint8),
+                )
+            )
+    return [b for arch in archetypes for b in arch.as_component_batches()]
 
 
 # ---------------------------------------------------------------------------------------
@@ -925,9 +1084,10 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("wheel speed (rad/s)", "input", tuple(f"wheel_speed_{w}" for w in WHEELS)),
     ),
     "slip": (
-        ("sideslip at CoG (rad)", "slip", ("sideslip",)),
+        ("sideslip at CoG (rad): measured, kinematic", "slip", ("sideslip", "sideslip_kinematic")),
         ("slip angle (rad)", "slip", tuple(f"slip_angle_{w}" for w in WHEELS)),
         ("slip ratio", "slip", tuple(f"slip_ratio_{w}" for w in WHEELS)),
+        ("normal force (N)", "slip", tuple(f"normal_force_{w}" for w in WHEELS)),
     ),
 }
 
@@ -937,13 +1097,14 @@ _KINEMATIC_LAYOUT = {
     "error": [c[0] for c in ERROR_CHANNELS],
     "input": ["v", "omega", "v_applied", "omega_applied", "delta"],
     "sector": ["sector"],
+    "other": ["saturated"],
 }
 _MUJOCO_LAYOUT = {
     "error": [c[0] for c in ERROR_CHANNELS],
     "input": [c[0] for c in INPUT_CHANNELS],
     "sector": ["sector"],
     "slip": [c[0] for c in SLIP_CHANNELS],
-    "normal_force": [c[0] for c in FORCE_CHANNELS],
+    "other": ["saturated"],
 }
 
 
@@ -1017,40 +1178,30 @@ def blueprint(
         plot_legend=rrb.PlotLegend(visible=False),
     )
     more: list[rrb.View] = list(_channel_views("slip", layout))
-    if layout.get("normal_force"):
+    if layout.get("other"):
         more.append(
             rrb.TimeSeriesView(
-                origin="/signals/normal_force",
-                name="normal force (N)",
-                plot_legend=rrb.PlotLegend(visible=False),
+                origin="/signals/other",
+                name="other plant channels",
+                plot_legend=rrb.PlotLegend("RightTop"),
             )
         )
     convergence = rrb.Tabs(
         rrb.BarChartView(
             origin="/convergence/log10_rms_error", name="log10 rms error per trial (Figs. 7, 11)"
         ),
-        rrb.BarChartView(origin="/convergence/rms_error", name="rms error per trial"),
         rrb.TimeSeriesView(
             origin="/metrics",
             name="metrics (select the trial timeline)",
             plot_legend=rrb.PlotLegend("RightTop"),
         ),
     )
-    surface = rrb.Tabs(
-        rrb.TensorView(
-            origin="/error_surface/log10_norm",
-            name="log10 ||e||, trial x time (Figs. 6, 10)",
-            slice_selection=_TRIAL_BY_TIME,
-            scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis"),
-            view_fit="Fill",
-        ),
-        rrb.TensorView(
-            origin="/error_surface/norm",
-            name="||e||, trial x time",
-            slice_selection=_TRIAL_BY_TIME,
-            scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis"),
-            view_fit="Fill",
-        ),
+    surface = rrb.TensorView(
+        origin="/error_surface/log10_norm",
+        name="log10 ||e||, trial x time (Figs. 6, 10)",
+        slice_selection=_TRIAL_BY_TIME,
+        scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis"),
+        view_fit="Fill",
     )
     return rrb.Blueprint(
         rrb.Horizontal(

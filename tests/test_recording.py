@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun as rr
 from rerun.chunk import RrdReader
 
 from ilc.paper import paper_quadrant_gains
@@ -27,11 +28,14 @@ from sim.colors import trial_rgb8
 from sim.experiment import run_experiment
 from sim.kinematic import KinematicParams, KinematicPlant
 from sim.recording import (
+    LOG10_FLOOR,
+    METRIC_ORDER,
     WHEELS,
     Recorder,
     WorldSpec,
     box_car,
     mjcf_car,
+    tensor_arrow,
     trial_path,
     wheel_motion,
 )
@@ -141,17 +145,17 @@ def test_entities_present(run):
     path, _, _ = run
     ents = _entities(path)
     required = {"/reference/path", "/world/floor", "/world/reference"}
-    required |= {"/convergence/rms_error", "/error_surface/norm", "/error_surface/log10_norm"}
+    required |= {"/convergence/log10_rms_error", "/error_surface/log10_norm"}
     required |= {f"/metrics/{m}" for m in ("rms_error", "max_error", "rms_position_error")}
-    required |= {"/metrics/final_error", "/metrics/wall_time"}
+    required |= {"/metrics/final_error", "/metrics/wall_time", "/metrics/other"}
     for k in range(1, N_TRIALS + 1):
         leaf = trial_path(k)
         required |= {f"/trials/path/{leaf}", f"/world/paths/{leaf}", f"/world/car/{leaf}"}
         required |= {f"/signals/{g}/{leaf}" for g in ("error", "input", "sector")}
         required |= {f"/world/car/{leaf}/wheel_{w}" for w in WHEELS}
     assert required <= ents, sorted(required - ents)
-    # the kinematic plant reports no slip or contact forces: those entities are absent
-    assert not any(e.startswith(("/signals/slip", "/signals/normal_force")) for e in ents)
+    # the kinematic plant reports no slip or contact forces: no tyre entity
+    assert not any(e.startswith("/signals/slip") for e in ents)
 
 
 def test_signals_one_row_per_sample_on_time(run):
@@ -178,6 +182,11 @@ def test_signal_values_equal_trial_arrays(run):
         np.testing.assert_array_equal(_scalars(path, f"/signals/input/{leaf}"), expected_input)
         np.testing.assert_array_equal(
             _scalars(path, f"/signals/sector/{leaf}")[:, 0], trial.extras["sector"]
+        )
+        # extras no group consumes go to /signals/other under their own key
+        assert _static(path, f"/signals/other/{leaf}", "SeriesLines:names") == ["saturated"]
+        np.testing.assert_array_equal(
+            _scalars(path, f"/signals/other/{leaf}")[:, 0], trial.extras["saturated"]
         )
         names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
         assert names == ["v", "omega", "v_applied", "omega_applied", "delta"]
@@ -217,26 +226,48 @@ def test_metrics_on_trial_timeline(run):
         np.testing.assert_array_equal(
             _scalars(path, entity)[:, 0], [m[key] for m in result.metrics]
         )
+        assert _static(path, entity, "SeriesLines:names") == [key]
+    # the other numeric metrics (saturated_fraction, ...) are channels of /metrics/other
+    others = sorted(
+        k
+        for k, v in result.metrics[0].items()
+        if k not in METRIC_ORDER + ("trial",) and isinstance(v, float)
+    )
+    assert "saturated_fraction" in others
+    assert _static(path, "/metrics/other", "SeriesLines:names") == others
+    np.testing.assert_array_equal(
+        _scalars(path, "/metrics/other"), [[m[k] for k in others] for m in result.metrics]
+    )
 
 
 def test_convergence_chart_and_error_surface(run):
     path, samples, result = run
-    rms = [m["rms_error"] for m in result.metrics]
+    rms = np.array([m["rms_error"] for m in result.metrics])
     # re-logged after every trial: N_TRIALS static versions, the last one complete
-    charts = _column(path, "/convergence/rms_error", "BarChart:values", static=True)
-    assert len(charts) == N_TRIALS
+    charts = _column(path, "/convergence/log10_rms_error", "BarChart:values", static=True)
     assert [c[0]["shape"] for c in charts] == [[k] for k in range(1, N_TRIALS + 1)]
-    np.testing.assert_array_equal(charts[-1][0]["buffer"], rms)
-    abscissa = _static(path, "/convergence/rms_error", "BarChart:abscissa")[0]
+    np.testing.assert_array_equal(charts[-1][0]["buffer"], np.log10(rms))
+    abscissa = _static(path, "/convergence/log10_rms_error", "BarChart:abscissa")[0]
     np.testing.assert_array_equal(abscissa["buffer"], np.arange(1, N_TRIALS + 1))
-    log10 = _static(path, "/convergence/log10_rms_error", "BarChart:values")[0]
-    np.testing.assert_allclose(log10["buffer"], np.log10(rms), rtol=1e-12)
-    tensor = _static(path, "/error_surface/norm", "Tensor:data")[0]
+    tensor = _static(path, "/error_surface/log10_norm", "Tensor:data")[0]
     assert tensor["names"] == ["trial", "time"]
     assert tensor["shape"] == [N_TRIALS, len(samples.time)]
     norm = np.linalg.norm(np.stack([t.error for t in result.trials]), axis=2)
+    # every trial starts on the reference: ||e(0)|| = 0 is drawn at the floor 1e-12
+    expected = np.log10(np.maximum(norm, LOG10_FLOOR)).astype(np.float32)
     got = np.reshape(np.array(tensor["buffer"], np.float32), tensor["shape"])
-    np.testing.assert_array_equal(got, norm.astype(np.float32))  # stored as float32
+    np.testing.assert_array_equal(got, expected)  # stored as float32
+
+
+@pytest.mark.parametrize(
+    ("values", "names"),
+    [(np.arange(12, dtype=np.float32).reshape(3, 4), ("trial", "time")), (np.arange(5.0), None)],
+)
+def test_fast_tensor_path_equals_sdk(values, names):
+    # the recorder's hand-built TensorData must be what the SDK itself would send
+    sdk = rr.Tensor(values, dim_names=names)
+    (batch,) = [b for b in sdk.as_component_batches() if "data" in str(b.component_descriptor())]
+    assert tensor_arrow(values, names).equals(batch.as_arrow_array())
 
 
 def test_car_animation_follows_state(run):
@@ -294,7 +325,6 @@ def test_recording_id_and_blueprint(run):
         ("TimeSeries", "/signals/input"),
         ("TimeSeries", "/signals/sector"),
         ("BarChart", "/convergence/log10_rms_error"),
-        ("BarChart", "/convergence/rms_error"),
         ("Tensor", "/error_surface/log10_norm"),
     ]:
         assert view in views, (view, sorted(views))
@@ -420,6 +450,9 @@ def test_mujoco_extras_logged(tmp_path):
         "slip_ratio": rng.normal(size=(n, 4)),
         "normal_force": rng.normal(size=(n, 4)),
         "sector": np.zeros(n),
+        "sideslip_kinematic": rng.normal(size=n),
+        "new_scalar": rng.normal(size=n),  # channels the recorder has never heard of
+        "new_per_wheel": rng.normal(size=(n, 4)),
     }
     trial = _synthetic_trial(n, extras)
     world = WorldSpec("mujoco", model_path=REPO / "models" / "jetracer.xml")
@@ -429,23 +462,40 @@ def test_mujoco_extras_logged(tmp_path):
     rec.close()
     leaf = trial_path(1)
     slip = _scalars(path, f"/signals/slip/{leaf}")
+    tyres = ("slip_angle", "slip_ratio", "normal_force")
     np.testing.assert_array_equal(
-        slip, np.column_stack([extras["sideslip"], extras["slip_angle"], extras["slip_ratio"]])
+        slip,
+        np.column_stack(
+            [extras["sideslip"], extras["sideslip_kinematic"], *(extras[c] for c in tyres)]
+        ),
     )
     names = _static(path, f"/signals/slip/{leaf}", "SeriesLines:names")
-    assert names == ["sideslip", *(f"slip_angle_{w}" for w in WHEELS)] + [
-        f"slip_ratio_{w}" for w in WHEELS
+    assert names == ["sideslip", "sideslip_kinematic"] + [f"{c}_{w}" for c in tyres for w in WHEELS]
+    other = f"/signals/other/{leaf}"
+    assert _static(path, other, "SeriesLines:names") == [
+        *(f"new_per_wheel_{w}" for w in WHEELS),
+        "new_scalar",
     ]
+    np.testing.assert_array_equal(
+        _scalars(path, other), np.column_stack([extras["new_per_wheel"], extras["new_scalar"]])
+    )
     inputs = _scalars(path, f"/signals/input/{leaf}")
     assert inputs.shape == (n, 13)
     np.testing.assert_array_equal(inputs[:, -4:], extras["wheel_speed"])
-    np.testing.assert_array_equal(
-        _scalars(path, f"/signals/normal_force/{leaf}"), extras["normal_force"]
-    )
     # the MJCF car: steered front knuckles follow delta_left / delta_right
     q = np.array(_column(path, f"/world/car/{leaf}/wheel_fl", "Transform3D:quaternion"))
     assert len(q) == n
-    assert f"/world/car/{leaf}/shell" in _entities(path)
+    # the shell box on the car entity, in the trial colour with the model's alpha (0.6)
+    body = f"/world/car/{leaf}"
+    np.testing.assert_allclose(
+        _static(path, body, "Boxes3D:half_sizes"), [[0.12, 0.07, 0.03]], rtol=1e-6
+    )
+    r, g, b = trial_rgb8(1, 1)
+    assert _static(path, body, "Boxes3D:colors") == [(r << 24) | (g << 16) | (b << 8) | 153]
+    # each wheel: its visual cylinder and the spoke box
+    wheel = f"/world/car/{leaf}/wheel_rl"
+    np.testing.assert_allclose(_static(path, wheel, "Cylinders3D:radii"), [0.033], rtol=1e-6)
+    assert len(_static(path, wheel, "Boxes3D:half_sizes")) == 1
 
 
 def test_no_extras_logs_error_and_input_only(tmp_path):

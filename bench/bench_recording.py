@@ -1,0 +1,139 @@
+"""Cost of the rerun recording against a run's wall time, and the file size per trial.
+
+The run: 30 trials of the paper's ellipse (T = 2 pi s) at the robot's 60 ms control period,
+the paper's quadrant gains (DLRP law), u_1 = [1, 1]; on the MuJoCo plant with its defaults
+(sim/mujoco_plant.py) or, where that plant cannot be imported, the kinematic plant (said in
+the output). Runs without and with a Recorder attached (on_trial -> log_trial, then close)
+alternate in one process, so drifting machine load hits both alike. Reported: the median
+wall time of each, their ratio, the recorder's own time measured around its calls (init,
+every log_trial, close) as a share of the recorded run, and bytes per trial of the .rrd.
+Target: recording at most 10 percent of a run's wall time. No assertions.
+
+    python bench/bench_recording.py [--trials 30] [--reps 3] [--plant auto|mujoco|kinematic]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ilc.paper import paper_quadrant_gains
+from ilc.update import DLRPLaw, GainSchedule
+from sim.experiment import run_experiment
+from sim.recording import Recorder, WorldSpec
+from sim.references import ellipse, time_grid
+from sim.vehicle import VehicleParams
+
+CONTROL_PERIOD = 0.06  # s, the robot's loop (NOTES.md section 5)
+DURATION = 2 * np.pi  # s, the paper's ellipse
+
+
+def make_plant(kind: str):
+    """(plant, WorldSpec, description) for 'mujoco', 'kinematic' or 'auto'."""
+    if kind in ("auto", "mujoco"):
+        try:
+            from sim.mujoco_plant import MujocoParams, MujocoPlant
+        except ImportError as exc:
+            if kind == "mujoco":
+                raise
+            print(f"note: MuJoCo plant unavailable ({exc}); using the kinematic plant")
+        else:
+            params = MujocoParams(control_period=CONTROL_PERIOD)
+            plant = MujocoPlant(VehicleParams(), params)
+            world = WorldSpec("mujoco", model_path=params.model_path)
+            return plant, world, "MuJoCo plant (defaults, models/jetracer.xml)"
+    from sim.kinematic import KinematicParams, KinematicPlant
+
+    plant = KinematicPlant(
+        params=KinematicParams(control_period=CONTROL_PERIOD, integrator="fixed")
+    )
+    return plant, WorldSpec("kinematic"), "kinematic plant (fixed-step exact arcs)"
+
+
+class TimedRecorder:
+    """A Recorder with the time spent in its calls summed (s)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        t0 = time.perf_counter()
+        self.inner = Recorder(*args, **kwargs)
+        self.seconds = time.perf_counter() - t0
+
+    def log_trial(self, k, trial, metrics) -> None:
+        t0 = time.perf_counter()
+        self.inner.log_trial(k, trial, metrics)
+        self.seconds += time.perf_counter() - t0
+
+    def close(self) -> None:
+        t0 = time.perf_counter()
+        self.inner.close()
+        self.seconds += time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=30)
+    ap.add_argument("--reps", type=int, default=3, help="runs of each kind, alternated")
+    ap.add_argument("--plant", choices=("auto", "mujoco", "kinematic"), default="auto")
+    args = ap.parse_args()
+
+    plant, world, what = make_plant(args.plant)
+    ref = ellipse(duration=DURATION)
+    t = time_grid(ref.duration, CONTROL_PERIOD)
+    samples = ref.sample(t)
+    K1, K2 = paper_quadrant_gains()
+    law = DLRPLaw(GainSchedule(K1, K2))
+    u1 = np.ones((len(t), 2))  # u_1: v = omega = 1 (NOTES.md section 4)
+    print(
+        f"{what}; ellipse T = {DURATION:.4f} s, dt = {CONTROL_PERIOD} s ({len(t)} samples), "
+        f"{args.trials} trials, {args.reps} reps of each"
+    )
+
+    bare, recorded, share, sizes = [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(args.reps):
+            t0 = time.perf_counter()
+            run_experiment(plant, law, t, samples.state, u1, args.trials)
+            bare.append(time.perf_counter() - t0)
+
+            path = Path(tmp) / f"rec{rep}.rrd"
+            t0 = time.perf_counter()
+            rec = TimedRecorder(
+                path, f"bench-{rep}", {"bench": {"rep": rep}}, samples, args.trials, world
+            )
+            result = run_experiment(
+                plant, law, t, samples.state, u1, args.trials, on_trial=rec.log_trial
+            )
+            rec.close()
+            wall = time.perf_counter() - t0
+            recorded.append(wall)
+            share.append(rec.seconds / wall)
+            sizes.append(path.stat().st_size)
+            print(
+                f"  rep {rep + 1}: without {bare[-1]:7.3f} s   with {wall:7.3f} s   "
+                f"recorder {rec.seconds:6.3f} s ({100 * share[-1]:4.1f} %)"
+            )
+        n_done = len(result.trials)
+
+    b, r = statistics.median(bare), statistics.median(recorded)
+    size = statistics.median(sizes)
+    print(
+        f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, "
+        f"ratio {r / b:.3f} (target <= 1.10)"
+    )
+    print(
+        f"recorder's own time: {100 * statistics.median(share):.1f} % of the recorded run "
+        f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial)"
+    )
+    print(
+        f"file: {size / 1e6:.2f} MB for {n_done} trials = {size / n_done / 1e3:.1f} kB per "
+        f"trial ({len(t)} samples per trial)"
+    )
+
+
+if __name__ == "__main__":
+    main()
