@@ -1178,14 +1178,18 @@ def blueprint(
         plot_legend=rrb.PlotLegend(visible=False),
     )
     more: list[rrb.View] = list(_channel_views("slip", layout))
-    if layout.get("other"):
-        more.append(
-            rrb.TimeSeriesView(
-                origin="/signals/other",
-                name="other plant channels",
-                plot_legend=rrb.PlotLegend("RightTop"),
-            )
+    other = [
+        rrb.TimeSeriesView(
+            origin="/signals/other",
+            name="other plant channels",
+            plot_legend=rrb.PlotLegend("RightTop"),
         )
+    ]
+    if not layout.get("other"):
+        other = []
+    elif more:  # with tyre views: a tab beside them; else a tab beside the chart (below)
+        more += other
+        other = []
     convergence = rrb.Tabs(
         rrb.BarChartView(
             origin="/convergence/log10_rms_error", name="log10 rms error per trial (Figs. 7, 11)"
@@ -1195,6 +1199,7 @@ def blueprint(
             name="metrics (select the trial timeline)",
             plot_legend=rrb.PlotLegend("RightTop"),
         ),
+        *other,
     )
     surface = rrb.TensorView(
         origin="/error_surface/log10_norm",
