@@ -63,9 +63,13 @@ def test_u_shape_at_robot_speed_converges():
     # Sec. 6.2 at T = 20 s: peak speed 0.40 m/s (< 0.5 m/s, the paper's robot regime).
     prep = prepare(config.load("u_shape"))
     assert prep.samples.speed.max() < 0.5
-    res = _run("u_shape")
+    # Trial 1 drives straight at the mean path speed (omega = 0), 2.4 m RMS off the path.
+    # With the designed gains the run reaches 1 cm RMS position error at trial 37 (README);
+    # 50 trials leave margin for solver-dependent gain digits.
+    res = _run("u_shape", **{"ilc.trials": 50, "plant.integrator": "fixed"})
     pos = np.array([m["rms_position_error"] for m in res.metrics])
     assert pos[-1] < 0.01, pos[-1]
+    assert np.all(pos[1:] <= 1.05 * pos[:-1])
     assert res.status == "converged"
 
 
@@ -85,8 +89,12 @@ def test_lissajous_with_the_steering_limit_is_flagged_and_measured():
         },
     )
     sat = np.array([m["saturated_fraction"] for m in res.metrics])
-    assert np.all(sat > 0)  # the limit is hit in every trial
-    assert res.metrics[-1]["rms_error"] > 2e-2  # and the paper's tolerance is not reached
+    # Trial 1 (v = 1, omega = +-1) is within the limits; every learned trial hits them
+    # (speed 4.1 m/s > 2.5 m/s and 67.6 deg > 30 deg are needed) ...
+    assert sat[0] == 0 and np.all(sat[1:] > 0.5)
+    # ... and the paper's Lissajous tolerance is out of reach: the error grows instead.
+    assert res.metrics[-1]["rms_error"] > res.metrics[0]["rms_error"] > 2e-2
+    assert res.status == "diverged"
 
 
 def test_status_rule():
