@@ -39,6 +39,10 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            wheel's shapes (static, wheel frame)
 
 Channels that a plant does not report are not logged. Signal rows are one per sample.
+/reference and /trials carry a static Transform3D mirroring y, because 2D views draw y
+down: the x-y view then shows y up; the logged values are the plain x, y (m).
+With `connect`, the same stream also goes live to a viewer (gRPC); the file is written
+either way.
 """
 
 from __future__ import annotations
