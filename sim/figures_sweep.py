@@ -47,8 +47,7 @@ def plot_heatmap(
         norm = Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1)
     shown = np.where(np.isfinite(value) & ((value > 0) | (not log)), value, np.nan)
     fig, ax = plt.subplots(figsize=(1.3 * nx + 2.8, 0.9 * ny + 1.8), constrained_layout=True)
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.85")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
     im = ax.imshow(np.ma.masked_invalid(shown), origin="lower", cmap=cmap, norm=norm, aspect="auto")
     for i in range(ny):
         for j in range(nx):
