@@ -197,6 +197,44 @@ class MeasurementConfig:
 
 
 @dataclass(frozen=True)
+class TyreConfig:
+    """Tyre forces of the mujoco plant (sim/tyre.py, docs/tyre_model.md)."""
+
+    model: str = _f(
+        "native",
+        "",
+        "native (MuJoCo friction contacts: nearly kinematic below the friction limit) | "
+        "dugoff (slip-angle / slip-ratio tyre forces saturating at mu Fz; mujoco)",
+    )
+    cornering_stiffness_front: float = _f(
+        12.0, "N/rad", "C_alpha per front tyre (F1TENTH C_S = 4.95 /rad x Fz 2.35 N, estimate)"
+    )
+    cornering_stiffness_rear: float = _f(
+        20.0, "N/rad", "C_alpha per rear tyre (F1TENTH C_S = 5.72 /rad x Fz 3.53 N, estimate)"
+    )
+    longitudinal_stiffness: float = _f(
+        30.0, "N", "C_kappa per tyre, force per unit slip ratio (about 10 Fz, estimate)"
+    )
+    low_speed: float = _f(
+        0.05, "m/s", "slip denominators max(|v_x|, low_speed): below it the tyre is a damper"
+    )
+
+
+@dataclass(frozen=True)
+class PayloadConfig:
+    """A box fixed to the chassis; position in the chassis frame: origin at mid-wheelbase
+    on the centre line at wheel-centre height, x forward, y left, z up (mujoco)."""
+
+    mass: float = _f(0.0, "kg", "added mass (0: none)")
+    offset_x: float = _f(0.0, "m", "box centre ahead of mid-wheelbase (rear axle at -0.075)")
+    offset_y: float = _f(0.0, "m", "box centre left of the centre line")
+    offset_z: float = _f(0.07, "m", "box centre above the wheel centres (0.07: on the deck)")
+    size_x: float = _f(0.0, "m", "box length (uniform box; 0 0 0: a point mass)")
+    size_y: float = _f(0.0, "m", "box width")
+    size_z: float = _f(0.0, "m", "box height")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A resolved scenario: every default filled in."""
 
@@ -217,6 +255,8 @@ class Scenario:
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     learning: LearningConfig = field(default_factory=LearningConfig)
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
+    tyre: TyreConfig = field(default_factory=TyreConfig)
+    payload: PayloadConfig = field(default_factory=PayloadConfig)
     source: str = field(default="", metadata={"internal": True})
     base_dir: str = field(default=".", metadata={"internal": True})
 
@@ -235,6 +275,8 @@ SECTIONS = {
     "recording": RecordingConfig,
     "learning": LearningConfig,
     "measurement": MeasurementConfig,
+    "tyre": TyreConfig,
+    "payload": PayloadConfig,
 }
 
 BUILTINS: dict[str, dict[str, Any]] = {
@@ -466,6 +508,7 @@ def resolve(s: Scenario) -> Scenario:
             f"[learning] options shape the dlrp law; law '{ilc.law}' takes [ilc.options] instead"
         )
     _check_measurement(s.measurement, plant)
+    _check_tyre_payload(s.tyre, s.payload, plant)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
 
 
@@ -503,6 +546,27 @@ def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
             "measurement.enabled needs the sampled loop: set plant.integrator = 'fixed' "
             "(rk45 evaluates the law on the exact state inside the solver)"
         )
+
+
+def _check_tyre_payload(tc: TyreConfig, pc: PayloadConfig, plant: PlantConfig) -> None:
+    if tc.model not in ("native", "dugoff"):
+        raise JetracerError(f"tyre.model must be 'native' or 'dugoff', got '{tc.model}'")
+    for key in (
+        "cornering_stiffness_front",
+        "cornering_stiffness_rear",
+        "longitudinal_stiffness",
+        "low_speed",
+    ):
+        if not getattr(tc, key) > 0:
+            raise JetracerError(f"tyre.{key} must be > 0, got {getattr(tc, key)}")
+    for key in ("mass", "size_x", "size_y", "size_z"):
+        if not getattr(pc, key) >= 0:
+            raise JetracerError(f"payload.{key} must be >= 0, got {getattr(pc, key)}")
+    if plant.kind != "mujoco":
+        if tc.model != "native":
+            raise JetracerError("tyre.model applies to the mujoco plant: set plant.kind = 'mujoco'")
+        if pc.mass > 0:
+            raise JetracerError("payload applies to the mujoco plant: set plant.kind = 'mujoco'")
 
 
 def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_dir: str):
