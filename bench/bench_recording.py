@@ -10,6 +10,7 @@ every log_trial, close) as a share of the recorded run, and bytes per trial of t
 Target: recording at most 10 percent of a run's wall time. No assertions.
 
     python bench/bench_recording.py [--trials 30] [--reps 3] [--plant auto|mujoco|kinematic]
+                                    [--dt 0.06]
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ CONTROL_PERIOD = 0.06  # s, the robot's loop (NOTES.md section 5)
 DURATION = 2 * np.pi  # s, the paper's ellipse
 
 
-def make_plant(kind: str):
-    """(plant, WorldSpec, description) for 'mujoco', 'kinematic' or 'auto'."""
+def make_plant(kind: str, dt: float):
+    """(plant, WorldSpec, description) for 'mujoco', 'kinematic' or 'auto'; period dt s."""
     if kind in ("auto", "mujoco"):
         try:
             from sim.mujoco_plant import MujocoParams, MujocoPlant
@@ -43,15 +44,13 @@ def make_plant(kind: str):
                 raise
             print(f"note: MuJoCo plant unavailable ({exc}); using the kinematic plant")
         else:
-            params = MujocoParams(control_period=CONTROL_PERIOD)
+            params = MujocoParams(control_period=dt)
             plant = MujocoPlant(VehicleParams(), params)
             world = WorldSpec("mujoco", model_path=params.model_path)
             return plant, world, "MuJoCo plant (defaults, models/jetracer.xml)"
     from sim.kinematic import KinematicParams, KinematicPlant
 
-    plant = KinematicPlant(
-        params=KinematicParams(control_period=CONTROL_PERIOD, integrator="fixed")
-    )
+    plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))
     return plant, WorldSpec("kinematic"), "kinematic plant (fixed-step exact arcs)"
 
 
@@ -79,17 +78,18 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=30)
     ap.add_argument("--reps", type=int, default=3, help="runs of each kind, alternated")
     ap.add_argument("--plant", choices=("auto", "mujoco", "kinematic"), default="auto")
+    ap.add_argument("--dt", type=float, default=CONTROL_PERIOD, help="control period (s)")
     args = ap.parse_args()
 
-    plant, world, what = make_plant(args.plant)
+    plant, world, what = make_plant(args.plant, args.dt)
     ref = ellipse(duration=DURATION)
-    t = time_grid(ref.duration, CONTROL_PERIOD)
+    t = time_grid(ref.duration, args.dt)
     samples = ref.sample(t)
     K1, K2 = paper_quadrant_gains()
     law = DLRPLaw(GainSchedule(K1, K2))
     u1 = np.ones((len(t), 2))  # u_1: v = omega = 1 (NOTES.md section 4)
     print(
-        f"{what}; ellipse T = {DURATION:.4f} s, dt = {CONTROL_PERIOD} s ({len(t)} samples), "
+        f"{what}; ellipse T = {DURATION:.4f} s, dt = {args.dt} s ({len(t)} samples), "
         f"{args.trials} trials, {args.reps} reps of each"
     )
 

@@ -16,12 +16,13 @@ trials never overwrite each other and views filter with a trailing `/**`):
 - /signals/error/trial_NNN                 e_x (m), e_y (m), e_theta (rad) on `time`
 - /signals/input/trial_NNN                 v (m/s), omega (rad/s), v_applied, omega_applied,
                                            delta, delta_cmd_left/right, delta_left/right (rad),
-                                           wheel_speed_fl..rr (rad/s): those present
+                                           wheel_speed_fl..rr (rad/s), saturated (0/1):
+                                           those present
 - /signals/sector/trial_NNN                active sector (controller) index, 0-based
 - /signals/slip/trial_NNN                  tyres: sideslip, sideslip_kinematic,
                                            slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
                                            normal_force_fl..rr (N)
-- /signals/other/trial_NNN                 any other extra (saturated, ...), by its key
+- /signals/other/trial_NNN                 any other extra a plant reports, by its key
 - /metrics/<name>                          rms_error, max_error, rms_position_error,
                                            final_error, wall_time: one row per trial on `trial`
 - /metrics/other                           the other numeric metrics (saturated_fraction,
@@ -91,6 +92,7 @@ INPUT_CHANNELS: tuple[Channel, ...] = (
     ("delta_left", "delta_left", None),
     ("delta_right", "delta_right", None),
     *((f"wheel_speed_{w}", "wheel_speed", i) for i, w in enumerate(WHEELS)),
+    ("saturated", "saturated", None),  # 1 where a vehicle limit clipped the input
 )
 SECTOR_CHANNELS: tuple[Channel, ...] = (("sector", "sector", None),)
 # The tyre channels: slip and the contact normal forces (one entity: fewer calls per trial).
@@ -1086,6 +1088,7 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("steering (rad): delta, knuckles", "input", ("delta", "delta_left", "delta_right")),
         ("servo targets (rad)", "input", ("delta_cmd_left", "delta_cmd_right")),
         ("wheel speed (rad/s)", "input", tuple(f"wheel_speed_{w}" for w in WHEELS)),
+        ("input saturated (1 = clipped)", "input", ("saturated",)),
     ),
     "slip": (
         ("sideslip at CoG (rad): measured, kinematic", "slip", ("sideslip", "sideslip_kinematic")),
@@ -1099,16 +1102,14 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
 # first trial (re-sent if the first trial shows otherwise).
 _KINEMATIC_LAYOUT = {
     "error": [c[0] for c in ERROR_CHANNELS],
-    "input": ["v", "omega", "v_applied", "omega_applied", "delta"],
+    "input": ["v", "omega", "v_applied", "omega_applied", "delta", "saturated"],
     "sector": ["sector"],
-    "other": ["saturated"],
 }
 _MUJOCO_LAYOUT = {
     "error": [c[0] for c in ERROR_CHANNELS],
     "input": [c[0] for c in INPUT_CHANNELS],
     "sector": ["sector"],
     "slip": [c[0] for c in SLIP_CHANNELS],
-    "other": ["saturated"],
 }
 
 

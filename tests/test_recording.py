@@ -176,20 +176,17 @@ def test_signal_values_equal_trial_arrays(run):
         leaf = trial_path(k)
         # float64 all the way: exact equality
         np.testing.assert_array_equal(_scalars(path, f"/signals/error/{leaf}"), trial.error)
+        ex = trial.extras
         expected_input = np.column_stack(
-            [trial.input, trial.extras["applied_input"], trial.extras["delta"]]
+            [trial.input, ex["applied_input"], ex["delta"], ex["saturated"]]
         )
         np.testing.assert_array_equal(_scalars(path, f"/signals/input/{leaf}"), expected_input)
         np.testing.assert_array_equal(
             _scalars(path, f"/signals/sector/{leaf}")[:, 0], trial.extras["sector"]
         )
-        # extras no group consumes go to /signals/other under their own key
-        assert _static(path, f"/signals/other/{leaf}", "SeriesLines:names") == ["saturated"]
-        np.testing.assert_array_equal(
-            _scalars(path, f"/signals/other/{leaf}")[:, 0], trial.extras["saturated"]
-        )
+
         names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
-        assert names == ["v", "omega", "v_applied", "omega_applied", "delta"]
+        assert names == ["v", "omega", "v_applied", "omega_applied", "delta", "saturated"]
         names = _static(path, f"/signals/error/{leaf}", "SeriesLines:names")
         assert names == ["e_x", "e_y", "e_theta"]
 
