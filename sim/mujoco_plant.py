@@ -9,10 +9,16 @@ the two rear DC motors.
 Timing of what a step reports: `pose` is exact at the end of the period (from qpos);
 the extras come from MuJoCo's sensors and contacts, which are evaluated at the start of
 the last physics step, i.e. one timestep (2 ms) before the end of the period.
+
+Options (MujocoParams): `tyre` replaces the tyres' MuJoCo friction by a slip-based tyre-force
+model (sim/tyre.py, docs/tyre_model.md); `payload` adds a mass to the chassis (the model's
+inertials edited after load). Both default to off, and then nothing differs from the plain
+model: the same file, the same calls, bit for bit.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -25,6 +31,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from sim.plant import StepResult
+from sim.tyre import WHEELS, TyreForces, TyreParams, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
 
 if TYPE_CHECKING:
@@ -32,7 +39,6 @@ if TYPE_CHECKING:
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "jetracer.xml"
 
-WHEELS = ("fl", "fr", "rl", "rr")  # order of every per-wheel channel: FL, FR, RL, RR
 EXTRAS_SHAPES: dict[str, tuple[int, ...]] = {
     "delta": (),  # rad, bicycle angle commanded (eq. 25)
     "delta_cmd_left": (),  # rad, left knuckle servo target (eq. 21)
@@ -41,6 +47,7 @@ EXTRAS_SHAPES: dict[str, tuple[int, ...]] = {
     "delta_right": (),  # rad, right knuckle angle (sensor)
     "wheel_speed": (4,),  # rad/s, spin rate of each wheel, FL, FR, RL, RR
     "sideslip": (),  # rad, beta = atan2(v_lat, v_long) at the CoG, body frame
+    "sideslip_kinematic": (),  # rad, atan(l_r tan(delta) / L): beta of the no-slip bicycle
     "slip_angle": (4,),  # rad, wheel heading -> hub velocity, counter-clockwise positive
     "slip_ratio": (4,),  # 1, (omega r - v_x) / max(|v_x|, SLIP_EPS), v_x along the wheel
     "normal_force": (4,),  # N, tyre-floor normal force per wheel
@@ -93,6 +100,79 @@ class FrictionPatch:
         return max(dx, dy)
 
 
+@dataclass(frozen=True)
+class Payload:
+    """A uniform box fixed to the chassis (a camera, a battery, a sensor mast).
+
+    The offsets place the box's centre in the chassis frame of models/jetracer.xml: origin
+    at mid-wheelbase on the centre line at wheel-centre height (0.033 m above the floor),
+    x forward, y left, z up. The default centre sits on the deck, the top of the body shell
+    (z = 0.04 + 0.03 m). The box's axes are the chassis axes; size 0 is a point mass.
+    """
+
+    mass: float = 0.0  # kg, added to the chassis body; 0 = no payload
+    offset_x: float = 0.0  # m, ahead of mid-wheelbase (the rear axle is at -0.075)
+    offset_y: float = 0.0  # m, left of the centre line
+    offset_z: float = 0.07  # m, above the wheel centres; on the deck
+    size_x: float = 0.0  # m, box length
+    size_y: float = 0.0  # m, box width
+    size_z: float = 0.0  # m, box height
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "offset_x", "offset_y", "offset_z", "size_x", "size_y", "size_z"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise JetracerError(f"payload {name} must be a finite number, got {value!r}")
+        for name in ("mass", "size_x", "size_y", "size_z"):
+            if getattr(self, name) < 0:
+                raise JetracerError(f"payload {name} must be >= 0, got {getattr(self, name)}")
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """kg m^2, diagonal inertia about its own centre, chassis axes: m (b^2 + c^2) / 12."""
+        a, b, c = self.size_x**2, self.size_y**2, self.size_z**2
+        return self.mass / 12.0 * np.array((b + c, a + c, a + b))
+
+
+def add_payload(m: mujoco.MjModel, body: int, payload: Payload) -> None:
+    """Combine `payload` with body `body`'s inertial in place (parallel-axis theorem, principal
+    axes by eigendecomposition) and recompute the model's derived constants (mj_setConst)."""
+    m0, mp = float(m.body_mass[body]), float(payload.mass)
+    p0 = m.body_ipos[body].copy()
+    pp = np.array((payload.offset_x, payload.offset_y, payload.offset_z))
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, m.body_iquat[body])
+    rot = rot.reshape(3, 3)
+    total = m0 + mp
+    com = (m0 * p0 + mp * pp) / total
+
+    def about_com(inertia: np.ndarray, mass: float, at: np.ndarray) -> np.ndarray:
+        r = at - com
+        return inertia + mass * (float(r @ r) * np.eye(3) - np.outer(r, r))
+
+    inertia = about_com(rot @ np.diag(m.body_inertia[body]) @ rot.T, m0, p0)
+    inertia = inertia + about_com(np.diag(payload.inertia), mp, pp)
+    inertia = 0.5 * (inertia + inertia.T)
+    if not np.any(inertia - np.diag(np.diag(inertia))):
+        principal, axes = np.diag(inertia).copy(), np.eye(3)
+    else:
+        principal, axes = np.linalg.eigh(inertia)
+        # the principal frame nearest the chassis axes: axis i closest to body axis i
+        order = np.argsort(np.argmax(np.abs(axes), axis=0))
+        if len(set(order.tolist())) == 3:
+            principal, axes = principal[order], axes[:, order]
+        axes = axes * np.where(np.diag(axes) < 0, -1.0, 1.0)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] = -axes[:, 0]
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, axes.flatten())
+    m.body_mass[body] = total
+    m.body_ipos[body] = com
+    m.body_inertia[body] = principal
+    m.body_iquat[body] = quat
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+
+
 def _as_patch(item: object) -> FrictionPatch:
     if isinstance(item, FrictionPatch):
         return item
@@ -119,6 +199,8 @@ class MujocoParams:
     patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
     friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1 (last repeats);
     # when given it replaces `friction` (the floor mu between trials); patches keep theirs
+    tyre: TyreParams = TyreParams()  # tyre forces; default "native": MuJoCo's own contacts
+    payload: Payload = Payload()  # mass added to the chassis; default none
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "model_path", Path(self.model_path))
@@ -141,6 +223,10 @@ class MujocoParams:
             for k, mu in enumerate(mus, start=1):
                 _check_mu(f"plant friction_per_trial entry {k}", mu)
             object.__setattr__(self, "friction_per_trial", tuple(float(mu) for mu in mus))
+        if not isinstance(self.tyre, TyreParams):
+            raise JetracerError(f"plant tyre must be TyreParams, got {self.tyre!r}")
+        if not isinstance(self.payload, Payload):
+            raise JetracerError(f"plant payload must be a Payload, got {self.payload!r}")
 
     def friction_for_trial(self, trial: int) -> float:
         """Floor mu of trial `trial` (1-based): friction_per_trial[trial-1], the last repeats."""
@@ -154,15 +240,24 @@ def _check_mu(what: str, mu: object) -> None:
         raise JetracerError(f"{what} must be a number > 0, got {mu!r}")
 
 
-def load_model(path: Path) -> mujoco.MjModel:
-    """Compile the MJCF at `path`; a missing or malformed file is a JetracerError."""
+def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
+    """Compile the MJCF at `path`, with sim/tyre.py's patch sites and actuators added when
+    `tyre_actuators`; a missing or malformed file is a JetracerError."""
     path = Path(path)
     if not path.is_file():
         raise JetracerError(
             f"model file {path} not found; set [plant] model_path or restore models/jetracer.xml"
         )
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        if not tyre_actuators:
+            return mujoco.MjModel.from_xml_path(str(path))
+        spec = mujoco.MjSpec.from_file(str(path))
+        add_tyre_actuators(spec)
+        return spec.compile()
+    except KeyError as exc:
+        raise JetracerError(
+            f"model file {path} lacks an element the tyre model needs: {exc}"
+        ) from None
     except ValueError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise JetracerError(f"model file {path} is not valid MJCF: {first}") from None
@@ -190,7 +285,7 @@ class MujocoPlant:
     def __init__(self, vehicle: VehicleParams, params: MujocoParams) -> None:
         self.vehicle = vehicle
         self.params = params
-        self.model = m = load_model(params.model_path)
+        self.model = m = load_model(params.model_path, tyre_actuators=params.tyre.enabled)
         self.data = d = mujoco.MjData(m)
 
         n = round(params.control_period / m.opt.timestep)
@@ -208,6 +303,9 @@ class MujocoPlant:
             raise JetracerError(
                 f"model file {params.model_path} lacks an element the plant needs: {exc}"
             ) from None
+        if params.payload.mass > 0:
+            add_payload(m, self._body_chassis, params.payload)
+            self._move_cog_site()
         self._check_vehicle()
 
         # held views into d: valid for the life of d (reset uses mj_resetData, not a new MjData)
@@ -221,6 +319,16 @@ class MujocoPlant:
         self._no_warnings = np.zeros_like(self._warnings).tobytes()
         self._hooks: list[PhysicsHook] = []
         self._settled_qpos = self._settle()
+        # the tyre model starts after the settle: the car rests on the same normal forces
+        self.tyre: TyreForces | None = None
+        if params.tyre.enabled:
+            try:
+                self.tyre = TyreForces(m, params.tyre, self.wheel_radius)
+            except KeyError as exc:
+                raise JetracerError(
+                    f"model file {params.model_path} lacks an element the tyre model needs: {exc}"
+                ) from None
+            self.tyre.setup(m)
         self._wheel_mu = [params.friction] * 4
         self._trial_mu = params.friction
         self._theta = 0.0
@@ -270,6 +378,19 @@ class MujocoPlant:
             *self._s_spin, *self._s_steer,
             *(a + 1 for a in self._s_contact),
         )  # fmt: skip
+
+    def _move_cog_site(self) -> None:
+        """Put site 'cog' at the whole car's centre of mass (chassis frame, wheels straight)."""
+        m = self.model
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        b = self._body_chassis
+        rot = d.xmat[b].reshape(3, 3)
+        site = m.site("cog")
+        if site.bodyid[0] != b:
+            raise JetracerError("model site 'cog' must sit on 'chassis'")
+        m.site_pos[site.id] = rot.T @ (d.subtree_com[b] - d.xpos[b])
 
     def _check_vehicle(self) -> None:
         """Read L, track and wheel radius from the model; refuse a disagreeing vehicle."""
@@ -355,6 +476,8 @@ class MujocoPlant:
             raise ValueError(f"trial must be an integer >= 1, got {trial}")
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        if self.tyre is not None:
+            self.tyre.reset()
         qs = self._settled_qpos
         d.qpos[:] = qs
         q = self._qadr_root
@@ -416,7 +539,8 @@ class MujocoPlant:
     def _advance(self) -> None:
         """One control period: nstep physics steps, fine-grained only when needed."""
         m, d = self.model, self.data
-        fine = bool(self._hooks)
+        tyre = self.tyre
+        fine = bool(self._hooks) or tyre is not None
         if self.params.patches:
             fine = self._update_patch_friction(reach=self._reach()) or fine
         if not fine:
@@ -429,7 +553,13 @@ class MujocoPlant:
                 self._update_patch_friction()
             for hook in hooks:
                 hook(m, d)
-            mujoco.mj_step(m, d)
+            if tyre is None:
+                mujoco.mj_step(m, d)
+            else:  # mj_step split so that the tyre sees this step's velocities
+                tyre.place(m, d)
+                mujoco.mj_step1(m, d)
+                tyre.apply(m, d)
+                mujoco.mj_step2(m, d)
 
     def _reach(self) -> float:
         """m, bound on how far any wheel can travel during the coming control period."""
@@ -519,6 +649,7 @@ class MujocoPlant:
             "delta_right": steer_r,
             "wheel_speed": np.array((w0, w1, w2, w3)),
             "sideslip": atan2(cy, cx) if cx * cx + cy * cy > eps2 else 0.0,
+            "sideslip_kinematic": math.atan(self.cog_distance * math.tan(delta) / self.wheelbase),
             "slip_angle": np.array((
                 atan2(h0y, h0x) if h0x * h0x + h0y * h0y > eps2 else 0.0,
                 atan2(h1y, h1x) if h1x * h1x + h1y * h1y > eps2 else 0.0,
@@ -560,6 +691,8 @@ def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant
             FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction) for q in p.patches
         ),
         friction_per_trial=p.friction_per_trial,
+        tyre=TyreParams(**dataclasses.asdict(scenario.tyre)),
+        payload=Payload(**dataclasses.asdict(scenario.payload)),
     )
     plant = MujocoPlant(vehicle, params)
     r = scenario.vehicle.wheel_radius
@@ -577,7 +710,9 @@ __all__ = [
     "FrictionPatch",
     "MujocoParams",
     "MujocoPlant",
+    "Payload",
     "WHEELS",
+    "add_payload",
     "load_model",
     "make_mujoco_plant",
 ]

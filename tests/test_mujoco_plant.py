@@ -152,6 +152,9 @@ def test_servo_tracks_the_ackermann_angles(plant):
     assert res.extras["delta_right"] == pytest.approx(right, rel=1e-2)
     assert res.extras["delta_left"] > res.extras["delta_right"]
     assert res.extras["delta"] == pytest.approx(delta, abs=1e-12)
+    # the no-slip bicycle's CoG sideslip atan(l_r tan(delta) / L), l_r = 0.06 m (header)
+    beta_kin = math.atan(0.06 * math.tan(delta) / VEH.wheelbase)
+    assert res.extras["sideslip_kinematic"] == pytest.approx(beta_kin, abs=1e-12)
 
 
 def test_straight_line_rolls_without_slip(plant):
