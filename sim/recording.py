@@ -512,6 +512,7 @@ _BAR_ABSCISSA = rr.BarChart.descriptor_abscissa()
 _BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.descriptor_color())
 _TENSOR_DATA = rr.Tensor.descriptor_data()
 _TENSOR_RANGE = rr.Tensor.descriptor_value_range()
+_SCALARS = rr.Scalars.descriptor_scalars()
 
 
 # ---------------------------------------------------------------------------------------
@@ -808,7 +809,7 @@ class Recorder:
                 continue
             layout[group] = names
             entity = f"/signals/{group}/{leaf}"
-            rec.send_columns(entity, indexes=time_col, columns=rr.Scalars.columns(scalars=values))
+            rec.send_columns(entity, indexes=time_col, columns=[_scalars_column(values)])
             self._series_style(entity, names, k, step=group == "sector")
         if layout != self._layout:
             # the channels differ from what the blueprint expected: re-send it
@@ -845,7 +846,7 @@ class Recorder:
                 continue
             entity = f"/metrics/{key}"
             rec.send_columns(
-                entity, indexes=trial_col, columns=rr.Scalars.columns(scalars=[numeric[key]])
+                entity, indexes=trial_col, columns=[_scalars_column(np.array([[numeric[key]]]))]
             )
             if entity not in self._series_named:
                 rec.log(entity, rr.SeriesLines(names=[key]), static=True)
@@ -858,7 +859,7 @@ class Recorder:
         if self._other:
             row = np.array([numeric.get(key, math.nan) for key in self._other])
             rec.send_columns(
-                "/metrics/other", indexes=trial_col, columns=rr.Scalars.columns(scalars=row[None])
+                "/metrics/other", indexes=trial_col, columns=[_scalars_column(row[None])]
             )
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
@@ -987,6 +988,15 @@ def _subset(trial: TrialData, rows: np.ndarray) -> TrialData:
         extras,
         trial.failed,
     )
+
+
+def _scalars_column(values: np.ndarray) -> rr.ComponentColumn:
+    """Scalars (rows, channels) as one column, a row per index value: what
+    rr.Scalars.columns(scalars=values) builds, at half its cost."""
+    values = np.asarray(values, float)
+    rows, channels = values.shape
+    batch = rr.components.ScalarBatch(values.ravel()).described(_SCALARS)
+    return batch.partition(np.full(rows, channels))
 
 
 def _time_column(t: np.ndarray) -> rr.TimeColumn:
