@@ -69,6 +69,7 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
+import scipy.linalg
 
 from ilc.errors import JetracerError
 from ilc.model import DLRP, b_matrix
@@ -586,6 +587,15 @@ def _equality_map(system: _System, V: list[np.ndarray]) -> np.ndarray:
     return np.vstack(rows)
 
 
+def _svd(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Full SVD; LAPACK's divide-and-conquer (gesdd) occasionally fails to converge on these
+    rank-deficient maps, then the slower QR-iteration driver (gesvd) is used."""
+    try:
+        return np.linalg.svd(M)
+    except np.linalg.LinAlgError:
+        return scipy.linalg.svd(M, lapack_driver="gesvd")
+
+
 def _als(
     system: _System, V: list[np.ndarray], rank: int, iters: int, target: float
 ) -> tuple[np.ndarray, list[np.ndarray], float]:
@@ -596,7 +606,7 @@ def _als(
     T = np.eye(system.nv)
     resid = np.inf
     for _ in range(iters):
-        vt = np.linalg.svd(_equality_map(system, W))[2]
+        vt = _svd(_equality_map(system, W))[2]
         T = vt[rank:].T
         resid = 0.0
         for b, blk in enumerate(system.blocks):
@@ -624,7 +634,7 @@ def _polish(system: _System, V: list[np.ndarray]) -> tuple[np.ndarray, list[np.n
     the smallest candidate that goes below 1e-16 is taken (a larger rank would
     over-constrain the face) and iterated to rounding level (the rate is linear).
     """
-    s = np.linalg.svd(_equality_map(system, V), compute_uv=False)
+    s = _svd(_equality_map(system, V))[1]
     s = s / max(s[0], 1e-300)
     n_big = int(np.sum(s > 1e-13))
     candidates = [r for r in range(1, n_big) if s[r] < 1e-2 * s[r - 1]] + [n_big]
