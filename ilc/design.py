@@ -67,6 +67,8 @@ class SectorDesign:
     lmi: LMIResult
 
     def to_dict(self) -> dict:
+        """index, lo, hi, vertices, K1, K2, margin, strictly_feasible, certificate (the
+        JSON shape of issue 2; LMI diagnostics stay on `lmi`)."""
         cert = None if self.certificate is None else self.certificate.to_dict()
         return _r(
             {
@@ -78,11 +80,6 @@ class SectorDesign:
                 "K2": self.K2,
                 "margin": self.margin,
                 "strictly_feasible": self.strictly_feasible,
-                "face_margin": self.lmi.face_margin,
-                "removed_dims": list(self.lmi.removed_dims),
-                "eps": self.lmi.eps,
-                "solver": self.solver,
-                "status": self.status,
                 "certificate": cert,
             }
         )

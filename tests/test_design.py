@@ -91,7 +91,7 @@ def test_to_dict_shape_and_certificate_values():
         "strictly_feasible",
         "certificate",
     }
-    assert required <= set(s0)
+    assert set(s0) == required  # exactly the shape of issue 2
     assert s0["lo"] == 0.0 and s0["hi"] == pytest.approx(np.pi / 2, abs=1e-6)
     assert s0["vertices"] == [pytest.approx(np.pi / 4, abs=1e-6)]
     assert np.shape(s0["K1"]) == (2, 3) and np.shape(s0["K2"]) == (2, 3)
