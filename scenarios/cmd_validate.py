@@ -16,13 +16,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Drive the MuJoCo JetRacer in steady-state circles over a grid of speed, "
         "steering angle and floor friction, and one straight-line speed step; compare the "
         "turning radius, yaw rate and sideslip with the kinematic bicycle (eq. 23-24). "
-        "Exit code 1 when an issue-#4 target is missed.",
+        "With --tyre also the Dugoff tyre-force car (sim/tyre.py) in steady circles against "
+        "the linear single-track model (yaw rate, sideslip, saturation). "
+        "Exit code 1 when a target is missed.",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument(
         "--out", type=Path, help="write validate_model.png and validate_model.json into DIR"
     )
     p.add_argument("--model", type=Path, help="MJCF file (default models/jetracer.xml)")
+    p.add_argument(
+        "--tyre",
+        action="store_true",
+        help="also validate the dugoff tyre model (default [tyre] parameters) against the "
+        "linear single-track model; adds validate_tyre.png and the JSON key tyre_understeer",
+    )
     p.set_defaults(func=main)
 
 
@@ -30,19 +38,48 @@ def _fmt(x: float, spec: str) -> str:
     return "nan" if not math.isfinite(x) else format(x, spec)
 
 
+def _print_tyre(result) -> None:
+    st = result.single_track
+    print(
+        f"tyre model {result.tyre.model}: single-track m = {st.mass:.3f} kg, l_f = "
+        f"{st.l_f:.3f} m, l_r = {st.l_r:.3f} m, C_f = {st.c_front:g}, C_r = {st.c_rear:g} "
+        f"N/rad per axle, K_us = {st.understeer_gradient:.4f} s^2/m, drive yaw damping "
+        f"{st.yaw_damping(1.0):.4f} N m s/rad at 1 m/s"
+    )
+    print(
+        f"{'v':>5} {'delta':>5} {'mu':>4}  {'a_y/mug':>7} {'r':>7} {'r_st':>7} {'err%':>7} "
+        f"{'r_text':>7} {'beta':>7} {'beta_st':>7} {'use':>5}  note"
+    )
+    for c in result.tyre_circles:
+        k = c.circle
+        note = k.failed or ("" if c.steady else "not steady")
+        print(
+            f"{k.v:5.2f} {k.delta:5.2f} {k.mu:4.2f}  {_fmt(c.lateral_accel_mu_g, '7.3f')} "
+            f"{_fmt(k.yaw_rate, '7.4f')} {c.yaw_rate_single_track:7.4f} "
+            f"{_fmt(100 * c.yaw_rate_error, '+7.2f')} {c.yaw_rate_textbook:7.4f} "
+            f"{_fmt(k.sideslip_deg, '7.3f')} {c.sideslip_single_track_deg:7.3f} "
+            f"{_fmt(c.grip_use, '5.2f')}  {note}"
+        )
+
+
 def main(args: argparse.Namespace) -> int:
     from sim.mujoco_plant import MujocoParams
+    from sim.tyre import TyreParams
     from sim.validate import validate_model
 
     params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
-    result = validate_model(params=params)
+    tyre = TyreParams(model="dugoff") if args.tyre else None
+    result = validate_model(params=params, tyre=tyre)
     doc = result.to_json()
+    figures = []
     if args.out is not None:
-        from sim.figures_validate import plot_validation
+        from sim.figures_validate import plot_tyre_validation, plot_validation
 
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
-        figure = plot_validation(result, args.out / "validate_model.png")
+        figures.append(plot_validation(result, args.out / "validate_model.png"))
+        if result.tyre_circles:
+            figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png"))
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
@@ -65,8 +102,10 @@ def main(args: argparse.Namespace) -> int:
             f"{s.steady_speed:.3f} m/s ({100 * s.steady_speed / s.v_cmd:.1f} % of command), "
             f"overshoot {100 * s.overshoot:.2f} %"
         )
+        if result.tyre_circles:
+            _print_tyre(result)
         for t in result.targets:
             print(f"{'PASS' if t.passed else 'FAIL'}: {t.name}: {t.detail}")
-        if args.out is not None:
+        for figure in figures:
             print(f"figure: {figure}")
     return 0 if all(t.passed for t in result.targets) else 1

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.validate import CircleResult, ValidationResult  # noqa: E402
+from sim.validate import CircleResult, TyreGrid, ValidationResult  # noqa: E402
 
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 
@@ -95,6 +95,91 @@ def plot_validation(result: ValidationResult, path: Path) -> Path:
         f"speed step: rise {s.rise_time:.2f} s (10-90 %), steady {s.steady_speed:.3f} m/s"
     )
     ax_s.legend(fontsize=7)
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_tyre_validation(
+    result: ValidationResult, path: Path, grid: TyreGrid | None = None
+) -> Path:
+    """Four panels of the tyre-model circles (validate-model --tyre): yaw-rate gain and CoG
+    sideslip against speed on the highest mu, with the linear single-track model (and the
+    textbook one without the drive's yaw damping); steady lateral acceleration against the
+    no-slip demand (saturation); yaw-rate error against lateral acceleration. PNG at `path`."""
+    grid = grid or TyreGrid()
+    st = result.single_track
+    if st is None or not result.tyre_circles:
+        raise ValueError("plot_tyre_validation needs a result with tyre circles")
+    circles = [c for c in result.tyre_circles if c.circle.failed is None]
+    mus = sorted({c.circle.mu for c in circles}, reverse=True)
+    deltas = sorted({c.circle.delta for c in circles})
+    cmap = plt.get_cmap("plasma")
+    color = {d: cmap(0.85 * i / max(len(deltas) - 1, 1)) for i, d in enumerate(deltas)}
+    top = [c for c in circles if c.circle.mu == mus[0]] if mus else []
+    v_line = np.linspace(0.05, max((c.circle.cog_speed for c in top), default=1.0) * 1.05, 100)
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8.5), constrained_layout=True)
+    ax_r, ax_b, ax_a, ax_e = axes.ravel()
+    for d in deltas:
+        sel = [c for c in top if c.circle.delta == d]
+        if not sel:
+            continue
+        steer = sel[0].delta_axle
+        lin = np.array([st.steady_state(v, steer) for v in v_line])
+        text = np.array([st.steady_state(v, steer, drive=False) for v in v_line])
+        ax_r.plot(v_line, lin[:, 0] / steer, color=color[d], lw=1)
+        ax_r.plot(v_line, text[:, 0] / steer, color=color[d], lw=0.8, ls="--")
+        ax_b.plot(v_line, np.degrees(lin[:, 1]), color=color[d], lw=1)
+        for c in sel:
+            mk = "o" if c.steady else "x"
+            ax_r.plot(c.circle.cog_speed, c.circle.yaw_rate / steer, mk, color=color[d], ms=5)
+            ax_b.plot(c.circle.cog_speed, c.circle.sideslip_deg, mk, color=color[d], ms=5)
+        ax_r.plot([], [], "o-", color=color[d], label=f"delta {d:g} rad")
+    ax_r.plot(v_line, v_line / (st.l_f + st.l_r), color="0.5", ls=":", lw=0.8, label="v / L")
+    ax_r.plot([], [], color="0.3", lw=1, label="single track + drive yaw damping")
+    ax_r.plot([], [], color="0.3", lw=0.8, ls="--", label="textbook single track")
+    ax_r.set_xlabel("CoG speed (m/s)")
+    ax_r.set_ylabel("yaw rate / axle steer angle (1/s)")
+    ax_r.set_title(
+        f"yaw-rate gain, mu {mus[0]:g}: K_us = {st.understeer_gradient:.4f} s^2/m"
+        if mus
+        else "yaw-rate gain"
+    )
+    ax_r.legend(fontsize=7)
+    ax_b.axhline(0.0, color="0.5", lw=0.8)
+    ax_b.set_xlabel("CoG speed (m/s)")
+    ax_b.set_ylabel("CoG sideslip beta (deg)")
+    ax_b.set_title("sideslip: markers MuJoCo (x: not steady), lines single track")
+
+    markers = ("o", "s", "^", "D")
+    for i, mu in enumerate(mus):
+        for c in (c for c in circles if c.circle.mu == mu and c.steady):
+            kw = dict(marker=markers[i % len(markers)], color=color[c.circle.delta], ms=5)
+            ax_a.plot(c.circle.grip_use, c.lateral_accel_mu_g, ls="none", **kw)
+            ax_e.plot(c.lateral_accel_mu_g, 100 * c.yaw_rate_error, ls="none", **kw)
+        ax_a.plot([], [], markers[i % len(markers)], color="0.4", ls="none", label=f"mu {mu:g}")
+    hi = max((c.circle.grip_use for c in circles), default=1.0)
+    ax_a.plot([0, hi], [0, hi], color="0.5", ls=":", lw=0.8, label="no slip")
+    ax_a.axhline(1.0, color="tab:red", ls="--", lw=0.8, label="mu g")
+    ax_a.axhspan(0, grid.linear_limit, color="tab:green", alpha=0.12, label="linear range")
+    ax_a.set_xlim(0, hi * 1.05)
+    ax_a.set_ylim(0, 1.1)
+    ax_a.set_xlabel("no-slip demand v^2 tan(delta) / (L mu g)")
+    ax_a.set_ylabel("steady lateral acceleration / (mu g)")
+    ax_a.set_title("saturation")
+    ax_a.legend(fontsize=7)
+    tol = 100 * grid.yaw_rate_tol
+    ax_e.axhspan(-tol, tol, color="tab:green", alpha=0.15, label=f"+-{tol:g} % (target)")
+    ax_e.axvline(grid.linear_limit, color="0.5", ls=":", lw=0.8)
+    ax_e.axhline(0.0, color="0.5", lw=0.8)
+    ax_e.set_xlabel("steady lateral acceleration / (mu g)")
+    ax_e.set_ylabel("yaw rate vs linear single track (%)")
+    ax_e.set_title("linear range and beyond")
+    ax_e.legend(fontsize=7)
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -205,8 +205,9 @@ class TyreForces:
     points of the current positions), `apply(m, d)` between mj_step1 and mj_step2 (slip from
     this step's velocities; Fz is the contact sensors' normal force of the previous step,
     one timestep old). `setup(m)` makes the tyre contacts frictionless (condim 1); `reset()`
-    clears the diagnostics. After each apply: `force` (4, 2) N [Fx, Fy], `kappa` (4,) and
-    `tan_alpha` (4,) of the step, wheels FL, FR, RL, RR.
+    clears the diagnostics. After each apply: `force` (4, 2) N [Fx, Fy], `kappa` (4,),
+    `tan_alpha` (4,) and `grip_use` (4,) = |F| / (mu Fz) of the step's slip, wheels FL, FR,
+    RL, RR (the force MuJoCo applies adds dF/du times the velocity change of the step).
     """
 
     def __init__(self, m: mujoco.MjModel, params: TyreParams, radius: float) -> None:
@@ -248,6 +249,7 @@ class TyreForces:
         self.force = np.zeros((4, 2))
         self.kappa = np.zeros(4)
         self.tan_alpha = np.zeros(4)
+        self.grip_use = np.zeros(4)
 
     def place(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """Patch sites at the contact points (the middle of the sphere-floor overlap, as
@@ -299,6 +301,8 @@ class TyreForces:
         self.force = np.stack((fx, fy), axis=1)
         self.kappa = kappa
         self.tan_alpha = tan_a
+        cap = mu * np.maximum(fz, 0.0)
+        self.grip_use = np.where(cap > 0, np.hypot(fx, fy) / np.where(cap > 0, cap, 1.0), 0.0)
 
 
 def floor_normal(m: mujoco.MjModel) -> tuple[float, float, float]:

@@ -6,6 +6,11 @@ the yaw rate against v tan(delta) / L and the sideslip at the CoG against the ki
 atan(l_r tan(delta) / L). Plus a straight-line speed step (rise time, steady speed).
 Everything is driven through MujocoPlant.step, so the limits, the Ackermann split and
 the actuators are the ones the ILC experiments see.
+
+With a tyre model (sim/tyre.py, `validate-model --tyre`): steady circles of the tyre-model
+car against the linear single-track model with the same parameters (mass, CoG, per-axle
+cornering stiffness; Rajamani 2012, ch. 3) plus the yaw damping of the rear DC motors, in
+the linear range and beyond it (saturation).
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from sim.mujoco_plant import MujocoParams, MujocoPlant
-from sim.vehicle import G, VehicleParams
+from sim.tyre import TyreParams, single_track_steady_state, understeer_gradient
+from sim.vehicle import G, VehicleParams, ackermann_angles
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,7 @@ class CircleResult:
     sideslip_kinematic_deg: float  # deg, atan(l_r tan(delta) / L), l_r = CoG ahead of axle
     lateral_accel_kinematic: float  # m/s^2, v^2 tan(delta) / L, the no-slip demand
     failed: str | None = None
+    cog_speed: float = math.nan  # m/s, |yaw rate| x the CoG's mean distance from the centre
     path: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
     @property
@@ -132,20 +139,195 @@ class TargetCheck:
 
 
 @dataclass(frozen=True)
+class TyreGrid:
+    """The tyre-model circles of validate-model --tyre (about 30 s on one core).
+
+    Tolerances (docs/tyre_model.md): the single-track model's steer angle is the mean of
+    the two Ackermann wheel angles (eq. 21); what it leaves out is second order in the
+    angles: the front forces' projection cos(delta) (0.5 percent of the front force at 0.1
+    rad, 4 percent at 0.3), the hubs' yaw-rate velocity t r / 2 against v, tan vs angle of
+    the sideslip; load transfer does not enter (linear tyres of constant C_alpha) and the
+    numerics (one-step Fz lag, implicit tyre force, circle fit) are below 0.3 percent.
+    Hence 2 percent of the yaw rate, and for beta, which crosses zero near 2 m/s, 2 percent
+    of the kinematic sideslip scale l_r tan(delta) / L.
+    """
+
+    speeds: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 2.5)  # m/s
+    deltas: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3)  # rad, bicycle angle
+    frictions: tuple[float, ...] = (1.0, 0.5)  # 1, floor mu
+    linear_limit: float = 0.3  # 1, a_y / (mu g) up to which the linear model must hold
+    yaw_rate_tol: float = 0.02  # 1, relative to the single-track yaw rate (see docstring)
+    sideslip_tol: float = 0.02  # 1, relative to l_r |delta| / L (see docstring)
+
+    def __post_init__(self) -> None:
+        for name in ("speeds", "deltas", "frictions"):
+            values = getattr(self, name)
+            if not values or not all(x > 0 for x in values):
+                raise JetracerError(
+                    f"tyre validation {name} must be a non-empty list of values > 0"
+                )
+
+
+@dataclass(frozen=True)
+class SingleTrack:
+    """The linear single-track model with the MuJoCo car's parameters (read from the plant).
+
+    Beyond the textbook it carries the rear DC motors' yaw damping: both motors get one
+    speed command and push k (w_cmd - w) (k = kv + bearing damping), so in a turn at yaw
+    rate r the outer wheel brakes and the inner one drives, a yaw moment -c_d r with
+    c_d = k t^2 / (2 (r_w^2 + k v / C_kappa)) per axle (the wheel speed difference t r / r_w
+    less the slip difference; t: track, r_w: wheel radius). Free front wheels: k = bearing
+    damping only.
+    """
+
+    mass: float  # kg, whole car
+    l_f: float  # m, CoG to front axle
+    l_r: float  # m, CoG to rear axle
+    c_front: float  # N/rad, per axle (2 tyres)
+    c_rear: float  # N/rad, per axle (2 tyres)
+    c_kappa: float  # N, longitudinal stiffness per tyre
+    k_rear: float  # N m s/rad, rear wheel drive damping (motor kv + bearing)
+    k_front: float  # N m s/rad, front wheel bearing damping
+    track: float  # m
+    wheel_radius: float  # m
+
+    @classmethod
+    def of(cls, plant: MujocoPlant, tyre: TyreParams) -> SingleTrack:
+        m = plant.model
+        kv = -float(m.actuator_biasprm[m.actuator("motor_rl").id, 2])  # velocity actuator
+        return cls(
+            mass=float(m.body_subtreemass[m.body("chassis").id]),
+            l_f=plant.wheelbase - plant.cog_distance,
+            l_r=plant.cog_distance,
+            c_front=2.0 * tyre.cornering_stiffness_front,
+            c_rear=2.0 * tyre.cornering_stiffness_rear,
+            c_kappa=tyre.longitudinal_stiffness,
+            k_rear=kv + float(m.dof_damping[m.joint("spin_rl").dofadr[0]]),
+            k_front=float(m.dof_damping[m.joint("spin_fl").dofadr[0]]),
+            track=plant.track,
+            wheel_radius=plant.wheel_radius,
+        )
+
+    @property
+    def understeer_gradient(self) -> float:
+        """s^2/m, K_us = m (l_r / C_f - l_f / C_r) / L."""
+        return understeer_gradient(self.mass, self.l_f, self.l_r, self.c_front, self.c_rear)
+
+    def yaw_damping(self, v: float) -> float:
+        """N m s/rad, c_d of the drive at speed v (class docstring)."""
+        r2, t2 = self.wheel_radius**2, self.track**2
+        return sum(
+            k * t2 / (2.0 * (r2 + k * v / self.c_kappa)) for k in (self.k_rear, self.k_front)
+        )
+
+    def steady_state(self, v: float, delta: float, drive: bool = True) -> tuple[float, float]:
+        """Yaw rate (rad/s) and CoG sideslip (rad) at CoG speed v and front axle steer angle
+        delta (rad); drive=False: the textbook model without the drive's yaw damping."""
+        c_d = self.yaw_damping(v) if drive else 0.0
+        return single_track_steady_state(
+            v, delta, self.mass, self.l_f, self.l_r, self.c_front, self.c_rear, c_d
+        )
+
+    def axle_steer(self, delta: float) -> float:
+        """rad, the front axle's steer angle for bicycle angle delta: the mean of the two
+        Ackermann wheel angles (eq. 21), about tan(delta)."""
+        left, right = ackermann_angles(delta, self.l_f + self.l_r, self.track)
+        return 0.5 * (float(left) + float(right))
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            **dataclasses.asdict(self),
+            "understeer_gradient": self.understeer_gradient,
+            "yaw_damping_at_1mps": self.yaw_damping(1.0),
+        }
+
+
+@dataclass(frozen=True)
+class TyreCircleResult:
+    """One steady circle of the tyre-model car and the single-track model at its speed."""
+
+    circle: CircleResult
+    yaw_rate_single_track: float  # rad/s, with the drive's yaw damping
+    sideslip_single_track_deg: float  # deg
+    yaw_rate_textbook: float  # rad/s, the textbook single-track (no drive term)
+    sideslip_textbook_deg: float  # deg
+    grip_use: float  # 1, largest |F| / (mu Fz) over the four tyres at the end of the run
+    delta_axle: float  # rad, the single-track's steer angle (mean Ackermann wheel angle)
+
+    @property
+    def lateral_accel(self) -> float:
+        """m/s^2, CoG speed x yaw rate (steady circle)."""
+        return self.circle.cog_speed * abs(self.circle.yaw_rate)
+
+    @property
+    def lateral_accel_mu_g(self) -> float:
+        return self.lateral_accel / (self.circle.mu * G)
+
+    @property
+    def steady(self) -> bool:
+        """A circle (rms off the fit under 1 mm per m of radius), not a spin-out."""
+        c = self.circle
+        return c.failed is None and c.fit_rms < 1e-3 * c.radius
+
+    @property
+    def yaw_rate_error(self) -> float:
+        """1, yaw rate / single-track yaw rate - 1."""
+        return self.circle.yaw_rate / self.yaw_rate_single_track - 1.0
+
+    @property
+    def sideslip_error(self) -> float:
+        """1, (beta - beta_single_track) / (l_r tan(delta) / L), the kinematic tan(beta)."""
+        c = self.circle
+        scale = math.tan(math.radians(c.sideslip_kinematic_deg))
+        return math.radians(c.sideslip_deg - self.sideslip_single_track_deg) / scale
+
+    def to_json(self) -> dict[str, object]:
+        c = self.circle
+        return {
+            "v": c.v,
+            "delta": c.delta,
+            "mu": c.mu,
+            "speed": c.cog_speed,
+            "delta_axle": self.delta_axle,
+            "yaw_rate": c.yaw_rate,
+            "yaw_rate_single_track": self.yaw_rate_single_track,
+            "yaw_rate_textbook": self.yaw_rate_textbook,
+            "yaw_rate_error_pct": 100.0 * self.yaw_rate_error,
+            "sideslip_deg": c.sideslip_deg,
+            "sideslip_single_track_deg": self.sideslip_single_track_deg,
+            "sideslip_textbook_deg": self.sideslip_textbook_deg,
+            "sideslip_kinematic_deg": c.sideslip_kinematic_deg,
+            "sideslip_error_pct": 100.0 * self.sideslip_error,
+            "lateral_accel": self.lateral_accel,
+            "lateral_accel_mu_g": self.lateral_accel_mu_g,
+            "grip_use": self.grip_use,
+            "steady": self.steady,
+            "failed": c.failed,
+        }
+
+
+@dataclass(frozen=True)
 class ValidationResult:
     circles: tuple[CircleResult, ...]
     speed_step: SpeedStepResult
     targets: tuple[TargetCheck, ...]
+    tyre_circles: tuple[TyreCircleResult, ...] = ()  # only with a tyre model
+    single_track: SingleTrack | None = None  # only with a tyre model
+    tyre: TyreParams | None = None  # the tyre model of tyre_circles
 
     def to_json(self) -> dict[str, object]:
-        """JSON-ready dict; non-finite numbers (failed runs) become None (null)."""
-        return _finite_or_none(
-            {
-                "circles": [c.to_json() for c in self.circles],
-                "speed_step": self.speed_step.to_json(),
-                "targets": [dataclasses.asdict(t) for t in self.targets],
-            }
-        )
+        """JSON-ready dict; non-finite numbers (failed runs) become None (null). With a tyre
+        model also "tyre_understeer" (one entry per circle) and "tyre_single_track"."""
+        doc: dict[str, object] = {
+            "circles": [c.to_json() for c in self.circles],
+            "speed_step": self.speed_step.to_json(),
+            "targets": [dataclasses.asdict(t) for t in self.targets],
+        }
+        if self.tyre is not None and self.single_track is not None:
+            doc["tyre_model"] = dataclasses.asdict(self.tyre)
+            doc["tyre_single_track"] = self.single_track.to_json()
+            doc["tyre_understeer"] = [c.to_json() for c in self.tyre_circles]
+        return _finite_or_none(doc)
 
 
 def _finite_or_none(x: object) -> object:
@@ -218,11 +400,14 @@ def run_circle(plant: MujocoPlant, v: float, delta: float, grid: ValidationGrid)
     rms = float(np.sqrt(np.mean((np.hypot(fit[:, 0] - cx, fit[:, 1] - cy) - radius) ** 2)))
     t = period * np.arange(len(fit))
     yaw_rate = float(np.polyfit(t, fit[:, 2], 1)[0])
+    cog_x = fit[:, 0] + lr * np.cos(fit[:, 2])
+    cog_y = fit[:, 1] + lr * np.sin(fit[:, 2])
     return CircleResult(
         radius=radius,
         fit_rms=rms,
         yaw_rate=yaw_rate,
         speed=radius * abs(yaw_rate),
+        cog_speed=float(np.mean(np.hypot(cog_x - cx, cog_y - cy))) * abs(yaw_rate),
         sideslip_deg=float(np.degrees(np.mean(beta[n0 : k + 1]))),
         path=fit[:, :2].copy(),
         **common,
@@ -304,12 +489,131 @@ def check_targets(circles: tuple[CircleResult, ...]) -> tuple[TargetCheck, ...]:
     return tuple(out)
 
 
+def run_tyre_circle(
+    plant: MujocoPlant, single_track: SingleTrack, v: float, delta: float, grid: ValidationGrid
+) -> TyreCircleResult:
+    """One steady circle of a tyre-model plant against the single-track model at the
+    measured CoG speed."""
+    if plant.tyre is None:
+        raise JetracerError("run_tyre_circle needs a plant with a tyre model")
+    c = run_circle(plant, v, delta, grid)
+    speed = c.cog_speed if math.isfinite(c.cog_speed) else v
+    steer = single_track.axle_steer(delta)
+    r, beta = single_track.steady_state(speed, steer)
+    r0, beta0 = single_track.steady_state(speed, steer, drive=False)
+    return TyreCircleResult(
+        circle=c,
+        yaw_rate_single_track=r,
+        sideslip_single_track_deg=math.degrees(beta),
+        yaw_rate_textbook=r0,
+        sideslip_textbook_deg=math.degrees(beta0),
+        grip_use=float(np.max(plant.tyre.grip_use)) if c.failed is None else math.nan,
+        delta_axle=steer,
+    )
+
+
+def check_tyre_targets(
+    circles: tuple[TyreCircleResult, ...], grid: TyreGrid
+) -> tuple[TargetCheck, ...]:
+    """Issue #6: in the linear range (a_y < linear_limit mu g) the yaw rate and sideslip
+    follow the linear single-track model within the TyreGrid tolerances; beyond it no
+    steady circle exceeds mu g (the tyre force saturates at mu Fz)."""
+    out = []
+    linear = [c for c in circles if c.steady and c.lateral_accel_mu_g < grid.linear_limit]
+    bad = [c for c in circles if c.circle.failed is not None]
+    if linear:
+        worst_r = max(linear, key=lambda c: abs(c.yaw_rate_error))
+        worst_b = max(linear, key=lambda c: abs(c.sideslip_error))
+        out.append(
+            TargetCheck(
+                f"tyre model: yaw rate within {100 * grid.yaw_rate_tol:g} % of the linear "
+                f"single-track below {grid.linear_limit:g} mu g",
+                not bad and abs(worst_r.yaw_rate_error) <= grid.yaw_rate_tol,
+                f"{len(linear)} circles, worst {100 * worst_r.yaw_rate_error:+.2f} % "
+                f"(v = {worst_r.circle.v}, delta = {worst_r.circle.delta}, "
+                f"mu = {worst_r.circle.mu})" + (f"; {len(bad)} runs failed" if bad else ""),
+            )
+        )
+        out.append(
+            TargetCheck(
+                f"tyre model: sideslip within {100 * grid.sideslip_tol:g} % of l_r tan(delta) / L "
+                f"of the single-track below {grid.linear_limit:g} mu g",
+                not bad and abs(worst_b.sideslip_error) <= grid.sideslip_tol,
+                f"worst {100 * worst_b.sideslip_error:+.2f} % (v = {worst_b.circle.v}, "
+                f"delta = {worst_b.circle.delta}, mu = {worst_b.circle.mu}: beta "
+                f"{worst_b.circle.sideslip_deg:.3f} vs "
+                f"{worst_b.sideslip_single_track_deg:.3f} deg)",
+            )
+        )
+    steady = [c for c in circles if c.steady]
+    if steady:
+        # 2 percent over mu g: the implicit tyre force adds dF/du x (velocity change of a step)
+        top = max(steady, key=lambda c: c.lateral_accel_mu_g)
+        out.append(
+            TargetCheck(
+                "tyre model: steady lateral acceleration at most mu g",
+                top.lateral_accel_mu_g <= 1.02,
+                f"largest {top.lateral_accel_mu_g:.3f} mu g (v = {top.circle.v}, delta = "
+                f"{top.circle.delta}, mu = {top.circle.mu}), tyre use {top.grip_use:.3f}",
+            )
+        )
+        over = [c for c in steady if c.circle.grip_use > 1.0]  # kinematic demand above mu g
+        if over:
+            # saturated: the most used tyre near mu Fz and the yaw rate well below linear
+            hard = max(over, key=lambda c: c.circle.grip_use)
+            out.append(
+                TargetCheck(
+                    "tyre model: saturates beyond the linear range",
+                    hard.grip_use >= 0.85 and hard.yaw_rate_error <= -0.2,
+                    f"demand {hard.circle.grip_use:.2f} mu g (v = {hard.circle.v}, delta = "
+                    f"{hard.circle.delta}, mu = {hard.circle.mu}): tyre use "
+                    f"{hard.grip_use:.3f} of mu Fz, yaw rate {100 * hard.yaw_rate_error:+.1f} % "
+                    f"vs linear, a_y {hard.lateral_accel_mu_g:.3f} mu g",
+                )
+            )
+    return tuple(out)
+
+
+def validate_tyre(
+    vehicle: VehicleParams,
+    params: MujocoParams,
+    tyre: TyreParams,
+    grid: TyreGrid | None = None,
+    timing: ValidationGrid | None = None,
+) -> tuple[tuple[TyreCircleResult, ...], SingleTrack, tuple[TargetCheck, ...]]:
+    """The tyre circles over speed x delta x mu (one plant per mu) and their targets."""
+    if not tyre.enabled:
+        raise JetracerError("the tyre validation needs a tyre model, e.g. model = 'dugoff'")
+    grid = grid or TyreGrid()
+    timing = timing or ValidationGrid()
+    params = dataclasses.replace(params, patches=(), friction_per_trial=None, tyre=tyre)
+    out = []
+    single_track = None
+    for mu in grid.frictions:
+        plant = MujocoPlant(vehicle, dataclasses.replace(params, friction=mu))
+        single_track = SingleTrack.of(plant, tyre)
+        for v in grid.speeds:
+            for delta in grid.deltas:
+                if delta > vehicle.delta_max:
+                    raise JetracerError(
+                        f"tyre validation delta {delta} rad exceeds vehicle delta_max "
+                        f"{vehicle.delta_max:.3f} rad"
+                    )
+                out.append(run_tyre_circle(plant, single_track, v, delta, timing))
+    circles = tuple(out)
+    assert single_track is not None  # frictions is non-empty
+    return circles, single_track, check_tyre_targets(circles, grid)
+
+
 def validate_model(
     vehicle: VehicleParams | None = None,
     params: MujocoParams | None = None,
     grid: ValidationGrid | None = None,
+    tyre: TyreParams | None = None,
+    tyre_grid: TyreGrid | None = None,
 ) -> ValidationResult:
-    """Run the circle grid and the speed step; one plant per friction value."""
+    """Run the circle grid and the speed step; one plant per friction value. With `tyre`
+    (a tyre model) also the tyre circles against the single-track model."""
     vehicle = vehicle or VehicleParams()
     params = params or MujocoParams()
     grid = grid or ValidationGrid()
@@ -327,4 +631,10 @@ def validate_model(
                 circles.append(run_circle(plant, v, delta, grid))
     circles_t = tuple(circles)
     step = run_speed_step(vehicle, params, grid)
-    return ValidationResult(circles_t, step, check_targets(circles_t))
+    targets = check_targets(circles_t)
+    if tyre is None:
+        return ValidationResult(circles_t, step, targets)
+    tyre_circles, single_track, tyre_targets = validate_tyre(vehicle, params, tyre, tyre_grid, grid)
+    return ValidationResult(
+        circles_t, step, targets + tyre_targets, tyre_circles, single_track, tyre
+    )
