@@ -113,8 +113,10 @@ class FrequencyTest:
         )
 
 
-def frequency_test(dlrp: DLRP, omegas: np.ndarray = FREQ_GRID) -> FrequencyTest:
-    """Lemma 1's test on the grid w = 0 (limit), `omegas`, inf, refined around the maximum."""
+def frequency_test(dlrp: DLRP, omegas: np.ndarray | None = None) -> FrequencyTest:
+    """Lemma 1's test on the grid w = 0 (limit), `omegas` (rad/s, default FREQ_GRID), inf,
+    refined around the maximum."""
+    omegas = FREQ_GRID if omegas is None else np.asarray(omegas, float)
     rho_D0 = float(np.abs(np.linalg.eigvals(dlrp.D0)).max())
     state_max_real = float(np.linalg.eigvals(dlrp.A).real.max())
     G0 = g_at_zero(dlrp)
