@@ -15,6 +15,8 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from sim.sweep_table import HeatmapCells  # noqa: E402
+
 
 def _label(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
@@ -22,11 +24,7 @@ def _label(v: Any) -> str:
 
 def plot_heatmap(
     path: Path,
-    xs: Sequence[Any],
-    ys: Sequence[Any],
-    value: np.ndarray,
-    bad: np.ndarray,
-    count: np.ndarray,
+    cells: HeatmapCells,
     *,
     x_label: str,
     y_label: str,
@@ -34,9 +32,10 @@ def plot_heatmap(
     log: bool = True,
     threshold: float | None = 1e-2,
 ) -> Path:
-    """One cell per (x, y) pair of axis values, coloured by `value` (ny, nx); cells holding
-    bad runs (failed or diverged, `bad` of `count`) are hatched and say so; a contour-like
-    outline marks the cells at or below `threshold`. Writes a PNG at `path`."""
+    """One cell per (x, y) pair of axis values, coloured by the aggregated metric; cells
+    holding bad runs (failed or diverged) are hatched and say so, as do cells with infeasible
+    references; a white frame marks the cells at or below `threshold`. Writes a PNG."""
+    xs, ys, value, bad, count = cells.xs, cells.ys, cells.value, cells.bad, cells.count
     ny, nx = value.shape
     finite = value[np.isfinite(value)]
     positive = finite[finite > 0]
@@ -55,8 +54,11 @@ def plot_heatmap(
                 continue
             v = value[i, j]
             text = f"{v:.1e}" if np.isfinite(v) else "no value"
+            of = "" if count[i, j] == 1 else "{}/" + str(count[i, j]) + " "
+            if cells.infeasible[i, j]:
+                text += "\n" + of.format(cells.infeasible[i, j]) + "infeasible"
             if bad[i, j]:
-                text += f"\n{bad[i, j]}/{count[i, j]} bad"
+                text += "\n" + of.format(bad[i, j]) + "bad"
                 ax.add_patch(
                     plt.Rectangle(
                         (j - 0.5, i - 0.5), 1, 1, fill=False, hatch="//", ec="tab:red", lw=0

@@ -429,7 +429,7 @@ def run_sweep(
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t0
-    table_path, report_path = finish_sweep(sweep, runs, out, elapsed)
+    table_path, report_path = finish_sweep(sweep, runs, out, elapsed if todo else None)
     return SweepResult(
         out=out,
         planned=len(runs),
@@ -442,6 +442,14 @@ def run_sweep(
         report=report_path,
         elapsed=elapsed,
     )
+
+
+def _with_unit(key: str) -> str:
+    """'reference.duration' -> 'reference.duration [s]' (units from the scenario schema)."""
+    from sim.config import key_table
+
+    units = {k: unit for k, _, unit, _ in key_table()}
+    return f"{key} [{units[key]}]" if units.get(key) else key
 
 
 def finish_sweep(
@@ -457,18 +465,14 @@ def finish_sweep(
     rep = sweep.report
     if rows and rep.heatmap:
         x, y = rep.heatmap
-        xs, ys, value, bad, count = heatmap_cells(sweep, rows, x, y, rep.metric, rep.aggregate)
+        cells = heatmap_cells(sweep, rows, x, y, rep.metric, rep.aggregate)
         others = [k for k in sweep.keys if k not in (x, y)]
         label = rep.metric + (f", {rep.aggregate} over {', '.join(others)}" if others else "")
         figures_sweep.plot_heatmap(
             out / "figures" / "heatmap.png",
-            xs,
-            ys,
-            value,
-            bad,
-            count,
-            x_label=x,
-            y_label=y,
+            cells,
+            x_label=_with_unit(x),
+            y_label=_with_unit(y),
             metric_label=label,
             log=rep.log,
             threshold=1e-2 if rep.metric.startswith(("floor", "rms_error")) else None,

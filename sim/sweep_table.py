@@ -13,6 +13,7 @@ import math
 import os
 from collections import Counter
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -205,34 +206,46 @@ def axis_values(sweep: Sweep, key: str) -> list[Any]:
     return list(seen.values())
 
 
+@dataclass(frozen=True)
+class HeatmapCells:
+    """The heatmap's cells, axes (y, x) = (row, column): the x and y axis values, the
+    aggregated metric (NaN where no run has a finite value), and per cell the number of
+    runs, of bad runs (failed or diverged, or a NaN metric) and of infeasible references."""
+
+    xs: list[Any]
+    ys: list[Any]
+    value: np.ndarray  # (ny, nx)
+    bad: np.ndarray  # (ny, nx) int
+    infeasible: np.ndarray  # (ny, nx) int
+    count: np.ndarray  # (ny, nx) int
+
+
 def heatmap_cells(
     sweep: Sweep, rows: Sequence[dict[str, Any]], x: str, y: str, metric: str, aggregate: str
-) -> tuple[list[Any], list[Any], np.ndarray, np.ndarray, np.ndarray]:
-    """(x values, y values, value (ny, nx), bad runs (ny, nx), runs (ny, nx)).
-
-    A cell combines every run with that x and y (over the other axes and repeats) by
-    `aggregate` over the runs whose metric is finite; bad runs are failed or diverged ones
-    (or runs whose metric is NaN). A cell with no finite value is NaN.
-    """
+) -> HeatmapCells:
+    """A cell combines every run with that x and y (over the other axes and repeats) by
+    `aggregate` over the runs whose metric is finite."""
     xs, ys = axis_values(sweep, x), axis_values(sweep, y)
     xi = {json.dumps(v): i for i, v in enumerate(xs)}
     yi = {json.dumps(v): i for i, v in enumerate(ys)}
     groups: dict[tuple[int, int], list[float]] = {}
-    bad = np.zeros((len(ys), len(xs)), int)
-    count = np.zeros((len(ys), len(xs)), int)
+    shape = (len(ys), len(xs))
+    bad, infeasible, count = (np.zeros(shape, int) for _ in range(3))
     for r in rows:
         i, j = yi[json.dumps(r["params"][y])], xi[json.dumps(r["params"][x])]
         count[i, j] += 1
         value = _num(r.get(metric))
         if r["status"] in BAD_STATUSES or not math.isfinite(value):
             bad[i, j] += 1
+        if r.get("feasible") is False:
+            infeasible[i, j] += 1
         if math.isfinite(value):
             groups.setdefault((i, j), []).append(value)
     fn = {"max": np.max, "median": np.median, "mean": np.mean, "min": np.min}[aggregate]
-    value = np.full((len(ys), len(xs)), np.nan)
+    value = np.full(shape, np.nan)
     for (i, j), vals in groups.items():
         value[i, j] = float(fn(vals))
-    return xs, ys, value, bad, count
+    return HeatmapCells(xs, ys, value, bad, infeasible, count)
 
 
 # -- report ---------------------------------------------------------------------------------
@@ -244,13 +257,16 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _cell(value: float, bad: int, n: int) -> str:
+def _cell(value: float, bad: int, infeasible: int, n: int) -> str:
     if n == 0:
         return "-"
     text = f"{value:.2e}" if math.isfinite(value) else "—"
-    if bad:
-        text += f" ({bad}/{n} bad)" if n > 1 else " (bad)"
-    return text
+    notes = [
+        f"{k}/{n} {what}" if n > 1 else what
+        for k, what in ((bad, "bad"), (infeasible, "infeasible"))
+        if k
+    ]
+    return text + (f" ({', '.join(notes)})" if notes else "")
 
 
 def report_markdown(
@@ -296,21 +312,26 @@ def report_markdown(
     rep = sweep.report
     if rep.heatmap and rows:
         x, y = rep.heatmap
-        xs, ys, value, bad, count = heatmap_cells(sweep, rows, x, y, rep.metric, rep.aggregate)
+        cells = heatmap_cells(sweep, rows, x, y, rep.metric, rep.aggregate)
+        xs, ys = cells.xs, cells.ys
         others = [k for k in sweep.keys if k not in (x, y)]
         over = f", {rep.aggregate} over {', '.join(f'`{k}`' for k in others)}" if others else ""
         lines += [
             "",
             f"## `{rep.metric}` over `{x}` (columns) and `{y}` (rows){over}",
             "",
-            "A bad run is failed or diverged; — means no finite value.",
+            "A bad run is failed or diverged; infeasible: the reference exceeds a limit the "
+            "plant enforces (run with allow_infeasible); — means no finite value.",
             "",
             f"| {y} \\ {x} | " + " | ".join(_fmt(v) for v in xs) + " |",
             "|---" * (len(xs) + 1) + "|",
         ]
         for i, yv in enumerate(ys):
-            cells = [_cell(value[i, j], bad[i, j], count[i, j]) for j in range(len(xs))]
-            lines.append(f"| {_fmt(yv)} | " + " | ".join(cells) + " |")
+            texts = [
+                _cell(cells.value[i, j], cells.bad[i, j], cells.infeasible[i, j], cells.count[i, j])
+                for j in range(len(xs))
+            ]
+            lines.append(f"| {_fmt(yv)} | " + " | ".join(texts) + " |")
     for caption, path in figures.items():
         lines += ["", f"![{caption}]({path})"]
     ranked = sorted(
