@@ -477,7 +477,7 @@ class MujocoPlant:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         if self.tyre is not None:
-            self.tyre.reset()
+            self.tyre.reset(m)
         qs = self._settled_qpos
         d.qpos[:] = qs
         q = self._qadr_root

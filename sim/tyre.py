@@ -204,10 +204,11 @@ class TyreForces:
     Per physics step: `place(m, d)` before mj_step1 (moves the patch sites to the contact
     points of the current positions), `apply(m, d)` between mj_step1 and mj_step2 (slip from
     this step's velocities; Fz is the contact sensors' normal force of the previous step,
-    one timestep old). `setup(m)` makes the tyre contacts frictionless (condim 1); `reset()`
-    clears the diagnostics. After each apply: `force` (4, 2) N [Fx, Fy], `kappa` (4,),
-    `tan_alpha` (4,) and `grip_use` (4,) = |F| / (mu Fz) of the step's slip, wheels FL, FR,
-    RL, RR (the force MuJoCo applies adds dF/du times the velocity change of the step).
+    one timestep old). `setup(m)` makes the tyre contacts frictionless (condim 1);
+    `reset(m)` zeroes the patch actuators and the diagnostics. After each apply: `force`
+    (4, 2) N [Fx, Fy], `kappa` (4,), `tan_alpha` (4,) and `grip_use` (4,) = |F| / (mu Fz)
+    of the step's slip, wheels FL, FR, RL, RR (the force MuJoCo applies adds dF/du times
+    the velocity change of the step).
     """
 
     def __init__(self, m: mujoco.MjModel, params: TyreParams, radius: float) -> None:
@@ -237,7 +238,7 @@ class TyreForces:
         front, rear = params.cornering_stiffness_front, params.cornering_stiffness_rear
         self._c_alpha = np.array([front, front, rear, rear])
         self._quat = np.empty(4)
-        self.reset()
+        self.reset(m)
 
     def setup(self, m: mujoco.MjModel) -> None:
         """Tyre contacts carry the normal force only; this model gives the tangential one.
@@ -245,7 +246,11 @@ class TyreForces:
         m.geom_condim[self._tyre] = 1
         m.site_sameframe[self._patch] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
 
-    def reset(self) -> None:
+    def reset(self, m: mujoco.MjModel) -> None:
+        """Zero the patch actuators (they hold the last step's force) and the diagnostics;
+        call before the mj_forward of a reset, so that trials start alike."""
+        m.actuator_biasprm[self._act_x, :3] = 0.0
+        m.actuator_biasprm[self._act_y, :3] = 0.0
         self.force = np.zeros((4, 2))
         self.kappa = np.zeros(4)
         self.tan_alpha = np.zeros(4)

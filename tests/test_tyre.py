@@ -1,0 +1,338 @@
+"""The tyre-force option of the MuJoCo plant (sim/tyre.py) and its validation against the
+linear single-track model (sim/validate.py, docs/tyre_model.md)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from ilc.errors import JetracerError
+from sim import validate
+from sim.mujoco_plant import (
+    DEFAULT_MODEL_PATH,
+    EXTRAS_SHAPES,
+    FrictionPatch,
+    MujocoParams,
+    MujocoPlant,
+    Payload,
+)
+from sim.tyre import (
+    TyreParams,
+    dugoff,
+    dugoff_jacobian,
+    single_track_steady_state,
+    understeer_gradient,
+)
+from sim.validate import SingleTrack, TyreGrid, ValidationGrid, run_tyre_circle
+from sim.vehicle import G, VehicleParams
+
+VEH = VehicleParams()
+DUGOFF = TyreParams(model="dugoff")
+GRID = ValidationGrid()
+TOL = TyreGrid()
+
+
+@pytest.fixture(scope="module")
+def tyred() -> MujocoPlant:
+    return MujocoPlant(VEH, MujocoParams(tyre=DUGOFF))
+
+
+@pytest.fixture(scope="module")
+def single_track(tyred) -> SingleTrack:
+    return SingleTrack.of(tyred, DUGOFF)
+
+
+def drive(plant: MujocoPlant, inputs, pose0=(0.0, 0.0, 0.0), trial=1):
+    out = [plant.reset(np.asarray(pose0, float), trial)]
+    for u in inputs:
+        out.append(plant.step(np.asarray(u, float)))
+        if out[-1].failed:
+            break
+    return out
+
+
+def wavy_inputs(n: int = 60) -> np.ndarray:
+    """Speed ramp and alternating turns (as tests/test_mujoco_plant.py)."""
+    t = 0.06 * np.arange(n)
+    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
+
+
+def signature(results) -> list[np.ndarray]:
+    out = []
+    for r in results:
+        out += [r.pose, r.applied]
+        out += [np.atleast_1d(np.asarray(r.extras[k], float)) for k in EXTRAS_SHAPES]
+    return out
+
+
+def speed(plant: MujocoPlant) -> float:
+    """m/s, horizontal speed of the chassis origin."""
+    return float(np.hypot(plant.data.qvel[0], plant.data.qvel[1]))
+
+
+# -- native stays what it was ----------------------------------------------------------------
+
+
+def test_native_default_is_bit_identical():
+    # The default tyre ("native") and an empty payload must leave the plant exactly as it
+    # was before these options: the same compiled model (every array the options write),
+    # no hook, MuJoCo's own mj_step(nstep) on the plant's controls, and the trajectory the
+    # plant gave before the options existed (commit 52e5e82; 60 wavy steps, final pose).
+    plain = MujocoPlant(VEH, MujocoParams())
+    explicit = MujocoPlant(VEH, MujocoParams(tyre=TyreParams(model="native"), payload=Payload()))
+    assert plain.tyre is None and explicit.tyre is None
+    ref = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))
+    for name in ("geom_condim", "body_mass", "body_ipos", "body_inertia", "body_iquat",
+                 "site_pos", "actuator_biasprm", "dof_damping"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(plain.model, name), getattr(ref, name), name)
+    assert plain.model.nu == ref.nu == 4
+
+    inputs = wavy_inputs()
+    a, b = signature(drive(plain, inputs)), signature(drive(explicit, inputs))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    # golden numbers of the plant before the tyre option (same machine class: 1e-9 m)
+    pose = drive(plain, inputs)[-1].pose
+    np.testing.assert_allclose(
+        pose, [1.8343243524242812, 0.9310274990792184, -0.03562575768334364], rtol=0, atol=1e-9
+    )
+
+    # and it is bare MuJoCo: replaying the plant's controls with mj_step(nstep) from the
+    # same state reproduces its qpos bit for bit
+    plain.reset(np.zeros(3), 1)
+    m = plain.model
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, m, plain.data)
+    for u in inputs[:10]:
+        plain.step(u)
+        d.ctrl[:] = plain.data.ctrl
+        mujoco.mj_step(m, d, nstep=plain.nstep)
+        np.testing.assert_array_equal(d.qpos, plain.data.qpos)
+
+
+# -- the tyre as a function ------------------------------------------------------------------
+
+
+def test_dugoff_is_linear_up_to_half_the_limit():
+    # Dugoff (1970): f(lambda) = 1 for lambda = mu Fz / (2 |F0|) >= 1, i.e. the force is the
+    # linear C_kappa kappa, -C_alpha tan(alpha) exactly while |F0| <= mu Fz / 2.
+    kappa = np.array([0.0, 0.01, -0.02, 0.015])
+    tan_a = np.array([0.03, 0.0, -0.01, 0.04])
+    fz, mu, ck, ca = 3.0, 1.0, 30.0, 20.0
+    fx, fy = dugoff(kappa, tan_a, fz, mu, ck, ca)
+    assert np.all(np.hypot(ck * kappa, ca * tan_a) <= 0.5 * mu * fz)
+    np.testing.assert_array_equal(fx, ck * kappa)
+    np.testing.assert_array_equal(fy, -ca * tan_a)
+
+
+def test_dugoff_saturates_on_the_friction_circle():
+    # |F| <= mu Fz for any slip, |F| -> mu Fz as slip grows (mu Fz (1 - lambda / 2) beyond
+    # the break), the direction of F is that of the linear force (friction circle), and
+    # a tyre off the floor (Fz = 0) gives nothing.
+    rng = np.random.default_rng(0)
+    kappa = rng.normal(0.0, 1.0, 1000)
+    tan_a = rng.normal(0.0, 1.0, 1000)
+    fz, mu = rng.uniform(0.0, 5.0, 1000), rng.uniform(0.1, 1.2, 1000)
+    fx, fy = dugoff(kappa, tan_a, fz, mu, 30.0, 20.0)
+    assert np.all(np.hypot(fx, fy) <= mu * fz * (1 + 1e-12))
+    cross = fx * (-20.0 * tan_a) - fy * (30.0 * kappa)
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9)
+    big = dugoff(1e6, 0.0, 3.0, 0.8, 30.0, 20.0)[0]
+    assert big == pytest.approx(0.8 * 3.0, rel=1e-6)
+    assert dugoff(0.5, 0.5, 0.0, 1.0, 30.0, 20.0) == (0.0, 0.0)
+
+
+def test_dugoff_jacobian_is_the_derivative():
+    # dFx/dkappa and dFy/dtan(alpha) against central differences, on both sides of the
+    # break (C^1 there), in the saturated range and across it.
+    for kappa, tan_a in ((0.02, 0.01), (0.049, 0.0), (0.2, 0.1), (1.5, -0.8), (0.0, 0.3)):
+        _, _, dfx, dfy = dugoff_jacobian(kappa, tan_a, 3.0, 1.0, 30.0, 20.0)
+        h = 1e-7
+        num_x = (dugoff(kappa + h, tan_a, 3.0, 1.0, 30.0, 20.0)[0]
+                 - dugoff(kappa - h, tan_a, 3.0, 1.0, 30.0, 20.0)[0]) / (2 * h)  # fmt: skip
+        num_y = (dugoff(kappa, tan_a + h, 3.0, 1.0, 30.0, 20.0)[1]
+                 - dugoff(kappa, tan_a - h, 3.0, 1.0, 30.0, 20.0)[1]) / (2 * h)  # fmt: skip
+        assert float(dfx) == pytest.approx(num_x, rel=1e-5, abs=1e-6)
+        assert float(dfy) == pytest.approx(num_y, rel=1e-5, abs=1e-6)
+
+
+def test_single_track_textbook_formulas():
+    # Rajamani (2012) ch. 3: r = v delta / (L + K_us v^2) and
+    # beta = (l_r - l_f m v^2 / (C_r L)) delta / (L + K_us v^2), K_us = m (l_r/C_f - l_f/C_r)/L
+    # (per-axle C). With a drive yaw damping c_d the solution must satisfy the force and
+    # moment balances it was solved from.
+    m, lf, lr, cf, cr, v, delta = 1.2, 0.09, 0.06, 24.0, 40.0, 1.7, 0.08
+    big_l = lf + lr
+    k = understeer_gradient(m, lf, lr, cf, cr)
+    assert k == pytest.approx(m * (lr / cf - lf / cr) / big_l, rel=1e-15)
+    r, beta = single_track_steady_state(v, delta, m, lf, lr, cf, cr)
+    assert r == pytest.approx(v * delta / (big_l + k * v * v), rel=1e-14)
+    assert beta == pytest.approx((lr - lf * m * v * v / (cr * big_l)) * delta
+                                 / (big_l + k * v * v), rel=1e-12)  # fmt: skip
+    # neutral steer (l_r / C_f = l_f / C_r) turns at the kinematic v delta / L
+    assert single_track_steady_state(v, delta, m, lf, lr, 36.0, 54.0)[0] == pytest.approx(
+        v * delta / big_l, rel=1e-14
+    )
+    c_d = 0.03
+    r, beta = single_track_steady_state(v, delta, m, lf, lr, cf, cr, c_d)
+    fyf = cf * (delta - beta - lf * r / v)
+    fyr = cr * (-beta + lr * r / v)
+    assert fyf + fyr == pytest.approx(m * v * r, rel=1e-12)
+    assert lf * fyf - lr * fyr == pytest.approx(c_d * r, rel=1e-10)
+
+
+def test_bad_tyre_parameters():
+    with pytest.raises(JetracerError, match="tyre model 'pacejka' is unknown"):
+        TyreParams(model="pacejka")
+    with pytest.raises(JetracerError, match="cornering_stiffness_rear must be a number > 0"):
+        TyreParams(model="dugoff", cornering_stiffness_rear=0.0)
+    with pytest.raises(JetracerError, match="low_speed must be a number > 0"):
+        TyreParams(low_speed=math.nan)
+
+
+def test_config_section_builds_the_tyre_plant():
+    # [tyre] of a scenario reaches the plant; the config defaults are the plant's defaults.
+    from sim.config import TyreConfig, parse
+    from sim.mujoco_plant import make_mujoco_plant
+
+    assert dataclasses.asdict(TyreConfig()) == dataclasses.asdict(TyreParams())
+    s = parse({"plant": {"kind": "mujoco"},
+               "tyre": {"model": "dugoff", "cornering_stiffness_front": 10.0}})  # fmt: skip
+    p = make_mujoco_plant(s, VEH)
+    assert p.tyre is not None and p.params.tyre == TyreParams("dugoff", 10.0)
+    with pytest.raises(JetracerError, match="tyre.model applies to the mujoco plant"):
+        parse({"tyre": {"model": "dugoff"}})
+    with pytest.raises(JetracerError, match="tyre.longitudinal_stiffness must be > 0"):
+        parse({"plant": {"kind": "mujoco"}, "tyre": {"longitudinal_stiffness": -1.0}})
+
+
+# -- the tyre car: low speed, standstill, determinism ----------------------------------------
+
+
+def test_at_rest_stays_at_rest(tyred):
+    # Frictionless contacts plus the tyre model must hold a car at rest: zero input for
+    # 3 s leaves it where it was (1 um, no creep) and still (1 um/s).
+    res = drive(tyred, [[0.0, 0.0]] * 50, pose0=(1.0, 2.0, 0.5))
+    assert res[-1].failed is None
+    np.testing.assert_allclose(res[-1].pose, [1.0, 2.0, 0.5], atol=1e-6)
+    assert np.max(np.abs(tyred.data.qvel[:6])) < 1e-6
+
+
+def test_starts_stops_and_launches(tyred):
+    # From rest at 1 m/s: the motor torque reaches the floor through the tyre's slip ratio.
+    # The native car's step (tests/test_validate.py) rises in 0.35..0.7 s (motor tau
+    # 0.22 s) to within 2 percent of the command; the tyre car must too (the slip ratio in
+    # steady running is C_kappa-small). Then a stop through the low-speed band, and a full
+    # launch that spins the rear wheels (4.5 N per wheel > mu Fz = 3.5 N) without diverging.
+    res = drive(tyred, [[1.0, 0.0]] * 50)
+    assert res[-1].failed is None
+    assert speed(tyred) == pytest.approx(1.0, rel=2e-2)
+    assert abs(res[-1].pose[1]) < 1e-9 and abs(res[-1].pose[2]) < 1e-9  # straight by symmetry
+    assert np.all(np.abs(res[-1].extras["slip_ratio"]) < 0.02)
+    stop = [tyred.step(np.zeros(2)) for _ in range(50)]
+    assert stop[-1].failed is None and speed(tyred) < 1e-3
+    launch = drive(tyred, [[VEH.v_max, 0.0]] * 10)
+    assert launch[-1].failed is None
+    assert max(r.extras["slip_ratio"][2:].min() for r in launch[1:4]) > 0.1
+
+
+def test_trials_are_bit_identical(tyred):
+    a = signature(drive(tyred, wavy_inputs(30)))
+    b = signature(drive(tyred, wavy_inputs(30)))
+    c = signature(drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF)), wavy_inputs(30)))
+    for x, y, z in zip(a, b, c, strict=True):
+        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(x, z)
+
+
+def test_patch_friction_reaches_the_tyre_model():
+    # The tyre model reads mu from the tyre geoms, which the plant sets per surface: a full
+    # launch on a mu = 0.1 patch spins the rear wheels and gains less ground than on mu = 1.
+    launch = [[VEH.v_max, 0.0]] * 5
+    wet = FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1)
+    dry = drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF)), launch)[-1]
+    slick = drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF, patches=(wet,))), launch)[-1]
+    assert slick.failed is None
+    assert slick.extras["slip_ratio"][2:].min() > 0.5
+    assert slick.pose[0] < 0.5 * dry.pose[0]
+
+
+# -- against the linear single-track model ---------------------------------------------------
+
+
+@pytest.mark.parametrize("v, delta", [(0.5, 0.2), (1.0, 0.1), (2.0, 0.05), (2.5, 0.1)])
+def test_linear_range_matches_single_track(tyred, single_track, v, delta):
+    # Below 0.3 mu g the tyre car's steady yaw rate and CoG sideslip are the linear
+    # single-track model's (Rajamani 2012 ch. 3, plus the rear motors' yaw damping, both
+    # with the model's parameters) within TyreGrid's tolerances: 2 percent of the yaw rate,
+    # 2 percent of l_r tan(delta) / L for beta (second-order geometry the linear model
+    # leaves out: cos(delta) projection, hub yaw velocities; docs/tyre_model.md).
+    c = run_tyre_circle(tyred, single_track, v, delta, GRID)
+    assert c.steady and c.lateral_accel_mu_g < 0.32
+    assert abs(c.yaw_rate_error) <= TOL.yaw_rate_tol
+    assert abs(c.sideslip_error) <= TOL.sideslip_tol
+    # slip below the friction limit is what the option is for: at 1 m/s the car turns
+    # measurably less than the kinematic bicycle (native: within 3 percent)
+    if v >= 1.0:
+        assert c.circle.yaw_rate_ratio < 0.92
+
+
+def test_textbook_model_misses_the_drive_yaw_damping(tyred, single_track):
+    # Sign and size check of the drive term: the two rear motors share one speed command,
+    # so in a turn they act as a damped differential (yaw moment -c_d r). At 2 m/s the
+    # textbook single-track without it overestimates the yaw rate by more than 10 percent;
+    # with it the car is within 2 percent.
+    c = run_tyre_circle(tyred, single_track, 2.0, 0.05, GRID)
+    assert c.circle.yaw_rate / c.yaw_rate_textbook - 1.0 < -0.10
+    assert abs(c.yaw_rate_error) <= TOL.yaw_rate_tol
+
+
+def test_saturates_below_mu_g():
+    # Beyond the linear range: v = 2 m/s, delta = 0.3 on mu = 0.5 demands 1.7 mu g without
+    # slip. The most used tyre is within 15 percent of mu Fz, the steady lateral
+    # acceleration stays below mu g (2 percent: the implicit force's one-step term) and
+    # the yaw rate falls far (> 20 percent) below the linear model: saturation.
+    plant = MujocoPlant(VEH, MujocoParams(tyre=DUGOFF, friction=0.5))
+    c = run_tyre_circle(plant, SingleTrack.of(plant, DUGOFF), 2.0, 0.3, GRID)
+    assert c.steady and c.circle.grip_use > 1.5
+    assert c.grip_use > 0.85
+    assert c.lateral_accel_mu_g < 1.02
+    assert c.lateral_accel < 1.02 * 0.5 * G
+    assert c.yaw_rate_error < -0.2
+
+
+def test_validate_model_tyre_json(monkeypatch, capsys, tmp_path):
+    # validate-model --tyre: the "tyre_understeer" entries with the issue's keys, the
+    # single-track parameters, the tyre targets, and validate_tyre.png; on a small grid.
+    from scenarios import cmd_validate
+
+    small = ValidationGrid(speeds=(0.3,), deltas=(0.3,), frictions=(1.0,), step_time=1.0)
+    monkeypatch.setattr(validate, "ValidationGrid", lambda: small)
+    monkeypatch.setattr(
+        validate,
+        "TyreGrid",
+        lambda: TyreGrid(speeds=(1.0, 2.0), deltas=(0.1, 0.3), frictions=(0.5,)),
+    )
+    parser = argparse.ArgumentParser()
+    cmd_validate.register(parser.add_subparsers())
+    args = parser.parse_args(["validate-model", "--tyre", "--json", "--out", str(tmp_path)])
+    rc = args.func(args)
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    entries = doc["tyre_understeer"]
+    assert len(entries) == 4
+    keys = {"v", "delta", "yaw_rate", "yaw_rate_single_track", "sideslip_deg",
+            "sideslip_single_track_deg", "lateral_accel_mu_g", "grip_use"}  # fmt: skip
+    assert keys <= set(entries[0])
+    assert doc["tyre_model"]["model"] == "dugoff"
+    assert doc["tyre_single_track"]["c_front"] == 2 * DUGOFF.cornering_stiffness_front
+    names = [t["name"] for t in doc["targets"]]
+    assert sum(n.startswith("tyre model:") for n in names) == 4
+    assert all(t["passed"] for t in doc["targets"])
+    assert (tmp_path / "validate_tyre.png").stat().st_size > 10_000
