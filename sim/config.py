@@ -91,7 +91,7 @@ class ILCConfig:
     )
     sectors: int = _f(4, "", "heading sectors N, each with its own K1, K2")
     vertices_per_sector: int | None = _f(
-        None, "", "polytope vertices M per sector (default 1 for N >= 4, else 4 / N rounded up)"
+        None, "", "polytope vertices M per sector (default 4 for N = 1, the paper's, else 1)"
     )
     vertex_angles: tuple[float, ...] | None = _f(
         None, "rad", "explicit vertex headings instead of vertices_per_sector"
@@ -448,7 +448,10 @@ def resolve(s: Scenario) -> Scenario:
     if ilc.vertices_per_sector is not None and ilc.vertex_angles is not None:
         raise JetracerError("give ilc.vertices_per_sector or ilc.vertex_angles, not both")
     if ilc.vertices_per_sector is None and ilc.vertex_angles is None:
-        ilc = rep(ilc, vertices_per_sector=max(1, math.ceil(4 / ilc.sectors)))
+        # The paper's single polytope has 4 vertices; with more sectors one vertex (the
+        # centre) per sector: two or more vertices in a sector force zero position gains
+        # (docs/design_study.md).
+        ilc = rep(ilc, vertices_per_sector=4 if ilc.sectors == 1 else 1)
     if ilc.vertices_per_sector is not None and ilc.vertices_per_sector < 1:
         raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
 

@@ -213,3 +213,30 @@ def render_figures(
         "fig07_11_error_norm.png": error_norm_figure(metrics),
     }
     return [_save(fig, out / name) for name, fig in figures.items() if fig is not None]
+
+
+def comparison_figure(rows: Sequence[dict]) -> Figure:
+    """Error per trial of several runs (rows of sim.compare.row): rms_error and RMS position
+    error on log scales, one line per run."""
+    fig = Figure(figsize=(10.0, 4.4), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for key, ax, label in (
+        ("rms_error", axes[0], "rms over t of ||e|| (m, rad)"),
+        ("rms_position_error", axes[1], "RMS position error (m)"),
+    ):
+        for r in rows:
+            v = np.array([np.nan if x is None else x for x in r[key]], float)
+            ax.semilogy(np.arange(1, len(v) + 1), v, marker="o", ms=3, lw=1.2, label=r["run"])
+        ax.set_xlabel("trial k")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[1].axhline(0.05, color="0.5", ls="--", lw=0.8)
+    axes[1].axhline(0.01, color="0.5", ls=":", lw=0.8)
+    axes[0].legend(loc="best", fontsize=8)
+    fig.suptitle("Error per trial, runs compared (dashed 5 cm, dotted 1 cm)")
+    return fig
+
+
+def render_comparison(path: Path, rows: Sequence[dict]) -> Path:
+    """Write the comparison figure to `path` (PNG)."""
+    return _save(comparison_figure(rows), Path(path))

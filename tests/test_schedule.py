@@ -1,0 +1,122 @@
+"""The paper's Sec. 6 protocol: export a learned schedule, replay it open loop; compare runs.
+
+Issue 6 items 1, 6, 7.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ilc.errors import JetracerError
+from sim import config
+from sim.runner import prepare
+from sim.schedule import load_schedule, replay
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "scenarios", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+@pytest.fixture(scope="module")
+def mujoco_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "ellipse_slow"
+    r = _cli(
+        "run",
+        "ellipse_slow",
+        "--plant",
+        "mujoco",
+        "--trials",
+        "3",
+        "--out",
+        str(out),
+        "--no-recording",
+        "--no-figures",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.mark.parametrize("period", [0.06, 0.02])
+def test_exported_csv_replays_to_the_last_trial(mujoco_run, tmp_path, period):
+    # Exported at the run's own 60 ms period or finer (0.02 s = a hold of the same samples),
+    # the schedule holds exactly the inputs the car received: interpolation error is 0 and
+    # the open-loop replay on a fresh plant reproduces the closed-loop trial up to the
+    # 17-digit CSV round trip and delta -> omega -> delta (eq. 24-25), ~1e-15 rad, which the
+    # dynamics amplify to well under 1e-9 m over 28 s.
+    csv = tmp_path / "s.csv"
+    r = _cli("export", str(mujoco_run), "--period", str(period), "--out", str(csv))
+    assert r.returncode == 0, r.stderr
+    header = csv.read_text().splitlines()[0]
+    assert header == "t,v,delta,delta_left,delta_right,wheel_speed"
+    sched = load_schedule(csv)
+    assert np.allclose(np.diff(sched.time), period)
+    prep = prepare(config.load(str(mujoco_run / "scenario.toml")))
+    trial = replay(prep.plant, sched, prep.samples.time, prep.samples.state, prep.vehicle.wheelbase)
+    last = np.load(mujoco_run / "trials.npz")["state"][-1]
+    np.testing.assert_allclose(trial.state, last, atol=1e-9)
+
+
+def test_export_bad_input(tmp_path, mujoco_run):
+    r = _cli("export", str(tmp_path))
+    assert r.returncode == 2 and "not a run directory" in r.stderr
+    r = _cli("export", str(mujoco_run), "--period", "-1", "--out", str(tmp_path / "x.csv"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.csv").exists()
+    with pytest.raises(JetracerError, match="needs numeric columns"):
+        (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+        load_schedule(tmp_path / "bad.csv")
+
+
+def test_compare_table_and_figure(mujoco_run, tmp_path):
+    r = _cli("compare", str(mujoco_run), str(mujoco_run), "--labels", "a,b", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].startswith("| run | plant") and len(lines) == 4
+    assert lines[2].startswith("| a | mujoco") and lines[3].startswith("| b | mujoco")
+    assert (tmp_path / "compare.png").stat().st_size > 10_000
+    rows = json.loads((tmp_path / "compare.json").read_text())
+    s = json.loads((mujoco_run / "summary.json").read_text())
+    assert rows[0]["rms_error"] == [t["rms_error"] for t in s["trials"]]
+    r = _cli("compare", str(mujoco_run), "--labels", "a,b")
+    assert r.returncode == 2
+
+
+def test_both_protocols_side_by_side(tmp_path):
+    # in_loop trials on MuJoCo, and the replay protocol: the kinematic learner's schedule of
+    # every trial played open loop on MuJoCo. Trial 1 is the same open-loop input u_1 in
+    # both, so its error must agree exactly; afterwards they differ.
+    out = tmp_path / "both"
+    r = _cli(
+        "run",
+        "ellipse_slow",
+        "--plant",
+        "mujoco",
+        "--trials",
+        "3",
+        "--set",
+        "protocol.kind=both",
+        "--out",
+        str(out),
+        "--no-recording",
+        "--no-figures",
+        "--quiet",
+    )
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["protocol"] == "both" and len(s["replay"]["trials"]) == 3
+    rep, loop = s["replay"]["trials"], s["trials"]
+    assert rep[0]["rms_error"] == pytest.approx(loop[0]["rms_error"], rel=1e-12)
+    assert all("learning_rms_position_error" in t for t in rep)
+    assert rep[2]["learning_rms_position_error"] < rep[0]["learning_rms_position_error"]
+    assert np.load(out / "replay_trials.npz")["state"].shape[0] == 3
+
+
+def test_replay_protocol_needs_mujoco():
+    with pytest.raises(JetracerError, match="replays on the mujoco plant"):
+        config.load("ellipse", {"protocol.kind": "replay"})
