@@ -36,8 +36,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from ilc.errors import JetracerError
     from sim.sweep import load_sweep, plan
-    from sim.sweep_exec import check_sweep_dir, make_backend, run_sweep
+
+    try:
+        from sim.sweep_exec import check_sweep_dir, make_backend, run_sweep
+    except ImportError as exc:
+        raise JetracerError(
+            f"the sweep command needs {exc.name}: pip install 'dask[distributed]' pyarrow "
+            "(the 'sweep' extra)"
+        ) from None
 
     sweep = load_sweep(args.sweep)
     runs = plan(sweep)  # every scenario validated before anything is written

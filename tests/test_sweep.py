@@ -19,14 +19,19 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 import pytest
 
-from ilc.errors import JetracerError
-from sim import sweep as sw
-from sim.sweep_exec import LocalPool, make_backend, run_one, run_sweep
-from sim.sweep_table import identity
+# The "sweep" extra (dask[distributed], pyarrow); skipped, saying so, where it is not installed.
+pytest.importorskip("pyarrow", reason="sweeps need the 'sweep' extra: pip install -e .[sweep]")
+pytest.importorskip("distributed", reason="sweeps need the 'sweep' extra: pip install -e .[sweep]")
+
+import pyarrow.csv as pacsv  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from ilc.errors import JetracerError  # noqa: E402
+from sim import sweep as sw  # noqa: E402
+from sim.sweep_exec import LocalPool, make_backend, run_one, run_sweep  # noqa: E402
+from sim.sweep_table import identity  # noqa: E402
 
 SMALL = """
 name = "small"
