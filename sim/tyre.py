@@ -183,7 +183,10 @@ def add_tyre_actuators(spec: mujoco.MjSpec) -> None:
     floor normal, and sets the actuators' affine bias to the tyre force and its velocity
     derivative, so MuJoCo's implicit integrator sees d(force) / d(slip velocity)."""
     for w in WHEELS:
-        spec.body(f"wheel_{w}").add_site(name=f"tyre_patch_{w}", size=[0.002, 0, 0], group=5)
+        wheel = spec.body(f"wheel_{w}")
+        if wheel is None:
+            raise KeyError(f"wheel_{w}")
+        wheel.add_site(name=f"tyre_patch_{w}", size=[0.002, 0, 0], group=5)
         for axis, gear in (("fx", [1, 0, 0, 0, 0, 0]), ("fy", [0, 1, 0, 0, 0, 0])):
             spec.add_actuator(
                 name=f"tyre_{axis}_{w}",

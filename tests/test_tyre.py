@@ -196,6 +196,16 @@ def test_bad_tyre_parameters():
         TyreParams(low_speed=math.nan)
 
 
+def test_model_without_wheels_is_a_user_error(tmp_path):
+    path = tmp_path / "ball.xml"
+    path.write_text(
+        "<mujoco><worldbody><body name='chassis'><freejoint name='root'/>"
+        "<geom size='0.1'/></body></worldbody></mujoco>"
+    )
+    with pytest.raises(JetracerError, match="lacks an element the tyre model needs: 'wheel_fl'"):
+        MujocoPlant(VEH, MujocoParams(model_path=path, tyre=DUGOFF))
+
+
 def test_config_section_builds_the_tyre_plant():
     # [tyre] of a scenario reaches the plant; the config defaults are the plant's defaults.
     from sim.config import TyreConfig, parse
