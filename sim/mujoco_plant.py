@@ -459,9 +459,11 @@ class MujocoPlant:
     # -- hooks -------------------------------------------------------------------------
 
     def add_physics_hook(self, hook: PhysicsHook) -> None:
-        """Call hook(model, data) before every physics step (e.g. to set xfrc_applied for a
-        tyre-force model or a payload). With a hook the period is stepped one physics step
-        at a time; the hook must be deterministic for trials to stay bit-identical."""
+        """Call hook(model, data) before every physics step (e.g. to set xfrc_applied for an
+        external force). With a hook the period is stepped one physics step at a time; the
+        hook must be deterministic for trials to stay bit-identical. With the tyre model on
+        the hook runs before its place / mj_step1 and must leave the tyre_* sites and
+        actuators alone."""
         self._hooks.append(hook)
 
     # -- Plant protocol ----------------------------------------------------------------
