@@ -46,7 +46,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         help="also stream live to a running rerun viewer (default URL %(const)s)",
     )
     p.add_argument("--quiet", action="store_true", help="no per-trial progress lines")
-    p.add_argument("--keys", action="store_true", help="list every scenario key and exit")
+    p.add_argument("--keys", action="store_true", help="print every scenario key (markdown table) and exit")
 
 
 def main(args: argparse.Namespace, name: str | None = None) -> int:
@@ -54,8 +54,7 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
     from sim.runner import execute, prepare, progress_printer
 
     if args.keys:
-        for key, default, unit, doc in config.key_table():
-            print(f"{key:32s} {default:22s} {unit:6s} {doc}")
+        print(config.key_table_markdown())
         return 0
     source = name or args.scenario
     if source is None:

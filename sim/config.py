@@ -725,3 +725,16 @@ def key_table() -> list[tuple[str, str, str, str]]:
             (f"plant.patches[].{g.name}", "required", g.metadata["unit"], g.metadata["doc"])
         )
     return rows
+
+
+def key_table_markdown() -> str:
+    """The key table as markdown (the README's scenario-key section)."""
+
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = ["| key | default | unit | meaning |", "|---|---|---|---|"]
+    for key, default, unit, doc in key_table():
+        default = "see meaning" if default == "None" else cell(default)
+        lines.append(f"| `{key}` | {default} | {unit} | {cell(doc)} |")
+    return "\n".join(lines)
