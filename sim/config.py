@@ -108,6 +108,13 @@ class PatchConfig:
     y_min: float = _f(None, "m", "patch rectangle, world frame")
     y_max: float = _f(None, "m", "patch rectangle, world frame")
     friction: float = _f(None, "", "sliding friction inside the patch")
+    trials: tuple[int, ...] | None = _f(
+        None,
+        "",
+        "trials (1-based) in which the patch lies on "
+        "the floor (default all): a patch that moves is several "
+        "patches with different trials",
+    )
 
 
 @dataclass(frozen=True)
@@ -347,6 +354,10 @@ def _coerce(value: Any, tp: str, where: str) -> Any:
         if isinstance(value, list | tuple):
             return tuple(_coerce(v, "float", f"{where}[{i}]") for i, v in enumerate(value))
         raise JetracerError(f"{where} must be a list of numbers, got {value!r}")
+    if base == "tuple[int, ...]":
+        if isinstance(value, list | tuple):
+            return tuple(_coerce(v, "int", f"{where}[{i}]") for i, v in enumerate(value))
+        raise JetracerError(f"{where} must be a list of integers, got {value!r}")
     if base == "tuple[PatchConfig, ...]":
         if isinstance(value, list | tuple):
             return tuple(
@@ -371,7 +382,7 @@ def _build(cls, table: Any, where: str, required: bool = False):
     for name, f in fields.items():
         if name in table:
             kwargs[name] = _coerce(table[name], str(f.type), f"{where}.{name}")
-        elif required:
+        elif required and "None" not in str(f.type):
             raise JetracerError(f"missing key '{where}.{name}'")
     return cls(**kwargs)
 
@@ -483,6 +494,8 @@ def resolve(s: Scenario) -> Scenario:
             raise JetracerError(f"plant.patches[{i}] needs x_min < x_max and y_min < y_max")
         if not p.friction > 0:
             raise JetracerError(f"plant.patches[{i}].friction must be > 0, got {p.friction}")
+        if p.trials is not None and not all(k >= 1 for k in p.trials):
+            raise JetracerError(f"plant.patches[{i}].trials must be trial numbers >= 1")
 
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
 

@@ -76,8 +76,15 @@ class FrictionPatch:
     y_min: float  # m, world frame
     y_max: float  # m, world frame
     friction: float  # 1, sliding mu of the tyres on the patch
+    trials: tuple[int, ...] | None = None  # trials (1-based) with the patch; None = all
 
     def __post_init__(self) -> None:
+        if self.trials is not None:
+            if not all(isinstance(k, int) and k >= 1 for k in self.trials):
+                raise JetracerError(
+                    f"friction patch trials must be integers >= 1, got {self.trials}"
+                )
+            object.__setattr__(self, "trials", tuple(self.trials))
         for name in ("x_min", "x_max", "y_min", "y_max", "friction"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value):
@@ -86,6 +93,11 @@ class FrictionPatch:
             raise JetracerError(f"friction patch needs x_min < x_max and y_min < y_max, got {self}")
         if not self.friction > 0:
             raise JetracerError(f"friction patch friction must be > 0, got {self.friction}")
+
+    def active(self, trial: int) -> bool:
+        """Whether the patch lies on the floor in trial `trial` (a patch that moves between
+        trials is several patches with disjoint trial lists)."""
+        return self.trials is None or trial in self.trials
 
     def contains(self, x: float, y: float) -> bool:
         """Whether the point (x, y) (m) lies on the patch (edges included)."""
@@ -331,6 +343,7 @@ class MujocoPlant:
             self.tyre.setup(m)
         self._wheel_mu = [params.friction] * 4
         self._trial_mu = params.friction
+        self._patches = params.patches
         self._theta = 0.0
         self._yaw = 0.0
         self._failed: str | None = None
@@ -500,6 +513,7 @@ class MujocoPlant:
         d.qvel[:] = 0.0
 
         self._trial_mu = self.params.friction_for_trial(int(trial))
+        self._patches = tuple(p for p in self.params.patches if p.active(int(trial)))
         self._wheel_mu = [math.nan] * 4
         mujoco.mj_kinematics(m, d)
         self._update_patch_friction()
@@ -543,13 +557,13 @@ class MujocoPlant:
         m, d = self.model, self.data
         tyre = self.tyre
         fine = bool(self._hooks) or tyre is not None
-        if self.params.patches:
+        if self._patches:
             fine = self._update_patch_friction(reach=self._reach()) or fine
         if not fine:
             mujoco.mj_step(m, d, nstep=self.nstep)
             return
         hooks = self._hooks
-        patches = bool(self.params.patches)
+        patches = bool(self._patches)
         for _ in range(self.nstep):
             if patches:
                 self._update_patch_friction()
@@ -586,7 +600,7 @@ class MujocoPlant:
         for i, g in enumerate(self._tyre):
             x, y = xp[g, 0], xp[g, 1]
             mu = self._trial_mu
-            for patch in self.params.patches:
+            for patch in self._patches:
                 if patch.contains(x, y):
                     mu = patch.friction
                 if reach >= 0 and not near and patch.edge_distance(x, y) < reach:
@@ -690,7 +704,8 @@ def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant
         control_period=p.control_period if p.control_period is not None else 0.06,
         friction=p.friction,
         patches=tuple(
-            FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction) for q in p.patches
+            FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction, q.trials)
+            for q in p.patches
         ),
         friction_per_trial=p.friction_per_trial,
         tyre=TyreParams(**dataclasses.asdict(scenario.tyre)),
