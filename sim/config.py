@@ -139,6 +139,12 @@ class PlantConfig:
     friction_per_trial: tuple[float, ...] | None = _f(
         None, "", "mu of trial k = entry k (the last repeats); mujoco"
     )
+    friction_random: tuple[float, ...] | None = _f(
+        None,
+        "",
+        "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by "
+        "`seed` (friction that changes between trials); mujoco",
+    )
     model: str | None = _f(None, "", "MJCF file (default models/jetracer.xml); mujoco")
     patches: tuple[PatchConfig, ...] = _f(
         (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
@@ -486,6 +492,14 @@ def resolve(s: Scenario) -> Scenario:
         plant = rep(plant, integrator="fixed")
     if not plant.friction > 0:
         raise JetracerError(f"plant.friction must be > 0, got {plant.friction}")
+    if plant.friction_random is not None:
+        fr = plant.friction_random
+        if len(fr) != 2 or not 0 < fr[0] <= fr[1]:
+            raise JetracerError(
+                f"plant.friction_random must be [low, high] with 0 < low <= high, got {list(fr)}"
+            )
+        if plant.friction_per_trial is not None:
+            raise JetracerError("give plant.friction_random or plant.friction_per_trial, not both")
     for i, mu in enumerate(plant.friction_per_trial or ()):
         if not mu > 0:
             raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu}")

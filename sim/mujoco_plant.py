@@ -687,6 +687,16 @@ class MujocoPlant:
         return StepResult(self._last_pose.copy(), np.zeros(2), False, extras, reason)
 
 
+def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
+    """The floor mu of each trial when plant.friction_random = [low, high]: U(low, high)
+    draws from numpy's default_rng(seed), one per trial in trial order; else None."""
+    fr = scenario.plant.friction_random
+    if fr is None:
+        return None
+    rng = np.random.default_rng(scenario.seed)
+    return tuple(float(x) for x in rng.uniform(fr[0], fr[1], scenario.ilc.trials))
+
+
 def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant:
     """The MuJoCo plant of a resolved scenario's [plant] section (sim/config.py).
 
@@ -707,7 +717,7 @@ def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant
             FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction, q.trials)
             for q in p.patches
         ),
-        friction_per_trial=p.friction_per_trial,
+        friction_per_trial=friction_draws(scenario) or p.friction_per_trial,
         tyre=TyreParams(**dataclasses.asdict(scenario.tyre)),
         payload=Payload(**dataclasses.asdict(scenario.payload)),
     )

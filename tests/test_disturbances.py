@@ -1,0 +1,110 @@
+"""Disturbances change what they should (issue 6 item 3): a wet patch, friction drawn per
+trial, speed. (Camera latency and noise: tests/test_measurement.py; payload:
+tests/test_payload.py.)"""
+
+import numpy as np
+import pytest
+
+from sim import config
+from sim.experiment import run_experiment
+from sim.mujoco_plant import friction_draws
+from sim.runner import prepare
+
+
+def _patch_at_the_tip(prep, trial, half=0.3, friction=0.05):
+    """A square wet patch (m) centred where the car is, in `trial`, when the reference turns
+    hardest (the far tip of the ellipse, t = T/2): the car is sure to drive over it."""
+    ref = prep.samples
+    j = int(np.argmax(np.abs(ref.lateral_accel) * (ref.time > 1.0)))
+    x, y = trial.state[j, :2]
+    patch = {
+        "x_min": x - half,
+        "x_max": x + half,
+        "y_min": y - half,
+        "y_max": y + half,
+        "friction": friction,
+    }
+    return patch, ref.time[j]
+
+
+def _run(over):
+    prep = prepare(
+        config.load(
+            "ellipse",
+            {
+                "plant.kind": "mujoco",
+                "reference.duration": 10.0,
+                "ilc.trials": 3,
+                # trial 1 plays the reference's own v, omega: the car starts near the path
+                "initial_input.from_reference": True,
+                **over,
+            },
+        )
+    )
+    return prep, run_experiment(
+        prep.plant, prep.law, prep.samples.time, prep.samples.state, prep.first_input, 3
+    )
+
+
+def test_wet_patch_raises_the_error_only_in_its_trials():
+    # Ellipse at T = 10 s: at the far tip (t = T/2, kappa = a / b^2 = 2 1/m) the reference
+    # turns at v^2 kappa = (2 pi b / T)^2 a / b^2 = 0.79 m/s^2, more than the 0.05 g =
+    # 0.49 m/s^2 of grip of a mu = 0.05 patch there, present in trial 2 only.
+    prep, dry = _run({})
+    patch, t_patch = _patch_at_the_tip(prep, dry.trials[1])
+    _, wet = _run({"plant.patches": [{**patch, "trials": [2]}]})
+    # Trial 1 has no patch: bit-identical to the dry run (same inputs, deterministic plant).
+    np.testing.assert_array_equal(wet.trials[0].state, dry.trials[0].state)
+    # Trial 2: identical until the car reaches the patch, then the error grows; the
+    # patch edge is 0.3 m before the centre, less than 1 s at these speeds.
+    t = prep.samples.time
+    before, after = t < t_patch - 1.0, t > t_patch - 0.5
+    e_dry = np.linalg.norm(dry.trials[1].error[:, :2], axis=1)
+    e_wet = np.linalg.norm(wet.trials[1].error[:, :2], axis=1)
+    np.testing.assert_array_equal(e_wet[before], e_dry[before])
+    rms = lambda e: np.sqrt(np.mean(e**2))  # noqa: E731
+    # Measured: 0.782 m wet against 0.714 m dry after the tip; peak sideslip 0.21 against
+    # 0.12 rad. The thresholds keep about half of each margin.
+    assert rms(e_wet[after]) > rms(e_dry[after]) + 0.03, (rms(e_wet[after]), rms(e_dry[after]))
+    assert wet.metrics[1]["sideslip_peak"] > dry.metrics[1]["sideslip_peak"] + 0.045
+
+
+def test_friction_drawn_per_trial_is_seeded_and_in_range():
+    s = config.load("ellipse", {"plant.kind": "mujoco", "plant.friction_random": [0.3, 0.9]})
+    draws = friction_draws(s)
+    assert len(draws) == s.ilc.trials and all(0.3 <= mu <= 0.9 for mu in draws)
+    assert draws == friction_draws(s)  # deterministic for a seed
+    other = friction_draws(
+        config.load(
+            "ellipse", {"plant.kind": "mujoco", "seed": 1, "plant.friction_random": [0.3, 0.9]}
+        )
+    )
+    assert other != draws
+    plant = prepare(s).plant
+    assert [plant.params.friction_for_trial(k) for k in (1, 2, 30)] == [
+        draws[0],
+        draws[1],
+        draws[29],
+    ]
+    with pytest.raises(Exception, match="friction_random must be"):
+        config.load("ellipse", {"plant.friction_random": [0.9, 0.3]})
+
+
+def test_speed_raises_slip_and_mismatch():
+    # The same path driven in 28 s (robot speed) and in 2 pi s (the paper's 2 m/s peak):
+    # faster means more lateral acceleration, more slip and a larger kinematic residual.
+    def first_trial(duration):
+        prep = prepare(
+            config.load(
+                "ellipse", {"plant.kind": "mujoco", "ilc.trials": 1, "reference.duration": duration}
+            )
+        )
+        res = run_experiment(
+            prep.plant, prep.law, prep.samples.time, prep.samples.state, prep.first_input, 1
+        )
+        return res.metrics[0]
+
+    slow, fast = first_trial(28.0), first_trial(2 * np.pi)
+    assert fast["lateral_accel_peak"] > 5 * slow["lateral_accel_peak"]
+    assert fast["slip_angle_rms"] > 3 * slow["slip_angle_rms"]
+    assert fast["kinematic_residual_rms"] > slow["kinematic_residual_rms"]
