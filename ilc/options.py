@@ -37,6 +37,23 @@ read inside out:
   have different units, no metric is natural). Without it, the error the limits make
   persistent keeps adding to FF trial after trial (wind-up).
 
+- start rectification over a window h > 0 s (initial rectifying action): every trial starts
+  at rest (Plant.reset), but the reference moves at t = 0 with the rate rdot_ref(0); a car
+  with actuator lag cannot match that, so e_k near t = 0 holds a part no input can remove,
+  and the D-type update integrates it trial after trial (wind-up). The learner therefore
+  uses the error against a rectified reference that leaves at rest and joins y_ref at h
+  with matched value and slope (the trajectory form of Sun & Wang 2002, Automatica 38(7),
+  "Iterative learning control with initial rectifying action"):
+
+      e_k -> e_k + phi(t),   phi(t) = -rdot_ref(0) t (1 - t/h)^2 for t < h, 0 after,    (R)
+
+  so y_ref + phi has rate 0 at t = 0 and equals y_ref from h on; edot_k of (O) is the
+  derivative of e_k + phi (same differentiator, ilc.trial.error_derivative), and
+  rdot_ref(0) is the reference's rate at t = 0 by that differentiator too. Metrics still
+  measure e_k against y_ref: the learned trial converges to y_ref + phi, whose distance
+  from y_ref, |rdot_ref(0)| h 4/27 at most (at t = h/3), is the price; its RMS over the
+  trial is |rdot_ref(0)| sqrt(h^3 / (105 T)).
+
 Q and P act on the whole feedforward, after the correction is added; the current-trial
 feedback K1_s (x - x_k) of the controller is added on top in the running trial, unfiltered
 and unprojected (the plant's own limits clip the sum).
@@ -73,6 +90,7 @@ class LearningOptions:
     v_max: float | None = None  # m/s, top speed (P only)
     delta_max: float | None = None  # rad, bicycle steering limit (P only)
     wheelbase: float | None = None  # m, L (P only)
+    start_window: float = 0.0  # s, h >= 0 of eq. (R), the rectified start; 0 = off
 
     def __post_init__(self) -> None:
         c = self.q_filter_cutoff
@@ -88,6 +106,8 @@ class LearningOptions:
             raise JetracerError(f"learning forgetting must lie in [0, 1), got {self.forgetting}")
         if not (self.phase_lead >= 0 and math.isfinite(self.phase_lead)):
             raise JetracerError(f"learning phase_lead must be >= 0 s, got {self.phase_lead}")
+        if not (self.start_window >= 0 and math.isfinite(self.start_window)):
+            raise JetracerError(f"learning start_window must be >= 0 s, got {self.start_window}")
         if self.project_inputs:
             missing = [
                 k for k in ("v_min", "v_max", "delta_max", "wheelbase") if getattr(self, k) is None
@@ -111,6 +131,7 @@ class LearningOptions:
             or self.forgetting != 0.0
             or self.phase_lead != 0.0
             or self.project_inputs
+            or self.start_window != 0.0
         )
 
 
@@ -163,6 +184,30 @@ def project(u: np.ndarray, v_min: float, v_max: float, delta_max: float, wheelba
     w_lim = np.abs(v) * np.tan(delta_max) / wheelbase
     w = np.clip(u[..., 1], -w_lim, w_lim)
     return np.stack([v, w], axis=-1)
+
+
+def start_rectification(time: np.ndarray, reference: np.ndarray, window: float) -> np.ndarray:
+    """phi of eq. (R) on the grid `time` (S,) for a reference (S, 3): (S, 3), zero from
+    t = window (s) on; the reference's rate at t = 0 is np.gradient's second-order one-sided
+    difference, as in ilc.trial.error_derivative."""
+    time = np.asarray(time, float)
+    reference = np.asarray(reference, float)
+    if not 0 < window < time[-1] - time[0]:
+        raise JetracerError(
+            f"learning start_window must lie in (0, {time[-1] - time[0]:.4g}) s, the trial; "
+            f"got {window}"
+        )
+    if reference.shape != (len(time), 3):
+        raise JetracerError(
+            f"start rectification needs the reference (S, 3) on the trial grid of {len(time)} "
+            f"samples; got {reference.shape}"
+        )
+    if len(time) < 3:  # no derivative to learn from (ilc.trial.error_derivative is 0 too)
+        return np.zeros_like(reference)
+    rate0 = np.gradient(reference[:3], time[:3], axis=0, edge_order=2)[0]
+    t = time - time[0]
+    shape = np.where(t < window, t * (1.0 - t / window) ** 2, 0.0)
+    return -shape[:, None] * rate0[None, :]
 
 
 def learned_feedforward(

@@ -14,7 +14,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.options import LearningOptions, learned_feedforward
+from ilc.options import LearningOptions, learned_feedforward, start_rectification
 from ilc.sectors import sector_index
 from ilc.trial import TrialData, error_derivative
 
@@ -157,9 +157,10 @@ class DLRPLaw:
 
     schedule_on: which heading selects the sector, the measured theta of the running trial
     (the paper's choice, evaluated inside the solver) or the reference theta.
-    options: Q-filter, gain scale, forgetting, phase lead, projection (ilc.options, eq. O);
-    the default is the paper's law, bit for bit. first_input: u_1 (S, 2), which
-    forgetting pulls towards (needed only when options.forgetting > 0).
+    options: Q-filter, gain scale, forgetting, phase lead, projection (ilc.options, eq. O),
+    start rectification (eq. R); the default is the paper's law, bit for bit.
+    first_input: u_1 (S, 2), which forgetting pulls towards (needed only when
+    options.forgetting > 0).
     """
 
     schedule: GainSchedule
@@ -168,9 +169,16 @@ class DLRPLaw:
     options: LearningOptions = LearningOptions()
     first_input: np.ndarray | None = None
 
-    def feedforward(self, prev: TrialData) -> np.ndarray:
-        """u_k + K2_s edot_k for every sector s, shape (sector, S, 2); with options, eq. (O)."""
-        edot = error_derivative(prev.error, prev.time)
+    def feedforward(self, prev: TrialData, reference: np.ndarray | None = None) -> np.ndarray:
+        """u_k + K2_s edot_k for every sector s, shape (sector, S, 2); with options, eq. (O).
+
+        reference (S, 3) is needed only with options.start_window > 0 (eq. R)."""
+        error = prev.error
+        if self.options.start_window != 0.0:
+            if reference is None:
+                raise ValueError("learning start_window needs the reference (S, 3)")
+            error = error + start_rectification(prev.time, reference, self.options.start_window)
+        edot = error_derivative(error, prev.time)
         if self.options.active:
             return learned_feedforward(
                 prev.input, edot, self.schedule.K2, prev.time, self.options, self.first_input
@@ -186,7 +194,7 @@ class DLRPLaw:
         return DLRPController(
             self.schedule,
             prev.time,
-            self.feedforward(prev),
+            self.feedforward(prev, reference),
             prev.state,
             self.schedule_on,
             reference[:, 2],

@@ -194,6 +194,12 @@ class LearningConfig:
     project_inputs: bool = _f(
         False, "", "project the learned feedforward onto the speed and steering limits"
     )
+    start_window: float = _f(
+        0.0,
+        "s",
+        "rectified start h (0 = off): for t < h the learner aims at a reference that leaves "
+        "at rest and joins the path at h (eq. R of ilc/options.py)",
+    )
 
 
 @dataclass(frozen=True)
@@ -533,6 +539,11 @@ def resolve(s: Scenario) -> Scenario:
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
     _check_learning(s.learning, plant)
+    if ref.duration is not None and not s.learning.start_window < ref.duration:
+        raise JetracerError(
+            f"learning.start_window must be shorter than the trial ({ref.duration:.4g} s), "
+            f"got {s.learning.start_window}"
+        )
     if ilc.law != "dlrp" and s.learning != LearningConfig():
         raise JetracerError(
             f"[learning] options shape the dlrp law; law '{ilc.law}' takes [ilc.options] instead"
@@ -558,6 +569,8 @@ def _check_learning(lc: LearningConfig, plant: PlantConfig) -> None:
         raise JetracerError(f"learning.forgetting must lie in [0, 1), got {lc.forgetting}")
     if not lc.phase_lead >= 0:
         raise JetracerError(f"learning.phase_lead must be >= 0 s, got {lc.phase_lead}")
+    if not lc.start_window >= 0:
+        raise JetracerError(f"learning.start_window must be >= 0 s, got {lc.start_window}")
 
 
 def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:

@@ -164,6 +164,7 @@ def learning_options(s: Scenario) -> LearningOptions:
         forgetting=lc.forgetting,
         phase_lead=lc.phase_lead,
         project_inputs=lc.project_inputs,
+        start_window=lc.start_window,
         v_min=veh.v_min,
         v_max=veh.v_max,
         delta_max=veh.delta_max,
