@@ -100,6 +100,28 @@ def noop_overhead(backend, n: int) -> tuple[float, float]:
     return many, statistics.median(trips)
 
 
+def spin(n: int = 10_000_000) -> float:
+    """Seconds of a pure-Python busy loop: the machine's control (no memory traffic)."""
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i
+    return time.perf_counter() - t0
+
+
+def cpu_control() -> tuple[float, float]:
+    """(busy loop alone, the slower of two at once) on 2 pool workers: how much of a second
+    core this machine gives right now (1.0 = a free core each)."""
+    pool = LocalPool(2)
+    try:
+        list(pool._pool.map(spin, [1000, 1000]))
+        one = pool._pool.submit(spin).result()
+        two = max(pool._pool.map(spin, [10_000_000, 10_000_000]))
+    finally:
+        pool.close()
+    return one, two
+
+
 def uptime() -> str:
     return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
@@ -117,6 +139,11 @@ def main() -> None:
     sweep, what = workload(args.runs, args.trials, plant)
     print(f"cores usable: {len(os.sched_getaffinity(0))}; load before: {uptime()}")
     print(f"workload: {args.runs} runs of {what}")
+    one, two = cpu_control()
+    print(
+        f"control: busy loop {one:.3f} s alone, {two:.3f} s two at once "
+        f"(ratio {one / two:.2f}; 1.00 = two free cores)"
+    )
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         results = {}
@@ -148,9 +175,14 @@ def main() -> None:
             )
     t1, t2, td = results["pool1"][0], results["pool2"][0], results["dask2"][0]
     run_wall = statistics.median(results["pool2"][1])
+    s1, s2 = sum(results["pool1"][1]), sum(results["pool2"][1])
     print(
         f"efficiency 2 workers vs 1: T1 / (2 T2) = {t1:.2f} / (2 x {t2:.2f}) = "
         f"{t1 / (2 * t2):.3f} (target >= 0.85)"
+    )
+    print(
+        f"  = slot use sum(run walls) / (2 T2) = {s2 / (2 * t2):.3f} (the executor's part) "
+        f"x per-run speed with 2 at once vs 1, sum1 / sum2 = {s1 / s2:.3f} (the machine's part)"
     )
     per_task = (td - t2) * 2 / args.runs  # 2 workers: each run's share of the slot time
     print(
