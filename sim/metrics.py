@@ -37,13 +37,20 @@ def _peak(a: np.ndarray) -> float:
 
 def mismatch_metrics(trial: TrialData) -> dict[str, float]:
     """Per-trial slip and mismatch figures (rad, m/s^2, 1), for summary.json and recording:
-    sideslip RMS / peak, peak |slip angle| and |slip ratio| over the four wheels,
+    sideslip RMS / peak and its excess over the kinematic sideslip, peak |slip angle| and
+    |slip ratio| over the four wheels,
     kinematic residual RMS, peak lateral acceleration v * thetadot of the measured path."""
     ex = trial.extras
     out: dict[str, float] = {}
     if "sideslip" in ex:
         out["sideslip_rms"] = _rms(ex["sideslip"])
         out["sideslip_peak"] = _peak(ex["sideslip"])
+    if "sideslip" in ex and "sideslip_kinematic" in ex:
+        # The CoG of a kinematic bicycle has sideslip atan(l_r tan(delta) / L) without any
+        # slip; what the tyres add is the excess.
+        excess = ex["sideslip"] - ex["sideslip_kinematic"]
+        out["sideslip_excess_rms"] = _rms(excess)
+        out["sideslip_excess_peak"] = _peak(excess)
     if "slip_angle" in ex:
         out["slip_angle_peak"] = _peak(ex["slip_angle"])
         out["slip_angle_rms"] = _rms(ex["slip_angle"])
