@@ -310,6 +310,17 @@ BUILTINS: dict[str, dict[str, Any]] = {
         "name": "ellipse_slow",
         "reference": {"kind": "ellipse", "duration": 28.0},
     },
+    # Issue 6's target on the MuJoCo car: ellipse_slow in the loop, the paper's printed gains,
+    # the start rectified over 0.5 s (the car starts at rest, the path does not) and the
+    # update led by one 60 ms period (the drive's lag); below 5 cm within 30 trials and held
+    # to trial 50 (docs/mujoco_study.md, tests/test_mujoco_ilc.py).
+    "ellipse_robot": {
+        "name": "ellipse_robot",
+        "reference": {"kind": "ellipse", "duration": 28.0},
+        "plant": {"kind": "mujoco"},
+        "ilc": {"gains": "paper", "trials": 50},
+        "learning": {"start_window": 0.5, "phase_lead": 0.06},
+    },
 }
 
 
