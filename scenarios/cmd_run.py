@@ -46,7 +46,9 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         help="also stream live to a running rerun viewer (default URL %(const)s)",
     )
     p.add_argument("--quiet", action="store_true", help="no per-trial progress lines")
-    p.add_argument("--keys", action="store_true", help="print every scenario key (markdown table) and exit")
+    p.add_argument(
+        "--keys", action="store_true", help="print every scenario key (markdown table) and exit"
+    )
 
 
 def main(args: argparse.Namespace, name: str | None = None) -> int:

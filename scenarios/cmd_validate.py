@@ -73,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
     doc = result.to_json()
     figures = []
     if args.out is not None:
-        from sim.figures_validate import plot_tyre_validation, plot_validation
+        from sim.figures.validate import plot_tyre_validation, plot_validation
 
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")

@@ -456,7 +456,7 @@ def finish_sweep(
     sweep: Sweep, runs: Sequence[RunSpec], out: Path, elapsed: float | None = None
 ) -> tuple[Path, Path]:
     """(Re)build results.parquet / .csv, the figures and report.md from the rows on disk."""
-    from sim import figures_sweep
+    from sim.figures import sweep as figures_sweep
 
     rows = read_rows(out / "rows", runs)
     table = build_table(sweep, rows)

@@ -1,5 +1,6 @@
-"""The paper's run figures (Sec. 5, Figs. 4-11) for one run; all matplotlib calls of the run
-figures live here (model-validation figures are in sim/figures_validate.py).
+"""All matplotlib calls of the project live in this package: the paper's run figures (Sec. 5,
+Figs. 4-11) and the comparison figure here, model validation in `sim.figures.validate`,
+sweeps in `sim.figures.sweep`.
 
 Headless: figures are matplotlib `Figure` objects saved by the Agg canvas, never pyplot, so
 no global backend is touched. Trial colours come from sim/colors.py, as in the recording.
