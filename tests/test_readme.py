@@ -1,0 +1,25 @@
+"""The README documents what the code has: every scenario key, every built-in, the two
+commands (issue 3 item 6: "Document every key in the README with its unit and default")."""
+
+from pathlib import Path
+
+from sim import config
+
+README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+
+
+def test_every_scenario_key_is_in_the_readme_table():
+    # The table is `jetracer-ilc run --keys`; a key added without regenerating it fails here.
+    assert config.key_table_markdown() in README
+
+
+def test_every_builtin_scenario_is_named_and_has_a_script():
+    root = Path(__file__).resolve().parent.parent
+    for name in config.BUILTINS:
+        assert f"`{name}`" in README, name
+        assert (root / "scenarios" / f"{name}.py").is_file(), name
+
+
+def test_the_two_commands():
+    assert "jetracer-ilc run ellipse_robot" in README
+    assert 'pip install -e ".[test]" && .venv/bin/python -m pytest' in README
