@@ -47,9 +47,15 @@ MUJOCO = [
     for plant in ("kinematic", "mujoco")
     for gains in ("designed", "paper")
 ]
+ROBOT_OPTIONS = {"learning.start_window": 0.5, "learning.phase_lead": 0.06}
 LAW_SETTINGS = {
     "dlrp (designed gains)": {"ilc.law": "dlrp"},
     "dlrp (paper gains)": {"ilc.law": "dlrp", "ilc.gains": "paper"},
+    "dlrp (paper gains + robot options)": {
+        "ilc.law": "dlrp",
+        "ilc.gains": "paper",
+        **ROBOT_OPTIONS,
+    },
     "pd": {"ilc.law": "pd"},
     "noilc": {"ilc.law": "noilc"},
     "noilc + limits (QP)": {"ilc.law": "noilc", "ilc.options": {"limits": True}},
@@ -66,7 +72,6 @@ LAWS = [
 # What slip and mismatch do (issue 6): the paper's law and the ellipse_robot options, each
 # path at robot speed and faster, dry and with a wet patch where the path turns hardest,
 # in the loop and replayed (protocol "both").
-ROBOT_OPTIONS = {"learning.start_window": 0.5, "learning.phase_lead": 0.06}
 WET = {
     # the ellipse's far tip (t = T/2) and the U-shape's bend (x ~ 2 m, y ~ 1 m)
     "ellipse": {"x_min": -2.4, "x_max": -1.3, "y_min": -1.4, "y_max": -0.3, "friction": 0.1},
