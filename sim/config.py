@@ -9,6 +9,7 @@ to the same result.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import tomllib
@@ -322,6 +323,79 @@ BUILTINS: dict[str, dict[str, Any]] = {
         "learning": {"start_window": 0.5, "phase_lead": 0.06},
     },
 }
+
+
+def _derived(base: str, name: str, **sections: dict[str, Any]) -> dict[str, Any]:
+    """A built-in made from another with some sections' keys replaced."""
+    raw = copy.deepcopy(BUILTINS[base])
+    raw["name"] = name
+    for section, keys in sections.items():
+        raw.setdefault(section, {}).update(keys)
+    return raw
+
+
+# The ellipse's far tip, where it turns hardest (t = T/2, kappa = 2 1/m): a wet patch there.
+_TIP_PATCH = {"x_min": -2.4, "x_max": -1.3, "y_min": -1.4, "y_max": -0.3, "friction": 0.1}
+# Disturbance scenarios (issue 6): ellipse_robot's learning, one disturbance each. At robot
+# speed (T = 28 s, 0.2 m/s^2) a mu = 0.1 patch changes nothing, so the friction scenarios
+# drive the path in 12 s (peak 1.05 m/s, 0.8 m/s^2 at the tip).
+BUILTINS.update(
+    {
+        # Speed: the same path and learning at 12 s instead of 28 s (the sweep
+        # sweeps/ellipse_speeds.toml runs every duration up to the skid regime).
+        "ellipse_fast": _derived("ellipse_robot", "ellipse_fast", reference={"duration": 12.0}),
+        # A wet patch (mu = 0.1) on the far tip, in every trial.
+        "ellipse_wet": _derived(
+            "ellipse_robot",
+            "ellipse_wet",
+            reference={"duration": 12.0},
+            plant={"patches": [_TIP_PATCH]},
+        ),
+        # The wet patch moves: on the far tip in odd trials, on the near tip (where the
+        # path starts and ends) in even trials.
+        "ellipse_wet_moving": _derived(
+            "ellipse_robot",
+            "ellipse_wet_moving",
+            reference={"duration": 12.0},
+            plant={
+                "patches": [
+                    {**_TIP_PATCH, "trials": list(range(1, 51, 2))},
+                    {
+                        "x_min": 1.3,
+                        "x_max": 2.4,
+                        "y_min": 0.3,
+                        "y_max": 1.4,
+                        "friction": 0.1,
+                        "trials": list(range(2, 51, 2)),
+                    },
+                ]
+            },
+        ),
+        # Floor friction drawn per trial from U(0.3, 1.0), seeded by `seed`.
+        "ellipse_friction_random": _derived(
+            "ellipse_robot",
+            "ellipse_friction_random",
+            reference={"duration": 12.0},
+            plant={"friction_random": [0.3, 1.0]},
+        ),
+        # The pose as the robot gets it: an overhead camera every 60 ms, 60 ms late, 2 mm and
+        # 0.01 rad of noise; the phase lead grows by the latency (0.06 + 0.06 s).
+        "ellipse_camera": _derived(
+            "ellipse_robot",
+            "ellipse_camera",
+            measurement={"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01},
+            learning={"phase_lead": 0.12},
+        ),
+        # A 0.5 kg payload (a 10 x 8 x 5 cm box on the deck) the gains were not designed for,
+        # with the Dugoff tyres so that slip below the friction limit is modelled.
+        "ellipse_payload": _derived(
+            "ellipse_robot",
+            "ellipse_payload",
+            payload={"mass": 0.5, "size_x": 0.10, "size_y": 0.08, "size_z": 0.05},
+            tyre={"model": "dugoff"},
+        ),
+    }
+)
 
 
 def _to_dict(obj) -> Any:
