@@ -412,7 +412,7 @@ def execute(
 
     status, reason = "interrupted", "interrupted before the first trial finished"
     try:
-        result = _experiment(prep, on_trial, replay=s.protocol.kind == "replay")
+        result = run_prepared(prep, on_trial)
         status, reason = result.status, result.reason
         if s.protocol.kind == "both":
             replayed: list[TrialData] = []
@@ -421,7 +421,7 @@ def execute(
                 replayed.append(trial)
                 save_trials(out / "replay_trials.npz", prep.samples, replayed)
 
-            rep = _experiment(prep, on_replay, replay=True)
+            rep = run_prepared(prep, on_replay, replay=True)
             extra["replay"] = {
                 "status": rep.status,
                 "status_reason": rep.reason,
@@ -436,9 +436,12 @@ def execute(
     return _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures, extra)
 
 
-def _experiment(prep: Prepared, on_trial, replay: bool):
-    """The trial loop of the scenario: on the plant, or learned on the kinematic learner and
-    replayed open loop on the plant (the paper's Sec. 6 protocol)."""
+def run_prepared(prep: Prepared, on_trial=None, replay: bool | None = None):
+    """The trial loop of a prepared scenario, writing nothing: on the plant, or learned on
+    the kinematic learner and replayed open loop on the plant (the paper's Sec. 6 protocol;
+    default: as protocol.kind says). Returns the ExperimentResult."""
+    if replay is None:
+        replay = prep.scenario.protocol.kind == "replay"
     s = prep.scenario
     plant, report = prep.plant, None
     if replay:

@@ -1,26 +1,15 @@
 """`jetracer-ilc run` end to end: run directory contents, bad input handling (issue 3)."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-
-
-def _cli(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "scenarios", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=600,
-    )
+from conftest import run_cli
 
 
 def test_run_writes_the_run_directory(tmp_path):
     out = tmp_path / "run"
-    r = _cli(
+    r = run_cli(
         "run",
         "ellipse",
         "--trials",
@@ -57,7 +46,7 @@ def test_run_writes_the_run_directory(tmp_path):
     assert s["trials"][2]["rms_error"] == pytest.approx(np.sqrt(np.mean(np.sum(e**2, 1))))
     # The resolved scenario runs again to the same numbers.
     again = tmp_path / "again"
-    r = _cli(
+    r = run_cli(
         "run",
         str(out / "scenario.toml"),
         "--out",
@@ -84,7 +73,7 @@ def test_bad_scenarios_one_line_exit_2_nothing_written(tmp_path, name):
     f = tmp_path / name
     f.write_text(BAD[name])
     out = tmp_path / "out"
-    r = _cli("run", str(f), "--out", str(out))
+    r = run_cli("run", str(f), "--out", str(out))
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("jetracer-ilc: error:"), r.stderr
@@ -99,7 +88,7 @@ def test_bad_arguments_exit_2(tmp_path):
         ["run", "nosuch"],
         ["run", "ellipse", "--set", "ilc.trials=0"],
     ):
-        r = _cli(*args, "--out", str(tmp_path / "o"))
+        r = run_cli(*args, "--out", str(tmp_path / "o"))
         assert r.returncode == 2, args
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o").exists()

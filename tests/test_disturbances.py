@@ -4,9 +4,9 @@ tests/test_payload.py.)"""
 
 import numpy as np
 import pytest
+from conftest import run_scenario
 
 from sim import config
-from sim.experiment import run_experiment
 from sim.mujoco_plant import friction_draws
 from sim.runner import prepare
 
@@ -28,21 +28,16 @@ def _patch_at_the_tip(prep, trial, half=0.3, friction=0.05):
 
 
 def _run(over):
-    prep = prepare(
-        config.load(
-            "ellipse",
-            {
-                "plant.kind": "mujoco",
-                "reference.duration": 10.0,
-                "ilc.trials": 3,
-                # trial 1 plays the reference's own v, omega: the car starts near the path
-                "initial_input.from_reference": True,
-                **over,
-            },
-        )
-    )
-    return prep, run_experiment(
-        prep.plant, prep.law, prep.samples.time, prep.samples.state, prep.first_input, 3
+    return run_scenario(
+        "ellipse",
+        {
+            "plant.kind": "mujoco",
+            "reference.duration": 10.0,
+            "ilc.trials": 3,
+            # trial 1 plays the reference's own v, omega: the car starts near the path
+            "initial_input.from_reference": True,
+            **over,
+        },
     )
 
 
@@ -94,15 +89,8 @@ def test_speed_raises_slip_and_mismatch():
     # The same path driven in 28 s (robot speed) and in 2 pi s (the paper's 2 m/s peak):
     # faster means more lateral acceleration, more slip and a larger kinematic residual.
     def first_trial(duration):
-        prep = prepare(
-            config.load(
-                "ellipse", {"plant.kind": "mujoco", "ilc.trials": 1, "reference.duration": duration}
-            )
-        )
-        res = run_experiment(
-            prep.plant, prep.law, prep.samples.time, prep.samples.state, prep.first_input, 1
-        )
-        return res.metrics[0]
+        over = {"plant.kind": "mujoco", "ilc.trials": 1, "reference.duration": duration}
+        return run_scenario("ellipse", over)[1].metrics[0]
 
     slow, fast = first_trial(28.0), first_trial(2 * np.pi)
     assert fast["lateral_accel_peak"] > 5 * slow["lateral_accel_peak"]

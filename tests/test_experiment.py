@@ -8,24 +8,15 @@ paper attributes to sector switching, Fig. 7); Lissajous, 30 trials, unicycle: b
 
 import numpy as np
 import pytest
+from conftest import run_scenario
 
 from sim import config
 from sim.experiment import classify
-from sim.runner import prepare, run_experiment
+from sim.runner import prepare
 
 
 def _run(name, **over):
-    prep = prepare(config.load(name, over))
-    s = prep.scenario
-    return run_experiment(
-        prep.plant,
-        prep.law,
-        prep.samples.time,
-        prep.samples.state,
-        prep.first_input,
-        s.ilc.trials,
-        tolerance=s.ilc.tolerance,
-    )
+    return run_scenario(name, over)[1]
 
 
 def _rms(res):

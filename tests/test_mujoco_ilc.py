@@ -11,30 +11,20 @@ import math
 
 import numpy as np
 import pytest
+from conftest import run_scenario
 
 from ilc.errors import JetracerError
 from ilc.options import LearningOptions, start_rectification
 from ilc.trial import TrialData, error_derivative
 from ilc.update import DLRPLaw, GainSchedule
 from sim import config
-from sim.runner import prepare, run_experiment
 
 TARGET_M = 0.05  # m, RMS position error within 30 trials (issue 6)
 STAY_RATIO = 1.5  # no trial of 31..50 above this times the best of 1..30 (issue 6)
 
 
 def _position_rms(name, **over):
-    prep = prepare(config.load(name, over))
-    s = prep.scenario
-    res = run_experiment(
-        prep.plant,
-        prep.law,
-        prep.samples.time,
-        prep.samples.state,
-        prep.first_input,
-        s.ilc.trials,
-        tolerance=s.ilc.tolerance,
-    )
+    _, res = run_scenario(name, over)
     assert not any(m.get("failed") for m in res.metrics)
     return np.array([m["rms_position_error"] for m in res.metrics])
 

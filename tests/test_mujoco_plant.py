@@ -8,6 +8,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import drive, wavy_inputs
 
 from ilc.errors import JetracerError
 from sim.mujoco_plant import (
@@ -27,22 +28,6 @@ VEH = VehicleParams()
 @pytest.fixture(scope="module")
 def plant() -> MujocoPlant:
     return MujocoPlant(VEH, MujocoParams())
-
-
-def drive(plant: MujocoPlant, inputs, pose0=(0.0, 0.0, 0.0), trial=1) -> list[StepResult]:
-    """Reset, then step through `inputs` ((n, 2) array); stops at a failure."""
-    out = [plant.reset(np.asarray(pose0, float), trial)]
-    for u in inputs:
-        out.append(plant.step(np.asarray(u, float)))
-        if out[-1].failed:
-            break
-    return out
-
-
-def wavy_inputs(n: int = 40) -> np.ndarray:
-    """A non-trivial input sequence: speed ramp and alternating turns."""
-    t = 0.06 * np.arange(n)
-    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
 
 
 def tyre_contact_friction(plant: MujocoPlant) -> dict[str, float]:

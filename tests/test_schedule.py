@@ -4,11 +4,10 @@ Issue 6 items 1, 6, 7.
 """
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from ilc.errors import JetracerError
 from sim import config
@@ -16,16 +15,10 @@ from sim.runner import prepare
 from sim.schedule import load_schedule, replay
 
 
-def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "scenarios", *args], capture_output=True, text=True, timeout=600
-    )
-
-
 @pytest.fixture(scope="module")
 def mujoco_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "ellipse_slow"
-    r = _cli(
+    r = run_cli(
         "run",
         "ellipse_slow",
         "--plant",
@@ -50,7 +43,7 @@ def test_exported_csv_replays_to_the_last_trial(mujoco_run, tmp_path, period):
     # 17-digit CSV round trip and delta -> omega -> delta (eq. 24-25), ~1e-15 rad, which the
     # dynamics amplify to well under 1e-9 m over 28 s.
     csv = tmp_path / "s.csv"
-    r = _cli("export", str(mujoco_run), "--period", str(period), "--out", str(csv))
+    r = run_cli("export", str(mujoco_run), "--period", str(period), "--out", str(csv))
     assert r.returncode == 0, r.stderr
     header = csv.read_text().splitlines()[0]
     assert header == "t,v,delta,delta_left,delta_right,wheel_speed"
@@ -63,9 +56,9 @@ def test_exported_csv_replays_to_the_last_trial(mujoco_run, tmp_path, period):
 
 
 def test_export_bad_input(tmp_path, mujoco_run):
-    r = _cli("export", str(tmp_path))
+    r = run_cli("export", str(tmp_path))
     assert r.returncode == 2 and "not a run directory" in r.stderr
-    r = _cli("export", str(mujoco_run), "--period", "-1", "--out", str(tmp_path / "x.csv"))
+    r = run_cli("export", str(mujoco_run), "--period", "-1", "--out", str(tmp_path / "x.csv"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.csv").exists()
     with pytest.raises(JetracerError, match="needs numeric columns"):
@@ -74,7 +67,9 @@ def test_export_bad_input(tmp_path, mujoco_run):
 
 
 def test_compare_table_and_figure(mujoco_run, tmp_path):
-    r = _cli("compare", str(mujoco_run), str(mujoco_run), "--labels", "a,b", "--out", str(tmp_path))
+    r = run_cli(
+        "compare", str(mujoco_run), str(mujoco_run), "--labels", "a,b", "--out", str(tmp_path)
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert lines[0].startswith("| run | plant") and len(lines) == 4
@@ -83,7 +78,7 @@ def test_compare_table_and_figure(mujoco_run, tmp_path):
     rows = json.loads((tmp_path / "compare.json").read_text())
     s = json.loads((mujoco_run / "summary.json").read_text())
     assert rows[0]["rms_error"] == [t["rms_error"] for t in s["trials"]]
-    r = _cli("compare", str(mujoco_run), "--labels", "a,b")
+    r = run_cli("compare", str(mujoco_run), "--labels", "a,b")
     assert r.returncode == 2
 
 
@@ -92,7 +87,7 @@ def test_both_protocols_side_by_side(tmp_path):
     # every trial played open loop on MuJoCo. Trial 1 is the same open-loop input u_1 in
     # both, so its error must agree exactly; afterwards they differ.
     out = tmp_path / "both"
-    r = _cli(
+    r = run_cli(
         "run",
         "ellipse_slow",
         "--plant",

@@ -11,6 +11,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import drive, wavy_inputs
 
 from ilc.errors import JetracerError
 from sim import validate
@@ -48,21 +49,6 @@ def single_track(tyred) -> SingleTrack:
     return SingleTrack.of(tyred, DUGOFF)
 
 
-def drive(plant: MujocoPlant, inputs, pose0=(0.0, 0.0, 0.0), trial=1):
-    out = [plant.reset(np.asarray(pose0, float), trial)]
-    for u in inputs:
-        out.append(plant.step(np.asarray(u, float)))
-        if out[-1].failed:
-            break
-    return out
-
-
-def wavy_inputs(n: int = 60) -> np.ndarray:
-    """Speed ramp and alternating turns (as tests/test_mujoco_plant.py)."""
-    t = 0.06 * np.arange(n)
-    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
-
-
 def signature(results) -> list[np.ndarray]:
     out = []
     for r in results:
@@ -93,7 +79,7 @@ def test_native_default_is_bit_identical():
         np.testing.assert_array_equal(getattr(plain.model, name), getattr(ref, name), name)
     assert plain.model.nu == ref.nu == 4
 
-    inputs = wavy_inputs()
+    inputs = wavy_inputs(60)
     a, b = signature(drive(plain, inputs)), signature(drive(explicit, inputs))
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)

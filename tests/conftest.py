@@ -1,0 +1,46 @@
+"""Helpers shared by the tests: the CLI in a subprocess, a scenario run in-process, and
+driving a plant step by step."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sim import config
+from sim.runner import prepare, run_prepared
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """`jetracer-ilc ARGS` as a user runs it (python -m scenarios), output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "scenarios", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+def run_scenario(name: str, overrides: dict | None = None):
+    """(prepared, result) of a built-in or TOML scenario with dotted-key overrides, in
+    process, nothing written."""
+    prep = prepare(config.load(name, overrides or {}))
+    return prep, run_prepared(prep)
+
+
+def drive(plant, inputs, pose0=(0.0, 0.0, 0.0), trial=1):
+    """Reset, then step through `inputs` ((n, 2) array); stops at a failure."""
+    out = [plant.reset(np.asarray(pose0, float), trial)]
+    for u in inputs:
+        out.append(plant.step(np.asarray(u, float)))
+        if out[-1].failed:
+            break
+    return out
+
+
+def wavy_inputs(n: int = 40) -> np.ndarray:
+    """A non-trivial input sequence at the 60 ms period: speed ramp and alternating turns."""
+    t = 0.06 * np.arange(n)
+    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
+
+
+@pytest.fixture
+def cli():
+    return run_cli
