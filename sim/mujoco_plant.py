@@ -22,7 +22,6 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from operator import itemgetter
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -62,6 +61,7 @@ PATCH_REACH_ACC = 30.0  # m/s^2, bound on wheel acceleration used to decide fine
 PATCH_REACH_MARGIN = 0.01  # m, extra distance to a patch edge that triggers fine stepping
 WHEEL_REACH_ARM = 0.25  # m, bound on a wheel's distance from the chassis origin (yaw term)
 
+_F64 = np.dtype(np.float64)  # numpy's float64 dtype instance (native byte order)
 _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
 
 PhysicsHook = Callable[[mujoco.MjModel, mujoco.MjData], None]
@@ -322,6 +322,8 @@ class MujocoPlant:
 
         # held views into d: valid for the life of d (reset uses mj_resetData, not a new MjData)
         self._qpos = d.qpos
+        q = self._qadr_root
+        self._root_qpos = d.qpos[q : q + 7]  # [x, y, z, qw, qx, qy, qz] of the chassis
         self._qvel = d.qvel
         self._ctrl = d.ctrl
         self._sd = d.sensordata
@@ -329,6 +331,10 @@ class MujocoPlant:
         self._geom_friction = m.geom_friction
         self._warnings = d.warning.number
         self._no_warnings = np.zeros_like(self._warnings).tobytes()
+        # for step's fast path when no limit is hit: the vehicle is fixed (checked above);
+        # apply_limits' steering bound abs(v) * tan(delta_max) / L gives the same float
+        tan_delta_max = float(np.tan(vehicle.delta_max))
+        self._limits = (vehicle.v_min, vehicle.v_max, tan_delta_max, vehicle.wheelbase)
         self._hooks: list[PhysicsHook] = []
         self._settled_qpos = self._settle()
         # the tyre model starts after the settle: the car rests on the same normal forces
@@ -383,14 +389,17 @@ class MujocoPlant:
         self._s_steer = [adr(f"steer_{w}_pos", 1) for w in ("fl", "fr")]
         self._s_spin = [adr(f"spin_{w}_vel", 1) for w in WHEELS]
         self._s_contact = [adr(f"tyre_{w}_contact", 7) for w in WHEELS]
-        # one C-level gather per step, in the order _extras unpacks; contact slot =
-        # [found, f_normal, f_t1, f_t2, px, py, pz], all 0 when the tyre is off the floor
-        self._gather = itemgetter(
+        # sensordata indices for _extras, read per step by fancy indexing (one C call, and no
+        # tolist of the whole sensordata): the floats it computes with, in its unpack order,
+        # and the channels copied as they are; contact slot = [found, f_normal, f_t1, f_t2,
+        # px, py, pz], all 0 when the tyre is off the floor
+        self._gather = np.array((
             self._s_cog, self._s_cog + 1,
             *(a + j for a in self._s_hub for j in (0, 1)),
             *self._s_spin, *self._s_steer,
-            *(a + 1 for a in self._s_contact),
-        )  # fmt: skip
+        ), dtype=np.intp)  # fmt: skip
+        self._gather_spin = np.array(self._s_spin, dtype=np.intp)
+        self._gather_normal = np.array([a + 1 for a in self._s_contact], dtype=np.intp)
 
     def _move_cog_site(self) -> None:
         """Put site 'cog' at the whole car's centre of mass (chassis frame, wheels straight)."""
@@ -526,24 +535,41 @@ class MujocoPlant:
 
     def step(self, u: np.ndarray) -> StepResult:
         """Hold u = [v, omega] (m/s, rad/s) for one control period; see the module docstring."""
-        u = np.asarray(u, float)
-        if u.shape != (2,):
-            raise ValueError(f"input u must have shape (2,) [v, omega], got {u.shape}")
-        v_in, w_in = float(u[0]), float(u[1])
+        # This runs once per control period beside ~30 mj_step: the fast paths below keep the
+        # Python work small and give exactly what the general code gives (bit for bit).
+        if type(u) is np.ndarray and u.dtype is _F64 and u.shape == (2,):
+            v_in, w_in = u.tolist()  # the same floats as float(u[0]), float(u[1])
+        else:
+            u = np.asarray(u, float)
+            if u.shape != (2,):
+                raise ValueError(f"input u must have shape (2,) [v, omega], got {u.shape}")
+            v_in, w_in = float(u[0]), float(u[1])
         if self._failed is not None:
             return self._failed_result(self._failed)
         if not (math.isfinite(v_in) and math.isfinite(w_in)):
             return self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
-        v, w, saturated = apply_limits(v_in, w_in, self.vehicle)
-        delta = float(steering_from_omega(v, w, self.wheelbase))
-        left, right = ackermann_angles(delta, self.wheelbase, self.track)
-        left, right = float(left), float(right)
+        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
+        w_lim = abs(v_in) * tan_delta_max / limit_wheelbase
+        if v_min <= v_in <= v_max and -w_lim <= w_in <= w_lim:
+            # within the limits apply_limits returns its (float) inputs, unsaturated, and
+            # the vehicle functions take their float fast paths
+            v, w, saturated = v_in, w_in, False
+            delta = steering_from_omega(v, w, self.wheelbase)
+            left, right = ackermann_angles(delta, self.wheelbase, self.track)
+        else:  # a limit clips: the general path (apply_limits returns numpy scalars)
+            v, w, saturated = apply_limits(v_in, w_in, self.vehicle)
+            delta = float(steering_from_omega(v, w, self.wheelbase))
+            left, right = ackermann_angles(delta, self.wheelbase, self.track)
+            left, right = float(left), float(right)
         ctrl, act = self._ctrl, self._act
         ctrl[act[0]] = left
         ctrl[act[1]] = right
         ctrl[act[2]] = ctrl[act[3]] = v / self.wheel_radius
 
-        self._advance()
+        if self._hooks or self._patches or self.tyre is not None:
+            self._advance()
+        else:  # the plain model: the one mj_step call _advance would make, without it
+            mujoco.mj_step(self.model, self.data, nstep=self.nstep)
         pose, failed = self._measure()
         self._failed = failed
         return StepResult(
@@ -616,13 +642,19 @@ class MujocoPlant:
         """Rear-axle [x, y, theta] at the current qpos (theta unwrapped over the trial) and
         why the trial cannot go on, if so: non-finite state, a MuJoCo warning (MuJoCo checks
         qpos, qvel and qacc every step and resets on a bad value), flipped, off the floor."""
-        q = self._qadr_root
-        px, py, pz, qw, qx, qy, qz = self._qpos[q : q + 7].tolist()
-        r = _mat_from_quat((qw, qx, qy, qz))
+        px, py, pz, qw, qx, qy, qz = self._root_qpos.tolist()
+        # the entries of _mat_from_quat used here (r0..r5 and r8), its expressions inlined
+        r0 = 1 - 2 * (qy * qy + qz * qz)
+        r1 = 2 * (qx * qy - qw * qz)
+        r2 = 2 * (qx * qz + qw * qy)
+        r3 = 2 * (qx * qy + qw * qz)
+        r4 = 1 - 2 * (qx * qx + qz * qz)
+        r5 = 2 * (qy * qz - qw * qx)
+        r8 = 1 - 2 * (qx * qx + qy * qy)  # world z of the chassis z axis
         sx, sy, sz = self._axle_offset
-        x = px + r[0] * sx + r[1] * sy + r[2] * sz
-        y = py + r[3] * sx + r[4] * sy + r[5] * sz
-        yaw = math.atan2(r[3], r[0])
+        x = px + r0 * sx + r1 * sy + r2 * sz
+        y = py + r3 * sx + r4 * sy + r5 * sz
+        yaw = math.atan2(r3, r0)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw + pz)):
             return self._last_pose.copy(), "non-finite MuJoCo state"
         step = yaw - (self._theta if first else self._yaw)
@@ -637,8 +669,8 @@ class MujocoPlant:
                 f"{_WARNING_NAMES[i]} x{n}" for i, n in enumerate(self._warnings.tolist()) if n
             ]
             failed = f"MuJoCo warning {', '.join(which)} (simulation diverged)"
-        elif r[8] < FLIP_UP_Z:
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, r[8]))))
+        elif r8 < FLIP_UP_Z:
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, r8))))
             failed = f"car flipped: chassis tilted {tilt:.0f} deg from upright"
         elif hx > 0 and hy > 0 and (abs(x) > hx or abs(y) > hy):
             failed = (
@@ -650,11 +682,11 @@ class MujocoPlant:
         return pose, failed
 
     def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
-        """The per-step channels of EXTRAS_SHAPES from one gather of the sensor data
-        (unrolled over the four wheels: this runs every control period)."""
+        """The per-step channels of EXTRAS_SHAPES from fancy-indexed reads of the sensor
+        data (unrolled over the four wheels: this runs every control period)."""
+        sd = self._sd
         (cx, cy, h0x, h0y, h1x, h1y, h2x, h2y, h3x, h3y,
-         w0, w1, w2, w3, steer_l, steer_r, n0, n1, n2, n3) = self._gather(
-            self._sd.tolist())  # fmt: skip
+         w0, w1, w2, w3, steer_l, steer_r) = sd[self._gather].tolist()  # fmt: skip
         eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
         atan2 = math.atan2
         return {
@@ -663,7 +695,7 @@ class MujocoPlant:
             "delta_cmd_right": right,
             "delta_left": steer_l,
             "delta_right": steer_r,
-            "wheel_speed": np.array((w0, w1, w2, w3)),
+            "wheel_speed": sd[self._gather_spin],
             "sideslip": atan2(cy, cx) if cx * cx + cy * cy > eps2 else 0.0,
             "sideslip_kinematic": math.atan(self.cog_distance * math.tan(delta) / self.wheelbase),
             "slip_angle": np.array((
@@ -678,7 +710,7 @@ class MujocoPlant:
                 (w2 * r - h2x) / max(abs(h2x), eps),
                 (w3 * r - h3x) / max(abs(h3x), eps),
             )),
-            "normal_force": np.array((n0, n1, n2, n3)),
+            "normal_force": sd[self._gather_normal],
         }  # fmt: skip
 
     def _failed_result(self, reason: str) -> StepResult:
