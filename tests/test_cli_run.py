@@ -1,10 +1,17 @@
 """`jetracer-ilc run` end to end: run directory contents, bad input handling (issue 3)."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
 
 import numpy as np
 import pytest
 from conftest import run_cli
+from rerun.chunk import RrdReader
 
 
 def test_run_writes_the_run_directory(tmp_path):
@@ -92,3 +99,65 @@ def test_bad_arguments_exit_2(tmp_path):
         assert r.returncode == 2, args
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_killed_run_keeps_every_finished_trial(tmp_path):
+    # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials; the trials it
+    # finished are all readable, from the recording (flushed per trial) and from
+    # trials.npz / summary.json (rewritten atomically per trial), and they agree.
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "scenarios",
+            "run",
+            "ellipse_slow",
+            "--plant",
+            "mujoco",
+            "--trials",
+            "200",
+            "--out",
+            str(out),
+            "--no-figures",
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline:
+            try:
+                done = len(json.loads((out / "summary.json").read_text())["trials"])
+            except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                done = 0
+            if done >= 3 or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    summary = json.loads((out / "summary.json").read_text())
+    k = len(summary["trials"])
+    assert 3 <= k < 200 and summary["status"] == "running"
+    z = np.load(out / "trials.npz")
+    assert z["error"].shape[0] == k
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*footer")  # a hard kill leaves none
+        chunks = RrdReader(out / "recording.rrd").stream().to_chunks()
+        for j in range(1, k + 1):
+            entity = f"/signals/error/trial_{j:03d}"
+            rows = [
+                c
+                for c in chunks
+                if c.entity_path == entity and "Scalars:scalars" in c.to_record_batch().schema.names
+            ]
+            assert rows, entity
+            values = np.concatenate(
+                [np.array(c.to_record_batch().column("Scalars:scalars").to_pylist()) for c in rows]
+            )
+            np.testing.assert_array_equal(values, z["error"][j - 1])
