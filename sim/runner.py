@@ -410,7 +410,6 @@ def execute(
         if progress is not None:
             progress(k, s.ilc.trials, m)
 
-    status, reason = "interrupted", "interrupted before the first trial finished"
     try:
         result = run_prepared(prep, on_trial)
         status, reason = result.status, result.reason
