@@ -60,6 +60,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 from scipy.spatial.transform import Rotation
 
 from ilc.errors import JetracerError
@@ -404,8 +405,16 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vector v (3,) by each quaternion of q (N, 4): (N, 3)."""
     u, w = q[:, :3], q[:, 3:4]
-    t = 2.0 * np.cross(u, np.broadcast_to(v, u.shape))
-    return v[None, :] + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, np.broadcast_to(v, u.shape))
+    return v[None, :] + w * t + _cross(u, t)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of rows (N, 3) x (N, 3), the same products and differences, without its
+    axis handling (a tenth of the cost for a trial's few hundred rows)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
 
 def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray]:
@@ -464,6 +473,17 @@ _UNION_CODE = {
     np.dtype(np.float64): [f.name for f in _BUFFER_TYPE].index("F64"),
 }
 
+# constant parts of the array, built once: union type id and offset buffers (one element),
+# the dimension-name arrays by names, the struct's field types
+_UNION_BUFFERS = {
+    code: [None, pa.py_buffer(np.int8([code]).tobytes()), pa.py_buffer(np.int32([0]).tobytes())]
+    for code in _UNION_CODE.values()
+}
+_SHAPE_TYPE = _TENSOR_TYPE.field("shape").type
+_NAMES_TYPE = _TENSOR_TYPE.field("names").type
+_TENSOR_FIELDS = list(_TENSOR_TYPE)
+_DIM_NAMES: dict[tuple[str, ...] | None, pa.Array] = {}
+
 
 class _RawBatch:
     """A prebuilt Arrow array posing as a component batch."""
@@ -480,25 +500,25 @@ def tensor_arrow(values: np.ndarray, names: Sequence[str] | None = None) -> pa.A
     flat = np.ascontiguousarray(values).ravel()
     code = _UNION_CODE[flat.dtype]
     child = pa.ListArray.from_arrays(
-        pa.array([0, len(flat)], pa.int32()), pa.array(flat), type=_BUFFER_TYPE[code].type
+        pa.array(np.array([0, len(flat)], np.int32)), pa.array(flat), type=_BUFFER_TYPE[code].type
     )
     children = list(_EMPTY_CHILDREN)
     children[code] = child
     buffer = pa.Array.from_buffers(
-        type=_BUFFER_TYPE,
-        length=1,
-        buffers=[
-            None,
-            pa.py_buffer(np.int8([code]).tobytes()),
-            pa.py_buffer(np.int32([0]).tobytes()),
-        ],
-        children=children,
+        type=_BUFFER_TYPE, length=1, buffers=_UNION_BUFFERS[code], children=children
     )
-    shape = pa.array([np.asarray(values.shape, np.uint64)], type=_TENSOR_TYPE.field("shape").type)
-    dims = pa.array(
-        [list(names) if names is not None else None], type=_TENSOR_TYPE.field("names").type
+    shape = pa.ListArray.from_arrays(
+        pa.array(np.array([0, np.ndim(values)], np.int32)),
+        pa.array(np.asarray(np.shape(values), np.uint64)),
+        type=_SHAPE_TYPE,
     )
-    return pa.StructArray.from_arrays([shape, dims, buffer], fields=list(_TENSOR_TYPE))
+    key = tuple(names) if names is not None else None
+    dims = _DIM_NAMES.get(key)
+    if dims is None:
+        dims = _DIM_NAMES[key] = pa.array(
+            [list(key) if key is not None else None], type=_NAMES_TYPE
+        )
+    return pa.StructArray.from_arrays([shape, dims, buffer], fields=_TENSOR_FIELDS)
 
 
 def _described(array: pa.Array, descriptor: Any) -> rr.DescribedComponentBatch:
@@ -510,8 +530,10 @@ _SERIES_COLORS = rr.SeriesLines.descriptor_colors()
 _BAR_VALUES = rr.BarChart.descriptor_values()
 _BAR_ABSCISSA = rr.BarChart.descriptor_abscissa()
 _BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.descriptor_color())
+_BAR_COLOR_DESC, _BAR_COLOR_ARROW = _BAR_COLOR.component_descriptor(), _BAR_COLOR.as_arrow_array()
 _TENSOR_DATA = rr.Tensor.descriptor_data()
 _TENSOR_RANGE = rr.Tensor.descriptor_value_range()
+_RANGE_TYPE = rr.components.ValueRangeBatch._ARROW_DATATYPE
 _SCALARS = rr.Scalars.descriptor_scalars()
 
 
@@ -655,12 +677,16 @@ class Recorder:
         self._trials: list[int] = []
         self._surface_idx = _surface_columns(len(reference.time))
         self._surface: list[np.ndarray] = []  # per trial (C,) log10 ||e|| at kept samples
+        # the same rows stacked as they come (trial, C), while every row has C columns
+        self._surface_buf = np.empty((max(self.n_trials, 1), len(self._surface_idx)), np.float32)
+        self._surface_full = True
         self._animated: set[int] = set()
         self._last: tuple[int, TrialData] | None = None
         self._series_named: set[str] = set()
         self._other: list[str] = []  # channel names of /metrics/other
         self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
-        self._wheel_shapes: list[tuple[str, list]] | None = None  # cached wheel batches
+        self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
+        self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
         self._closed = False
         self._warned = False
 
@@ -668,6 +694,7 @@ class Recorder:
         # send_properties=False: no wall-clock start time, so identical runs give identical data
         self.rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=False)
         self.rec.set_log_time_enabled(False)
+        self._native = self.rec.to_native()
         sinks: list[Any] = [rr.FileSink(str(self.path))]
         if connect:
             sinks.append(rr.GrpcSink(connect))
@@ -692,6 +719,13 @@ class Recorder:
                 ) from None
         else:
             self.rec.flush()
+
+    def _color(self, k: int) -> tuple[int, int, int]:
+        """trial_rgb8(k, n_trials), computed once per trial (it costs ~30 us a call)."""
+        color = self._colors.get(k)
+        if color is None:
+            color = self._colors[k] = trial_rgb8(k, self.n_trials)
+        return color
 
     def _blueprint(self) -> rrb.Blueprint:
         return blueprint(self._layout, self._xy_bounds)
@@ -776,18 +810,36 @@ class Recorder:
         key = (tuple(names), step)
         parts = self._series_parts.get(key)
         if parts is None:
-            parts = [rr.components.NameBatch(names).described(rr.SeriesLines.descriptor_names())]
+            batches = [rr.components.NameBatch(names).described(rr.SeriesLines.descriptor_names())]
             if step:
-                parts.append(
+                batches.append(
                     rr.components.InterpolationModeBatch("StepAfter").described(
                         rr.SeriesLines.descriptor_interpolation_mode()
                     )
                 )
+            parts = [(b.component_descriptor(), b.as_arrow_array()) for b in batches]
             self._series_parts[key] = parts
-        r, g, b = trial_rgb8(k, self.n_trials)
+        r, g, b = self._color(k)
         packed = np.full(len(names), (r << 24) | (g << 16) | (b << 8) | 0xFF, np.uint32)
-        colors = _described(pa.array(packed, pa.uint32()), _SERIES_COLORS)
-        self.rec.log(entity, [*parts, colors], static=True)
+        self._static(entity, {**dict(parts), _SERIES_COLORS: pa.array(packed, pa.uint32())})
+
+    # -- the direct path to the SDK's native calls ----------------------------------------
+    # rec.send_columns / rec.log with prebuilt Arrow arrays end in these two native calls;
+    # their Python layers (exception context, validation, batch conversion) cost as much as
+    # the calls themselves, and a trial makes ~20 of them.
+
+    def _send(self, entity: str, timelines: dict[str, pa.Array], components: dict) -> None:
+        """What rec.send_columns(entity, ...) sends: equal-length index and component
+        columns (Arrow arrays; components keyed by ComponentDescriptor)."""
+        rerun_bindings.send_arrow_chunk(
+            entity, timelines=timelines, components=components, recording=self._native
+        )
+
+    def _static(self, entity: str, components: dict) -> None:
+        """What rec.log(entity, batches, static=True) logs (Arrow arrays by descriptor)."""
+        rerun_bindings.log_arrow_msg(
+            entity, components=components, static_=True, recording=self._native
+        )
 
     # -- per trial ----------------------------------------------------------------------
 
@@ -798,9 +850,9 @@ class Recorder:
             raise RuntimeError("Recorder.log_trial after close()")
         rec = self.rec
         leaf = trial_path(k)
-        color = trial_rgb8(k, self.n_trials)
+        color = self._color(k)
         t = np.asarray(trial.time, float)
-        time_col = [_time_column(t)]
+        times = {"time": _time_column(t).as_arrow_array()}
 
         layout: dict[str, list[str]] = {}
         for group, channels in (*SIGNAL_GROUPS.items(), ("other", other_channels(trial))):
@@ -809,12 +861,16 @@ class Recorder:
                 continue
             layout[group] = names
             entity = f"/signals/{group}/{leaf}"
-            rec.send_columns(entity, indexes=time_col, columns=[_scalars_column(values)])
+            self._send(entity, times, {_SCALARS: _scalars_arrow(values)})
             self._series_style(entity, names, k, step=group == "sector")
         if layout != self._layout:
             # the channels differ from what the blueprint expected: re-send it
             self._layout = layout
             rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+        # start writing the signal chunks (the bulk of the bytes) without waiting: the SDK's
+        # threads encode them while the rest is built; the blocking flush at the end still
+        # has everything of this trial on disk before log_trial returns
+        self._flush(timeout_sec=0.0)
 
         finite = np.all(np.isfinite(trial.state[:, :2]), axis=1)
         xy = np.asarray(trial.state[finite, :2], float)
@@ -835,7 +891,7 @@ class Recorder:
         adds (saturated_fraction, slip peaks, ...) as channels of /metrics/other; one row
         per trial on `trial`. Then the convergence chart, re-logged static."""
         rec = self.rec
-        trial_col = [rr.TimeColumn("trial", sequence=[k])]
+        trials = {"trial": pa.array([k], pa.int64())}  # what rr.TimeColumn(sequence=[k]) sends
         numeric = {
             key: float(v)
             for key, v in metrics.items()
@@ -845,9 +901,7 @@ class Recorder:
             if key not in numeric:
                 continue
             entity = f"/metrics/{key}"
-            rec.send_columns(
-                entity, indexes=trial_col, columns=[_scalars_column(np.array([[numeric[key]]]))]
-            )
+            self._send(entity, trials, {_SCALARS: _scalars_arrow(np.array([[numeric[key]]]))})
             if entity not in self._series_named:
                 rec.log(entity, rr.SeriesLines(names=[key]), static=True)
                 self._series_named.add(entity)
@@ -858,20 +912,17 @@ class Recorder:
             rec.log("/metrics/other", rr.SeriesLines(names=self._other), static=True)
         if self._other:
             row = np.array([numeric.get(key, math.nan) for key in self._other])
-            rec.send_columns(
-                "/metrics/other", indexes=trial_col, columns=[_scalars_column(row[None])]
-            )
+            self._send("/metrics/other", trials, {_SCALARS: _scalars_arrow(row[None])})
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
         values = _log10(np.array(self._rms))
-        rec.log(
+        self._static(
             "/convergence/log10_rms_error",
-            [
-                _described(tensor_arrow(values), _BAR_VALUES),
-                _described(tensor_arrow(np.array(self._trials, float)), _BAR_ABSCISSA),
-                _BAR_COLOR,
-            ],
-            static=True,
+            {
+                _BAR_VALUES: tensor_arrow(values),
+                _BAR_ABSCISSA: tensor_arrow(np.array(self._trials, float)),
+                _BAR_COLOR_DESC: _BAR_COLOR_ARROW,
+            },
         )
 
     def _log_surface(self, trial: TrialData) -> None:
@@ -880,21 +931,27 @@ class Recorder:
         err = np.asarray(trial.error, float)
         if len(err) != len(self.reference.time):  # a trial on another grid: resample by index
             idx = np.unique(np.round(np.linspace(0, len(err) - 1, len(idx))).astype(int))
-        self._surface.append(_log10(np.linalg.norm(err[idx], axis=1)).astype(np.float32))
-        width = min(len(s) for s in self._surface)
-        values = np.stack([s[:width] for s in self._surface])  # (trial, time)
+        row = _log10(np.linalg.norm(err[idx], axis=1)).astype(np.float32)
+        self._surface.append(row)
+        buf, n = self._surface_buf, len(self._surface)
+        if len(row) == buf.shape[1] and n <= len(buf) and self._surface_full:
+            buf[n - 1] = row  # rows so far are buf[:n]: no re-stacking of earlier trials
+            values = buf[:n]
+        else:  # a row of another width, or more trials than announced
+            self._surface_full = False
+            width = min(len(s) for s in self._surface)
+            values = np.stack([s[:width] for s in self._surface])  # (trial, time)
         finite = values[np.isfinite(values)]
         # colour range: the 5th percentile up, so the exact zeros at t = 0 (every trial
         # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
         lo = float(np.percentile(finite, 5)) if finite.size else 0.0
         hi = float(finite.max()) if finite.size else 1.0
-        self.rec.log(
+        value_range = pa.FixedSizeListArray.from_arrays(
+            pa.array([lo, max(hi, lo + 1e-6)], pa.float64()), type=_RANGE_TYPE
+        )  # what rr.components.ValueRangeBatch([(lo, hi)]) holds
+        self._static(
             "/error_surface/log10_norm",
-            [
-                _described(tensor_arrow(values, ("trial", "time")), _TENSOR_DATA),
-                rr.components.ValueRangeBatch([(lo, max(hi, lo + 1e-6))]).described(_TENSOR_RANGE),
-            ],
-            static=True,
+            {_TENSOR_DATA: tensor_arrow(values, ("trial", "time")), _TENSOR_RANGE: value_range},
         )
 
     def _animate(self, k: int, trial: TrialData) -> None:
@@ -913,45 +970,48 @@ class Recorder:
             f"/world/paths/{trial_path(k)}",
             rr.LineStrips3D(
                 [np.column_stack([x, y, np.full_like(x, 0.003)])],
-                colors=[trial_rgb8(k, self.n_trials)],
+                colors=[self._color(k)],
                 radii=[0.004],
             ),
             static=True,
         )
-        time_col = [_time_column(t)]
+        times = {"time": _time_column(t).as_arrow_array()}
         z = np.zeros_like(th)
-        rec.send_columns(
+        self._send(
             root,
-            indexes=time_col,
-            columns=rr.Transform3D.columns(
-                translation=np.column_stack([x, y, np.full_like(x, car.height)]),
-                quaternion=np.column_stack([z, z, np.sin(0.5 * th), np.cos(0.5 * th)]),
+            times,
+            _transform_arrow(
+                np.column_stack([x, y, np.full_like(x, car.height)]),
+                np.column_stack([z, z, np.sin(0.5 * th), np.cos(0.5 * th)]),
             ),
         )
         # the body in the trial's colour (keeping the model's alpha), on the car entity
-        tint = trial_rgb8(k, self.n_trials)
+        tint = self._color(k)
         alpha = car.body[0].rgba[3] if car.body else 255
         if car.body:
             rec.log(root, shape_batches(car.body, (*tint, alpha)), static=True)
         sub = _subset(trial, ok)
         for wheel in car.wheels:
             entity = f"{root}/wheel_{wheel.name}"
-            translation, quat = wheel_motion(wheel, sub)
-            rec.send_columns(
-                entity,
-                indexes=time_col,
-                columns=rr.Transform3D.columns(translation=translation, quaternion=quat),
-            )
+            self._send(entity, times, _transform_arrow(*wheel_motion(wheel, sub)))
         if self._wheel_shapes is None:  # the same for every animated trial: built once
             self._wheel_shapes = [
-                (f"wheel_{wheel.name}", shape_batches(wheel.shapes)) for wheel in car.wheels
+                (
+                    f"wheel_{wheel.name}",
+                    {
+                        b.component_descriptor(): b.as_arrow_array()
+                        for b in shape_batches(wheel.shapes)
+                    },
+                )
+                for wheel in car.wheels
             ]
-        for sub_path, batches in self._wheel_shapes:
-            rec.log(f"{root}/{sub_path}", batches, static=True)
+        for sub_path, components in self._wheel_shapes:
+            self._static(f"{root}/{sub_path}", components)
 
-    def _flush(self) -> None:
+    def _flush(self, timeout_sec: float = 1e38) -> None:
+        """Flush the stream; timeout_sec = 0 starts the flush without waiting for it."""
         try:
-            self.rec.flush()
+            self.rec.flush(timeout_sec=timeout_sec)
         except RuntimeError as exc:  # the live viewer went away; the file sink still works
             if not self._warned:
                 warnings.warn(
@@ -988,6 +1048,40 @@ def _subset(trial: TrialData, rows: np.ndarray) -> TrialData:
         extras,
         trial.failed,
     )
+
+
+_SCALARS_TYPE = pa.list_(pa.float64())
+
+
+def _scalars_arrow(values: np.ndarray) -> pa.Array:
+    """Scalars (rows, channels) as the Arrow column send_columns gets from
+    _scalars_column(values) (a list of `channels` float64 per row), built directly."""
+    values = np.asarray(values, float)
+    rows, channels = values.shape
+    offsets = pa.array(np.arange(0, rows * channels + 1, channels, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, pa.array(values.ravel()), type=_SCALARS_TYPE)
+
+
+_TRANSFORM_COLUMNS = list(
+    rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=[_IDENTITY_Q])
+)
+_TRANSLATION, _QUATERNION = (c.component_descriptor() for c in _TRANSFORM_COLUMNS)
+_TRANSLATION_TYPE, _QUATERNION_TYPE = (c.as_arrow_array().type for c in _TRANSFORM_COLUMNS)
+
+
+def _transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
+    """Transform3D columns, one row per sample, of translations (S, 3) and quaternions
+    (S, 4) x, y, z, w: what rr.Transform3D.columns(translation=, quaternion=) sends."""
+    out = {}
+    for desc, kind, values in (
+        (_TRANSLATION, _TRANSLATION_TYPE, translation),
+        (_QUATERNION, _QUATERNION_TYPE, quaternion),
+    ):
+        values = np.asarray(values, np.float32)
+        inner = pa.FixedSizeListArray.from_arrays(pa.array(values.ravel()), type=kind.value_type)
+        offsets = pa.array(np.arange(len(values) + 1, dtype=np.int32))
+        out[desc] = pa.ListArray.from_arrays(offsets, inner, type=kind)
+    return out
 
 
 def _scalars_column(values: np.ndarray) -> rr.ComponentColumn:
