@@ -30,7 +30,9 @@ trials never overwrite each other and views filter with a trailing `/**`):
 - /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
                                            (Figs. 7, 11: a log scale; re-logged every trial)
 - /error_surface/log10_norm                static Tensor (trial, time) of log10 ||e||, rows =
-                                           trials (Figs. 6, 10; at most SURFACE_MAX_COLUMNS)
+                                           trials (Figs. 6, 10; at most SURFACE_MAX_COLUMNS);
+                                           re-logged after trial 1, every SURFACE_EVERY-th,
+                                           the last, and at close()
 - /world/floor, /world/patches/patch_I     static Boxes3D: floor and friction patches
 - /world/reference, /world/paths/trial_NNN static LineStrips3D on the floor (the paths
                                            of the animated trials)
@@ -71,6 +73,11 @@ from sim.vehicle import ackermann_angles
 
 APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
+# the error surface is re-logged after trial 1, every SURFACE_EVERY-th, the last (and a
+# failed one) and at close(): re-sending the whole (trial, time) tensor after every trial
+# was a tenth of the recorder's time; a killed run's surface lacks at most the
+# SURFACE_EVERY - 1 trials before the kill (their signals are all in the file)
+SURFACE_EVERY = 5
 WHEELS = ("fl", "fr", "rl", "rr")  # order of every per-wheel channel
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
 
@@ -463,8 +470,8 @@ def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray
 # A fast path for tensor components (BarChart values/abscissa, Tensor data)
 
 # The SDK's TensorData converter costs ~0.3 ms a call (attrs converters, casts); a run logs
-# three per trial. This builds the same Arrow array directly (a test checks it equals the
-# SDK's) and logs it as a described component batch.
+# up to three per trial. This builds the same Arrow array directly (a test checks it equals
+# the SDK's); it is logged through Recorder._static.
 _TENSOR_TYPE = rr.components.TensorDataBatch._ARROW_DATATYPE
 _BUFFER_TYPE = _TENSOR_TYPE.field("buffer").type  # dense union over element types
 _EMPTY_CHILDREN = [pa.nulls(0, type=f.type) for f in _BUFFER_TYPE]
@@ -483,16 +490,6 @@ _SHAPE_TYPE = _TENSOR_TYPE.field("shape").type
 _NAMES_TYPE = _TENSOR_TYPE.field("names").type
 _TENSOR_FIELDS = list(_TENSOR_TYPE)
 _DIM_NAMES: dict[tuple[str, ...] | None, pa.Array] = {}
-
-
-class _RawBatch:
-    """A prebuilt Arrow array posing as a component batch."""
-
-    def __init__(self, array: pa.Array) -> None:
-        self.array = array
-
-    def as_arrow_array(self) -> pa.Array:
-        return self.array
 
 
 def tensor_arrow(values: np.ndarray, names: Sequence[str] | None = None) -> pa.Array:
@@ -519,10 +516,6 @@ def tensor_arrow(values: np.ndarray, names: Sequence[str] | None = None) -> pa.A
             [list(key) if key is not None else None], type=_NAMES_TYPE
         )
     return pa.StructArray.from_arrays([shape, dims, buffer], fields=_TENSOR_FIELDS)
-
-
-def _described(array: pa.Array, descriptor: Any) -> rr.DescribedComponentBatch:
-    return rr.DescribedComponentBatch(_RawBatch(array), descriptor)
 
 
 # descriptors and constant batches, built once
@@ -680,6 +673,7 @@ class Recorder:
         # the same rows stacked as they come (trial, C), while every row has C columns
         self._surface_buf = np.empty((max(self.n_trials, 1), len(self._surface_idx)), np.float32)
         self._surface_full = True
+        self._surface_logged = 0  # rows in the last logged surface
         self._animated: set[int] = set()
         self._last: tuple[int, TrialData] | None = None
         self._series_named: set[str] = set()
@@ -844,8 +838,9 @@ class Recorder:
     # -- per trial ----------------------------------------------------------------------
 
     def log_trial(self, k: int, trial: TrialData, metrics: dict) -> None:
-        """Send trial k (1-based): its signals, path, metrics, the convergence chart and
-        error surface (re-logged static), the car animation when selected; then flush."""
+        """Send trial k (1-based): its signals, path, metrics, the convergence chart
+        (re-logged static), the error surface (re-logged static every SURFACE_EVERY-th
+        trial), the car animation when selected; then flush."""
         if self._closed:
             raise RuntimeError("Recorder.log_trial after close()")
         rec = self.rec
@@ -867,20 +862,14 @@ class Recorder:
             # the channels differ from what the blueprint expected: re-send it
             self._layout = layout
             rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
-        # start writing the signal chunks (the bulk of the bytes) without waiting: the SDK's
-        # threads encode them while the rest is built; the blocking flush at the end still
-        # has everything of this trial on disk before log_trial returns
-        self._flush(timeout_sec=0.0)
 
         finite = np.all(np.isfinite(trial.state[:, :2]), axis=1)
         xy = np.asarray(trial.state[finite, :2], float)
-        rec.log(
-            f"/trials/path/{leaf}",
-            rr.LineStrips2D([xy], colors=[color], radii=[0.006]),
-            static=True,
-        )
+        self._static(f"/trials/path/{leaf}", _strip2d_arrow(xy, color, 0.006))
         self._log_metrics(k, metrics)
-        self._log_surface(trial)
+        self._add_surface_row(trial)
+        if k == 1 or k % SURFACE_EVERY == 0 or k >= self.n_trials or trial.failed:
+            self._log_surface()
         if self.world.animated(k, self.n_trials) or trial.failed:
             self._animate(k, trial)
         self._last = (k, trial)
@@ -925,8 +914,8 @@ class Recorder:
             },
         )
 
-    def _log_surface(self, trial: TrialData) -> None:
-        """log10 ||e|| of every trial so far, (trial, time) with trial 1 in row 0."""
+    def _add_surface_row(self, trial: TrialData) -> None:
+        """The trial's row of the error surface: log10 ||e|| at the kept samples."""
         idx = self._surface_idx
         err = np.asarray(trial.error, float)
         if len(err) != len(self.reference.time):  # a trial on another grid: resample by index
@@ -936,9 +925,15 @@ class Recorder:
         buf, n = self._surface_buf, len(self._surface)
         if len(row) == buf.shape[1] and n <= len(buf) and self._surface_full:
             buf[n - 1] = row  # rows so far are buf[:n]: no re-stacking of earlier trials
-            values = buf[:n]
         else:  # a row of another width, or more trials than announced
             self._surface_full = False
+
+    def _log_surface(self) -> None:
+        """log10 ||e|| of every trial so far, (trial, time) with trial 1 in row 0."""
+        n = len(self._surface)
+        if self._surface_full:
+            values = self._surface_buf[:n]
+        else:
             width = min(len(s) for s in self._surface)
             values = np.stack([s[:width] for s in self._surface])  # (trial, time)
         finite = values[np.isfinite(values)]
@@ -953,6 +948,7 @@ class Recorder:
             "/error_surface/log10_norm",
             {_TENSOR_DATA: tensor_arrow(values, ("trial", "time")), _TENSOR_RANGE: value_range},
         )
+        self._surface_logged = n
 
     def _animate(self, k: int, trial: TrialData) -> None:
         """The car of trial k driven along its states on `time` (rear-axle pose)."""
@@ -1008,10 +1004,9 @@ class Recorder:
         for sub_path, components in self._wheel_shapes:
             self._static(f"{root}/{sub_path}", components)
 
-    def _flush(self, timeout_sec: float = 1e38) -> None:
-        """Flush the stream; timeout_sec = 0 starts the flush without waiting for it."""
+    def _flush(self) -> None:
         try:
-            self.rec.flush(timeout_sec=timeout_sec)
+            self.rec.flush()
         except RuntimeError as exc:  # the live viewer went away; the file sink still works
             if not self._warned:
                 warnings.warn(
@@ -1020,12 +1015,14 @@ class Recorder:
                 self._warned = True
 
     def close(self) -> None:
-        """Animate the last trial if it was not (a run that stopped early), flush and
-        disconnect. Safe to call twice."""
+        """Animate the last trial and complete the error surface if they were not (a run
+        that stopped early), flush and disconnect. Safe to call twice."""
         if self._closed:
             return
         if self._last is not None:
             self._animate(*self._last)
+        if self._surface_logged < len(self._surface):  # a run that stopped early
+            self._log_surface()
         self._flush()
         self.rec.disconnect()
         self._closed = True
@@ -1054,8 +1051,8 @@ _SCALARS_TYPE = pa.list_(pa.float64())
 
 
 def _scalars_arrow(values: np.ndarray) -> pa.Array:
-    """Scalars (rows, channels) as the Arrow column send_columns gets from
-    _scalars_column(values) (a list of `channels` float64 per row), built directly."""
+    """Scalars (rows, channels) as the Arrow column rr.Scalars.columns(scalars=values)
+    sends (a list of `channels` float64 per row), built directly."""
     values = np.asarray(values, float)
     rows, channels = values.shape
     offsets = pa.array(np.arange(0, rows * channels + 1, channels, dtype=np.int32))
@@ -1084,13 +1081,33 @@ def _transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
     return out
 
 
-def _scalars_column(values: np.ndarray) -> rr.ComponentColumn:
-    """Scalars (rows, channels) as one column, a row per index value: what
-    rr.Scalars.columns(scalars=values) builds, at half its cost."""
-    values = np.asarray(values, float)
-    rows, channels = values.shape
-    batch = rr.components.ScalarBatch(values.ravel()).described(_SCALARS)
-    return batch.partition(np.full(rows, channels))
+_STRIP2D = {
+    b.component_descriptor(): b.as_arrow_array().type
+    for b in rr.LineStrips2D(
+        [np.zeros((2, 2))], colors=[(0, 0, 0)], radii=[1.0]
+    ).as_component_batches()
+}
+_STRIPS2D, _STRIP2D_RADII, _STRIP2D_COLORS = (
+    rr.LineStrips2D.descriptor_strips(),
+    rr.LineStrips2D.descriptor_radii(),
+    rr.LineStrips2D.descriptor_colors(),
+)
+_STRIPS2D_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def _strip2d_arrow(xy: np.ndarray, rgb: tuple[int, int, int], radius: float) -> dict:
+    """One LineStrips2D strip through the points xy (N, 2), opaque colour rgb, radius:
+    what rr.LineStrips2D([xy], colors=[rgb], radii=[radius]) logs."""
+    kind = _STRIPS2D_TYPE
+    flat = pa.array(np.asarray(xy, np.float32).ravel())
+    points = pa.FixedSizeListArray.from_arrays(flat, type=kind.value_type)
+    strips = pa.ListArray.from_arrays(pa.array(np.array([0, len(xy)], np.int32)), points, type=kind)
+    r, g, b = rgb
+    return {
+        _STRIPS2D: strips,
+        _STRIP2D_RADII: pa.array([radius], pa.float32()),
+        _STRIP2D_COLORS: pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()),
+    }
 
 
 def _time_column(t: np.ndarray) -> rr.TimeColumn:
