@@ -886,11 +886,12 @@ class Recorder:
             for key, v in metrics.items()
             if key != "trial" and isinstance(v, int | float | np.number) and not isinstance(v, bool)
         }
-        for key in METRIC_ORDER:
-            if key not in numeric:
-                continue
+        named = [key for key in METRIC_ORDER if key in numeric]
+        # one row [value] per named metric, built at once; each entity gets its row (a slice)
+        rows = _scalars_arrow(np.array([[numeric[key]] for key in named]).reshape(-1, 1))
+        for i, key in enumerate(named):
             entity = f"/metrics/{key}"
-            self._send(entity, trials, {_SCALARS: _scalars_arrow(np.array([[numeric[key]]]))})
+            self._send(entity, trials, {_SCALARS: rows.slice(i, 1)})
             if entity not in self._series_named:
                 rec.log(entity, rr.SeriesLines(names=[key]), static=True)
                 self._series_named.add(entity)
