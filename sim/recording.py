@@ -67,7 +67,7 @@ from scipy.spatial.transform import Rotation
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
-from sim.colors import REFERENCE_RGB, to_rgb8, trial_rgb8
+from sim.colors import REFERENCE_RGB, grade, to_rgb8, trial_grade, trial_rgb8
 from sim.references import ReferenceSamples
 from sim.vehicle import ackermann_angles
 
@@ -715,9 +715,16 @@ class Recorder:
             self.rec.flush()
 
     def _color(self, k: int) -> tuple[int, int, int]:
-        """trial_rgb8(k, n_trials), computed once per trial (it costs ~30 us a call)."""
+        """trial_rgb8(k, n_trials); those of trials 1..n_trials computed at once (the same
+        arithmetic, vectorised: one call costs what all of them do)."""
+        if not self._colors and 0 < self.n_trials <= 10_000:
+            n = self.n_trials
+            rgb = np.clip(np.round(grade(trial_grade(np.arange(1, n + 1), n)) * 255.0), 0, 255)
+            self._colors = {
+                i + 1: (int(r), int(g), int(b)) for i, (r, g, b) in enumerate(rgb.astype(int))
+            }
         color = self._colors.get(k)
-        if color is None:
+        if color is None:  # a trial beyond n_trials (or n_trials too many to precompute)
             color = self._colors[k] = trial_rgb8(k, self.n_trials)
         return color
 
@@ -987,7 +994,7 @@ class Recorder:
         alpha = car.body[0].rgba[3] if car.body else 255
         if car.body:
             rec.log(root, shape_batches(car.body, (*tint, alpha)), static=True)
-        sub = _subset(trial, ok)
+        sub = trial if ok.all() else _subset(trial, ok)
         for wheel in car.wheels:
             entity = f"{root}/wheel_{wheel.name}"
             self._send(entity, times, _transform_arrow(*wheel_motion(wheel, sub)))
