@@ -142,7 +142,13 @@ def main(which: str) -> None:
         rows = []
         for name, label, over in cases:
             if which != "kinematic" and over.get("plant.kind") == "kinematic":
-                over = {**over, "plant.integrator": "fixed", "plant.limits": True}
+                # the kinematic model as the robot runs: 60 ms hold, the car's limits
+                over = {
+                    **over,
+                    "plant.integrator": "fixed",
+                    "plant.limits": True,
+                    "plant.control_period": 0.06,
+                }
             rows.append(run(name, label, over, Path(tmp)))
             print(f"done {label}: {rows[-1]['wall']:.1f} s", file=sys.stderr)
     print(markdown_table(rows))
