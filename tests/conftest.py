@@ -44,3 +44,21 @@ def wavy_inputs(n: int = 40) -> np.ndarray:
 @pytest.fixture
 def cli():
     return run_cli
+
+
+def paper_ellipse_experiment(n_trials: int = 3, dt: float = 0.05):
+    """(reference samples, result) of a small, fast experiment: the paper's ellipse on the
+    fixed-step kinematic plant with the paper's quadrant gains and u_1: v = omega = 1
+    (NOTES.md section 4)."""
+    from ilc.paper import paper_quadrant_gains
+    from ilc.update import DLRPLaw, GainSchedule
+    from sim.experiment import run_experiment
+    from sim.kinematic import KinematicParams, KinematicPlant
+    from sim.references import ellipse, time_grid
+
+    ref = ellipse()
+    t = time_grid(ref.duration, dt)
+    samples = ref.sample(t)
+    plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))
+    law = DLRPLaw(GainSchedule(*paper_quadrant_gains()))
+    return samples, run_experiment(plant, law, t, samples.state, np.ones((len(t), 2)), n_trials)

@@ -9,20 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import paper_ellipse_experiment
 
-from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
-from ilc.update import DLRPLaw, GainSchedule
 from sim.colors import to_rgb8, trial_rgb, trial_rgb8
-from sim.experiment import run_experiment
 from sim.figures import (
     DPI,
     render_figures,
     switching_figure,
     trajectories_figure,
 )
-from sim.kinematic import KinematicParams, KinematicPlant
-from sim.references import ellipse, time_grid
 
 DT = 0.05  # s
 N_TRIALS = 3
@@ -37,15 +33,7 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 @pytest.fixture(scope="module")
 def run():
-    ref = ellipse()
-    t = time_grid(ref.duration, DT)
-    samples = ref.sample(t)
-    K1, K2 = paper_quadrant_gains()
-    plant = KinematicPlant(params=KinematicParams(control_period=DT, integrator="fixed"))
-    result = run_experiment(
-        plant, DLRPLaw(GainSchedule(K1, K2)), t, samples.state, np.ones((len(t), 2)), N_TRIALS
-    )
-    return samples, result
+    return paper_ellipse_experiment(N_TRIALS, DT)
 
 
 def _png_size(path: Path) -> tuple[int, int]:

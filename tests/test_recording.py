@@ -19,14 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from conftest import paper_ellipse_experiment
 from rerun.chunk import RrdReader
 
 from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
-from ilc.update import DLRPLaw, GainSchedule
 from sim.colors import trial_rgb8
-from sim.experiment import run_experiment
-from sim.kinematic import KinematicParams, KinematicPlant
 from sim.recording import (
     LOG10_FLOOR,
     METRIC_ORDER,
@@ -39,7 +37,7 @@ from sim.recording import (
     trial_path,
     wheel_motion,
 )
-from sim.references import ellipse, time_grid
+from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
 DT = 0.05  # s, control period of the small experiment (126 samples per trial)
@@ -48,20 +46,7 @@ RERUN = Path(sys.executable).with_name("rerun")
 
 
 def _experiment():
-    ref = ellipse()
-    t = time_grid(ref.duration, DT)
-    samples = ref.sample(t)
-    K1, K2 = paper_quadrant_gains()
-    plant = KinematicPlant(params=KinematicParams(control_period=DT, integrator="fixed"))
-    result = run_experiment(
-        plant,
-        DLRPLaw(GainSchedule(K1, K2)),
-        t,
-        samples.state,
-        np.ones((len(t), 2)),  # u_1: v = omega = 1 (NOTES.md section 4)
-        N_TRIALS,
-    )
-    return samples, result
+    return paper_ellipse_experiment(N_TRIALS, DT)
 
 
 PROPERTIES = {
