@@ -301,16 +301,16 @@ def trials_to(metrics: list[dict], key: str, level: float) -> int | None:
     return None
 
 
-def _clean(obj):
+def json_ready(obj):
     """JSON-ready: numpy to Python, NaN to None."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [json_ready(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_ready(obj.tolist())
     if isinstance(obj, np.generic):
-        return _clean(obj.item())
+        return json_ready(obj.item())
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
     return obj
@@ -325,7 +325,7 @@ def summarize(
     extra: dict | None = None,
 ) -> dict:
     s = prep.scenario
-    return _clean(
+    return json_ready(
         {
             "protocol": s.protocol.kind,
             "scenario": s.name,

@@ -22,10 +22,10 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from sim.compare import FLOOR_TRIALS
 from sim.config import BUILTINS
+from sim.runner import json_ready
 from sim.sweep import RunSpec, Sweep
-
-FLOOR_TRIALS = 5  # the floor is the mean rms_error of the last this-many trials
 
 # Metric columns after the parameter columns: name, Arrow type, unit and meaning.
 COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (
@@ -55,19 +55,6 @@ def _num(value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return math.nan
     return float(value)
-
-
-def _json_ready(obj: Any) -> Any:
-    """NaN -> None (JSON has no NaN); numpy scalars -> Python."""
-    if isinstance(obj, dict):
-        return {k: _json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_ready(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def row_from_summary(spec: RunSpec, summary: dict, wall_time: float) -> dict[str, Any]:
@@ -103,7 +90,7 @@ def row_from_summary(spec: RunSpec, summary: dict, wall_time: float) -> dict[str
         "saturated_fraction_final": _num(last.get("saturated_fraction")),
         "wall_time": float(wall_time),
     }
-    return _json_ready(row)
+    return json_ready(row)
 
 
 def failed_row(spec: RunSpec, reason: str, wall_time: float = math.nan) -> dict[str, Any]:
@@ -118,7 +105,7 @@ def failed_row(spec: RunSpec, reason: str, wall_time: float = math.nan) -> dict[
         trials=0,
         wall_time=wall_time,
     )
-    return _json_ready(row)
+    return json_ready(row)
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -190,7 +177,7 @@ def identity(table: pa.Table) -> list[dict[str, Any]]:
     """The table as rows without the columns that differ between identical sweeps (wall
     time), NaN as None: equal for the same sweep file and seeds."""
     keep = [c for c in table.column_names if c not in NOT_IDENTITY]
-    return _json_ready(table.select(keep).to_pylist())
+    return json_ready(table.select(keep).to_pylist())
 
 
 # -- heatmap cells --------------------------------------------------------------------------
