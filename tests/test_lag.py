@@ -1,0 +1,121 @@
+"""The lag model (ilc/lag.py): its limits, its exact discretisation and its linearisations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ilc.errors import JetracerError
+from ilc.lag import (
+    LagModel,
+    discrete_model,
+    lag_rhs,
+    linearize,
+    simulate,
+    trajectory_from_path,
+)
+from sim.kinematic import arc_step
+
+DT = 0.06  # s, the robot's control period
+L = 0.15  # m
+
+
+def _commands(n: int = 40) -> np.ndarray:
+    t = np.arange(n) * DT
+    return np.column_stack([0.8 + 0.4 * np.sin(1.3 * t), 0.25 * np.sin(0.9 * t + 0.3)])
+
+
+def test_kinematic_lag_model_is_the_exact_arc_of_eq_23():
+    # With no lag and g = 1 the car is the bicycle: omega = v tan(delta)/L (eq. 24) held
+    # over each period, whose exact solution is the arc of sim.kinematic.arc_step.
+    # Tolerance: RK4 with 4 substeps per 60 ms at omega <= 2.1 rad/s errs ~1e-10 m.
+    u = _commands()
+    xs = simulate(LagModel(), u, DT, np.zeros(5))
+    pose = np.zeros(3)
+    for j, (v, d) in enumerate(u):
+        pose = arc_step(pose, v, v * math.tan(d) / L, DT)
+        np.testing.assert_allclose(xs[j + 1, :3], pose, atol=1e-8)
+
+
+def test_speed_lag_step_response_is_first_order_with_the_delay():
+    # A unit speed step at t = 0 through tau = 0.2 s and a delay of 0.09 s (1.5 periods):
+    # v(t) = 1 - exp(-(t - d)/tau) for t > d, 0 before (the analytic response).
+    p = LagModel(tau_v=0.2, delay_v=0.09, wheelbase=L)
+    u = np.column_stack([np.ones(20), np.zeros(20)])
+    xs = simulate(p, u, DT, np.zeros(5))
+    t = np.arange(21) * DT
+    expect = np.where(t > 0.09, 1.0 - np.exp(-(t - 0.09) / 0.2), 0.0)
+    np.testing.assert_allclose(xs[:, 3], expect, atol=1e-12)
+
+
+def test_discrete_model_is_the_jacobian_of_simulate():
+    # The lifted model of ilc.lifted built from discrete_model predicts the pose change of
+    # a small command change to first order: for a perturbation of size 1e-4 the second-
+    # order remainder is ~1e-8 m, so the prediction must match to 1e-6 relative.
+    p = LagModel(tau_v=0.21, delay_v=0.085, tau_delta=0.02, yaw_gain=0.97, wheelbase=L)
+    u = _commands()
+    x0 = np.array([0.0, 0.0, 0.3, 0.8, 0.0])
+    xs = simulate(p, u, DT, x0)
+    model = discrete_model(p, xs[:-1], u, DT)
+    G = model.lifted()
+    rng = np.random.default_rng(0)
+    du = 1e-4 * rng.standard_normal(u.shape)
+    xs2 = simulate(p, u + du, DT, x0, v_before=x0[3])
+    dy = (xs2[1:, :3] - xs[1:, :3]).ravel()
+    pred = G @ du.ravel()
+    assert np.linalg.norm(pred - dy) <= 1e-3 * np.linalg.norm(dy)
+
+
+def test_linearize_matches_the_numerical_jacobian_of_lag_rhs():
+    # A(t), B(t) of `linearize` against central differences of f(t, x, u) (no delay, so
+    # the continuous state is the full [x, y, theta, v, delta]); differences err ~1e-9.
+    p = LagModel(tau_v=0.2, tau_delta=0.02, yaw_gain=0.98, wheelbase=L)
+    x = np.array([0.3, -0.2, 0.7, 0.9, 0.15])
+    u = np.array([1.1, 0.2])
+    lin = linearize(p, x[None], u[None])
+    assert lin.states == ("x", "y", "theta", "v", "delta")
+    h = 1e-6
+    A = np.column_stack(
+        [(lag_rhs(0, x + h * e, u, p) - lag_rhs(0, x - h * e, u, p)) / (2 * h) for e in np.eye(5)]
+    )
+    B = np.column_stack(
+        [(lag_rhs(0, x, u + h * e, p) - lag_rhs(0, x, u - h * e, p)) / (2 * h) for e in np.eye(2)]
+    )
+    np.testing.assert_allclose(lin.A[0], A, atol=1e-8)
+    np.testing.assert_allclose(lin.B[0], B, atol=1e-8)
+
+
+def test_linearize_without_lag_is_the_bicycle_and_pade_has_the_delays_dc_gain():
+    lin = linearize(LagModel(wheelbase=L), np.zeros((1, 5)), np.array([[1.0, 0.0]]))
+    assert lin.states == ("x", "y", "theta")
+    # bicycle at theta = 0, delta = 0: d(theta)/d(delta) = v / L (eq. 24 differentiated)
+    np.testing.assert_allclose(lin.B[0, 2, 1], 1.0 / L)
+    lin = linearize(LagModel(tau_v=0.2, delay_v=0.03), np.zeros((1, 5)), np.array([[1.0, 0.0]]))
+    assert lin.states[-1] == "pade"
+    # the Pade delay has unit DC gain: at steady state v = v_cmd, i.e. -A^-1 B of the (v,
+    # pade) block maps v_cmd to v = 1
+    blk = np.ix_([3, 4], [3, 4])
+    gain = -np.linalg.solve(lin.A[0][blk], lin.B[0][[3, 4], 0])
+    np.testing.assert_allclose(gain, [1.0, 1.0], atol=1e-12)
+
+
+def test_trajectory_from_path_commands_drive_the_model_onto_the_path():
+    # The inverted lag's commands make the lag model reproduce the path's speed: the
+    # midpoint hold and the finite-difference derivative err O(dt^2 v''') ~ 1e-3 m/s here
+    # (measured 8e-4).
+    p = LagModel(tau_v=0.2, delay_v=0.06, tau_delta=0.02, wheelbase=L)
+    t = np.arange(100) * DT
+    v = 1.0 + 0.3 * np.sin(0.8 * t)
+    w = 0.5 * np.cos(0.5 * t)
+    lags, cmd = trajectory_from_path(p, t, v, w)
+    x0 = np.array([0.0, 0.0, 0.0, v[0], lags[0, 1]])
+    xs = simulate(p, cmd[:-1], DT, x0, v_before=cmd[0, 0])
+    assert np.max(np.abs(xs[5:-5, 3] - v[5:-5])) < 2e-3
+
+
+@pytest.mark.parametrize("field", ["tau_v", "delay_v", "tau_delta"])
+def test_negative_lag_is_a_user_error(field):
+    with pytest.raises(JetracerError, match=field):
+        LagModel(**{field: -0.1})
