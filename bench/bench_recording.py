@@ -47,7 +47,7 @@ def make_plant(kind: str, dt: float):
             params = MujocoParams(control_period=dt)
             plant = MujocoPlant(VehicleParams(), params)
             world = WorldSpec("mujoco", model_path=params.model_path)
-            return plant, world, "MuJoCo plant (defaults, models/jetracer.xml)"
+            return plant, world, "MuJoCo plant (defaults, sim/models/jetracer.xml)"
     from sim.kinematic import KinematicParams, KinematicPlant
 
     plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))

@@ -33,10 +33,21 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jetracer-ilc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"jetracer-ilc {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(name).register(sub)
     return parser
+
+
+def _version() -> str:
+    """The installed distribution's version (importlib.metadata: no heavy import)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("jetracer-ilc")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=Path, help="write validate_model.png and validate_model.json into DIR"
     )
-    p.add_argument("--model", type=Path, help="MJCF file (default models/jetracer.xml)")
+    p.add_argument("--model", type=Path, help="MJCF file (default sim/models/jetracer.xml)")
     p.add_argument(
         "--tyre",
         action="store_true",

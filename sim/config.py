@@ -146,7 +146,7 @@ class PlantConfig:
         "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by "
         "`seed` (friction that changes between trials); mujoco",
     )
-    model: str | None = _f(None, "", "MJCF file (default models/jetracer.xml); mujoco")
+    model: str | None = _f(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
     patches: tuple[PatchConfig, ...] = _f(
         (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
     )

@@ -1,4 +1,4 @@
-"""The MuJoCo JetRacer (models/jetracer.xml) behind the Plant interface of sim/plant.py.
+"""The MuJoCo JetRacer (sim/models/jetracer.xml) behind the Plant interface of sim/plant.py.
 
 One control period = an integer number of physics steps with the input held (zero-order
 hold, as on the robot's 60 ms loop). The input u = [v, omega] goes through the vehicle
@@ -22,6 +22,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,7 +37,9 @@ from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_
 if TYPE_CHECKING:
     from sim.config import Scenario
 
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "jetracer.xml"
+# The car ships inside the package (sim/models/, package data), found through importlib.resources
+# so a wheel install runs it; an installed package is a directory, so this is a real file.
+DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"))
 
 EXTRAS_SHAPES: dict[str, tuple[int, ...]] = {
     "delta": (),  # rad, bicycle angle commanded (eq. 25)
@@ -116,7 +119,7 @@ class FrictionPatch:
 class Payload:
     """A uniform box fixed to the chassis (a camera, a battery, a sensor mast).
 
-    The offsets place the box's centre in the chassis frame of models/jetracer.xml: origin
+    The offsets place the box's centre in the chassis frame of sim/models/jetracer.xml: origin
     at mid-wheelbase on the centre line at wheel-centre height (0.033 m above the floor),
     x forward, y left, z up. The default centre sits on the deck, the top of the body shell
     (z = 0.04 + 0.03 m). The box's axes are the chassis axes; size 0 is a point mass.
@@ -205,7 +208,7 @@ def _as_patch(item: object) -> FrictionPatch:
 class MujocoParams:
     """Settings of the MuJoCo plant (the scenario's [plant] section)."""
 
-    model_path: Path = DEFAULT_MODEL_PATH  # MJCF file; default the repo's models/jetracer.xml
+    model_path: Path = DEFAULT_MODEL_PATH  # MJCF file; default the packaged car
     control_period: float = 0.06  # s, robot loop period; NOTES.md sec. 5 (60 ms)
     friction: float = 1.0  # 1, sliding mu of tyre on floor; dry floor (estimate)
     patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
@@ -258,7 +261,8 @@ def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
     path = Path(path)
     if not path.is_file():
         raise JetracerError(
-            f"model file {path} not found; set [plant] model_path or restore models/jetracer.xml"
+            f"model file {path} not found; set plant.model to an MJCF file "
+            f"(default: the packaged {DEFAULT_MODEL_PATH.name})"
         )
     try:
         if not tyre_actuators:
@@ -286,7 +290,7 @@ def _mat_from_quat(q: Sequence[float]) -> tuple[float, ...]:
 
 
 class MujocoPlant:
-    """Plant protocol over models/jetracer.xml; see the module docstring for the timing.
+    """Plant protocol over an MJCF car (default sim/models/jetracer.xml); timing: module doc.
 
     Elements are looked up by name once here. `model` and `data` are exposed for hooks,
     tests and figures; a caller that changes them is responsible for the consequences.

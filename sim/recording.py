@@ -191,7 +191,7 @@ class CarGeometry:
 
 
 _IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
-WHEEL_RADIUS = 0.033  # m, box car wheel (JetRacer RC tyre, models/jetracer.xml)
+WHEEL_RADIUS = 0.033  # m, box car wheel (JetRacer RC tyre, sim/models/jetracer.xml)
 WHEEL_HALF_WIDTH = 0.0125  # m
 
 

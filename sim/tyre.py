@@ -55,7 +55,7 @@ class TyreParams:
     Cornering stiffness: C_alpha = mu C_S Fz with the F1TENTH (1/10 RC car) single-track
     coefficients C_S = 4.718 (front) and 5.4562 (rear) 1/rad at mu = 1.0489 (f1tenth_gym,
     CommonRoad ST parameters), times this car's static tyre loads 2.35 N front and 3.53 N
-    rear (models/jetracer.xml: 1.2 kg, 60 percent on the rear axle): 11.6 and 20.2 N/rad.
+    rear (sim/models/jetracer.xml: 1.2 kg, 60 percent on the rear axle): 11.6 and 20.2 N/rad.
     """
 
     model: str = "native"  # native (MuJoCo friction contacts) | dugoff (this module)

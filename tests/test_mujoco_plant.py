@@ -1,4 +1,4 @@
-"""The MuJoCo JetRacer plant (sim/mujoco_plant.py, models/jetracer.xml)."""
+"""The MuJoCo JetRacer plant (sim/mujoco_plant.py, sim/models/jetracer.xml)."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def tyre_contact_friction(plant: MujocoPlant) -> dict[str, float]:
 
 
 def test_model_geometry_is_the_vehicle(plant):
-    # models/jetracer.xml header: L = 0.15 m (paper), track 0.16 m (vehicle.py),
+    # sim/models/jetracer.xml header: L = 0.15 m (paper), track 0.16 m (vehicle.py),
     # r = 0.033 m, 1.2 kg, CoG 0.06 m ahead of the rear axle and 0.063 m above ground.
     # Exact to rounding (1e-12): numbers typed into the file, read back by name.
     assert plant.wheelbase == pytest.approx(VEH.wheelbase, abs=1e-12)
@@ -408,7 +408,7 @@ def test_cli_reports_a_missing_model_on_one_line(tmp_path, capsys):
 
 
 def test_servo_bandwidth_is_as_stated():
-    # models/jetracer.xml, knuckle comment: I s^2 + b s + kp with poles at -85 and
+    # sim/models/jetracer.xml, knuckle comment: I s^2 + b s + kp with poles at -85 and
     # -235 rad/s (equivalent time constant 1/85 + 1/235 = 16 ms) and a slew limit of
     # 0.28 N m / 0.032 N m s/rad = 8.75 rad/s. Small step: 63 percent within 12..25 ms
     # (one-timestep resolution around 16 ms); large step: peak rate 8.75 rad/s to 1 percent.

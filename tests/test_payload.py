@@ -22,7 +22,7 @@ BOX = Payload(mass=0.3, offset_x=0.05, offset_y=0.02, offset_z=0.07,
 
 
 def test_total_mass_and_centre_of_gravity():
-    # models/jetracer.xml header: 1.2 kg with the CoG at (-0.015, 0, 0.030) m in the chassis
+    # sim/models/jetracer.xml header: 1.2 kg with the CoG at (-0.015, 0, 0.030) m in the chassis
     # frame. With 0.3 kg at (0.05, 0.02, 0.07) m the car weighs 1.5 kg and its CoG is the
     # mass-weighted mean; the plant moves site 'cog' there (sideslip is measured at it) and
     # l_r (cog_distance) follows. Exact up to rounding.

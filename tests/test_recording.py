@@ -25,6 +25,7 @@ from rerun.chunk import RrdReader
 from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
 from sim.colors import trial_rgb8
+from sim.mujoco_plant import DEFAULT_MODEL_PATH
 from sim.recording import (
     LOG10_FLOOR,
     METRIC_ORDER,
@@ -437,7 +438,7 @@ def test_mujoco_extras_logged(tmp_path):
         "new_per_wheel": rng.normal(size=(n, 4)),
     }
     trial = _synthetic_trial(n, extras)
-    world = WorldSpec("mujoco", model_path=REPO / "models" / "jetracer.xml")
+    world = WorldSpec("mujoco", model_path=DEFAULT_MODEL_PATH)
     path = tmp_path / "mj.rrd"
     rec = Recorder(path, "mj", {}, _synthetic_reference(trial), 1, world)
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
@@ -564,7 +565,7 @@ def test_mjcf_car_from_geoms(tmp_path):
 
 
 def test_jetracer_model_draws_four_wheels():
-    car = mjcf_car(REPO / "models" / "jetracer.xml")
+    car = mjcf_car(DEFAULT_MODEL_PATH)
     assert [w.name for w in car.wheels] == list(WHEELS)
     assert [w.steer_axis is not None for w in car.wheels] == [True, True, False, False]
     assert car.body  # the shell
