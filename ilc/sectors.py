@@ -18,11 +18,20 @@ TWO_PI = 2.0 * np.pi
 
 
 def sector_index(theta: np.ndarray | float, n_sectors: int) -> np.ndarray:
-    """Index of the sector holding each heading theta (rad, any winding), as int array."""
+    """Index of the sector holding each heading theta (rad, any winding), as int array.
+
+    Floor division (exact in floating point, unlike floor(theta / w), which rounds a heading
+    just below a boundary up into the next sector); `sector_of` is the same for one float.
+    """
     wrapped = np.mod(np.asarray(theta, dtype=float), TWO_PI)
-    idx = np.floor(wrapped / (TWO_PI / n_sectors)).astype(int)
+    idx = np.floor_divide(wrapped, TWO_PI / n_sectors).astype(int)
     # mod can return exactly 2pi for tiny negative inputs; fold it back into sector N-1.
     return np.minimum(idx, n_sectors - 1)
+
+
+def sector_of(theta: float, n_sectors: int) -> int:
+    """`sector_index` of one heading (rad), without numpy's per-call cost (the plants' loop)."""
+    return min(int((float(theta) % TWO_PI) // (TWO_PI / n_sectors)), n_sectors - 1)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.options import LearningOptions, learned_feedforward, start_rectification
-from ilc.sectors import sector_index
+from ilc.sectors import sector_index, sector_of
 from ilc.trial import TrialData, error_derivative
 
 ScheduleOn = Literal["measured", "reference"]
@@ -132,12 +132,11 @@ class DLRPController:
         self._n = schedule.n_sectors
         self._on_reference = schedule_on == "reference"
         self._ref_theta = np.asarray(reference_theta, float)[:, None]
-        self._w = 2.0 * np.pi / self._n
 
     def sector(self, t: float, x: np.ndarray) -> int:
         i, frac = self._ff.index(t)
         theta = float(self._ff.at(i, frac, self._ref_theta)[0]) if self._on_reference else x[2]
-        return min(int((theta % (2.0 * np.pi)) // self._w), self._n - 1)
+        return sector_of(theta, self._n)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         i, frac = self._ff.index(t)
@@ -145,7 +144,7 @@ class DLRPController:
             theta = float(self._ff.at(i, frac, self._ref_theta)[0])
         else:
             theta = float(x[2])
-        s = min(int((theta % (2.0 * np.pi)) // self._w), self._n - 1)
+        s = sector_of(theta, self._n)
         ff = self._ff.at(i, frac, self._ff.values[s])
         dx = np.asarray(x, float) - self._ff.at(i, frac, self._prev)
         return ff + self._K1[s] @ dx
