@@ -26,7 +26,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.lifted import lifted_unicycle, unicycle_model
-from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, vehicle_polytope
+from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, one_blas_thread, vehicle_polytope
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
 
@@ -292,7 +292,8 @@ class NormOptimalLaw:
                 f"law 'noilc' was built for {len(self.reference_state)} samples, "
                 f"the trial has {len(prev.time)}"
             )
-        du = self._update(prev)(prev.error[1:].ravel(), prev.input[:-1].ravel())
+        with one_blas_thread():  # bit-identical for any BLAS thread count
+            du = self._update(prev)(prev.error[1:].ravel(), prev.input[:-1].ravel())
         u = np.array(prev.input, float)
         u[:-1] += du.reshape(-1, 2)
         u[-1] = u[-2]

@@ -29,6 +29,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+from threadpoolctl import ThreadpoolController
 
 from ilc.errors import JetracerError
 from ilc.lifted import LTVModel
@@ -45,6 +46,19 @@ def _weights(w: np.ndarray | float | None, size: int, name: str) -> np.ndarray:
     if arr.ndim != 1 or size % arr.size:
         raise ValueError(f"weight {name} of shape {arr.shape} does not tile a vector of {size}")
     return np.tile(arr, size // arr.size)
+
+
+_POOLS: list[ThreadpoolController] = []
+
+
+def one_blas_thread():
+    """Context in which BLAS/LAPACK run on one thread: a threaded GEMM or Cholesky sums in
+    an order that depends on the thread count (results moved by ~1e-11 between 1 and 2
+    threads), so the NOILC update is computed single-threaded and a run is bit-identical
+    on any machine. Its matrices are small (a few hundred rows): the cost is negligible."""
+    if not _POOLS:
+        _POOLS.append(ThreadpoolController())
+    return _POOLS[0].limit(limits=1, user_api="blas")
 
 
 def noilc_hessian(

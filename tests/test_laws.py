@@ -559,3 +559,18 @@ def test_smoke_feedback_is_the_same_every_trial(feedback_run):
     assert np.all(rms == rms[0])
     assert 0.0 < rms[0] < 0.06
     assert res.status == "stalled"
+
+
+def test_noilc_is_bit_identical_for_any_blas_thread_count():
+    # A threaded GEMM / Cholesky sums in a thread-count-dependent order (the update moved by
+    # ~1e-11 between 1 and 2 threads); the law pins BLAS to one thread, so the same seed
+    # gives the same bits on any machine.
+    from conftest import run_scenario
+    from threadpoolctl import threadpool_limits
+
+    runs = []
+    for threads in (1, 4):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            _, result = run_scenario("ellipse", {"ilc.law": "noilc", "ilc.trials": 2})
+        runs.append(result.trials[-1].input)
+    np.testing.assert_array_equal(runs[0], runs[1])
