@@ -81,6 +81,12 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
         connect=args.connect,
         progress=None if args.quiet else progress_printer(),
     )
+    if scenario.plant.kind == "mujoco":
+        from sim.mujoco_plant import MUJOCO_WARNINGS
+
+        line = MUJOCO_WARNINGS.summary_line()
+        if line:
+            sys.stderr.write(line + "\n")
     last = summary["trials"][-1]
     print(
         f"{summary['status']}: {summary['status_reason']}; trial {last['trial']} "

@@ -70,6 +70,44 @@ _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWa
 PhysicsHook = Callable[[mujoco.MjModel, mujoco.MjData], None]
 
 
+class _MujocoWarnings:
+    """MuJoCo's own warnings (mju_warning), counted instead of printed: MuJoCo's default
+    handler writes each to stderr and appends it to MUJOCO_LOG.TXT in the working folder.
+    The trial a warning breaks is marked failed by the plant (`_measure`); the CLI prints
+    `summary_line()` once at the end of a run."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: str | None = None
+
+    def __call__(self, message: str) -> None:
+        self.count += 1
+        if self.first is None:
+            self.first = " ".join(str(message).split())
+
+    def clear(self) -> None:
+        self.count, self.first = 0, None
+
+    def summary_line(self) -> str | None:
+        """One line for stderr, or None when MuJoCo warned of nothing."""
+        if not self.count:
+            return None
+        return (
+            f"mujoco: {self.count} warning(s) (first: {self.first}); the trials they broke "
+            "are marked failed in summary.json"
+        )
+
+
+#: the process-wide collector, installed as MuJoCo's warning handler by `load_model`.
+MUJOCO_WARNINGS = _MujocoWarnings()
+
+
+def capture_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings to MUJOCO_WARNINGS (idempotent; MuJoCo's hook is global)."""
+    if mujoco.get_mju_user_warning() is not MUJOCO_WARNINGS:
+        mujoco.set_mju_user_warning(MUJOCO_WARNINGS)
+
+
 @dataclass(frozen=True)
 class FrictionPatch:
     """An axis-aligned rectangle of the floor with its own sliding friction (a wet patch)."""
@@ -257,7 +295,9 @@ def _check_mu(what: str, mu: object) -> None:
 
 def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
     """Compile the MJCF at `path`, with sim/tyre.py's patch sites and actuators added when
-    `tyre_actuators`; a missing or malformed file is a JetracerError."""
+    `tyre_actuators`; a missing or malformed file is a JetracerError. Installs the
+    collector of MuJoCo's warnings (MUJOCO_WARNINGS)."""
+    capture_mujoco_warnings()
     path = Path(path)
     if not path.is_file():
         raise JetracerError(
@@ -275,8 +315,18 @@ def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
             f"model file {path} lacks an element the tyre model needs: {exc}"
         ) from None
     except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise JetracerError(f"model file {path} is not valid MJCF: {first}") from None
+        raise JetracerError(f"model file {path} is not valid MJCF: {mjcf_error(exc)}") from None
+
+
+def mjcf_error(exc: ValueError) -> str:
+    """MuJoCo's multi-line parse/compile error as one line: the message and where it is
+    ("XML parse error 14:\nError=... Line number=4: ..." -> "... Line number=4: ...")."""
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    if lines[0].startswith("XML parse error") and len(lines) > 1:
+        lines = lines[1:]  # the header carries only tinyxml's error number
+    return "; ".join(lines)
 
 
 def _mat_from_quat(q: Sequence[float]) -> tuple[float, ...]:
@@ -769,6 +819,7 @@ def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant
 
 __all__ = [
     "DEFAULT_MODEL_PATH",
+    "MUJOCO_WARNINGS",
     "EXTRAS_SHAPES",
     "FrictionPatch",
     "MujocoParams",

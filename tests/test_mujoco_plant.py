@@ -277,6 +277,12 @@ def test_malformed_model_file(tmp_path):
     with pytest.raises(JetracerError, match=r"model file .*bad\.xml is not valid MJCF: ") as err:
         MujocoPlant(VEH, MujocoParams(model_path=path))
     assert "\n" not in str(err.value)
+    # tinyxml's error and its line, not only the header "XML parse error 14:"
+    assert "MISMATCHED_ELEMENT" in str(err.value) and "Line number=1" in str(err.value)
+    # a schema error keeps MuJoCo's element and line
+    path.write_text("<mujoco>\n<worldbody>\n<geom type='sphre' size='0.1'/>\n</worldbody></mujoco>")
+    with pytest.raises(JetracerError, match=r"invalid keyword: 'sphre'; Element 'geom', line 3"):
+        MujocoPlant(VEH, MujocoParams(model_path=path))
 
 
 def test_model_without_the_cars_elements(tmp_path):
@@ -363,9 +369,15 @@ def test_flipped_car_fails_cleanly(plant):
     assert res.failed is not None and "flipped" in res.failed
 
 
-def test_divergence_fails_cleanly():
+def test_divergence_fails_cleanly(tmp_path, monkeypatch, capfd):
     # A hook that pushes a non-finite force: MuJoCo flags bad qacc, resets the data and
     # counts a warning; the plant reports it instead of carrying on from the reset state.
+    # MuJoCo's own message is collected (one summary line), not printed to stderr or
+    # appended to MUJOCO_LOG.TXT in the working folder.
+    from sim.mujoco_plant import MUJOCO_WARNINGS
+
+    monkeypatch.chdir(tmp_path)
+    MUJOCO_WARNINGS.clear()
     p = MujocoPlant(VEH, MujocoParams())
     chassis = p.model.body("chassis").id
 
@@ -377,6 +389,10 @@ def test_divergence_fails_cleanly():
     res = drive(p, [[0.5, 0.0]] * 5)
     assert res[-1].failed is not None and "MuJoCo warning" in res[-1].failed
     assert "BADQACC" in res[-1].failed
+    assert MUJOCO_WARNINGS.count >= 1 and "QACC" in MUJOCO_WARNINGS.first
+    assert "mujoco: " in MUJOCO_WARNINGS.summary_line()
+    assert "WARNING" not in capfd.readouterr().err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
 def test_leaving_the_floor_fails_cleanly(plant):
@@ -387,24 +403,19 @@ def test_leaving_the_floor_fails_cleanly(plant):
 
 
 def test_cli_reports_a_missing_model_on_one_line(tmp_path, capsys):
-    # STYLE.md habit 9: a user error is one line on stderr and exit code 2. Skipped while
-    # the CLI cannot be built (a subcommand module of a colleague not yet in the tree).
+    # STYLE.md habit 9: a user error is one line on stderr and exit code 2; the message names
+    # the key that exists (plant.model). No skip: an import failure here is a failure.
     from scenarios import cli
 
-    try:
-        cli.build_parser()
-    except ModuleNotFoundError as exc:
-        pytest.skip(f"CLI incomplete: {exc}")
     argv = ["run", "ellipse", "--plant", "mujoco", "--trials", "1", "--out", str(tmp_path / "r"),
             "--no-recording", "--no-figures", "--quiet",
             "--set", f"plant.model='{tmp_path}/no.xml'"]  # fmt: skip
-    try:
-        rc = cli.main(argv)
-    except ModuleNotFoundError as exc:
-        pytest.skip(f"run pipeline incomplete: {exc}")
+    rc = cli.main(argv)
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "no.xml not found" in err
+    assert "plant.model" in err and "model_path" not in err
+    assert not (tmp_path / "r").exists()
 
 
 def test_servo_bandwidth_is_as_stated():
