@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ilc.errors import JetracerError
+from sim.rundir import load_summary
 
 FLOOR_TRIALS = 5  # the converged error floor is the mean over the last 5 trials (issue 6)
-
-
-def load_summary(run_dir: Path) -> dict:
-    path = Path(run_dir) / "summary.json"
-    if not path.is_file():
-        raise JetracerError(f"{run_dir} is not a run directory (no summary.json)")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise JetracerError(f"{path} is not valid JSON: {exc}") from None
 
 
 def floor(values: list[float], n: int = FLOOR_TRIALS) -> float:

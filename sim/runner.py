@@ -2,26 +2,17 @@
 
 `prepare` does every check that can fail on user input (scenario values, design
 feasibility, reference feasibility, model file) before anything is written; `execute` then
-writes the run directory as the run goes:
-
-    scenario.toml   the scenario as resolved (runs again to the same result)
-    summary.json    rewritten atomically after every trial (status "running" until the end)
-    trials.npz      every finished trial, rewritten atomically after every trial; axes
-                    (trial, sample, channel): time (S,), reference (S, 3), state (K, S, 3),
-                    input (K, S, 2), error (K, S, 3), extra_<name> (K, S, ...)
-    recording.rrd   the rerun recording, flushed after every trial
-    figures/*.png   the paper's figures for this run
-
-So a crash or a kill loses at most the trial in progress.
+writes the run directory as the run goes, through sim.rundir (its layout and readers are
+documented there and in docs/run_directory.md). A crash or a kill loses at most the trial
+in progress.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
-import os
 import platform
-import shutil
 import sys
 import time as _time
 from collections.abc import Callable
@@ -43,9 +34,8 @@ from sim.kinematic import KinematicParams, KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
 from sim.plant import Plant
 from sim.references import Reference, ReferenceSamples, build_reference, first_input, time_grid
+from sim.rundir import RunWriter
 from sim.vehicle import VehicleParams
-
-RUN_FILES = ("scenario.toml", "summary.json", "trials.npz", "recording.rrd")
 
 
 @dataclass(frozen=True)
@@ -243,6 +233,13 @@ def prepare(s: Scenario) -> Prepared:
 
 
 def versions() -> dict[str, str]:
+    """Python and package versions."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
+    # Read once per process: package metadata parsing costs milliseconds per package.
     out = {"python": platform.python_version()}
     for pkg in ("jetracer-ilc", "numpy", "scipy", "cvxpy", "mujoco", "rerun-sdk", "control"):
         try:
@@ -252,107 +249,25 @@ def versions() -> dict[str, str]:
     return out
 
 
-def prepare_out_dir(out: Path) -> None:
-    """Create `out`, or clear the files of an earlier run in it; refuse other folders."""
-    if out.exists():
-        if not out.is_dir():
-            raise JetracerError(f"output path {out} exists and is not a directory")
-        entries = {p.name for p in out.iterdir()}
-        if entries and "summary.json" not in entries:
-            raise JetracerError(
-                f"output directory {out} is not empty and holds no earlier run; "
-                "choose another --out"
-            )
-        for name in RUN_FILES:
-            (out / name).unlink(missing_ok=True)
-        shutil.rmtree(out / "figures", ignore_errors=True)
-    out.mkdir(parents=True, exist_ok=True)
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, mode) as fh:
-        write(fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def save_trials(path: Path, samples: ReferenceSamples, trials: list[TrialData]) -> None:
-    """trials.npz with axes (trial, sample, channel); see the module docstring."""
-    arrays: dict[str, np.ndarray] = {
-        "time": samples.time,
-        "reference": samples.state,
-        "state": np.stack([t.state for t in trials]),
-        "input": np.stack([t.input for t in trials]),
-        "error": np.stack([t.error for t in trials]),
-    }
-    for key in trials[0].extras:
-        if all(key in t.extras for t in trials):
-            arrays[f"extra_{key}"] = np.stack([t.extras[key] for t in trials])
-    _atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), mode="wb")
-
-
-def trials_to(metrics: list[dict], key: str, level: float) -> int | None:
-    """First trial (1-based) whose `key` is at or below `level`, or None."""
-    for m in metrics:
-        if np.isfinite(m[key]) and m[key] <= level:
-            return int(m["trial"])
-    return None
-
-
-def json_ready(obj):
-    """JSON-ready: numpy to Python, NaN to None."""
-    if isinstance(obj, dict):
-        return {str(k): json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_ready(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_ready(obj.tolist())
-    if isinstance(obj, np.generic):
-        return json_ready(obj.item())
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
-
-
-def summarize(
-    prep: Prepared,
-    metrics: list[dict],
-    status: str,
-    reason: str,
-    wall: float,
-    extra: dict | None = None,
-) -> dict:
+def run_header(prep: Prepared) -> dict:
+    """The part of summary.json that does not change during a run (sim.rundir.summarize)."""
     s = prep.scenario
-    return json_ready(
-        {
-            "protocol": s.protocol.kind,
-            "scenario": s.name,
-            "run_id": prep.run_id,
-            "plant": s.plant.kind,
-            "status": status,
-            "status_reason": reason,
-            "config": s.to_dict(),
-            "feasibility": prep.feasibility.to_dict(),
-            "gains": {
-                "source": prep.design.get("source"),
-                "K1": prep.law.schedule.K1 if hasattr(prep.law, "schedule") else None,
-                "K2": prep.law.schedule.K2 if hasattr(prep.law, "schedule") else None,
-            },
-            "certificate": prep.design,
-            "trials_to": {
-                "rms_error_1e-2": trials_to(metrics, "rms_error", 1e-2),
-                "rms_error_1e-3": trials_to(metrics, "rms_error", 1e-3),
-                "rms_position_error_5cm": trials_to(metrics, "rms_position_error", 0.05),
-                "rms_position_error_1cm": trials_to(metrics, "rms_position_error", 0.01),
-            },
-            "wall_time": wall,
-            "versions": versions(),
-            "trials": metrics,
-            **(extra or {}),
-        }
-    )
+    schedule = getattr(prep.law, "schedule", None)
+    return {
+        "protocol": s.protocol.kind,
+        "scenario": s.name,
+        "run_id": prep.run_id,
+        "plant": s.plant.kind,
+        "config": s.to_dict(),
+        "feasibility": prep.feasibility.to_dict(),
+        "gains": {
+            "source": prep.design.get("source"),
+            "K1": schedule.K1 if schedule is not None else None,
+            "K2": schedule.K2 if schedule is not None else None,
+        },
+        "certificate": prep.design,
+        "versions": versions(),
+    }
 
 
 def execute(
@@ -372,8 +287,14 @@ def execute(
     metrics go to summary["replay"] and its trials to replay_trials.npz.
     """
     s = prep.scenario
-    prepare_out_dir(out)
-    (out / "scenario.toml").write_text(to_toml(s.to_dict()))
+    writer = RunWriter(
+        out,
+        run_header(prep),
+        to_toml(s.to_dict()),
+        prep.samples.time,
+        prep.samples.state,
+        s.ilc.trials,
+    )
     recorder = None
     if recording:
         from sim.recording import Recorder
@@ -388,25 +309,14 @@ def execute(
             connect=connect,
         )
     trials: list[TrialData] = []
-    metrics: list[dict] = []
     t_start = _time.perf_counter()
     extra: dict[str, Any] = {}
 
     def on_trial(k: int, trial: TrialData, m: dict) -> None:
         trials.append(trial)
-        metrics.append(m)
         if recorder is not None:
             recorder.log_trial(k, trial, m)
-        save_trials(out / "trials.npz", prep.samples, trials)
-        summary = summarize(
-            prep,
-            metrics,
-            "running",
-            f"{k} of {s.ilc.trials} trials done",
-            _time.perf_counter() - t_start,
-            extra,
-        )
-        _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
+        writer.append(k, trial, m)
         if progress is not None:
             progress(k, s.ilc.trials, m)
 
@@ -414,25 +324,18 @@ def execute(
         result = run_prepared(prep, on_trial)
         status, reason = result.status, result.reason
         if s.protocol.kind == "both":
-            replayed: list[TrialData] = []
-
-            def on_replay(k: int, trial: TrialData, m: dict) -> None:
-                replayed.append(trial)
-                save_trials(out / "replay_trials.npz", prep.samples, replayed)
-
-            rep = run_prepared(prep, on_replay, replay=True)
+            store = writer.replay_store()
+            rep = run_prepared(prep, store.append, replay=True)
             extra["replay"] = {
                 "status": rep.status,
                 "status_reason": rep.reason,
                 "trials": list(rep.metrics),
             }
     except KeyboardInterrupt:
-        reason = f"interrupted after {len(metrics)} trials"
-        _finish(
-            prep, out, trials, metrics, "interrupted", reason, t_start, recorder, figures, extra
-        )
+        reason = f"interrupted after {len(writer.metrics)} trials"
+        _finish(prep, writer, trials, "interrupted", reason, t_start, recorder, figures, extra)
         raise
-    return _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures, extra)
+    return _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra)
 
 
 def run_prepared(prep: Prepared, on_trial=None, replay: bool | None = None):
@@ -469,22 +372,20 @@ def run_prepared(prep: Prepared, on_trial=None, replay: bool | None = None):
     )
 
 
-def _finish(prep, out, trials, metrics, status, reason, t_start, recorder, figures, extra):
+def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra):
     if recorder is not None:
         recorder.close()
     if figures and trials:
         from sim.figures import render_figures
 
         render_figures(
-            out / "figures",
+            writer.out / "figures",
             prep.samples,
             trials,
-            metrics,
+            writer.metrics,
             getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
         )
-    summary = summarize(prep, metrics, status, reason, _time.perf_counter() - t_start, extra)
-    _atomic_write(out / "summary.json", lambda fh: json.dump(summary, fh, indent=1))
-    return summary
+    return writer.finish(status, reason, _time.perf_counter() - t_start, extra)
 
 
 def world_spec(prep: Prepared):

@@ -8,7 +8,6 @@ play it open loop on the robot every 60 ms. `export_schedule` writes that schedu
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,17 +48,17 @@ class Schedule:
 def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, dict]:
     """The input the car received in a run's trial (default: the last): the applied input
     (after limits, including the current-trial feedback), as (v, delta)."""
+    from sim.rundir import load_summary, load_trials
+
     run_dir = Path(run_dir)
-    npz, summ = run_dir / "trials.npz", run_dir / "summary.json"
-    if not npz.is_file() or not summ.is_file():
-        raise JetracerError(f"{run_dir} is not a run directory (no trials.npz / summary.json)")
-    summary = json.loads(summ.read_text())
-    with np.load(npz) as z:
-        k = z["state"].shape[0] if trial is None else trial
-        if not 1 <= k <= z["state"].shape[0]:
-            raise JetracerError(f"{run_dir} has trials 1..{z['state'].shape[0]}, not {k}")
-        u = z["extra_applied_input"][k - 1] if "extra_applied_input" in z else z["input"][k - 1]
-        time = z["time"]
+    summary = load_summary(run_dir)
+    z = load_trials(run_dir)
+    n = z["state"].shape[0]
+    k = n if trial is None else trial
+    if not 1 <= k <= n:
+        raise JetracerError(f"{run_dir} has trials 1..{n}, not {k}")
+    u = z["extra_applied_input"][k - 1] if "extra_applied_input" in z else z["input"][k - 1]
+    time = z["time"]
     if not np.all(np.isfinite(u)):
         raise JetracerError(f"trial {k} of {run_dir} did not finish; export an earlier trial")
     L = summary["config"]["vehicle"]["wheelbase"]

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from sim.compare import FLOOR_TRIALS
 from sim.config import BUILTINS
-from sim.runner import json_ready
+from sim.rundir import json_ready
 from sim.sweep import RunSpec, Sweep
 
 # Metric columns after the parameter columns: name, Arrow type, unit and meaning.

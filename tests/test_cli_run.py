@@ -13,6 +13,9 @@ import pytest
 from conftest import run_cli
 from rerun.chunk import RrdReader
 
+from ilc.errors import JetracerError
+from sim.rundir import load_summary, load_trials
+
 
 def test_run_writes_the_run_directory(tmp_path):
     out = tmp_path / "run"
@@ -102,9 +105,10 @@ def test_bad_arguments_exit_2(tmp_path):
 
 
 def test_a_killed_run_keeps_every_finished_trial(tmp_path):
-    # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials; the trials it
-    # finished are all readable, from the recording (flushed per trial) and from
-    # trials.npz / summary.json (rewritten atomically per trial), and they agree.
+    # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials, at whatever
+    # moment the poll lands on; the trials it finished are all readable, from the recording
+    # (flushed per trial) and from the per-trial files of trials/ (sim.rundir, one file
+    # renamed into place per finished trial), and they agree.
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         [
@@ -129,8 +133,8 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline:
             try:
-                done = len(json.loads((out / "summary.json").read_text())["trials"])
-            except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                done = len(load_summary(out)["trials"])
+            except JetracerError:
                 done = 0
             if done >= 3 or proc.poll() is not None:
                 break
@@ -141,11 +145,16 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
-    summary = json.loads((out / "summary.json").read_text())
+    summary = load_summary(out)
     k = len(summary["trials"])
     assert 3 <= k < 200 and summary["status"] == "running"
-    z = np.load(out / "trials.npz")
+    assert [t["trial"] for t in summary["trials"]] == list(range(1, k + 1))
+    assert not (out / "trials.npz").exists()  # written only when a run ends
+    z = load_trials(out)
     assert z["error"].shape[0] == k
+    # The metrics stored with each trial are those of its arrays (rms over t of ||e||).
+    rms = np.sqrt(np.mean(np.sum(z["error"] ** 2, axis=2), axis=1))
+    np.testing.assert_allclose([t["rms_error"] for t in summary["trials"]], rms, rtol=1e-12)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*footer")  # a hard kill leaves none
         chunks = RrdReader(out / "recording.rrd").stream().to_chunks()
