@@ -25,8 +25,9 @@ import numpy as np
 
 from ilc.paper import paper_quadrant_gains
 from ilc.update import DLRPLaw, GainSchedule
+from sim.channels import EXPERIMENT_CHANNELS
 from sim.experiment import run_experiment
-from sim.recording import Recorder, WorldSpec
+from sim.recording import Recorder
 from sim.references import ellipse, time_grid
 from sim.vehicle import VehicleParams
 
@@ -35,7 +36,7 @@ DURATION = 2 * np.pi  # s, the paper's ellipse
 
 
 def make_plant(kind: str, dt: float):
-    """(plant, WorldSpec, description) for 'mujoco', 'kinematic' or 'auto'; period dt s."""
+    """(plant, description) for 'mujoco', 'kinematic' or 'auto'; period dt s."""
     if kind in ("auto", "mujoco"):
         try:
             from sim.mujoco_plant import MujocoParams, MujocoPlant
@@ -46,12 +47,11 @@ def make_plant(kind: str, dt: float):
         else:
             params = MujocoParams(control_period=dt)
             plant = MujocoPlant(VehicleParams(), params)
-            world = WorldSpec("mujoco", model_path=params.model_path)
-            return plant, world, "MuJoCo plant (defaults, sim/models/jetracer.xml)"
+            return plant, "MuJoCo plant (defaults, sim/models/jetracer.xml)"
     from sim.kinematic import KinematicParams, KinematicPlant
 
     plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))
-    return plant, WorldSpec("kinematic"), "kinematic plant (fixed-step exact arcs)"
+    return plant, "kinematic plant (fixed-step exact arcs)"
 
 
 class TimedRecorder:
@@ -81,7 +81,7 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=CONTROL_PERIOD, help="control period (s)")
     args = ap.parse_args()
 
-    plant, world, what = make_plant(args.plant, args.dt)
+    plant, what = make_plant(args.plant, args.dt)
     ref = ellipse(duration=DURATION)
     t = time_grid(ref.duration, args.dt)
     samples = ref.sample(t)
@@ -103,7 +103,13 @@ def main() -> None:
             path = Path(tmp) / f"rec{rep}.rrd"
             t0 = time.perf_counter()
             rec = TimedRecorder(
-                path, f"bench-{rep}", {"bench": {"rep": rep}}, samples, args.trials, world
+                path,
+                f"bench-{rep}",
+                {"bench": {"rep": rep}},
+                samples,
+                args.trials,
+                plant.world(),
+                channels=(*plant.channels, *EXPERIMENT_CHANNELS),
             )
             result = run_experiment(
                 plant, law, t, samples.state, u1, args.trials, on_trial=rec.log_trial

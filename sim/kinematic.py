@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 from ilc.errors import JetracerError
 from ilc.update import TrialController
-from sim.plant import StepResult
+from sim.plant import StepResult, World
 from sim.vehicle import VehicleParams, apply_limits, steering_from_omega
 
 Integrator = Literal["rk45", "fixed"]
@@ -62,6 +62,7 @@ class KinematicPlant:
     """Eq. (23) with u = [v, omega]; optional vehicle limits (steering, speed)."""
 
     name = "kinematic"
+    channels = ("delta",)  # sim/channels.py
 
     def __init__(self, vehicle: VehicleParams | None = None, params: KinematicParams | None = None):
         self.vehicle = vehicle or VehicleParams()
@@ -85,6 +86,9 @@ class KinematicPlant:
             extras={"delta": np.float64(steering_from_omega(v, w, self.vehicle.wheelbase))},
             failed=failed,
         )
+
+    def world(self) -> World:
+        return World("kinematic", self.vehicle.wheelbase, self.vehicle.track)
 
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
         del trial

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim.plant import Plant, StepResult
+from sim.plant import Plant, StepResult, World
 
 STREAM = 0x6D656173  # "meas": keeps these draws apart from other users of the run seed
 
@@ -62,6 +62,7 @@ class MeasuredPlant:
         self.measurement = params or MeasurementParams()
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
+        self.channels = (*plant.channels, "true_pose")
         if self.measurement.period < self.control_period - 1e-9:
             raise JetracerError(
                 f"measurement.period {self.measurement.period} s is shorter than the control "
@@ -81,6 +82,9 @@ class MeasuredPlant:
         if name in ("simulate", "plant") or name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.plant, name)
+
+    def world(self) -> World:
+        return self.plant.world()
 
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
         res = self.plant.reset(pose0, trial)

@@ -30,7 +30,8 @@ import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim.plant import StepResult
+from sim.channels import extras_template
+from sim.plant import StepResult, World
 from sim.tyre import WHEELS, TyreForces, TyreParams, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
 
@@ -41,19 +42,20 @@ if TYPE_CHECKING:
 # so a wheel install runs it; an installed package is a directory, so this is a real file.
 DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"))
 
-EXTRAS_SHAPES: dict[str, tuple[int, ...]] = {
-    "delta": (),  # rad, bicycle angle commanded (eq. 25)
-    "delta_cmd_left": (),  # rad, left knuckle servo target (eq. 21)
-    "delta_cmd_right": (),  # rad, right knuckle servo target (eq. 21)
-    "delta_left": (),  # rad, left knuckle angle (sensor)
-    "delta_right": (),  # rad, right knuckle angle (sensor)
-    "wheel_speed": (4,),  # rad/s, spin rate of each wheel, FL, FR, RL, RR
-    "sideslip": (),  # rad, beta = atan2(v_lat, v_long) at the CoG, body frame
-    "sideslip_kinematic": (),  # rad, atan(l_r tan(delta) / L): beta of the no-slip bicycle
-    "slip_angle": (4,),  # rad, wheel heading -> hub velocity, counter-clockwise positive
-    "slip_ratio": (4,),  # 1, (omega r - v_x) / max(|v_x|, SLIP_EPS), v_x along the wheel
-    "normal_force": (4,),  # N, tyre-floor normal force per wheel
-}
+# the extras every step reports (units, shapes and meaning: sim/channels.py)
+MUJOCO_CHANNELS = (
+    "delta",
+    "delta_cmd_left",
+    "delta_cmd_right",
+    "delta_left",
+    "delta_right",
+    "wheel_speed",
+    "sideslip",
+    "sideslip_kinematic",
+    "slip_angle",
+    "slip_ratio",
+    "normal_force",
+)
 
 SETTLE_TIME = 0.6  # s, zero-input settle on the tyres at construction (sink converges in ~0.3 s)
 SLIP_EPS = 0.05  # m/s, speed floor of slip angle / ratio / sideslip: below it they are 0
@@ -347,6 +349,7 @@ class MujocoPlant:
     """
 
     name = "mujoco"
+    channels = MUJOCO_CHANNELS
 
     def __init__(self, vehicle: VehicleParams, params: MujocoParams) -> None:
         self.vehicle = vehicle
@@ -544,6 +547,12 @@ class MujocoPlant:
 
     # -- Plant protocol ----------------------------------------------------------------
 
+    def world(self) -> World:
+        """The car of the model file (drawn from its geoms) and the friction patches."""
+        return World(
+            "mujoco", self.wheelbase, self.track, self.params.model_path, self.params.patches
+        )
+
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
         """Place the settled car with its rear axle at pose0 = [x, y, theta] (m, m, rad), at
         rest, with trial `trial`'s friction (1-based); returns the first sample."""
@@ -736,7 +745,7 @@ class MujocoPlant:
         return pose, failed
 
     def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
-        """The per-step channels of EXTRAS_SHAPES from fancy-indexed reads of the sensor
+        """The per-step channels of MUJOCO_CHANNELS from fancy-indexed reads of the sensor
         data (unrolled over the four wheels: this runs every control period)."""
         sd = self._sd
         (cx, cy, h0x, h0y, h1x, h1y, h2x, h2y, h3x, h3y,
@@ -769,7 +778,7 @@ class MujocoPlant:
 
     def _failed_result(self, reason: str) -> StepResult:
         self._failed = reason
-        extras = {k: (np.full(s, np.nan) if s else math.nan) for k, s in EXTRAS_SHAPES.items()}
+        extras = extras_template(self.channels)
         return StepResult(self._last_pose.copy(), np.zeros(2), False, extras, reason)
 
 
@@ -820,7 +829,7 @@ def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant
 __all__ = [
     "DEFAULT_MODEL_PATH",
     "MUJOCO_WARNINGS",
-    "EXTRAS_SHAPES",
+    "MUJOCO_CHANNELS",
     "FrictionPatch",
     "MujocoParams",
     "MujocoPlant",

@@ -7,6 +7,7 @@ period at a time with an input held over that period (zero-order hold, as on the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -31,12 +32,34 @@ class StepResult:
     failed: str | None = None
 
 
+@dataclass(frozen=True)
+class World:
+    """What a plant's world looks like, for drawing it (sim/recording): the car and the floor.
+
+    kind: "kinematic" (drawn as a box car of `wheelbase` x `track`) or "mujoco" (the car
+    built from the geoms of the MJCF at `model_path`). patches: floor rectangles with their
+    own friction (objects with x_min, x_max, y_min, y_max in m and friction, 1).
+    """
+
+    kind: str
+    wheelbase: float  # m, rear to front axle
+    track: float  # m, between the left and right wheels
+    model_path: Path | None = None  # MJCF the car is built from (MuJoCo plants)
+    patches: tuple = ()
+
+
 @runtime_checkable
 class Plant(Protocol):
     """Shared plant interface (kinematic and MuJoCo pass one conformance test)."""
 
     name: str
     control_period: float  # s
+    # the extras keys every StepResult reports, each registered in sim/channels.py
+    channels: tuple[str, ...]
+
+    def world(self) -> World:
+        """The car and floor this plant simulates, for drawing."""
+        ...
 
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
         """Put the car at pose0 = [x, y, theta] at rest for trial `trial` (1-based); the

@@ -27,6 +27,7 @@ from ilc.errors import JetracerError
 from ilc.options import LearningOptions
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
+from sim.channels import EXPERIMENT_CHANNELS
 from sim.config import Scenario, to_toml
 from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
@@ -305,8 +306,10 @@ def execute(
             properties={"scenario": s.to_dict(), "gains": prep.design, "versions": versions()},
             reference=prep.samples,
             n_trials=s.ilc.trials,
-            world=world_spec(prep),
+            world=prep.plant.world(),
             connect=connect,
+            channels=(*prep.plant.channels, *EXPERIMENT_CHANNELS),
+            world_every=s.recording.world_every,
         )
     trials: list[TrialData] = []
     t_start = _time.perf_counter()
@@ -386,21 +389,6 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
             getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
         )
     return writer.finish(status, reason, _time.perf_counter() - t_start, extra)
-
-
-def world_spec(prep: Prepared):
-    from sim.recording import WorldSpec
-
-    s = prep.scenario
-    model = getattr(prep.plant, "model_path", None)
-    return WorldSpec(
-        plant=s.plant.kind,
-        model_path=Path(model) if model else None,
-        patches=tuple(s.plant.patches),
-        wheelbase=prep.vehicle.wheelbase,
-        track=prep.vehicle.track,
-        world_every=s.recording.world_every,
-    )
 
 
 def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:

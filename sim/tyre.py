@@ -43,9 +43,9 @@ import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
+from sim.channels import WHEELS  # order of every per-wheel array and channel
 
 TYRE_MODELS = ("native", "dugoff")
-WHEELS = ("fl", "fr", "rl", "rr")  # order of every per-wheel array and channel
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,10 @@ import pytest
 from conftest import drive, wavy_inputs
 
 from ilc.errors import JetracerError
+from sim.channels import SIGNALS
 from sim.mujoco_plant import (
     DEFAULT_MODEL_PATH,
-    EXTRAS_SHAPES,
+    MUJOCO_CHANNELS,
     WHEELS,
     FrictionPatch,
     MujocoParams,
@@ -83,10 +84,12 @@ def test_conformance(plant):
     np.testing.assert_array_equal(first.applied, [0.0, 0.0])
     for r in res:
         assert r.failed is None
-        assert set(r.extras) == set(EXTRAS_SHAPES)
-        for name, shape in EXTRAS_SHAPES.items():
+        # every step reports exactly the channels the plant declares, in their registered
+        # shapes (sim/channels.py)
+        assert tuple(r.extras) == plant.channels == MUJOCO_CHANNELS
+        for name in plant.channels:
             value = np.asarray(r.extras[name])
-            assert value.shape == shape, name
+            assert value.shape == SIGNALS[name].shape, name
             assert np.all(np.isfinite(value)), name
         assert r.pose.shape == (3,) and r.applied.shape == (2,)
 
@@ -184,7 +187,7 @@ def _signature(results: list[StepResult]) -> list[np.ndarray]:
     for r in results:
         out.append(r.pose)
         out.append(r.applied)
-        out.extend(np.atleast_1d(np.asarray(r.extras[k], float)) for k in EXTRAS_SHAPES)
+        out.extend(np.atleast_1d(np.asarray(r.extras[k], float)) for k in MUJOCO_CHANNELS)
     return out
 
 
@@ -353,7 +356,9 @@ def test_non_finite_input_fails_cleanly(plant):
     res = plant.step(np.array([math.nan, 0.0]))
     assert res.failed is not None and "non-finite input" in res.failed
     assert np.all(np.isfinite(res.pose))
-    assert set(res.extras) == set(EXTRAS_SHAPES)
+    assert tuple(res.extras) == MUJOCO_CHANNELS
+    for name in MUJOCO_CHANNELS:  # NaN of the registered shape
+        assert np.shape(res.extras[name]) == SIGNALS[name].shape, name
     again = plant.step(np.array([0.5, 0.0]))
     assert again.failed == res.failed  # sticky until the next reset
     assert plant.reset(np.zeros(3), 2).failed is None

@@ -17,7 +17,7 @@ from ilc.errors import JetracerError
 from sim import validate
 from sim.mujoco_plant import (
     DEFAULT_MODEL_PATH,
-    EXTRAS_SHAPES,
+    MUJOCO_CHANNELS,
     FrictionPatch,
     MujocoParams,
     MujocoPlant,
@@ -53,7 +53,7 @@ def signature(results) -> list[np.ndarray]:
     out = []
     for r in results:
         out += [r.pose, r.applied]
-        out += [np.atleast_1d(np.asarray(r.extras[k], float)) for k in EXTRAS_SHAPES]
+        out += [np.atleast_1d(np.asarray(r.extras[k], float)) for k in MUJOCO_CHANNELS]
     return out
 
 

@@ -1,0 +1,102 @@
+"""Every run streamed to a rerun recording (.rrd); all of the project's rerun calls live here.
+
+The package, one concept per module:
+    recorder.py   Recorder: the stream, the per-trial entities, metrics, error surface
+    blueprint.py  the default blueprint (the views the file opens with)
+    car.py        the car drawn in the 3D view (box car or the MJCF's geoms) and its motion
+    arrow.py      Arrow columns built directly, sent through rerun's native calls (the one
+                  module on rerun's private API; it says why)
+The channels and their groups come from sim/channels.py; what the world looks like from
+the plant (`Plant.world()`, sim/plant.World).
+
+A `Recorder` is attached to `sim.experiment.run_experiment` through its `on_trial` callback:
+each finished trial is sent with one `send_columns` call per entity and flushed, so a run
+killed mid-way leaves every finished trial readable. The file carries a default blueprint
+(the views below) and the run's properties; log time is disabled and the recording id is the
+run id, so identical runs record identical data (chunk and row ids still differ).
+
+Timelines: `time` (duration, s within a trial) and `trial` (sequence, 1-based).
+
+Entities (NNN = trial number, zero-padded; trial last in the path, so rows of different
+trials never overwrite each other and views filter with a trailing `/**`):
+
+- /reference/path, /reference/start        static LineStrips2D / Points2D, x-y (m)
+- /trials/path/trial_NNN                   static LineStrips2D, the trial's x-y path (m)
+- /signals/error/trial_NNN                 e_x (m), e_y (m), e_theta (rad) on `time`
+- /signals/input/trial_NNN                 v (m/s), omega (rad/s), v_applied, omega_applied,
+                                           delta, delta_cmd_left/right, delta_left/right (rad),
+                                           wheel_speed_fl..rr (rad/s), saturated (0/1):
+                                           those present
+- /signals/sector/trial_NNN                active sector (controller) index, 0-based
+- /signals/slip/trial_NNN                  tyres: sideslip, sideslip_kinematic,
+                                           slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
+                                           normal_force_fl..rr (N)
+- /signals/other/trial_NNN                 any other extra a plant reports, by its key
+- /metrics/<name>                          rms_error, max_error, rms_position_error,
+                                           final_error, wall_time: one row per trial on `trial`
+- /metrics/other                           the other numeric metrics (saturated_fraction,
+                                           plant metrics), one channel each, on `trial`
+- /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
+                                           (Figs. 7, 11: a log scale; re-logged every trial)
+- /error_surface/log10_norm                static Tensor (trial, time) of log10 ||e||, rows =
+                                           trials (Figs. 6, 10; at most SURFACE_MAX_COLUMNS);
+                                           re-logged after trial 1, every SURFACE_EVERY-th,
+                                           the last, and at close()
+- /world/floor, /world/patches/patch_I     static Boxes3D: floor and friction patches
+- /world/reference, /world/paths/trial_NNN static LineStrips3D on the floor (the paths
+                                           of the animated trials)
+- /world/car/trial_NNN                     Transform3D on `time` (rear-axle pose x, y, theta)
+                                           and the body's shapes (static, car frame)
+- /world/car/trial_NNN/wheel_XX            Transform3D on `time` (steer, spin) and the
+                                           wheel's shapes (static, wheel frame)
+
+Channels that a plant does not report are not logged; groups and channel names are those of
+sim/channels.py. Signal rows are one per sample.
+/reference and /trials carry a static Transform3D mirroring y, because 2D views draw y
+down: the x-y view then shows y up; the logged values are the plain x, y (m).
+With `connect`, the same stream also goes live to a viewer (gRPC); the file is written
+either way.
+"""
+
+from sim.recording.blueprint import CHANNEL_VIEWS, blueprint
+from sim.recording.car import (
+    CarGeometry,
+    Shape,
+    Wheel,
+    box_car,
+    car_geometry,
+    mjcf_car,
+    shape_batches,
+    wheel_motion,
+)
+from sim.recording.recorder import (
+    APP_ID,
+    LOG10_FLOOR,
+    METRIC_ORDER,
+    SURFACE_EVERY,
+    SURFACE_MAX_COLUMNS,
+    Recorder,
+    flatten_properties,
+    trial_path,
+)
+
+__all__ = [
+    "APP_ID",
+    "CHANNEL_VIEWS",
+    "LOG10_FLOOR",
+    "METRIC_ORDER",
+    "SURFACE_EVERY",
+    "SURFACE_MAX_COLUMNS",
+    "CarGeometry",
+    "Recorder",
+    "Shape",
+    "Wheel",
+    "blueprint",
+    "box_car",
+    "car_geometry",
+    "flatten_properties",
+    "mjcf_car",
+    "shape_batches",
+    "trial_path",
+    "wheel_motion",
+]

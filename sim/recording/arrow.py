@@ -1,0 +1,169 @@
+"""Arrow columns of rerun components, built directly, and the two native calls that send them.
+
+Why this file touches rerun's private API: a MuJoCo trial sends ~20 entities (signals per
+group, the car's transforms, the x-y path, metrics, the convergence chart, the error
+surface). Through the SDK's public layers (`rr.send_columns`, `rr.log` with archetypes) the
+Python work per call -- attrs converters, validation, exception context, batch conversion
+-- costs as much as the native call itself, which put the recorder at 10 % of a MuJoCo run.
+Here the Arrow arrays are built once per trial with pyarrow and handed to the two native
+functions those public calls end in (`rerun_bindings.send_arrow_chunk`,
+`rerun_bindings.log_arrow_msg`). Every builder states the public call whose data it
+reproduces, and tests/test_recording.py checks the builders against the SDK's own
+arrays, so a change of the SDK's Arrow types fails a test instead of writing a file the
+viewer misreads. This is the only module that imports `rerun_bindings`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun_bindings
+
+# The SDK's TensorData converter costs ~0.3 ms a call (attrs converters, casts); a run logs
+# up to three per trial. This builds the same Arrow array directly (a test checks it equals
+# the SDK's); it is logged through log_static.
+_TENSOR_TYPE = rr.components.TensorDataBatch._ARROW_DATATYPE
+_BUFFER_TYPE = _TENSOR_TYPE.field("buffer").type  # dense union over element types
+_EMPTY_CHILDREN = [pa.nulls(0, type=f.type) for f in _BUFFER_TYPE]
+_UNION_CODE = {
+    np.dtype(np.float32): [f.name for f in _BUFFER_TYPE].index("F32"),
+    np.dtype(np.float64): [f.name for f in _BUFFER_TYPE].index("F64"),
+}
+
+# constant parts of the array, built once: union type id and offset buffers (one element),
+# the dimension-name arrays by names, the struct's field types
+_UNION_BUFFERS = {
+    code: [None, pa.py_buffer(np.int8([code]).tobytes()), pa.py_buffer(np.int32([0]).tobytes())]
+    for code in _UNION_CODE.values()
+}
+_SHAPE_TYPE = _TENSOR_TYPE.field("shape").type
+_NAMES_TYPE = _TENSOR_TYPE.field("names").type
+_TENSOR_FIELDS = list(_TENSOR_TYPE)
+_DIM_NAMES: dict[tuple[str, ...] | None, pa.Array] = {}
+
+
+def tensor_arrow(values: np.ndarray, names: Sequence[str] | None = None) -> pa.Array:
+    """One TensorData (float32 or float64 array of any shape) as the SDK's Arrow array."""
+    flat = np.ascontiguousarray(values).ravel()
+    code = _UNION_CODE[flat.dtype]
+    child = pa.ListArray.from_arrays(
+        pa.array(np.array([0, len(flat)], np.int32)), pa.array(flat), type=_BUFFER_TYPE[code].type
+    )
+    children = list(_EMPTY_CHILDREN)
+    children[code] = child
+    buffer = pa.Array.from_buffers(
+        type=_BUFFER_TYPE, length=1, buffers=_UNION_BUFFERS[code], children=children
+    )
+    shape = pa.ListArray.from_arrays(
+        pa.array(np.array([0, np.ndim(values)], np.int32)),
+        pa.array(np.asarray(np.shape(values), np.uint64)),
+        type=_SHAPE_TYPE,
+    )
+    key = tuple(names) if names is not None else None
+    dims = _DIM_NAMES.get(key)
+    if dims is None:
+        dims = _DIM_NAMES[key] = pa.array(
+            [list(key) if key is not None else None], type=_NAMES_TYPE
+        )
+    return pa.StructArray.from_arrays([shape, dims, buffer], fields=_TENSOR_FIELDS)
+
+
+# descriptors and constant batches, built once
+SERIES_COLORS = rr.SeriesLines.descriptor_colors()
+BAR_VALUES = rr.BarChart.descriptor_values()
+BAR_ABSCISSA = rr.BarChart.descriptor_abscissa()
+_BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.descriptor_color())
+BAR_COLOR_DESC, BAR_COLOR_ARROW = _BAR_COLOR.component_descriptor(), _BAR_COLOR.as_arrow_array()
+TENSOR_DATA = rr.Tensor.descriptor_data()
+TENSOR_RANGE = rr.Tensor.descriptor_value_range()
+RANGE_TYPE = rr.components.ValueRangeBatch._ARROW_DATATYPE
+SCALARS = rr.Scalars.descriptor_scalars()
+
+
+_SCALARS_TYPE = pa.list_(pa.float64())
+
+
+def scalars_arrow(values: np.ndarray) -> pa.Array:
+    """Scalars (rows, channels) as the Arrow column rr.Scalars.columns(scalars=values)
+    sends (a list of `channels` float64 per row), built directly."""
+    values = np.asarray(values, float)
+    rows, channels = values.shape
+    offsets = pa.array(np.arange(0, rows * channels + 1, channels, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, pa.array(values.ravel()), type=_SCALARS_TYPE)
+
+
+_TRANSFORM_COLUMNS = list(
+    rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=[[0.0, 0.0, 0.0, 1.0]])
+)
+_TRANSLATION, _QUATERNION = (c.component_descriptor() for c in _TRANSFORM_COLUMNS)
+_TRANSLATION_TYPE, _QUATERNION_TYPE = (c.as_arrow_array().type for c in _TRANSFORM_COLUMNS)
+
+
+def transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
+    """Transform3D columns, one row per sample, of translations (S, 3) and quaternions
+    (S, 4) x, y, z, w: what rr.Transform3D.columns(translation=, quaternion=) sends."""
+    out = {}
+    for desc, kind, values in (
+        (_TRANSLATION, _TRANSLATION_TYPE, translation),
+        (_QUATERNION, _QUATERNION_TYPE, quaternion),
+    ):
+        values = np.asarray(values, np.float32)
+        inner = pa.FixedSizeListArray.from_arrays(pa.array(values.ravel()), type=kind.value_type)
+        offsets = pa.array(np.arange(len(values) + 1, dtype=np.int32))
+        out[desc] = pa.ListArray.from_arrays(offsets, inner, type=kind)
+    return out
+
+
+_STRIP2D = {
+    b.component_descriptor(): b.as_arrow_array().type
+    for b in rr.LineStrips2D(
+        [np.zeros((2, 2))], colors=[(0, 0, 0)], radii=[1.0]
+    ).as_component_batches()
+}
+_STRIPS2D, _STRIP2D_RADII, _STRIP2D_COLORS = (
+    rr.LineStrips2D.descriptor_strips(),
+    rr.LineStrips2D.descriptor_radii(),
+    rr.LineStrips2D.descriptor_colors(),
+)
+_STRIPS2D_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+
+
+def strip2d_arrow(xy: np.ndarray, rgb: tuple[int, int, int], radius: float) -> dict:
+    """One LineStrips2D strip through the points xy (N, 2), opaque colour rgb, radius:
+    what rr.LineStrips2D([xy], colors=[rgb], radii=[radius]) logs."""
+    kind = _STRIPS2D_TYPE
+    flat = pa.array(np.asarray(xy, np.float32).ravel())
+    points = pa.FixedSizeListArray.from_arrays(flat, type=kind.value_type)
+    strips = pa.ListArray.from_arrays(pa.array(np.array([0, len(xy)], np.int32)), points, type=kind)
+    r, g, b = rgb
+    return {
+        _STRIPS2D: strips,
+        _STRIP2D_RADII: pa.array([radius], pa.float32()),
+        _STRIP2D_COLORS: pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()),
+    }
+
+
+def time_column(t: np.ndarray) -> rr.TimeColumn:
+    """The `time` index (duration) for times t (S,) s, rounded to whole ns (the SDK
+    truncates, so 0.29 s would become 289999999 ns)."""
+    return rr.TimeColumn("time", duration=np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]"))
+
+
+# -- the two native calls ---------------------------------------------------------------
+# rec.send_columns / rec.log with prebuilt Arrow arrays end in these two calls.
+
+
+def send_chunk(recording: object, entity: str, timelines: dict[str, pa.Array], components: dict):
+    """What rec.send_columns(entity, ...) sends: equal-length index and component columns
+    (Arrow arrays; components keyed by ComponentDescriptor). recording: rec.to_native()."""
+    rerun_bindings.send_arrow_chunk(
+        entity, timelines=timelines, components=components, recording=recording
+    )
+
+
+def log_static(recording: object, entity: str, components: dict) -> None:
+    """What rec.log(entity, batches, static=True) logs (Arrow arrays by descriptor)."""
+    rerun_bindings.log_arrow_msg(entity, components=components, static_=True, recording=recording)

@@ -1,0 +1,142 @@
+"""The default blueprint: the layout a recording opens with in the viewer.
+
+One function, `blueprint(layout, xy_bounds)`, from the channel names a run logs per signal
+group (sim/channels.layout) and the x-y extent of the reference.
+"""
+
+from __future__ import annotations
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from sim.channels import WHEELS
+
+# Per-channel views: (view title, signal group, channels shown). A view shows the chosen
+# channels of every trial (the others hidden by a view default), so each trial keeps its one
+# colour and the title says what is drawn. Views whose channels a run lacks are left out.
+CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
+    "error": (
+        ("e_x (m)", "error", ("e_x",)),
+        ("e_y (m)", "error", ("e_y",)),
+        ("e_theta (rad)", "error", ("e_theta",)),
+    ),
+    "input": (
+        ("v (m/s): learned, applied", "input", ("v", "v_applied")),
+        ("omega (rad/s): learned, applied", "input", ("omega", "omega_applied")),
+        ("steering (rad): delta, knuckles", "input", ("delta", "delta_left", "delta_right")),
+        ("servo targets (rad)", "input", ("delta_cmd_left", "delta_cmd_right")),
+        ("wheel speed (rad/s)", "input", tuple(f"wheel_speed_{w}" for w in WHEELS)),
+        ("input saturated (1 = clipped)", "input", ("saturated",)),
+    ),
+    "slip": (
+        ("sideslip at CoG (rad): measured, kinematic", "slip", ("sideslip", "sideslip_kinematic")),
+        ("slip angle (rad)", "slip", tuple(f"slip_angle_{w}" for w in WHEELS)),
+        ("slip ratio", "slip", tuple(f"slip_ratio_{w}" for w in WHEELS)),
+        ("normal force (N)", "slip", tuple(f"normal_force_{w}" for w in WHEELS)),
+    ),
+}
+
+
+def _channel_views(group: str, layout: dict[str, list[str]]) -> list[rrb.TimeSeriesView]:
+    names = layout.get(group, [])
+    views = []
+    for title, grp, shown in CHANNEL_VIEWS[group]:
+        mask = [n in shown for n in names]
+        if not any(mask):
+            continue
+        views.append(
+            rrb.TimeSeriesView(
+                origin=f"/signals/{grp}",
+                name=title,
+                defaults=[rr.SeriesLines.from_fields(visible_series=mask)],
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
+        )
+    return views
+
+
+# tensor dims (trial, time): time across, trials down (trial 1 at the top)
+_TRIAL_BY_TIME = rrb.TensorSliceSelection(
+    width=rr.encodings.TensorDimensionSelection(1),
+    height=rr.encodings.TensorDimensionSelection(0),
+)
+
+
+def blueprint(
+    layout: dict[str, list[str]], xy_bounds: tuple[float, float, float, float] | None = None
+) -> rrb.Blueprint:
+    """The layout the file opens with: 3D world and x-y paths; the error channels, inputs,
+    sector and slip over time; the convergence chart and the error surface.
+
+    layout: signal group -> channel names as logged; xy_bounds: (x_min, x_max, y_min,
+    y_max) m of the x-y view.
+    """
+    world = rrb.Spatial3DView(
+        origin="/world",
+        name="World (car of selected trials)",
+        eye_controls=rrb.EyeControls3D(
+            position=[0.0, -3.5, 3.0], look_target=[0.0, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0]
+        ),
+    )
+    bounds = None
+    if xy_bounds is not None:
+        x0, x1, y0, y1 = xy_bounds
+        # the x-y parents are mirrored in y (see Recorder), so the view range is too
+        bounds = rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0])
+    paths = rrb.Spatial2DView(
+        origin="/",
+        contents=["/reference/**", "/trials/**"],
+        name="x-y paths, m (Figs. 4, 8)",
+        visual_bounds=bounds,
+    )
+    signals = rrb.Vertical(
+        *_channel_views("error", layout),
+        rrb.Tabs(*_channel_views("input", layout)),
+        row_shares=[1, 1, 1, 1.3],
+    )
+    sector = rrb.TimeSeriesView(
+        origin="/signals/sector",
+        name="Active sector (Figs. 5, 9)",
+        plot_legend=rrb.PlotLegend(visible=False),
+    )
+    more: list[rrb.View] = list(_channel_views("slip", layout))
+    other = [
+        rrb.TimeSeriesView(
+            origin="/signals/other",
+            name="other plant channels",
+            plot_legend=rrb.PlotLegend("RightTop"),
+        )
+    ]
+    if not layout.get("other"):
+        other = []
+    elif more:  # with tyre views: a tab beside them; else a tab beside the chart (below)
+        more += other
+        other = []
+    convergence = rrb.Tabs(
+        rrb.BarChartView(
+            origin="/convergence/log10_rms_error", name="log10 rms error per trial (Figs. 7, 11)"
+        ),
+        rrb.TimeSeriesView(
+            origin="/metrics",
+            name="metrics (select the trial timeline)",
+            plot_legend=rrb.PlotLegend("RightTop"),
+        ),
+        *other,
+    )
+    surface = rrb.TensorView(
+        origin="/error_surface/log10_norm",
+        name="log10 ||e||, trial x time (Figs. 6, 10)",
+        slice_selection=_TRIAL_BY_TIME,
+        scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis"),
+        view_fit="Fill",
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, paths),
+            signals,
+            rrb.Vertical(sector, *([rrb.Tabs(*more)] if more else []), convergence, surface),
+            column_shares=[4, 4, 3],
+        ),
+        rrb.TimePanel(timeline="time", state="collapsed"),
+        collapse_panels=True,
+    )

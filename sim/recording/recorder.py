@@ -1,0 +1,525 @@
+"""The Recorder: a run streamed to a rerun recording, trial by trial (sim/recording/__init__.py
+lists the entities and timelines)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from ilc.errors import JetracerError
+from ilc.trial import TrialData
+from sim.channels import group_columns, layout
+from sim.colors import REFERENCE_RGB, grade, to_rgb8, trial_grade, trial_rgb8
+from sim.plant import World
+from sim.recording.arrow import (
+    BAR_ABSCISSA,
+    BAR_COLOR_ARROW,
+    BAR_COLOR_DESC,
+    BAR_VALUES,
+    RANGE_TYPE,
+    SCALARS,
+    SERIES_COLORS,
+    TENSOR_DATA,
+    TENSOR_RANGE,
+    log_static,
+    scalars_arrow,
+    send_chunk,
+    strip2d_arrow,
+    tensor_arrow,
+    time_column,
+    transform_arrow,
+)
+from sim.recording.blueprint import blueprint
+from sim.recording.car import car_geometry, shape_batches, wheel_motion
+from sim.references import ReferenceSamples
+
+APP_ID = "jetracer-ilc"
+SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
+# the error surface is re-logged after trial 1, every SURFACE_EVERY-th, the last (and a
+# failed one) and at close(): re-sending the whole (trial, time) tensor after every trial
+# was a tenth of the recorder's time; a killed run's surface lacks at most the
+# SURFACE_EVERY - 1 trials before the kill (their signals are all in the file)
+SURFACE_EVERY = 5
+LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
+METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
+
+
+def trial_path(k: int) -> str:
+    """The per-trial leaf of every per-trial entity: trial_001, trial_002, ..."""
+    return f"trial_{k:03d}"
+
+
+def flatten_properties(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts, dataclasses, lists and arrays -> {"a.b.0": value} with values a rerun
+    AnyValues accepts: bool, int, float, str, or flat lists of float / str. Numeric arrays
+    of more than one dimension are stored flat with a `<key>.shape` entry; None as "None"."""
+    out: dict[str, Any] = {}
+    key = prefix or "value"
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.update(flatten_properties(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if isinstance(obj, (np.generic,)):
+        obj = obj.item()
+    if obj is None:
+        out[key] = "None"
+    elif isinstance(obj, (bool, int, float, str)):
+        out[key] = obj
+    elif isinstance(obj, Path):
+        out[key] = str(obj)
+    elif isinstance(obj, (list, tuple, np.ndarray)):
+        items = list(obj) if not isinstance(obj, np.ndarray) else None
+        if items is not None and items and all(isinstance(v, str) for v in items):
+            out[key] = [str(v) for v in items]
+            return out
+        try:
+            arr = np.asarray(obj)
+        except ValueError:
+            arr = np.asarray([], dtype=object)
+        if arr.size == 0 and arr.dtype != object:
+            out[key] = "[]"
+        elif arr.dtype.kind in "biuf":
+            out[key] = [float(v) for v in arr.ravel()]
+            if arr.ndim > 1:
+                out[f"{key}.shape"] = [float(n) for n in arr.shape]
+        else:
+            for i, v in enumerate(obj):
+                out.update(flatten_properties(v, f"{key}.{i}"))
+    else:
+        out[key] = str(obj)
+    return out
+
+
+def _surface_columns(n_samples: int) -> np.ndarray:
+    """Sample indices (C,) kept in the error surface: all, or SURFACE_MAX_COLUMNS evenly."""
+    if n_samples <= SURFACE_MAX_COLUMNS:
+        return np.arange(n_samples)
+    return np.unique(np.round(np.linspace(0, n_samples - 1, SURFACE_MAX_COLUMNS)).astype(int))
+
+
+def _log10(x: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.log10(np.maximum(x, LOG10_FLOOR))
+
+
+class Recorder:
+    """Streams a run to `path` (and, with `connect`, live to a viewer at that gRPC URL).
+
+    properties: the resolved scenario, gains, certificate, versions, ... (nested dicts);
+    each top-level entry becomes one recording property. reference: the reference sampled
+    on the trial grid. Headless: never spawns a viewer.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        run_id: str,
+        properties: dict,
+        reference: ReferenceSamples,
+        n_trials: int,
+        world: World,
+        connect: str | None = None,
+        *,
+        channels: Iterable[str] | None = None,
+        world_every: int = 10,
+    ) -> None:
+        self.path = Path(path)
+        self.run_id = str(run_id)
+        self.reference = reference
+        self.n_trials = int(n_trials)
+        self.world = world
+        self.world_every = max(int(world_every), 1)
+        self.connect = connect
+        self._car = car_geometry(world)
+        self._rms: list[float] = []
+        self._trials: list[int] = []
+        self._surface_idx = _surface_columns(len(reference.time))
+        self._surface: list[np.ndarray] = []  # per trial (C,) log10 ||e|| at kept samples
+        # the same rows stacked as they come (trial, C), while every row has C columns
+        self._surface_buf = np.empty((max(self.n_trials, 1), len(self._surface_idx)), np.float32)
+        self._surface_full = True
+        self._surface_logged = 0  # rows in the last logged surface
+        self._animated: set[int] = set()
+        self._last: tuple[int, TrialData] | None = None
+        self._series_named: set[str] = set()
+        self._other: list[str] = []  # channel names of /metrics/other
+        self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
+        self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
+        self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
+        self._closed = False
+        self._warned = False
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # send_properties=False: no wall-clock start time, so identical runs give identical data
+        self.rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=False)
+        self.rec.set_log_time_enabled(False)
+        self._native = self.rec.to_native()
+        sinks: list[Any] = [rr.FileSink(str(self.path))]
+        if connect:
+            sinks.append(rr.GrpcSink(connect))
+        # the blueprint's channels, expected from what the plant declares; re-sent when
+        # the first trial logs others
+        self._layout = layout(channels if channels is not None else ())
+        ref_xy = np.asarray(reference.state[:, :2], float)
+        margin = 0.15 * float(np.ptp(ref_xy, axis=0).max()) + 0.1
+        lo, hi = ref_xy.min(axis=0) - margin, ref_xy.max(axis=0) + margin
+        self._xy_bounds = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+        self.rec.set_sinks(*sinks, default_blueprint=self._blueprint())
+        self.rec.send_recording_name(self.run_id)
+        self._send_properties(properties)
+        self._log_static()
+        if connect:
+            try:
+                self.rec.flush()
+            except RuntimeError as exc:
+                self.rec.disconnect()
+                raise JetracerError(
+                    f"recording: cannot reach the rerun viewer at {connect} ({exc}); start "
+                    "one with `rerun` (it listens on rerun+http://127.0.0.1:9876/proxy) or "
+                    "run without --connect"
+                ) from None
+        else:
+            self.rec.flush()
+
+    def _color(self, k: int) -> tuple[int, int, int]:
+        """trial_rgb8(k, n_trials); those of trials 1..n_trials computed at once (the same
+        arithmetic, vectorised: one call costs what all of them do)."""
+        if not self._colors and 0 < self.n_trials <= 10_000:
+            n = self.n_trials
+            rgb = np.clip(np.round(grade(trial_grade(np.arange(1, n + 1), n)) * 255.0), 0, 255)
+            self._colors = {
+                i + 1: (int(r), int(g), int(b)) for i, (r, g, b) in enumerate(rgb.astype(int))
+            }
+        color = self._colors.get(k)
+        if color is None:  # a trial beyond n_trials (or n_trials too many to precompute)
+            color = self._colors[k] = trial_rgb8(k, self.n_trials)
+        return color
+
+    def _blueprint(self) -> rrb.Blueprint:
+        return blueprint(self._layout, self._xy_bounds)
+
+    # -- static content -----------------------------------------------------------------
+
+    def _send_properties(self, properties: dict) -> None:
+        loose: dict[str, Any] = {}
+        for name, value in (properties or {}).items():
+            flat = flatten_properties(value)
+            if isinstance(value, dict) or dataclasses.is_dataclass(value):
+                if flat:
+                    self.rec.send_property(str(name), rr.AnyValues(**flat))
+            else:
+                loose.update(flatten_properties(value, str(name)))
+        loose.update(
+            run_id=self.run_id,
+            n_trials=self.n_trials,
+            plant=self.world.kind,
+            world_every=self.world_every,
+        )
+        self.rec.send_property("run", rr.AnyValues(**loose))
+
+    def _log_static(self) -> None:
+        rec, ref = self.rec, self.reference
+        grey = to_rgb8(REFERENCE_RGB)
+        xy = np.asarray(ref.state[:, :2], float)
+        rec.log(
+            "/reference/path",
+            rr.LineStrips2D([xy], colors=[grey], radii=[0.01], labels=["reference"]),
+            static=True,
+        )
+        rec.log("/reference/start", rr.Points2D(xy[:1], colors=[grey], radii=[0.04]), static=True)
+        # 2D views draw y down; a mirror on the parents shows x-y with y up (values unchanged)
+        flip = rr.Transform3D(scale=[1.0, -1.0, 1.0])
+        rec.log("/reference", flip, static=True)
+        rec.log("/trials", flip, static=True)
+
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        for p in self.world.patches:
+            lo = np.minimum(lo, [p.x_min, p.y_min])
+            hi = np.maximum(hi, [p.x_max, p.y_max])
+        lo, hi = lo - 1.0, hi + 1.0
+        rec.log(
+            "/world/floor",
+            rr.Boxes3D(
+                mins=[[lo[0], lo[1], -0.01]],
+                sizes=[[*(hi - lo), 0.01]],
+                colors=[(90, 90, 90, 255)],
+                fill_mode="solid",
+            ),
+            static=True,
+        )
+        for i, p in enumerate(self.world.patches):
+            mu = float(p.friction)
+            # low friction blue, high friction brown; mu = 1 (dry floor) in between
+            shade = np.clip(mu, 0.0, 1.5) / 1.5
+            color = to_rgb8((0.25 + 0.5 * shade, 0.45, 0.9 - 0.6 * shade))
+            rec.log(
+                f"/world/patches/patch_{i}",
+                rr.Boxes3D(
+                    mins=[[p.x_min, p.y_min, 0.0]],
+                    sizes=[[p.x_max - p.x_min, p.y_max - p.y_min, 0.001]],
+                    colors=[(*color, 200)],
+                    labels=[f"mu = {mu:g}"],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
+        rec.log(
+            "/world/reference",
+            rr.LineStrips3D(
+                [np.column_stack([xy, np.full(len(xy), 0.002)])], colors=[grey], radii=[0.006]
+            ),
+            static=True,
+        )
+
+    def _series_style(self, entity: str, names: list[str], k: int, step: bool = False) -> None:
+        """Static SeriesLines of one trial's entity: channel names, the trial's colour on
+        every channel, step interpolation for piecewise-constant signals. The names batch
+        is built once per channel list (the SDK's archetype path costs several times more)."""
+        key = (tuple(names), step)
+        parts = self._series_parts.get(key)
+        if parts is None:
+            batches = [rr.components.NameBatch(names).described(rr.SeriesLines.descriptor_names())]
+            if step:
+                batches.append(
+                    rr.components.InterpolationModeBatch("StepAfter").described(
+                        rr.SeriesLines.descriptor_interpolation_mode()
+                    )
+                )
+            parts = [(b.component_descriptor(), b.as_arrow_array()) for b in batches]
+            self._series_parts[key] = parts
+        r, g, b = self._color(k)
+        packed = np.full(len(names), (r << 24) | (g << 16) | (b << 8) | 0xFF, np.uint32)
+        self._static(entity, {**dict(parts), SERIES_COLORS: pa.array(packed, pa.uint32())})
+
+    # -- the direct path to the SDK's native calls (sim/recording/arrow.py says why) -------
+
+    def _send(self, entity: str, timelines: dict[str, pa.Array], components: dict) -> None:
+        send_chunk(self._native, entity, timelines, components)
+
+    def _static(self, entity: str, components: dict) -> None:
+        log_static(self._native, entity, components)
+
+    def animated(self, k: int) -> bool:
+        """Whether trial k (1-based) gets the animated car: trial 1, the last, every
+        world_every-th."""
+        return k == 1 or k == self.n_trials or k % self.world_every == 0
+
+    # -- per trial ----------------------------------------------------------------------
+
+    def log_trial(self, k: int, trial: TrialData, metrics: dict) -> None:
+        """Send trial k (1-based): its signals, path, metrics, the convergence chart
+        (re-logged static), the error surface (re-logged static every SURFACE_EVERY-th
+        trial), the car animation when selected; then flush."""
+        if self._closed:
+            raise RuntimeError("Recorder.log_trial after close()")
+        rec = self.rec
+        leaf = trial_path(k)
+        color = self._color(k)
+        t = np.asarray(trial.time, float)
+        times = {"time": time_column(t).as_arrow_array()}
+
+        logged: dict[str, list[str]] = {}
+        for group, (names, values) in group_columns(trial).items():
+            logged[group] = names
+            entity = f"/signals/{group}/{leaf}"
+            self._send(entity, times, {SCALARS: scalars_arrow(values)})
+            self._series_style(entity, names, k, step=group == "sector")
+        if logged != self._layout:
+            # the channels differ from what the blueprint expected: re-send it
+            self._layout = logged
+            rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+
+        finite = np.all(np.isfinite(trial.state[:, :2]), axis=1)
+        xy = np.asarray(trial.state[finite, :2], float)
+        self._static(f"/trials/path/{leaf}", strip2d_arrow(xy, color, 0.006))
+        self._log_metrics(k, metrics)
+        self._add_surface_row(trial)
+        if k == 1 or k % SURFACE_EVERY == 0 or k >= self.n_trials or trial.failed:
+            self._log_surface()
+        if self.animated(k) or trial.failed:
+            self._animate(k, trial)
+        self._last = (k, trial)
+        self._flush()
+
+    def _log_metrics(self, k: int, metrics: dict) -> None:
+        """The named metrics (METRIC_ORDER) as /metrics/<name>, the others a plant or law
+        adds (saturated_fraction, slip peaks, ...) as channels of /metrics/other; one row
+        per trial on `trial`. Then the convergence chart, re-logged static."""
+        rec = self.rec
+        trials = {"trial": pa.array([k], pa.int64())}  # what rr.TimeColumn(sequence=[k]) sends
+        numeric = {
+            key: float(v)
+            for key, v in metrics.items()
+            if key != "trial" and isinstance(v, int | float | np.number) and not isinstance(v, bool)
+        }
+        named = [key for key in METRIC_ORDER if key in numeric]
+        # one row [value] per named metric, built at once; each entity gets its row (a slice)
+        rows = scalars_arrow(np.array([[numeric[key]] for key in named]).reshape(-1, 1))
+        for i, key in enumerate(named):
+            entity = f"/metrics/{key}"
+            self._send(entity, trials, {SCALARS: rows.slice(i, 1)})
+            if entity not in self._series_named:
+                rec.log(entity, rr.SeriesLines(names=[key]), static=True)
+                self._series_named.add(entity)
+        # channels of /metrics/other keep their first-seen order; new names are appended
+        new = sorted(key for key in numeric if key not in METRIC_ORDER and key not in self._other)
+        if new:
+            self._other += new
+            rec.log("/metrics/other", rr.SeriesLines(names=self._other), static=True)
+        if self._other:
+            row = np.array([numeric.get(key, math.nan) for key in self._other])
+            self._send("/metrics/other", trials, {SCALARS: scalars_arrow(row[None])})
+        self._trials.append(k)
+        self._rms.append(numeric.get("rms_error", math.nan))
+        values = _log10(np.array(self._rms))
+        self._static(
+            "/convergence/log10_rms_error",
+            {
+                BAR_VALUES: tensor_arrow(values),
+                BAR_ABSCISSA: tensor_arrow(np.array(self._trials, float)),
+                BAR_COLOR_DESC: BAR_COLOR_ARROW,
+            },
+        )
+
+    def _add_surface_row(self, trial: TrialData) -> None:
+        """The trial's row of the error surface: log10 ||e|| at the kept samples."""
+        idx = self._surface_idx
+        err = np.asarray(trial.error, float)
+        if len(err) != len(self.reference.time):  # a trial on another grid: resample by index
+            idx = np.unique(np.round(np.linspace(0, len(err) - 1, len(idx))).astype(int))
+        row = _log10(np.linalg.norm(err[idx], axis=1)).astype(np.float32)
+        self._surface.append(row)
+        buf, n = self._surface_buf, len(self._surface)
+        if len(row) == buf.shape[1] and n <= len(buf) and self._surface_full:
+            buf[n - 1] = row  # rows so far are buf[:n]: no re-stacking of earlier trials
+        else:  # a row of another width, or more trials than announced
+            self._surface_full = False
+
+    def _log_surface(self) -> None:
+        """log10 ||e|| of every trial so far, (trial, time) with trial 1 in row 0."""
+        n = len(self._surface)
+        if self._surface_full:
+            values = self._surface_buf[:n]
+        else:
+            width = min(len(s) for s in self._surface)
+            values = np.stack([s[:width] for s in self._surface])  # (trial, time)
+        finite = values[np.isfinite(values)]
+        # colour range: the 5th percentile up, so the exact zeros at t = 0 (every trial
+        # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
+        lo = float(np.percentile(finite, 5)) if finite.size else 0.0
+        hi = float(finite.max()) if finite.size else 1.0
+        value_range = pa.FixedSizeListArray.from_arrays(
+            pa.array([lo, max(hi, lo + 1e-6)], pa.float64()), type=RANGE_TYPE
+        )  # what rr.components.ValueRangeBatch([(lo, hi)]) holds
+        self._static(
+            "/error_surface/log10_norm",
+            {TENSOR_DATA: tensor_arrow(values, ("trial", "time")), TENSOR_RANGE: value_range},
+        )
+        self._surface_logged = n
+
+    def _animate(self, k: int, trial: TrialData) -> None:
+        """The car of trial k driven along its states on `time` (rear-axle pose)."""
+        if k in self._animated:
+            return
+        self._animated.add(k)
+        rec, car = self.rec, self._car
+        root = f"/world/car/{trial_path(k)}"
+        ok = np.all(np.isfinite(trial.state), axis=1)
+        if not ok.any():
+            return
+        t = np.asarray(trial.time, float)[ok]
+        x, y, th = np.asarray(trial.state, float)[ok].T
+        rec.log(
+            f"/world/paths/{trial_path(k)}",
+            rr.LineStrips3D(
+                [np.column_stack([x, y, np.full_like(x, 0.003)])],
+                colors=[self._color(k)],
+                radii=[0.004],
+            ),
+            static=True,
+        )
+        times = {"time": time_column(t).as_arrow_array()}
+        z = np.zeros_like(th)
+        self._send(
+            root,
+            times,
+            transform_arrow(
+                np.column_stack([x, y, np.full_like(x, car.height)]),
+                np.column_stack([z, z, np.sin(0.5 * th), np.cos(0.5 * th)]),
+            ),
+        )
+        # the body in the trial's colour (keeping the model's alpha), on the car entity
+        tint = self._color(k)
+        alpha = car.body[0].rgba[3] if car.body else 255
+        if car.body:
+            rec.log(root, shape_batches(car.body, (*tint, alpha)), static=True)
+        sub = trial if ok.all() else _subset(trial, ok)
+        for wheel in car.wheels:
+            entity = f"{root}/wheel_{wheel.name}"
+            self._send(entity, times, transform_arrow(*wheel_motion(wheel, sub)))
+        if self._wheel_shapes is None:  # the same for every animated trial: built once
+            self._wheel_shapes = [
+                (
+                    f"wheel_{wheel.name}",
+                    {
+                        b.component_descriptor(): b.as_arrow_array()
+                        for b in shape_batches(wheel.shapes)
+                    },
+                )
+                for wheel in car.wheels
+            ]
+        for sub_path, components in self._wheel_shapes:
+            self._static(f"{root}/{sub_path}", components)
+
+    def _flush(self) -> None:
+        try:
+            self.rec.flush()
+        except RuntimeError as exc:  # the live viewer went away; the file sink still works
+            if not self._warned:
+                warnings.warn(
+                    f"recording: live stream to {self.connect} failed: {exc}", stacklevel=3
+                )
+                self._warned = True
+
+    def close(self) -> None:
+        """Animate the last trial and complete the error surface if they were not (a run
+        that stopped early), flush and disconnect. Safe to call twice."""
+        if self._closed:
+            return
+        if self._last is not None:
+            self._animate(*self._last)
+        if self._surface_logged < len(self._surface):  # a run that stopped early
+            self._log_surface()
+        self._flush()
+        self.rec.disconnect()
+        self._closed = True
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _subset(trial: TrialData, rows: np.ndarray) -> TrialData:
+    """The trial restricted to some samples (rows (S,) bool), extras included."""
+    extras = {k: np.asarray(v)[rows] for k, v in trial.extras.items() if np.ndim(v) >= 1}
+    return TrialData(
+        trial.time[rows],
+        trial.state[rows],
+        trial.input[rows],
+        trial.error[rows],
+        extras,
+        trial.failed,
+    )
