@@ -24,20 +24,20 @@ from rerun.chunk import RrdReader
 
 from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
+from sim.channels import WHEELS
 from sim.colors import trial_rgb8
 from sim.mujoco_plant import DEFAULT_MODEL_PATH
+from sim.plant import World
 from sim.recording import (
     LOG10_FLOOR,
     METRIC_ORDER,
-    WHEELS,
     Recorder,
-    WorldSpec,
     box_car,
     mjcf_car,
-    tensor_arrow,
     trial_path,
     wheel_motion,
 )
+from sim.recording.arrow import tensor_arrow
 from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
@@ -57,8 +57,12 @@ PROPERTIES = {
 }
 
 
-def _record(path: Path, samples, result, world: WorldSpec | None = None, **kw) -> Path:
-    world = world or WorldSpec("kinematic", world_every=2)
+KINEMATIC = World("kinematic", 0.15, 0.16)
+MJCF = World("mujoco", 0.15, 0.16, DEFAULT_MODEL_PATH)
+
+
+def _record(path: Path, samples, result, world: World = KINEMATIC, **kw) -> Path:
+    kw.setdefault("world_every", 2)
     rec = Recorder(path, "test-run", PROPERTIES, samples, N_TRIALS, world, **kw)
     for k, (trial, m) in enumerate(zip(result.trials, result.metrics, strict=True), start=1):
         rec.log_trial(k, trial, m)
@@ -371,10 +375,10 @@ KILL_SCRIPT = textwrap.dedent(
     sys.path.insert(0, {tests!r})
     from pathlib import Path
     import test_recording as t
-    from sim.recording import Recorder, WorldSpec
+    from sim.recording import Recorder
 
     samples, result = t._experiment()
-    rec = Recorder(Path({path!r}), "killed", {{}}, samples, 5, WorldSpec("kinematic"))
+    rec = Recorder(Path({path!r}), "killed", {{}}, samples, 5, t.KINEMATIC)
     for k, (trial, m) in enumerate(zip(result.trials, result.metrics), start=1):
         rec.log_trial(k, trial, m)
     # pretend to go on with trial 4 (no close(), no footer) and die in the middle of it
@@ -438,9 +442,8 @@ def test_mujoco_extras_logged(tmp_path):
         "new_per_wheel": rng.normal(size=(n, 4)),
     }
     trial = _synthetic_trial(n, extras)
-    world = WorldSpec("mujoco", model_path=DEFAULT_MODEL_PATH)
     path = tmp_path / "mj.rrd"
-    rec = Recorder(path, "mj", {}, _synthetic_reference(trial), 1, world)
+    rec = Recorder(path, "mj", {}, _synthetic_reference(trial), 1, MJCF)
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
     rec.close()
     leaf = trial_path(1)
@@ -484,7 +487,7 @@ def test_mujoco_extras_logged(tmp_path):
 def test_no_extras_logs_error_and_input_only(tmp_path):
     trial = _synthetic_trial()
     path = tmp_path / "bare.rrd"
-    rec = Recorder(path, "bare", {}, _synthetic_reference(trial), 1, WorldSpec("kinematic"))
+    rec = Recorder(path, "bare", {}, _synthetic_reference(trial), 1, KINEMATIC)
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1, "failed": "text is not logged"})
     rec.close()
     groups = {e.split("/")[2] for e in _entities(path) if e.startswith("/signals/")}
@@ -497,7 +500,7 @@ def test_failed_trial_path_skips_nan_rows(tmp_path):
     trial = _synthetic_trial()
     trial.state[30:] = np.nan
     path = tmp_path / "failed.rrd"
-    rec = Recorder(path, "failed", {}, _synthetic_reference(trial), 5, WorldSpec("kinematic"))
+    rec = Recorder(path, "failed", {}, _synthetic_reference(trial), 5, KINEMATIC)
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
     rec.close()
     strip = _static(path, f"/trials/path/{trial_path(1)}", "LineStrips2D:strips")[0]
@@ -642,3 +645,41 @@ def test_connect_streams_and_still_writes_file(run, rerun_cli, tmp_path):
         warnings.simplefilter("ignore")  # the server's file may lack a footer
         assert last in _entities(served)
         np.testing.assert_array_equal(_scalars(served, last), result.trials[-1].error)
+
+
+# ---------------------------------------------------------------------------------------
+# a real MuJoCo run draws the car of its model file
+
+
+def test_mujoco_run_records_the_mjcf_car(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from sim import config
+    from sim.runner import execute, prepare
+
+    prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 1}))
+    execute(prep, tmp_path / "run", figures=False)
+    path = tmp_path / "run" / "recording.rrd"
+    # expected from the model file itself (read as XML, independent of MuJoCo and of the
+    # recorder): the shell box and the visual wheel cylinder of the model file
+    root = ET.parse(DEFAULT_MODEL_PATH).getroot()
+    shell = root.find(".//geom[@name='shell']")
+    wheel = root.find(".//default[@class='wheel_visual']/geom")
+    axle = root.find(".//site[@name='rear_axle']")
+    half = [float(v) for v in shell.get("size").split()]
+    alpha = round(float(shell.get("rgba").split()[3]) * 255)
+    radius, half_width = (float(v) for v in wheel.get("size").split())
+    car = f"/world/car/{trial_path(1)}"
+    ents = _entities(path)
+    assert {car, *(f"{car}/wheel_{w}" for w in WHEELS)} <= ents
+    # the chassis: the shell, in the car frame (origin at the rear-axle site)
+    np.testing.assert_allclose(_static(path, car, "Boxes3D:half_sizes"), [half], rtol=1e-6)
+    center = np.array(shell.get("pos").split(), float) - np.array(axle.get("pos").split(), float)
+    np.testing.assert_allclose(_static(path, car, "Boxes3D:centers"), [center], atol=1e-7)
+    assert _static(path, car, "Boxes3D:colors")[0] & 0xFF == alpha
+    for w in WHEELS:  # each wheel part: the model's visual cylinder (and the spoke box)
+        ent = f"{car}/wheel_{w}"
+        np.testing.assert_allclose(_static(path, ent, "Cylinders3D:radii"), [radius], rtol=1e-6)
+        np.testing.assert_allclose(
+            _static(path, ent, "Cylinders3D:lengths"), [2 * half_width], rtol=1e-6
+        )
