@@ -18,6 +18,8 @@ COMMANDS = (
     "scenarios.cmd_run",
     "scenarios.cmd_compare",
     "scenarios.cmd_export",
+    "scenarios.cmd_learn",
+    "scenarios.cmd_replay",
     "scenarios.cmd_validate",
     "scenarios.cmd_sweep",
 )

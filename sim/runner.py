@@ -188,6 +188,26 @@ def run_id_of(s: Scenario) -> str:
     return f"{s.name}-{s.plant.kind}-{digest}"
 
 
+def build_law(
+    s: Scenario, samples: ReferenceSamples, vehicle: VehicleParams, u1: np.ndarray
+) -> tuple[LearningLaw, dict[str, Any]]:
+    """The scenario's learning law on the reference grid and a JSON-ready description of its
+    gains (with certificates for the DLRP law); u1 (S, 2) is trial 1's input."""
+    if s.ilc.law == "dlrp":
+        schedule, design = design_schedule(s)
+        return make_law(s, schedule, u1), design
+    from ilc.laws import make_law as make_baseline
+
+    law = make_baseline(
+        s.ilc.law,
+        reference=samples,
+        vehicle=vehicle,
+        dt=s.plant.control_period,
+        options=s.ilc.options,
+    )
+    return law, {"source": f"law '{s.ilc.law}' (no LMI design)"}
+
+
 def prepare(s: Scenario) -> Prepared:
     """Build and check everything; raises JetracerError before any output exists."""
     vehicle = vehicle_params(s)
@@ -203,20 +223,7 @@ def prepare(s: Scenario) -> Prepared:
             "what the ILC does anyway"
         )
     u1 = first_input(s.initial_input, samples)
-    if s.ilc.law == "dlrp":
-        schedule, design = design_schedule(s)
-        law = make_law(s, schedule, u1)
-    else:
-        from ilc.laws import make_law as make_baseline
-
-        law = make_baseline(
-            s.ilc.law,
-            reference=samples,
-            vehicle=vehicle,
-            dt=s.plant.control_period,
-            options=s.ilc.options,
-        )
-        design = {"source": f"law '{s.ilc.law}' (no LMI design)"}
+    law, design = build_law(s, samples, vehicle, u1)
     plant = make_plant(s, vehicle)
     return Prepared(
         scenario=s,
@@ -279,13 +286,15 @@ def execute(
     figures: bool = True,
     connect: str | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> dict:
     """Run the trials, writing the run directory as they finish; returns the summary.
 
     Protocol in_loop: every trial on the plant. replay: the kinematic learner learns and
     every learned schedule is played open loop on the plant; the reported trials are those
     replays. both: in_loop first (recorded), then the replay experiment, whose per-trial
-    metrics go to summary["replay"] and its trials to replay_trials.npz.
+    metrics go to summary["replay"] and its trials to replay_trials.npz. `extra` entries go
+    into summary.json as they are.
     """
     s = prep.scenario
     writer = RunWriter(
@@ -313,7 +322,7 @@ def execute(
         )
     trials: list[TrialData] = []
     t_start = _time.perf_counter()
-    extra: dict[str, Any] = {}
+    extra = dict(extra or {})
 
     def on_trial(k: int, trial: TrialData, m: dict) -> None:
         trials.append(trial)

@@ -69,10 +69,19 @@ def export_schedule(run_dir: Path, out: Path, period: float, trial: int | None =
     """Write the schedule as CSV (t, v, delta, delta_left, delta_right, wheel_speed) at
     `period` s; wheel angles by Ackermann (eq. 21), rear wheel speed v / r in rad/s."""
     sched, summary = schedule_of_run(run_dir, trial)
-    sched = sched.resample(period)
     veh = summary["config"]["vehicle"]
-    left, right = ackermann_angles(sched.delta, veh["wheelbase"], veh["track"])
-    wheel = sched.v / veh["wheel_radius"]
+    return write_schedule(out, sched.resample(period), veh["wheelbase"], veh["track"],
+                          veh["wheel_radius"])  # fmt: skip
+
+
+def write_schedule(
+    out: Path, sched: Schedule, wheelbase: float, track: float, wheel_radius: float
+) -> Path:
+    """Write `sched` as the robot's CSV (COLUMNS; every value to 17 digits, so it reads
+    back bit for bit), atomically: wheel angles by Ackermann (eq. 21) for wheelbase and
+    track (m), rear wheel speed v / wheel_radius in rad/s."""
+    left, right = ackermann_angles(sched.delta, wheelbase, track)
+    wheel = sched.v / wheel_radius
     out = Path(out)
     tmp = out.with_name(out.name + ".tmp")
     with tmp.open("w", newline="") as fh:
@@ -97,6 +106,8 @@ def load_schedule(path: Path) -> Schedule:
         d = np.array([float(r["delta"]) for r in rows])
     except (KeyError, TypeError, ValueError):
         raise JetracerError(f"{path} needs numeric columns t, v, delta") from None
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.isfinite(d))):
+        raise JetracerError(f"{path}: t, v, delta must be finite numbers")
     if len(t) < 2 or np.any(np.diff(t) <= 0):
         raise JetracerError(f"{path}: need at least two rows with increasing t")
     return Schedule(t, v, d)

@@ -1,0 +1,438 @@
+"""The real robot in the learning loop through files (`jetracer-ilc learn`).
+
+The paper's authors play a learned (v, delta) schedule open loop on the JetRacer and
+measure the car with an overhead camera. The loop, one trial per turn:
+
+    learn SCENARIO --out s1.csv                      trial 1's schedule (the initial input)
+    (the robot plays s1.csv, the camera logs log1.csv: t, x, y, theta)
+    learn SCENARIO --trial log1.csv --out s2.csv     one update of the scenario's law
+    (the robot plays s2.csv, ...)
+
+A schedule played open loop cannot carry feedback on the running trial (the DLRP law's
+K1 (x_{k+1} - x_k) term of eq. 28). The schedule of trial k+1 is therefore the law's
+controller evaluated along the logged path of trial k: for the DLRP law its feedforward
+u_k + K2_s edot_k, with the sector s in force along that path. `FeedforwardPart` is the
+same law run in the simulated loop, so a simulated run of it gives the trials the file loop
+gives (tests/test_robot_loop.py drives the loop through files with the MuJoCo car standing
+in for the robot).
+
+What the law keeps between trials goes into a state file (`LoopState`, .npz): the
+scenario's fingerprint, the trial number, and the learned input u_k before the limits (the
+schedule sent to the robot is clipped to the car's limits; the law goes on from the
+unclipped u_k, as in the simulated loop). The state also holds the SHA-256 of the schedule
+it wrote and of every log it learned from, so a wrong schedule or a log fed twice is an
+error, not a silently wrong update.
+
+The log: a CSV with a header naming at least t, x, y, theta (s, m, m, rad; other columns
+ignored), t = 0 when the schedule starts, at the camera's own rate, frames may be missing.
+It is resampled to the control grid by linear interpolation, theta unwrapped first and
+put on the 2 pi branch of the reference's start heading; gaps longer than `max_gap` are
+refused (interpolating across them would invent the path).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.trial import TrialData, tracking_error, trial_metrics
+from ilc.update import FeedforwardController, LearningLaw
+from sim.config import Scenario
+from sim.schedule import Schedule, load_schedule, write_schedule
+from sim.vehicle import VehicleParams, steering_from_omega
+
+LOG_COLUMNS = ("t", "x", "y", "theta")
+STATE_VERSION = 1
+# Default longest gap between logged frames (s): 5 periods of the robot's 60 ms loop. A
+# documented choice, not derived: over 0.3 s at the ellipse_robot's peak 0.45 m/s the car
+# moves 13 cm, where a straight line between frames is still close to the arc (radius >=
+# 0.5 m: sagitta 0.13^2 / (8 * 0.5) = 4 mm).
+MAX_GAP = 0.3
+
+
+def open_loop_input(law: LearningLaw, prev: TrialData, reference: np.ndarray) -> np.ndarray:
+    """The next trial's input (S, 2) as a schedule: the law's controller for trial k+1
+    evaluated at every sample along trial k's path (the feedback on the running trial
+    vanishes there; what remains is the law's feedforward)."""
+    controller = law.controller(prev, reference)
+    return np.array(
+        [controller(float(t), x) for t, x in zip(prev.time, prev.state, strict=True)], float
+    )
+
+
+@dataclass(frozen=True)
+class FeedforwardPart:
+    """A learning law with only its feedforward part: every trial plays, open loop, the
+    input `open_loop_input` gives. Run in the simulated loop, it is what `learn` does with
+    the robot (module docstring)."""
+
+    law: LearningLaw
+
+    @property
+    def name(self) -> str:
+        return f"{self.law.name} (feedforward part)"
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
+        return FeedforwardController(prev.time, open_loop_input(self.law, prev, reference))
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        active = getattr(self.law, "active_sector", None)
+        return None if active is None else active(state, reference)
+
+
+def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> Schedule:
+    """The (v, delta) schedule the robot can play for the input u (S, 2) [v, omega]: v
+    clipped to [v_min, v_max], omega to the steering limit |omega| <= v tan(delta_max) / L
+    (as sim.vehicle.apply_limits does per sample), delta = arctan(omega L / v) (eq. 25)."""
+    v = np.clip(u[:, 0], vehicle.v_min, vehicle.v_max)
+    w_lim = np.abs(v) * np.tan(vehicle.delta_max) / vehicle.wheelbase
+    w = np.clip(u[:, 1], -w_lim, w_lim)
+    return Schedule(
+        np.asarray(time, float), v, np.asarray(steering_from_omega(v, w, vehicle.wheelbase))
+    )
+
+
+def saturated_samples(u: np.ndarray, sched: Schedule, wheelbase: float) -> int:
+    """Samples where the limits changed u (S, 2)."""
+    clipped = sched.inputs(wheelbase)
+    return int(np.sum(np.any(~np.isclose(clipped, u, rtol=1e-12, atol=1e-12), axis=1)))
+
+
+# ---------------------------------------------------------------------------------------
+# The camera log
+
+
+def load_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(t (N,) s, pose (N, 3) [x, y, theta]) of a logged trial; bad files raise
+    JetracerError naming the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise JetracerError(f"trial log {path} not found")
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            fields = [f.strip() for f in reader.fieldnames or ()]
+            missing = [c for c in LOG_COLUMNS if c not in fields]
+            if missing:
+                raise JetracerError(
+                    f"trial log {path} needs a header with columns {', '.join(LOG_COLUMNS)}; "
+                    f"missing {', '.join(missing)}"
+                )
+            reader.fieldnames = fields
+            rows = [[r[c] for c in LOG_COLUMNS] for r in reader]
+    except UnicodeDecodeError:
+        raise JetracerError(f"trial log {path} is not a UTF-8 text file") from None
+    try:
+        data = np.array(rows, dtype=float)
+    except (TypeError, ValueError):
+        raise JetracerError(f"trial log {path}: every t, x, y, theta must be a number") from None
+    if data.ndim != 2 or len(data) < 2:
+        raise JetracerError(f"trial log {path} needs at least two rows")
+    if not np.all(np.isfinite(data)):
+        row = int(np.argmax(~np.all(np.isfinite(data), axis=1))) + 2
+        raise JetracerError(f"trial log {path}: non-finite value in line {row}")
+    t = data[:, 0]
+    if np.any(np.diff(t) <= 0):
+        row = int(np.argmax(np.diff(t) <= 0)) + 3
+        raise JetracerError(f"trial log {path}: t must increase (line {row})")
+    return t, data[:, 1:]
+
+
+def resample_log(
+    t_log: np.ndarray,
+    pose_log: np.ndarray,
+    time: np.ndarray,
+    theta0: float,
+    max_gap: float = MAX_GAP,
+    source: str = "trial log",
+) -> np.ndarray:
+    """The logged pose on the control grid `time` (S,), (S, 3): x, y and the unwrapped
+    theta interpolated linearly, theta on the 2 pi branch nearest theta0 (the reference's
+    start heading, rad). The log must cover [0, T] to within max_gap (s) at both ends and
+    have no gap longer than max_gap."""
+    if not max_gap > 0:
+        raise JetracerError(f"--max-gap must be > 0 s, got {max_gap}")
+    T = float(time[-1])
+    if t_log[0] > max_gap or t_log[-1] < T - max_gap:
+        raise JetracerError(
+            f"{source} covers {t_log[0]:.3f}..{t_log[-1]:.3f} s; the trial lasts 0..{T:.3f} s "
+            f"(allowed shortfall {max_gap} s, --max-gap)"
+        )
+    inside = (t_log >= 0.0) & (t_log <= T)
+    grid = np.r_[0.0, t_log[inside], T]
+    gaps = np.diff(grid)
+    if np.max(gaps) > max_gap:
+        j = int(np.argmax(gaps))
+        raise JetracerError(
+            f"{source} has no frame from {grid[j]:.3f} to {grid[j + 1]:.3f} s, a gap longer "
+            f"than --max-gap {max_gap} s"
+        )
+    theta = np.unwrap(pose_log[:, 2])
+    theta += 2.0 * math.pi * round((theta0 - np.interp(0.0, t_log, theta)) / (2.0 * math.pi))
+    return np.column_stack(
+        [np.interp(time, t_log, pose_log[:, 0]), np.interp(time, t_log, pose_log[:, 1]),
+         np.interp(time, t_log, theta)]
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------
+# What the law keeps between trials
+
+
+def fingerprint(s: Scenario) -> str:
+    """SHA-256 of the resolved scenario without its name (what the law depends on)."""
+    d = s.to_dict()
+    d.pop("name", None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class LoopState:
+    """What the law keeps between trials of the file loop.
+
+    trial: the trial whose schedule was written last (1-based); time (S,) s, the control
+    grid; learned (S, 2) [v, omega] m/s, rad/s: the law's input of that trial before the
+    limits; schedule_sha: SHA-256 of the schedule file written for it; logs: SHA-256 of
+    every log learned from, in order; scenario: the scenario's fingerprint."""
+
+    scenario: str
+    trial: int
+    time: np.ndarray
+    learned: np.ndarray
+    schedule_sha: str
+    logs: tuple[str, ...] = ()
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                version=np.array(STATE_VERSION),
+                scenario=np.array(self.scenario),
+                trial=np.array(self.trial),
+                time=self.time,
+                learned=self.learned,
+                schedule_sha=np.array(self.schedule_sha),
+                logs=np.array(self.logs, dtype=str),
+            )
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+
+    @staticmethod
+    def load(path: Path) -> LoopState:
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if int(z["version"]) != STATE_VERSION:
+                    raise JetracerError(f"state file {path} has version {int(z['version'])}")
+                return LoopState(
+                    scenario=str(z["scenario"]),
+                    trial=int(z["trial"]),
+                    time=z["time"],
+                    learned=z["learned"],
+                    schedule_sha=str(z["schedule_sha"]),
+                    logs=tuple(str(x) for x in z["logs"]),
+                )
+        except (OSError, ValueError, KeyError, EOFError):
+            raise JetracerError(
+                f"state file {path} is not a learn state (.npz written by jetracer-ilc learn)"
+            ) from None
+
+
+# ---------------------------------------------------------------------------------------
+# One turn of the loop
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """What one `learn` turn did: the trial learned from (0 for the start), its metrics
+    against the reference (empty at the start), the trial whose schedule was written, and
+    how many of its samples the limits clipped."""
+
+    learned_from: int
+    metrics: dict
+    next_trial: int
+    saturated: int
+    samples: int
+    out: Path
+    state: Path
+
+
+def default_state_path(out: Path) -> Path:
+    """The state file beside the schedule: <out folder>/learn_state.npz."""
+    return Path(out).with_name("learn_state.npz")
+
+
+def learn(
+    scenario: Scenario,
+    law: LearningLaw,
+    time: np.ndarray,
+    reference: np.ndarray,
+    first_input: np.ndarray,
+    vehicle: VehicleParams,
+    out: Path,
+    *,
+    trial_log: Path | None = None,
+    played: Path | None = None,
+    state_path: Path | None = None,
+    max_gap: float = MAX_GAP,
+) -> LearnResult:
+    """One turn of the file loop (module docstring). Without `trial_log`: write trial 1's
+    schedule and a new state. With it: read the state (or, without one, take the played
+    schedule `played` as u_k), run one update of `law` and write trial k+1's schedule.
+    Every check runs before anything is written."""
+    out = Path(out)
+    state_path = Path(state_path) if state_path is not None else default_state_path(out)
+    fp = fingerprint(scenario)
+    wheel = (vehicle.wheelbase, vehicle.track, scenario.vehicle.wheel_radius)
+    if getattr(law, "name", "") == "feedback":
+        raise JetracerError("law 'feedback' does not learn: choose a learning law (ilc.law)")
+    if not out.parent.is_dir():
+        raise JetracerError(f"folder of --out {out.parent} does not exist")
+
+    if trial_log is None:
+        if state_path.exists():
+            raise JetracerError(
+                f"state file {state_path} exists (a loop under way); pass --trial LOG.csv to "
+                "go on, or --state NEW.npz to start another"
+            )
+        k_prev, metrics, u_next = 0, {}, np.asarray(first_input, float)
+        logs: tuple[str, ...] = ()
+    else:
+        t_log, pose_log = load_log(trial_log)
+        log_sha = sha256_file(trial_log)
+        state = LoopState.load(state_path) if state_path.exists() else None
+        if state is not None:
+            if state.scenario != fp:
+                raise JetracerError(
+                    f"state file {state_path} belongs to another scenario (or other --set "
+                    "values); use the scenario it was started with, or --state NEW.npz"
+                )
+            if log_sha in state.logs:
+                raise JetracerError(
+                    f"{trial_log} was already learned from (state {state_path}); log the "
+                    f"trial of schedule {state.trial} and pass that"
+                )
+            if played is not None and sha256_file(played) != state.schedule_sha:
+                raise JetracerError(
+                    f"{played} is not the schedule of trial {state.trial} that learn wrote "
+                    f"(state {state_path}); pass the schedule that was played, or omit "
+                    "--schedule"
+                )
+            if state.time.shape != time.shape or not np.allclose(state.time, time):
+                raise JetracerError(f"state file {state_path} has another control grid")
+            k_prev, u_prev, logs = state.trial, state.learned, state.logs
+        else:
+            if played is None:
+                raise JetracerError(
+                    f"no state file {state_path}: pass the schedule that was played "
+                    "(--schedule SCHEDULE.csv) or the --state of the loop"
+                )
+            u_prev = played_input(load_schedule(played), time, vehicle.wheelbase, str(played))
+            k_prev, logs = 1, ()
+        pose = resample_log(t_log, pose_log, time, float(reference[0, 2]), max_gap, str(trial_log))
+        prev = TrialData(time, pose, u_prev, tracking_error(reference, pose))
+        metrics = {"trial": k_prev, **trial_metrics(prev)}
+        u_next = open_loop_input(law, prev, reference)
+        logs = (*logs, log_sha)
+    if not np.all(np.isfinite(u_next)):
+        raise JetracerError("the update gave a non-finite input; nothing written")
+    sched = limited_schedule(time, u_next, vehicle)
+    saturated = saturated_samples(u_next, sched, vehicle.wheelbase)
+    write_schedule(out, sched, *wheel)
+    LoopState(fp, k_prev + 1, np.asarray(time, float), u_next, sha256_file(out), logs).save(
+        state_path
+    )
+    return LearnResult(k_prev, metrics, k_prev + 1, saturated, len(time), out, state_path)
+
+
+def played_input(sched: Schedule, time: np.ndarray, wheelbase: float, source: str) -> np.ndarray:
+    """A played schedule held on the control grid `time`, as [v, omega] (S, 2)."""
+    if sched.time[0] > 1e-9 or sched.time[-1] < time[-1] - (time[1] - time[0]) - 1e-9:
+        raise JetracerError(
+            f"schedule {source} covers {sched.time[0]:.3f}..{sched.time[-1]:.3f} s; the trial "
+            f"lasts 0..{time[-1]:.3f} s"
+        )
+    idx = np.clip(
+        np.searchsorted(sched.time, time + 1e-9, side="right") - 1, 0, len(sched.time) - 1
+    )
+    return sched.inputs(wheelbase)[idx]
+
+
+def write_log(path: Path, time: Sequence[float], pose: np.ndarray) -> Path:
+    """A trial log (LOG_COLUMNS) as the camera would write it, theta wrapped to
+    (-pi, pi]: for simulated stand-ins of the robot."""
+    pose = np.asarray(pose, float)
+    theta = np.arctan2(np.sin(pose[:, 2]), np.cos(pose[:, 2]))
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(LOG_COLUMNS)
+        for row in zip(time, pose[:, 0], pose[:, 1], theta, strict=True):
+            w.writerow([f"{x:.17g}" for x in row])
+    return Path(path)
+
+
+def learn_scenario(
+    scenario: Scenario,
+    out: Path,
+    *,
+    trial_log: Path | None = None,
+    played: Path | None = None,
+    state_path: Path | None = None,
+    max_gap: float = MAX_GAP,
+) -> LearnResult:
+    """`learn` for a resolved scenario: its law, reference grid (plant.control_period) and
+    trial-1 input; no plant is built."""
+    from sim.references import build_reference, first_input, time_grid
+    from sim.runner import build_law, vehicle_params
+
+    vehicle = vehicle_params(scenario)
+    reference = build_reference(scenario.reference)
+    samples = reference.sample(time_grid(reference.duration, scenario.plant.control_period))
+    u1 = first_input(scenario.initial_input, samples)
+    law, _ = build_law(scenario, samples, vehicle, u1)
+    return learn(
+        scenario,
+        law,
+        samples.time,
+        samples.state,
+        u1,
+        vehicle,
+        out,
+        trial_log=trial_log,
+        played=played,
+        state_path=state_path,
+        max_gap=max_gap,
+    )
+
+
+def replay_overrides() -> dict[str, object]:
+    """Scenario keys of a replay: one trial, played on the plant itself."""
+    return {"ilc.trials": 1, "protocol.kind": "in_loop"}
+
+
+def with_schedule(prep, schedule_path: Path):
+    """A prepared one-trial run (sim.runner.Prepared, loaded with replay_overrides) whose
+    trial plays the schedule file open loop, held on the control grid; and the summary
+    entry that names the schedule."""
+    import dataclasses
+
+    sched = load_schedule(schedule_path)
+    u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(schedule_path))
+    entry = {"file": str(Path(schedule_path).resolve()), "sha256": sha256_file(schedule_path)}
+    return dataclasses.replace(prep, first_input=u), {"replayed_schedule": entry}
