@@ -5,10 +5,13 @@ Layout (docs/run_directory.md says the same, with the reasons):
     scenario.toml        the scenario as resolved (runs again to the same result)
     summary.json         written when the run starts (status "running", "trials": []) and
                          once more when it ends (final status, every trial's metrics)
-    trials/              while the run goes: one file per finished trial, never rewritten
+    trials/              while the run goes: the append-only per-trial store
       grid.npz           time (S,) s and reference (S, 3), written before trial 1
-      trial_000001.npz   trial 1: state (S, 3), input (S, 2), error (S, 3),
-      ...                extra_<name> (S, ...) and metrics (its summary row as JSON text)
+      <key>.bin          one per array name (state, input, error, extra_<name>): the raw
+                         bytes of every trial's array, trial after trial
+      index.jsonl        one line per finished trial, written after its bytes: its number,
+                         where each array lies (offset, shape, dtype, CRC-32) and its
+                         metrics (its summary row)
     trials.npz           at the end: every trial consolidated, axes (trial, sample,
                          channel): time (S,), reference (S, 3), state (K, S, 3),
                          input (K, S, 2), error (K, S, 3), extra_<name> (K, S, ...);
@@ -16,26 +19,31 @@ Layout (docs/run_directory.md says the same, with the reasons):
     replay_trials/, replay_trials.npz   the same for the replays of protocol "both"
     recording.rrd, figures/             written by sim.recording and sim.figures
 
-Cost: a finished trial costs one small uncompressed file written to a temporary name and
-renamed into place, whatever the number of trials before it; summary.json is written twice
-per run. Safety: every file appears under its final name only complete (write to
-`<name>.tmp`, then `os.replace`), so a run killed at any moment leaves every finished trial
-readable; `load_trials` and `load_summary` read such a run from trials/ exactly as they read
-a finished one from trials.npz. Per-trial files are not fsynced: a killed or crashed process
-loses nothing the kernel already holds; the final files are fsynced before the run reports
-success. After a power cut the readers stop at the first unreadable trial file.
+Cost: a finished trial costs one unbuffered write per array and one index line, whatever
+the number of trials before it; summary.json is written twice per run. Safety: a trial is
+committed by its index line, written only after its bytes, so a run killed at any moment
+leaves every finished trial readable and at most an uncommitted tail; whole files
+(grid.npz, trials.npz, summary.json, scenario.toml) appear under their final name only
+complete (written to `<name>.tmp`, then `os.replace`). The readers check every trial's
+bytes against its CRC-32 and stop at the first that is short or differs, which is all a
+power cut can leave, since nothing is fsynced per trial (a killed or crashed process loses
+nothing the kernel already holds); the final files are fsynced.
 
 Readers: `load_summary(run_dir)` (the summary, with the per-trial metrics of a run that did
-not finish) and `load_trials(run_dir)` (the arrays above, from whichever form is there).
+not finish) and `load_trials(run_dir)` (the arrays above, from whichever form is there):
+the same arrays for a finished run and, as far as it got, for a killed one.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import zipfile
-from collections.abc import Callable, Iterator
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +63,9 @@ RUN_FILES = (
 RUN_FOLDERS = ("trials", "replay_trials", "figures")
 STORES = ("trials", "replay_trials")  # the per-trial stores a run can have
 TMP_SUFFIX = ".tmp"
+# zlib level of the consolidated .npz: level 1 packs these float arrays to within 2 % of
+# level 6 (np.savez_compressed) at about half the time.
+COMPRESSION = 1
 
 
 # ---------------------------------------------------------------------------------------
@@ -123,9 +134,38 @@ def _trial_arrays(trial: TrialData) -> dict[str, np.ndarray]:
     return arrays
 
 
+_KEY = re.compile(r"[A-Za-z0-9_]+")
+
+
+@dataclass(frozen=True)
+class _Slot:
+    """Where one array of one trial lies in `<key>.bin`: byte offset, shape, numpy dtype
+    string, CRC-32 of its bytes."""
+
+    offset: int
+    shape: tuple[int, ...]
+    dtype: str
+    crc32: int
+
+    @property
+    def nbytes(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64)) * np.dtype(self.dtype).itemsize
+
+
+@dataclass(frozen=True)
+class _Committed:
+    """One finished trial as its index line records it."""
+
+    trial: int
+    slots: dict[str, _Slot]
+    metrics: dict
+
+
 class TrialStore:
-    """The append-only per-trial store `<run_dir>/<name>/` (module docstring): trial k is
-    `trial_<k:06d>.npz`, written once when the trial finishes."""
+    """The append-only per-trial store `<run_dir>/<name>/` (module docstring and
+    docs/run_directory.md): each array name has its own `<key>.bin`, every finished trial
+    appends its bytes there and then one line to `index.jsonl`; nothing written is ever
+    rewritten."""
 
     def __init__(self, run_dir: Path, name: str = "trials") -> None:
         if name not in STORES:
@@ -133,6 +173,9 @@ class TrialStore:
         self.run_dir = Path(run_dir)
         self.name = name
         self.folder = self.run_dir / name
+        self._files: dict[str, Any] = {}
+        self._size: dict[str, int] = {}
+        self._index: Any = None
 
     def start(self, time: np.ndarray, reference: np.ndarray) -> None:
         """Create the store with the run's grid (before its first trial)."""
@@ -142,74 +185,106 @@ class TrialStore:
             lambda fh: np.savez(fh, time=time, reference=reference),
             mode="wb",
         )
+        # Unbuffered: every write is in the kernel when it returns, so what the index
+        # line commits is there whatever happens to this process afterwards.
+        self._index = open(self.folder / "index.jsonl", "ab", buffering=0)  # noqa: SIM115
 
     def append(self, k: int, trial: TrialData, metrics: dict) -> None:
-        """Write trial k (1-based) with its metrics row; earlier trials are not touched."""
-        arrays = _trial_arrays(trial)
-        arrays["metrics"] = np.array(json.dumps(json_ready(metrics)))
-        atomic_write(
-            self.folder / f"trial_{k:06d}.npz", lambda fh: np.savez(fh, **arrays), mode="wb"
-        )
+        """Append trial k (1-based) with its metrics row: its arrays first, then its index
+        line, which commits it. Cost is one write per array, whatever k is."""
+        slots = {}
+        for key, value in _trial_arrays(trial).items():
+            if not _KEY.fullmatch(key):
+                raise ValueError(f"array name {key!r} is not a plain identifier")
+            a = np.ascontiguousarray(value)
+            fh = self._files.get(key)
+            if fh is None:
+                fh = self._files[key] = open(self.folder / f"{key}.bin", "ab", buffering=0)  # noqa: SIM115
+                self._size[key] = 0
+            data = memoryview(a).cast("B")
+            _write_all(fh, data)
+            slots[key] = {
+                "offset": self._size[key],
+                "shape": list(a.shape),
+                "dtype": a.dtype.str,
+                "crc32": zlib.crc32(data),
+            }
+            self._size[key] += data.nbytes
+        line = json.dumps({"trial": k, "arrays": slots, "metrics": json_ready(metrics)})
+        _write_all(self._index, (line + "\n").encode())
+
+    def close(self) -> None:
+        for fh in self._files.values():
+            fh.close()
+        self._files.clear()
+        if self._index is not None:
+            self._index.close()
+            self._index = None
 
     def consolidate(self) -> Path:
-        """Write `<name>.npz` (all trials, the module docstring's axes) from the store, one
-        array at a time so memory stays at one trial, then remove the store."""
+        """Write `<name>.npz` (every committed trial, the module docstring's axes), one
+        array at a time so memory stays small, then remove the store."""
+        self.close()
         target = self.run_dir / f"{self.name}.npz"
-        files = _trial_files(self.folder)
-        keys = _common_keys(files)
+        committed = _committed(self.folder)
         with np.load(self.folder / "grid.npz") as grid:
             time, reference = grid["time"], grid["reference"]
 
         def write(fh) -> None:
-            with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
-                _write_member(zf, "time", [time], stacked=False)
-                _write_member(zf, "reference", [reference], stacked=False)
-                for key in keys:
-                    _write_member(zf, key, _iter_member(files, key), stacked=True, n=len(files))
+            with zipfile.ZipFile(
+                fh, "w", zipfile.ZIP_DEFLATED, allowZip64=True, compresslevel=COMPRESSION
+            ) as zf:
+                for key, a in (("time", time), ("reference", reference)):
+                    with zf.open(key + ".npy", "w", force_zip64=True) as out:
+                        np.lib.format.write_array(out, a, allow_pickle=False)
+                for key in _common_keys(committed):
+                    _write_stacked(zf, self.folder, key, [c.slots[key] for c in committed])
 
         atomic_write(target, write, mode="wb", durable=True)
         shutil.rmtree(self.folder)
         return target
 
 
-def _write_member(zf: zipfile.ZipFile, key: str, parts, stacked: bool, n: int = 1) -> None:
-    """One `.npy` member of an npz, as np.savez writes it, from arrays streamed one by one
-    (stacked along a new first axis when `stacked`)."""
-    it = iter(parts)
-    first = np.asarray(next(it))
-    shape = (n, *first.shape) if stacked else first.shape
+def _write_all(fh, data) -> None:
+    """Write every byte (a raw file may take fewer than asked)."""
+    view = memoryview(data).cast("B")
+    while view.nbytes:
+        view = view[fh.write(view) :]
+
+
+def _write_stacked(zf: zipfile.ZipFile, folder: Path, key: str, slots: list[_Slot]) -> None:
+    """The `.npy` member `key` of an npz, as np.savez writes it, holding the trials' arrays
+    stacked along a new first axis, copied from `<key>.bin` one trial at a time."""
+    first = slots[0]
     header = {
-        "descr": np.lib.format.dtype_to_descr(first.dtype),
+        "descr": np.lib.format.dtype_to_descr(np.dtype(first.dtype)),
         "fortran_order": False,
-        "shape": shape,
+        "shape": (len(slots), *first.shape),
     }
-    with zf.open(key + ".npy", "w", force_zip64=True) as out:
+    with (
+        open(folder / f"{key}.bin", "rb") as src,
+        zf.open(key + ".npy", "w", force_zip64=True) as out,
+    ):
         np.lib.format.write_array_header_1_0(out, header)
-        out.write(np.ascontiguousarray(first).data)
-        for part in it:
-            a = np.asarray(part)
-            if a.shape != first.shape or a.dtype != first.dtype:
-                raise ValueError(f"{key}: trial arrays differ in shape or type")
-            out.write(np.ascontiguousarray(a).data)
+        for slot in slots:
+            src.seek(slot.offset)
+            out.write(src.read(slot.nbytes))
 
 
-def _iter_member(files: list[Path], key: str) -> Iterator[np.ndarray]:
-    for f in files:
-        with np.load(f) as z:
-            yield z[key]
-
-
-def _common_keys(files: list[Path]) -> list[str]:
+def _common_keys(committed: list[_Committed]) -> list[str]:
     """The array names of the stacked file: state, input, error and every extra of the
-    first trial that all trials have (in the first trial's order)."""
-    if not files:
+    first trial that all trials have with the first trial's shape (first trial's order)."""
+    if not committed:
         return []
-    names = []
-    for f in files:
-        with np.load(f) as z:
-            names.append([k for k in z.files if k != "metrics"])
-    have = set(names[0]).intersection(*map(set, names[1:]))
-    return [k for k in names[0] if k in have]
+    first = committed[0].slots
+    return [
+        key
+        for key, slot in first.items()
+        if all(
+            key in c.slots and (c.slots[key].shape, c.slots[key].dtype) == (slot.shape, slot.dtype)
+            for c in committed
+        )
+    ]
 
 
 class RunWriter:
@@ -322,33 +397,49 @@ def summarize(
 # Reading
 
 
-def _trial_files(folder: Path) -> list[Path]:
-    """trial_000001.npz, trial_000002.npz, ... up to the first one missing or unreadable
-    (the readable prefix a kill leaves)."""
-    files = []
-    k = 1
-    while True:
-        f = folder / f"trial_{k:06d}.npz"
-        if not f.is_file() or not _readable(f):
-            return files
-        files.append(f)
-        k += 1
-
-
-def _readable(f: Path) -> bool:
+def _committed(folder: Path) -> list[_Committed]:
+    """The finished trials 1, 2, ... of a store, up to the first one whose index line is
+    incomplete or whose bytes are missing or differ from their CRC-32 (the readable prefix
+    a kill or a power cut leaves)."""
     try:
-        with zipfile.ZipFile(f) as zf:
-            return zf.testzip() is None
-    except (OSError, zipfile.BadZipFile, EOFError):
-        return False
-
-
-def _store_metrics(folder: Path) -> list[dict]:
-    out = []
-    for f in _trial_files(folder):
-        with np.load(f) as z:
-            out.append(json.loads(str(z["metrics"])))
+        raw = (folder / "index.jsonl").read_bytes()
+    except FileNotFoundError:
+        return []
+    out: list[_Committed] = []
+    handles: dict[str, Any] = {}
+    try:
+        for line in raw.split(b"\n")[:-1]:  # the last piece has no newline: not committed
+            try:
+                rec = json.loads(line)
+                slots = {
+                    key: _Slot(
+                        int(v["offset"]), tuple(v["shape"]), str(v["dtype"]), int(v["crc32"])
+                    )
+                    for key, v in rec["arrays"].items()
+                }
+            except (ValueError, KeyError, TypeError):
+                break
+            if rec.get("trial") != len(out) + 1 or not all(_KEY.fullmatch(k) for k in slots):
+                break
+            if not all(_intact(folder, handles, key, slot) for key, slot in slots.items()):
+                break
+            out.append(_Committed(rec["trial"], slots, rec["metrics"]))
+    finally:
+        for fh in handles.values():
+            fh.close()
     return out
+
+
+def _intact(folder: Path, handles: dict, key: str, slot: _Slot) -> bool:
+    fh = handles.get(key)
+    if fh is None:
+        try:
+            fh = handles[key] = open(folder / f"{key}.bin", "rb")  # noqa: SIM115
+        except FileNotFoundError:
+            return False
+    fh.seek(slot.offset)
+    data = fh.read(slot.nbytes)
+    return len(data) == slot.nbytes and zlib.crc32(data) == slot.crc32
 
 
 def load_summary(run_dir: Path) -> dict:
@@ -363,7 +454,7 @@ def load_summary(run_dir: Path) -> dict:
     except json.JSONDecodeError as exc:
         raise JetracerError(f"{path} is not valid JSON: {exc}") from None
     if summary.get("status") == "running" and (run_dir / "trials").is_dir():
-        metrics = _store_metrics(run_dir / "trials")
+        metrics = [c.metrics for c in _committed(run_dir / "trials")]
         summary["trials"] = metrics
         summary["trials_to"] = trials_to_levels(metrics)
         summary["status_reason"] = (
@@ -388,15 +479,17 @@ def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
         raise JetracerError(f"{run_dir} holds no trials (no {name}.npz or {name}/)")
     with np.load(folder / "grid.npz") as grid:
         out = {"time": grid["time"], "reference": grid["reference"]}
-    files = _trial_files(folder)
-    if not files:
+    committed = _committed(folder)
+    if not committed:
         raise JetracerError(f"{run_dir} holds no finished trial yet")
-    for key in _common_keys(files):
-        parts = _iter_member(files, key)
-        first = next(parts)
-        stacked = np.empty((len(files), *first.shape), first.dtype)
-        stacked[0] = first
-        for j, a in enumerate(parts, start=1):
-            stacked[j] = a
+    for key in _common_keys(committed):
+        slots = [c.slots[key] for c in committed]
+        first = slots[0]
+        stacked = np.empty((len(slots), *first.shape), np.dtype(first.dtype))
+        flat = stacked.reshape(len(slots), -1).view(np.uint8)
+        with open(folder / f"{key}.bin", "rb") as fh:
+            for j, slot in enumerate(slots):
+                fh.seek(slot.offset)
+                fh.readinto(flat[j])
         out[key] = stacked
     return out

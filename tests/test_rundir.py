@@ -7,7 +7,6 @@ a single value.
 """
 
 import json
-import os
 import shutil
 from dataclasses import replace
 
@@ -112,72 +111,96 @@ def test_a_trial_without_an_extra_drops_it_and_nan_survives(tmp_path, experiment
 
 
 def test_earlier_trials_are_never_rewritten(tmp_path, experiment):
-    # O(1) per trial: appending trial k touches no file of trials 1..k-1.
+    # O(1) per trial: appending trial k only appends; every byte trials 1..k-1 wrote
+    # stays where it was (files only grow, their earlier content unchanged).
     samples, result = experiment
     store = TrialStore(tmp_path)
     store.start(samples.time, samples.state)
-    seen = {}
+    before: dict = {}
     for k, (trial, m) in enumerate(zip(result.trials, result.metrics, strict=True), start=1):
         store.append(k, trial, m)
-        for f, st in seen.items():
-            now = os.stat(f)
-            assert (now.st_ino, now.st_mtime_ns, now.st_size) == st, f
-        f = tmp_path / "trials" / f"trial_{k:06d}.npz"
-        st = os.stat(f)
-        seen[f] = (st.st_ino, st.st_mtime_ns, st.st_size)
-    assert sorted(p.name for p in (tmp_path / "trials").iterdir()) == [
-        "grid.npz",
-        "trial_000001.npz",
-        "trial_000002.npz",
-        "trial_000003.npz",
-    ]
+        now = {f.name: f.read_bytes() for f in (tmp_path / "trials").iterdir()}
+        for name, blob in before.items():
+            assert now[name][: len(blob)] == blob, name
+        before = now
+    store.close()
+    names = {"grid.npz", "index.jsonl", "state.bin", "input.bin", "error.bin"}
+    assert names <= set(before)
+    assert len(before["index.jsonl"].splitlines()) == 3
+    # An array file holds the trials' raw bytes back to back, nothing else.
+    assert before["state.bin"] == b"".join(t.state.tobytes() for t in result.trials)
+
+
+def _truncations(n: int) -> list[int]:
+    return sorted({0, 1, n // 3, n // 2, n - 1})
 
 
 def test_every_state_a_kill_can_leave_reads_as_a_prefix(tmp_path, experiment):
-    # Each file is written to <name>.tmp and renamed into place, so a kill (or a crash)
-    # leaves: trials 1..k complete, and at most one partial temporary; during the final
-    # consolidation, a partial trials.npz.tmp or a store partly removed after trials.npz
-    # is in place. After a power cut a renamed file may also be short. Every such state
-    # must read as the trials finished before it.
+    # A trial is committed by its index line, appended after its array bytes. A kill (or a
+    # crash) therefore leaves trials 1..k committed plus an uncommitted tail: any prefix
+    # of trial k+1's array bytes, and any prefix of its index line. A power cut can also
+    # leave committed bytes short or garbled (nothing is fsynced per trial). During the
+    # final consolidation it leaves a partial trials.npz.tmp, or trials.npz in place with
+    # the store partly removed. Every such state must read as the trials before it.
     samples, result = experiment
     full = tmp_path / "full"
     write_run(full, samples, result)
-    blob = (full / "trials" / "trial_000003.npz").read_bytes()
-    cuts = sorted({0, 1, 30, len(blob) // 2, len(blob) - 1})
+    store = full / "trials"
+    index = (store / "index.jsonl").read_bytes()
+    lines = index.splitlines(keepends=True)
+    two = b"".join(lines[:2])
+    third_state = len(result.trials[2].state.tobytes())
+    want2 = expected(samples, result.trials[:2])
+    want3 = expected(samples, result.trials)
 
-    def two_done(name):
+    def state(name, index_bytes, cut_bin=None, cut_at=None, flip=None):
         d = tmp_path / name
         shutil.copytree(full, d)
-        (d / "trials" / "trial_000003.npz").unlink()
+        (d / "trials" / "index.jsonl").write_bytes(index_bytes)
+        if cut_bin is not None:
+            f = d / "trials" / cut_bin
+            f.write_bytes(f.read_bytes()[:cut_at])
+        if flip is not None:
+            f = d / "trials" / flip
+            b = bytearray(f.read_bytes())
+            b[-5] ^= 0xFF
+            f.write_bytes(bytes(b))
         return d
 
-    for b in cuts:
-        for short in ("trial_000003.npz.tmp", "trial_000003.npz"):
-            d = two_done(f"cut{b}-{short}")
-            (d / "trials" / short).write_bytes(blob[:b])
-            assert_same(load_trials(d), expected(samples, result.trials[:2]))
-            assert len(load_summary(d)["trials"]) == 2
-    d = two_done("complete-tmp")
-    (d / "trials" / "trial_000003.npz.tmp").write_bytes(blob)
-    assert_same(load_trials(d), expected(samples, result.trials[:2]))
+    def check(d, want):
+        assert_same(load_trials(d), want)
+        assert len(load_summary(d)["trials"]) == want["state"].shape[0]
+
+    # Killed while writing trial 3's arrays: its index line not written, bytes partial.
+    size = (store / "state.bin").stat().st_size
+    for cut in _truncations(third_state):
+        check(state(f"bytes{cut}", two, "state.bin", size - third_state + cut), want2)
+    # Killed while writing its index line: any prefix of the line.
+    for cut in _truncations(len(lines[2])):
+        check(state(f"line{cut}", two + lines[2][:cut]), want2)
+    # Committed but a power cut lost or garbled its bytes.
+    check(state("short", index, "error.bin", size - 8), want2)
+    check(state("garbled", index, flip="error.bin"), want2)
+    # Nothing lost: all three.
+    check(state("whole", index), want3)
 
     # Consolidation: a partial trials.npz.tmp next to the complete store.
     done = tmp_path / "done"
     shutil.copytree(full, done)
     TrialStore(done).consolidate()
     npz = (done / "trials.npz").read_bytes()
-    for b in (0, len(npz) // 2, len(npz) - 1):
-        d = tmp_path / f"npz{b}"
+    for cut in (0, len(npz) // 2, len(npz) - 1):
+        d = tmp_path / f"npz{cut}"
         shutil.copytree(full, d)
-        (d / "trials.npz.tmp").write_bytes(npz[:b])
-        assert_same(load_trials(d), expected(samples, result.trials))
+        (d / "trials.npz.tmp").write_bytes(npz[:cut])
+        check(d, want3)
     # trials.npz in place, the store half removed (rmtree order is arbitrary).
     d = tmp_path / "half-removed"
     shutil.copytree(full, d)
     shutil.copy(done / "trials.npz", d / "trials.npz")
-    (d / "trials" / "trial_000001.npz").unlink()
+    (d / "trials" / "state.bin").unlink()
     (d / "trials" / "grid.npz").unlink()
-    assert_same(load_trials(d), expected(samples, result.trials))
+    assert_same(load_trials(d), want3)
 
 
 def test_a_run_directory_is_reused_only_for_a_run(tmp_path, experiment):
@@ -191,6 +214,7 @@ def test_a_run_directory_is_reused_only_for_a_run(tmp_path, experiment):
         "summary.json",
         "trials",
     ]
+    w.trials.close()
     assert load_trials(tmp_path / "a")["state"].shape[0] == 1
     w.finish("stalled", "", 1.0)
     other = tmp_path / "other"
