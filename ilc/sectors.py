@@ -15,6 +15,10 @@ import numpy as np
 from ilc.errors import JetracerError
 
 TWO_PI = 2.0 * np.pi
+#: most sectors of a partition (1 deg each); each is one LMI design, ~0.1 s
+MAX_SECTORS = 360
+#: most vertices of one sector's polytope (one LMI block each)
+MAX_VERTICES_PER_SECTOR = 64
 
 
 def sector_index(theta: np.ndarray | float, n_sectors: int) -> np.ndarray:
@@ -71,14 +75,18 @@ def make_partition(
     """
     if isinstance(n_sectors, bool) or not isinstance(n_sectors, int | np.integer):
         raise JetracerError(f"sectors must be an integer >= 1, got {n_sectors!r}")
-    if n_sectors < 1:
-        raise JetracerError(f"sectors must be >= 1, got {n_sectors}")
+    if not 1 <= n_sectors <= MAX_SECTORS:
+        raise JetracerError(f"sectors must lie in [1, {MAX_SECTORS}], got {n_sectors}")
     if vertices_per_sector is not None and vertex_angles is not None:
         raise JetracerError("give either vertices_per_sector or vertex_angles, not both")
     w = TWO_PI / n_sectors
     bounds = [(i * w, (i + 1) * w) for i in range(n_sectors)]
     if vertex_angles is not None:
         angles = [float(a) for a in vertex_angles]
+        if len(angles) > MAX_SECTORS * MAX_VERTICES_PER_SECTOR:
+            raise JetracerError(
+                f"{len(angles)} vertex angles; at most {MAX_SECTORS * MAX_VERTICES_PER_SECTOR}"
+            )
         per: list[list[float]] = [[] for _ in range(n_sectors)]
         for a in angles:
             if not np.isfinite(a) or a < 0.0 or a >= TWO_PI:
@@ -98,5 +106,9 @@ def make_partition(
         m = 1 if vertices_per_sector is None else vertices_per_sector
         if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
             raise JetracerError(f"vertices_per_sector must be an integer >= 1, got {m!r}")
+        if m > MAX_VERTICES_PER_SECTOR:
+            raise JetracerError(
+                f"vertices_per_sector must be at most {MAX_VERTICES_PER_SECTOR}, got {m}"
+            )
         verts = [tuple(lo + w * (j + 0.5) / m for j in range(m)) for lo, _ in bounds]
     return SectorPartition(tuple(Sector(i, lo, hi, verts[i]) for i, (lo, hi) in enumerate(bounds)))

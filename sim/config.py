@@ -12,12 +12,14 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ilc.errors import JetracerError
+from sim import bounds
 
 TWO_PI = 2.0 * math.pi
 
@@ -479,6 +481,7 @@ def _build(cls, table: Any, where: str, required: bool = False):
     for name, f in fields.items():
         if name in table:
             kwargs[name] = _coerce(table[name], str(f.type), f"{where}.{name}")
+            bounds.check_bound(re.sub(r"\[\d+\]", "", f"{where}.{name}"), kwargs[name])
         elif required and "None" not in str(f.type):
             raise JetracerError(f"missing key '{where}.{name}'")
     return cls(**kwargs)
@@ -499,6 +502,7 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
         if key in raw:
             f = next(f for f in dataclasses.fields(Scenario) if f.name == key)
             kwargs[key] = _coerce(raw[key], str(f.type), key)
+            bounds.check_bound(key, kwargs[key])
     for key, cls in SECTIONS.items():
         kwargs[key] = _build(cls, raw.get(key, {}), key)
     try:
@@ -510,6 +514,7 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
 def resolve(s: Scenario) -> Scenario:
     """Fill kind-dependent defaults and check values; returns a new Scenario."""
     rep = dataclasses.replace
+    bounds.check_name(s.name, "name")
     ref = s.reference
     if ref.kind not in REFERENCE_PARAMS:
         raise JetracerError(
@@ -602,7 +607,21 @@ def resolve(s: Scenario) -> Scenario:
         if p.trials is not None and not all(k >= 1 for k in p.trials):
             raise JetracerError(f"plant.patches[{i}].trials must be trial numbers >= 1")
 
+    if plant.kind != "mujoco":
+        for key in ("friction_per_trial", "friction_random", "model"):
+            if getattr(plant, key) is not None:
+                raise JetracerError(
+                    f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
+                    "or drop the key (the kinematic plant would ignore it)"
+                )
+        if plant.patches:
+            raise JetracerError(
+                "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or drop "
+                "them (the kinematic plant would ignore them)"
+            )
+
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
+    bounds.check_run_size(ilc.trials, ref.duration, plant.control_period)
 
     veh = s.vehicle
     for key in ("wheelbase", "track", "speed_max", "wheel_radius"):
@@ -633,6 +652,15 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"[learning] options shape the dlrp law; law '{ilc.law}' takes [ilc.options] instead"
         )
+    for key, value in (
+        ("learning.phase_lead", s.learning.phase_lead),
+        ("measurement.latency", s.measurement.latency if s.measurement.enabled else 0.0),
+        ("measurement.period", s.measurement.period if s.measurement.enabled else 0.0),
+    ):
+        if not value < ref.duration:
+            raise JetracerError(
+                f"{key} must be shorter than the trial ({ref.duration:.4g} s), got {value}"
+            )
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
@@ -662,6 +690,8 @@ def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
     for key in ("noise_xy", "noise_theta", "latency"):
         if not getattr(mc, key) >= 0:
             raise JetracerError(f"measurement.{key} must be >= 0, got {getattr(mc, key)}")
+    if not mc.enabled:
+        return
     # Frames faster than the loop would never be seen; frames at instants between control
     # samples are fine (the true pose is interpolated there).
     if not mc.period >= plant.control_period - 1e-9:
@@ -669,7 +699,7 @@ def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
             f"measurement.period must be >= plant.control_period "
             f"({plant.control_period} s), got {mc.period}"
         )
-    if mc.enabled and plant.kind == "kinematic" and plant.integrator != "fixed":
+    if plant.kind == "kinematic" and plant.integrator != "fixed":
         raise JetracerError(
             "measurement.enabled needs the sampled loop: set plant.integrator = 'fixed' "
             "(rk45 evaluates the law on the exact state inside the solver)"

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim import config
+from sim import bounds, config
 from sim.config import Scenario
 
 TOP_KEYS = ("name", "description", "base", "repeats", "set", "grid", "random", "report")
@@ -159,6 +159,7 @@ def _random_axis(label: str, table: Any) -> tuple[str, str | None, tuple[Any, ..
     if dist not in DISTRIBUTIONS:
         raise JetracerError(f"{where}.dist must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
     count = _integer(table["count"], f"{where}.count", 1)
+    bounds.check_sweep_size(count, f"{where}.count")
     seed = _integer(table["seed"], f"{where}.seed", 0)
     group = table.get("group")
     if group is not None and (not isinstance(group, str) or not group):
@@ -232,8 +233,7 @@ def _parse(raw: dict[str, Any], source: str, base_dir: str) -> Sweep:
             )
         base = str(path.resolve())
     name = raw.get("name", Path(source).stem if source != "<dict>" else "sweep")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise JetracerError(f"name must be a non-empty string without '/', got {name!r}")
+    bounds.check_name(name, "sweep name" if "name" in raw else "sweep name (the file's stem)")
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise JetracerError(f"description must be a string, got {description!r}")
@@ -284,6 +284,7 @@ def _parse(raw: dict[str, Any], source: str, base_dir: str) -> Sweep:
 
     if "repeats" in raw:
         repeats = _integer(raw["repeats"], "repeats", 1)
+        bounds.check_sweep_size(repeats, "repeats")
         if "seed" in swept:
             raise JetracerError(f"give 'repeats' or sweep 'seed' in [{swept['seed']}], not both")
         base_seed = fixed["seed"] if "seed" in fixed else config.load(base).seed
@@ -292,6 +293,8 @@ def _parse(raw: dict[str, Any], source: str, base_dir: str) -> Sweep:
         seeds = tuple((int(base_seed) + r,) for r in range(repeats))
         axes.append(Axis(("seed",), seeds, "repeats", f"repeats {repeats} (seed + 0..)"))
 
+    # before any run is planned (and before --dry-run lists them)
+    bounds.check_sweep_size(math.prod(len(a.values) for a in axes))
     report = _report(raw.get("report", {}), axes)
     return Sweep(
         name=name,

@@ -118,7 +118,7 @@ def test_explicit_vertex_angles():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"n_sectors": 0}, "sectors must be >= 1"),
+        ({"n_sectors": 0}, "sectors must lie in"),
         ({"n_sectors": 2, "vertices_per_sector": 0}, "vertices_per_sector"),
         ({"n_sectors": 4, "vertex_angles": [0.1, 0.2]}, "has no vertex angle"),
         ({"n_sectors": 1, "vertex_angles": [7.0]}, "outside"),

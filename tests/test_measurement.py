@@ -181,9 +181,12 @@ def test_scenario_measurement_section():
 @pytest.mark.parametrize(
     "over, match",
     [
-        ({"measurement.noise_xy": -0.1}, "measurement.noise_xy must be >= 0"),
+        ({"measurement.noise_xy": -0.1}, "measurement.noise_xy must lie in"),
         ({"measurement.latency": -0.01}, "measurement.latency must be >= 0"),
-        ({"measurement.period": 0.01}, "measurement.period must be >= plant.control_period"),
+        (
+            {"measurement.enabled": True, "measurement.period": 0.01},
+            "measurement.period must be >= plant.control_period",
+        ),
         ({"measurement.enabled": True}, "plant.integrator = 'fixed'"),
         ({"measurement.enabled": "yes"}, "measurement.enabled must be true or false"),
         ({"measurement.perod": 0.05}, "unknown key 'measurement.perod'"),

@@ -234,7 +234,7 @@ def test_every_generated_scenario_is_validated_while_planning():
     with pytest.raises(
         JetracerError,
         match=r"run 2 \(plant.friction = -1.0, ilc.trials = 2\)"
-        r".*plant.friction must be > 0.*\(and 3 more bad runs\)",
+        r".*plant.friction must lie in.*\(and 3 more bad runs\)",
     ):
         sw.plan(s)
     s = sw.parse_sweep({"base": "ellipse", "grid": {"plant.frction": [0.5]}})
@@ -423,7 +423,7 @@ def test_a_task_that_raises_is_a_failed_row_and_the_sweep_goes_on(tmp_path):
     "text, match",
     [
         (SMALL.replace("[grid]", "[grd]"), "unknown key 'grd'"),
-        (SMALL.replace("[0.5, 1.0]", "[0.5, -1.0]"), "plant.friction must be > 0"),
+        (SMALL.replace("[0.5, 1.0]", "[0.5, -1.0]"), "plant.friction must lie in"),
         (SMALL.replace('base = "ellipse"', 'base = "missing.toml"'), "missing.toml"),
         (SMALL.replace('"ilc.trials" = 3', '"ilc.trails" = 3'), "unknown key 'ilc.trails'"),
     ],

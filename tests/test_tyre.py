@@ -204,7 +204,7 @@ def test_config_section_builds_the_tyre_plant():
     assert p.tyre is not None and p.params.tyre == TyreParams("dugoff", 10.0)
     with pytest.raises(JetracerError, match="tyre.model applies to the mujoco plant"):
         parse({"tyre": {"model": "dugoff"}})
-    with pytest.raises(JetracerError, match="tyre.longitudinal_stiffness must be > 0"):
+    with pytest.raises(JetracerError, match="tyre.longitudinal_stiffness must lie in"):
         parse({"plant": {"kind": "mujoco"}, "tyre": {"longitudinal_stiffness": -1.0}})
 
 
