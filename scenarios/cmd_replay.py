@@ -27,6 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=Path, help="run directory (default runs/replay-<schedule>-<plant>)"
     )
+    p.add_argument("--force", action="store_true", help="replace an earlier run in --out")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-figures", action="store_true", help="do not render figures")
     p.set_defaults(func=main)
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from sim import config
     from sim.robot_loop import replay_overrides, with_schedule
+    from sim.rundir import check_out_dir
     from sim.runner import execute, prepare
 
     overrides = dict(config.parse_assignment(a) for a in args.set)
@@ -42,10 +44,16 @@ def main(args: argparse.Namespace) -> int:
         overrides["plant.kind"] = args.plant
     overrides.update(replay_overrides())
     scenario = config.load(args.scenario, overrides)
-    prep, extra = with_schedule(prepare(scenario), args.schedule)
     out = args.out or Path("runs") / f"replay-{args.schedule.stem}-{scenario.plant.kind}"
+    check_out_dir(out, args.force)
+    prep, extra = with_schedule(prepare(scenario), args.schedule)
     summary = execute(
-        prep, out, recording=not args.no_recording, figures=not args.no_figures, extra=extra
+        prep,
+        out,
+        recording=not args.no_recording,
+        figures=not args.no_figures,
+        extra=extra,
+        force=args.force,
     )
     m = summary["trials"][-1]
     failed = f" FAILED: {m['failed']}" if m.get("failed") else ""

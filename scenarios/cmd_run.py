@@ -35,6 +35,11 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         "(e.g. --set plant.friction=0.5 --set ilc.gains='\"paper\"'; bare words are strings)",
     )
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>-<plant>)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an earlier run in the run directory (everything in it is removed)",
+    )
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-figures", action="store_true", help="do not render figures")
     p.add_argument(
@@ -53,6 +58,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace, name: str | None = None) -> int:
     from ilc.errors import JetracerError
+    from sim.rundir import check_out_dir
     from sim.runner import execute, prepare, progress_printer
 
     if args.keys:
@@ -69,8 +75,9 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     scenario = config.load(source, overrides)
-    prep = prepare(scenario)
     out = args.out or Path("runs") / f"{scenario.name}-{scenario.plant.kind}"
+    check_out_dir(out, args.force)  # before the design and the plant are built
+    prep = prepare(scenario)
     for problem in prep.feasibility.problems():
         sys.stderr.write(f"feasibility: {problem}\n")
     summary = execute(
@@ -80,6 +87,7 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
         figures=not args.no_figures,
         connect=args.connect,
         progress=None if args.quiet else progress_printer(),
+        force=args.force,
     )
     if scenario.plant.kind == "mujoco":
         from sim.mujoco_plant import MUJOCO_WARNINGS

@@ -281,6 +281,9 @@ class Scenario:
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     source: str = field(default="", metadata={"internal": True})
     base_dir: str = field(default=".", metadata={"internal": True})
+    # The table as the user gave it (built-in or file, with the --set overrides), before
+    # any default: what a run directory's scenario.toml holds (scenario_file).
+    user: dict = field(default_factory=dict, compare=False, metadata={"internal": True})
 
     def to_dict(self) -> dict[str, Any]:
         """Nested plain dict (TOML/JSON-ready), internal fields left out."""
@@ -506,7 +509,9 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
     for key, cls in SECTIONS.items():
         kwargs[key] = _build(cls, raw.get(key, {}), key)
     try:
-        return resolve(Scenario(**kwargs, source=source, base_dir=base_dir))
+        return resolve(
+            Scenario(**kwargs, source=source, base_dir=base_dir, user=_deep_copy(raw))
+        )
     except JetracerError as exc:
         raise JetracerError(f"{source}: {exc}") from None
 
@@ -861,6 +866,41 @@ def to_toml(data: dict[str, Any]) -> str:
 
     emit(data, "")
     return "\n".join(lines) + "\n"
+
+
+# Keys holding file paths, taken relative to the scenario's folder: absolute in a run
+# directory's scenario.toml, so the copy runs from there too.
+PATH_KEYS = (("reference", "file"), ("plant", "model"))
+
+
+def scenario_file(s: Scenario) -> str:
+    """The scenario.toml of a run directory: the keys the user set (the built-in's or the
+    file's, with the --set overrides; paths made absolute), which a user can edit and run
+    again, then every resolved value as a comment. Defaults that follow from other keys
+    (trial 1's speed from reference.duration, ...) are not written as if set, so they
+    follow an edit; no empty array blocks appending a [[plant.patches]] table."""
+    user = _deep_copy(s.user)
+    for section, key in PATH_KEYS:
+        table = user.get(section)
+        if isinstance(table, dict) and isinstance(table.get(key), str):
+            path = Path(table[key])
+            table[key] = str(path if path.is_absolute() else (Path(s.base_dir) / path).resolve())
+    for table in user.values():
+        if isinstance(table, dict):
+            for key in [k for k, v in table.items() if v == []]:
+                del table[key]  # an empty list means the default; [] would block [[key]]
+    origin = s.source or "a scenario table"
+    head = [
+        f"# The scenario of this run as it was set ({origin}, with any --set overrides).",
+        "# Edit it and run it again: jetracer-ilc run scenario.toml --out OTHER_DIR",
+        "# Keys not set here take their defaults; the values this run resolved them to are",
+        "# listed as comments at the end (summary.json \"config\" holds the same).",
+        "",
+    ]
+    resolved = to_toml(s.to_dict()).rstrip("\n").splitlines()
+    tail = ["", "# ---- resolved for this run (comments, not read) ----"]
+    tail += [f"# {line}" if line else "#" for line in resolved]
+    return "\n".join(head) + to_toml(user) + "\n".join(tail) + "\n"
 
 
 def key_table() -> list[tuple[str, str, str, str]]:

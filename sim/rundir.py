@@ -2,7 +2,8 @@
 
 Layout (docs/run_directory.md says the same, with the reasons):
 
-    scenario.toml        the scenario as resolved (runs again to the same result)
+    scenario.toml        the keys that were set, the resolved values as comments (runs
+                         again to the same result; sim.config.scenario_file)
     summary.json         written when the run starts (status "running", "trials": []) and
                          once more when it ends (final status, every trial's metrics)
     trials/              while the run goes: the append-only per-trial store
@@ -52,7 +53,7 @@ import numpy as np
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
 
-# Files and folders a run owns: cleared when a run directory is reused.
+# The files and folders a run writes (a reused run directory is emptied whole: prepare_out_dir).
 RUN_FILES = (
     "scenario.toml",
     "summary.json",
@@ -107,23 +108,48 @@ def atomic_write(
     os.replace(tmp, path)
 
 
-def prepare_out_dir(out: Path) -> None:
-    """Create `out`, or clear the files of an earlier run in it; refuse other folders."""
+def is_run_dir(path: Path) -> bool:
+    """Whether `path` holds a run (finished, running or killed): its summary.json or its
+    scenario.toml (the first file a run writes)."""
+    path = Path(path)
+    return (path / "summary.json").is_file() or (path / "scenario.toml").is_file()
+
+
+def check_out_dir(out: Path, force: bool = False) -> None:
+    """Refuse an output folder a run may not write into, before any work is done: an
+    existing earlier run without `force` (never overwritten silently), a non-empty folder
+    that holds no run (never cleared, even with force), a path that is not a folder."""
     out = Path(out)
-    if out.exists():
-        if not out.is_dir():
-            raise JetracerError(f"output path {out} exists and is not a directory")
-        entries = {p.name for p in out.iterdir()}
-        if entries and "summary.json" not in entries:
-            raise JetracerError(
-                f"output directory {out} is not empty and holds no earlier run; "
-                "choose another --out"
-            )
-        for name in RUN_FILES:
-            (out / name).unlink(missing_ok=True)
-            (out / (name + TMP_SUFFIX)).unlink(missing_ok=True)
-        for name in RUN_FOLDERS:
-            shutil.rmtree(out / name, ignore_errors=True)
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir() or out.is_symlink():
+        raise JetracerError(f"output path {out} exists and is not a directory")
+    if not any(out.iterdir()):
+        return
+    if not is_run_dir(out):
+        raise JetracerError(
+            f"output directory {out} is not empty and holds no earlier run; "
+            "choose another --out"
+        )
+    if not force:
+        raise JetracerError(
+            f"run directory {out} holds an earlier run; pass --force to replace it "
+            "(everything in it is removed), or --out for a new one"
+        )
+
+
+def prepare_out_dir(out: Path, force: bool = False) -> None:
+    """Create `out`; with `force`, first empty an earlier run's folder of everything in it
+    (files the new run does not write, such as an exported schedule.csv, must not be left
+    beside its files). Refusals as check_out_dir."""
+    out = Path(out)
+    check_out_dir(out, force)
+    if out.is_dir():
+        for entry in out.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()  # a link is removed, never followed
     out.mkdir(parents=True, exist_ok=True)
 
 
@@ -302,12 +328,13 @@ class RunWriter:
         time: np.ndarray,
         reference: np.ndarray,
         n_trials: int,
+        force: bool = False,
     ) -> None:
         self.out = Path(out)
         self.header = json_ready(header)
         self.metrics: list[dict] = []
         self._grid = (time, reference)
-        prepare_out_dir(self.out)
+        prepare_out_dir(self.out, force)
         atomic_write(self.out / "scenario.toml", lambda fh: fh.write(scenario_toml))
         self.trials = TrialStore(self.out, "trials")
         self.trials.start(time, reference)

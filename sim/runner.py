@@ -28,7 +28,7 @@ from ilc.options import LearningOptions
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
 from sim.channels import EXPERIMENT_CHANNELS
-from sim.config import Scenario, to_toml
+from sim.config import Scenario, scenario_file
 from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
 from sim.kinematic import KinematicParams, KinematicPlant
@@ -287,6 +287,7 @@ def execute(
     connect: str | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
     extra: dict[str, Any] | None = None,
+    force: bool = False,
 ) -> dict:
     """Run the trials, writing the run directory as they finish; returns the summary.
 
@@ -294,16 +295,18 @@ def execute(
     every learned schedule is played open loop on the plant; the reported trials are those
     replays. both: in_loop first (recorded), then the replay experiment, whose per-trial
     metrics go to summary["replay"] and its trials to replay_trials.npz. `extra` entries go
-    into summary.json as they are.
+    into summary.json as they are. An earlier run in `out` is replaced only with `force`
+    (sim.rundir.check_out_dir).
     """
     s = prep.scenario
     writer = RunWriter(
         out,
         run_header(prep),
-        to_toml(s.to_dict()),
+        scenario_file(s),
         prep.samples.time,
         prep.samples.state,
         s.ilc.trials,
+        force=force,
     )
     recorder = None
     if recording:

@@ -57,8 +57,8 @@ def assert_same(got: dict, want: dict) -> None:
         np.testing.assert_array_equal(got[key], want[key], err_msg=key)
 
 
-def write_run(out, samples, result, n=None) -> RunWriter:
-    w = RunWriter(out, HEADER, "seed = 1\n", samples.time, samples.state, 3)
+def write_run(out, samples, result, n=None, force=False) -> RunWriter:
+    w = RunWriter(out, HEADER, "seed = 1\n", samples.time, samples.state, 3, force=force)
     for k, (trial, m) in enumerate(
         zip(result.trials[:n], result.metrics[:n], strict=True), start=1
     ):
@@ -207,8 +207,11 @@ def test_a_run_directory_is_reused_only_for_a_run(tmp_path, experiment):
     samples, result = experiment
     write_run(tmp_path / "a", samples, result).finish("converged", "", 1.0)
     (tmp_path / "a" / "trials.npz.tmp").write_bytes(b"left by a kill")
-    # Reusing a run directory clears every file of the earlier run, temporaries included.
-    w = write_run(tmp_path / "a", samples, result, n=1)
+    # An earlier run is never replaced silently; with force, every file of it goes,
+    # temporaries included.
+    with pytest.raises(JetracerError, match="holds an earlier run; pass --force"):
+        write_run(tmp_path / "a", samples, result, n=1)
+    w = write_run(tmp_path / "a", samples, result, n=1, force=True)
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
         "scenario.toml",
         "summary.json",
