@@ -29,7 +29,13 @@ def main(args: argparse.Namespace) -> int:
     labels = args.labels.split(",") if args.labels else [None] * len(args.runs)
     if len(labels) != len(args.runs):
         raise JetracerError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
-    rows = [row(r, lab) for r, lab in zip(args.runs, labels, strict=True)]
+    from sim.progress import Progress
+
+    progress = Progress("compare", len(args.runs))
+    rows = []
+    for r, lab in zip(args.runs, labels, strict=True):
+        rows.append(row(r, lab))
+        progress.step(f"read {r}")
     if args.json:
         print(json.dumps(rows, indent=1))
     else:

@@ -64,12 +64,14 @@ def _print_tyre(result) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from sim.mujoco_plant import MujocoParams
+    from sim.progress import Progress
     from sim.tyre import TyreParams
-    from sim.validate import validate_model
+    from sim.validate import validate_model, validation_steps
 
     params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
     tyre = TyreParams(model="dugoff") if args.tyre else None
-    result = validate_model(params=params, tyre=tyre)
+    progress = Progress("validate-model", validation_steps(tyre=tyre))
+    result = validate_model(params=params, tyre=tyre, progress=progress.step)
     doc = result.to_json()
     figures = []
     if args.out is not None:

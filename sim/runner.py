@@ -249,7 +249,7 @@ def versions() -> dict[str, str]:
 def _versions() -> dict[str, str]:
     # Read once per process: package metadata parsing costs milliseconds per package.
     out = {"python": platform.python_version()}
-    for pkg in ("jetracer-ilc", "numpy", "scipy", "cvxpy", "mujoco", "rerun-sdk", "control"):
+    for pkg in ("jetracer-ilc", "numpy", "scipy", "cvxpy", "mujoco", "rerun-sdk"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
@@ -399,17 +399,24 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
             trials,
             writer.metrics,
             getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
+            vehicle=prep.vehicle,
         )
     return writer.finish(status, reason, _time.perf_counter() - t_start, extra)
 
 
 def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
-    """One line per trial."""
+    """One line per trial: its errors, then its wall time, from the previous line to this
+    one (the trial on the plant, the learning update, recording and writing), and in
+    brackets the part the plant took (the trial's `wall_time` metric)."""
+    last = [_time.perf_counter()]
 
     def show(k: int, n: int, m: dict) -> None:
+        now = _time.perf_counter()
+        wall, last[0] = now - last[0], now
         line = (
             f"trial {k:3d}/{n}  rms_error {m['rms_error']:.3e}  "
-            f"rms_position {m['rms_position_error']:.3e} m  {m['wall_time']:.2f} s"
+            f"rms_position {m['rms_position_error']:.3e} m  "
+            f"{wall:.2f} s (plant {m['wall_time']:.2f} s)"
         )
         if m.get("failed"):
             line += f"  FAILED: {m['failed']}"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -580,8 +581,10 @@ def validate_tyre(
     tyre: TyreParams,
     grid: TyreGrid | None = None,
     timing: ValidationGrid | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> tuple[tuple[TyreCircleResult, ...], SingleTrack, tuple[TargetCheck, ...]]:
-    """The tyre circles over speed x delta x mu (one plant per mu) and their targets."""
+    """The tyre circles over speed x delta x mu (one plant per mu) and their targets;
+    `progress(what)` after each circle."""
     if not tyre.enabled:
         raise JetracerError("the tyre validation needs a tyre model, e.g. model = 'dugoff'")
     grid = grid or TyreGrid()
@@ -600,9 +603,26 @@ def validate_tyre(
                         f"{vehicle.delta_max:.3f} rad"
                     )
                 out.append(run_tyre_circle(plant, single_track, v, delta, timing))
+                if progress is not None:
+                    progress(f"tyre circle v {v:g} m/s, delta {delta:g} rad, mu {mu:g}")
     circles = tuple(out)
     assert single_track is not None  # frictions is non-empty
     return circles, single_track, check_tyre_targets(circles, grid)
+
+
+def validation_steps(
+    grid: ValidationGrid | None = None,
+    tyre: TyreParams | None = None,
+    tyre_grid: TyreGrid | None = None,
+) -> int:
+    """How many times validate_model calls `progress`: circles, the speed step, and the
+    tyre circles when a tyre model is given."""
+    grid = grid or ValidationGrid()
+    n = len(grid.frictions) * len(grid.speeds) * len(grid.deltas) + 1
+    if tyre is not None:
+        tg = tyre_grid or TyreGrid()
+        n += len(tg.frictions) * len(tg.speeds) * len(tg.deltas)
+    return n
 
 
 def validate_model(
@@ -611,9 +631,11 @@ def validate_model(
     grid: ValidationGrid | None = None,
     tyre: TyreParams | None = None,
     tyre_grid: TyreGrid | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> ValidationResult:
     """Run the circle grid and the speed step; one plant per friction value. With `tyre`
-    (a tyre model) also the tyre circles against the single-track model."""
+    (a tyre model) also the tyre circles against the single-track model. `progress(what)`
+    is called after each circle and the step (validation_steps counts them)."""
     vehicle = vehicle or VehicleParams()
     params = params or MujocoParams()
     grid = grid or ValidationGrid()
@@ -629,12 +651,18 @@ def validate_model(
                         f"{vehicle.delta_max:.3f} rad"
                     )
                 circles.append(run_circle(plant, v, delta, grid))
+                if progress is not None:
+                    progress(f"circle v {v:g} m/s, delta {delta:g} rad, mu {mu:g}")
     circles_t = tuple(circles)
     step = run_speed_step(vehicle, params, grid)
+    if progress is not None:
+        progress("speed step")
     targets = check_targets(circles_t)
     if tyre is None:
         return ValidationResult(circles_t, step, targets)
-    tyre_circles, single_track, tyre_targets = validate_tyre(vehicle, params, tyre, tyre_grid, grid)
+    tyre_circles, single_track, tyre_targets = validate_tyre(
+        vehicle, params, tyre, tyre_grid, grid, progress
+    )
     return ValidationResult(
         circles_t, step, targets + tyre_targets, tyre_circles, single_track, tyre
     )

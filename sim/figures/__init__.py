@@ -9,6 +9,9 @@ no global backend is touched. Trial colours come from sim/colors.py, as in the r
 - fig05_09_switching.png      active sector (controller) over time in the final trial
 - fig06_10_error_surfaces.png e_x, e_y, e_theta over time x trial (3D surfaces)
 - fig07_11_error_norm.png     error norm per trial, log scale
+- inputs.png                  v and delta per trial, learned (dashed) and applied (solid),
+                              the car's limits and the saturated samples marked (not in
+                              the paper: the inputs are what the learning changes)
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from matplotlib.ticker import MaxNLocator
 from ilc.trial import TrialData
 from sim.colors import REFERENCE_RGB, grade, trial_rgb
 from sim.references import ReferenceSamples
+from sim.vehicle import VehicleParams, steering_from_omega
 
 DPI = 150
 SURFACE_MAX_COLUMNS = 200  # time samples per surface row (picked evenly): keeps files small
@@ -189,14 +193,67 @@ def error_norm_figure(metrics: Sequence[dict]) -> Figure:
     return fig
 
 
+INPUT_TRIALS_SHOWN = 6  # trials drawn in the inputs figure: first, last, evenly between
+LIMIT_STYLE = {"color": "tab:red", "linestyle": ":", "linewidth": 1.2}
+
+
+def shown_trials(n: int, most: int = INPUT_TRIALS_SHOWN) -> list[int]:
+    """1-based trials a per-trial figure draws: all up to `most`, else first, last and
+    evenly spaced ones between."""
+    if n <= most:
+        return list(range(1, n + 1))
+    return sorted({int(round(k)) for k in np.linspace(1, n, most)})
+
+
+def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure:
+    """Speed v and bicycle steering angle delta = arctan(omega L / v) (eq. 25) over time:
+    per trial the input the law gave (learned, dashed) and the one the car got after its
+    limits (applied, solid); the limits v_min, v_max, +-delta_max dotted red; the samples
+    where a limit clipped the input marked under each panel (last trial drawn)."""
+    n = len(trials)
+    L = vehicle.wheelbase
+    fig = Figure(figsize=(8.0, 5.8), layout="constrained")
+    ax_v, ax_d = fig.subplots(2, 1, sharex=True)
+    last = trials[-1]
+    for k in shown_trials(n):
+        tr = trials[k - 1]
+        color = trial_rgb(k, n)
+        applied = tr.extras.get("applied_input", tr.input)
+        for u, style, kind in ((tr.input, "--", "learned"), (applied, "-", "applied")):
+            label = f"trial {k} {kind}" if k in (1, n) else None
+            delta = np.degrees(steering_from_omega(u[:, 0], u[:, 1], L))
+            lw = 1.5 if k == n else 0.9
+            ax_v.plot(tr.time, u[:, 0], style, color=color, lw=lw, label=label, gid=f"{kind} {k}")
+            ax_d.plot(tr.time, delta, style, color=color, lw=lw, label=label, gid=f"{kind} {k}")
+    for y in (vehicle.v_min, vehicle.v_max):
+        ax_v.axhline(y, gid="limit", **LIMIT_STYLE)
+    for y in (-np.degrees(vehicle.delta_max), np.degrees(vehicle.delta_max)):
+        ax_d.axhline(y, gid="limit", **LIMIT_STYLE)
+    sat = np.asarray(last.extras.get("saturated", np.zeros(len(last.time))), float) > 0
+    for ax in (ax_v, ax_d):
+        if sat.any():
+            lo = ax.get_ylim()[0]
+            ax.plot(last.time[sat], np.full(sat.sum(), lo), "|", color="tab:red", ms=8,
+                    label=f"trial {n}: clipped ({sat.sum()} samples)", gid="saturated")  # fmt: skip
+        ax.grid(True, alpha=0.3)
+    ax_v.set_ylabel("v (m/s)")
+    ax_d.set_ylabel("delta (deg)")
+    ax_d.set_xlabel("t (s)")
+    ax_v.legend(loc="best", fontsize=7, ncol=2)
+    ax_v.set_title("Inputs per trial: learned (dashed) and applied (solid); limits dotted red")
+    return fig
+
+
 def render_figures(
     out_dir: Path,
     reference: ReferenceSamples,
     trials: Sequence[TrialData],
     metrics: Sequence[dict],
     n_sectors: int,
+    vehicle: VehicleParams | None = None,
 ) -> list[Path]:
-    """Write the paper's figures for a run into out_dir (created); returns the PNG paths.
+    """Write the paper's figures for a run into out_dir (created), and with `vehicle`
+    (the car's limits) the inputs figure; returns the PNG paths.
 
     The switching figure is left out when the final trial has no sector record and the
     law has more than one sector.
@@ -212,6 +269,7 @@ def render_figures(
         ),
         "fig06_10_error_surfaces.png": error_surfaces_figure(trials),
         "fig07_11_error_norm.png": error_norm_figure(metrics),
+        "inputs.png": None if vehicle is None else inputs_figure(trials, vehicle),
     }
     return [_save(fig, out / name) for name, fig in figures.items() if fig is not None]
 
