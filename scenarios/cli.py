@@ -18,6 +18,7 @@ COMMANDS = (
     "scenarios.cmd_run",
     "scenarios.cmd_compare",
     "scenarios.cmd_export",
+    "scenarios.cmd_view",
     "scenarios.cmd_learn",
     "scenarios.cmd_replay",
     "scenarios.cmd_validate",
