@@ -37,13 +37,14 @@ from sim.recording import (
     trial_path,
     wheel_motion,
 )
-from sim.recording.arrow import tensor_arrow
+from sim.recording.arrow import tensor_arrow, text_arrow
 from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
 DT = 0.05  # s, control period of the small experiment (126 samples per trial)
 N_TRIALS = 3
 RERUN = Path(sys.executable).with_name("rerun")
+VIRIDIS = rr.components.ColormapBatch("Viridis").as_arrow_array().to_pylist()
 
 
 def _experiment():
@@ -189,7 +190,8 @@ def test_trial_colours_consistent(run):
         want = _packed(trial_rgb8(k, N_TRIALS))
         for group in ("error", "input", "sector"):
             colors = _static(path, f"/signals/{group}/{leaf}", "SeriesLines:colors")
-            assert set(colors) == {want}
+            # every channel in the trial's colour (applied inputs fainter: alpha only)
+            assert {c | 0xFF for c in colors} == {want}
         assert _static(path, f"/trials/path/{leaf}", "LineStrips2D:colors") == [want]
         seen.add(want)
     assert len(seen) == N_TRIALS  # graded: every trial its own colour
@@ -236,14 +238,62 @@ def test_convergence_chart_and_error_surface(run):
     np.testing.assert_array_equal(charts[-1][0]["buffer"], np.log10(rms))
     abscissa = _static(path, "/convergence/log10_rms_error", "BarChart:abscissa")[0]
     np.testing.assert_array_equal(abscissa["buffer"], np.arange(1, N_TRIALS + 1))
-    tensor = _static(path, "/error_surface/log10_norm", "Tensor:data")[0]
-    assert tensor["names"] == ["trial", "time"]
-    assert tensor["shape"] == [N_TRIALS, len(samples.time)]
+    buf = _static(path, "/error_surface/log10_norm", "DepthImage:buffer")[0]
+    fmt = _static(path, "/error_surface/log10_norm", "DepthImage:format")[0]
+    assert (fmt["height"], fmt["width"]) == (N_TRIALS, len(samples.time))  # (trial, time)
+    got = np.frombuffer(bytes(buf), np.float32).reshape(fmt["height"], fmt["width"])
     norm = np.linalg.norm(np.stack([t.error for t in result.trials]), axis=2)
     # every trial starts on the reference: ||e(0)|| = 0 is drawn at the floor 1e-12
     expected = np.log10(np.maximum(norm, LOG10_FLOOR)).astype(np.float32)
-    got = np.reshape(np.array(tensor["buffer"], np.float32), tensor["shape"])
     np.testing.assert_array_equal(got, expected)  # stored as float32
+    # the colour scale: a bar with the surface's colour map and value range, from its top
+    # (the range's high end) down to the low end
+    lo, hi = _static(path, "/error_surface/log10_norm", "DepthImage:depth_range")[0]
+    assert _static(path, "/error_surface/colorbar", "DepthImage:depth_range")[0] == [lo, hi]
+    for ent in ("/error_surface/log10_norm", "/error_surface/colorbar"):
+        assert _static(path, ent, "DepthImage:colormap") == VIRIDIS
+    bar = _static(path, "/error_surface/colorbar", "DepthImage:buffer")[0]
+    bar = np.frombuffer(bytes(bar), np.float32)
+    np.testing.assert_allclose([bar[0], bar[-1]], [hi, lo], rtol=1e-6)
+    # time in seconds: the image's columns span [0, T] of the trial, and each time tick
+    # label "X s" sits at x = X
+    (scale,) = _static(path, "/error_surface/log10_norm", "Transform3D:scale")
+    assert scale[0] * fmt["width"] == pytest.approx(samples.time[-1], rel=1e-6)
+    ticks = _static(path, "/error_surface/time_axis", "Points2D:positions")
+    labels = _static(path, "/error_surface/time_axis", "Points2D:labels")
+    assert labels[0] == "0 s" and len(labels) >= 3
+    np.testing.assert_allclose([p[0] for p in ticks], [float(x[:-2]) for x in labels], atol=1e-6)
+
+
+def test_metrics_table_static_on_every_timeline(run):
+    path, _, result = run
+    # a static text document, so the viewer shows it on the default `time` timeline
+    assert not _chunks(path, "/summary/metrics", False)
+    text = _static(path, "/summary/metrics", "TextDocument:text")[0]
+    assert _static(path, "/summary/metrics", "TextDocument:media_type") == ["text/markdown"]
+    lines = text.splitlines()
+    assert lines[0].startswith("| trial | rms")
+    rows = [line.split("|")[1:-1] for line in lines[2:]]
+    assert [int(r[0]) for r in rows] == list(range(N_TRIALS, 0, -1))  # newest first
+    for r in rows:
+        m = result.metrics[int(r[0]) - 1]
+        # 4 significant digits: relative rounding error at most 5e-4
+        assert float(r[1]) == pytest.approx(m["rms_error"], rel=5e-4)
+        assert float(r[3]) == pytest.approx(m["rms_position_error"], rel=5e-4)
+
+
+def test_learned_and_applied_inputs_drawn_apart(run):
+    path, _, _ = run
+    leaf = trial_path(1)
+    names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
+    widths = _static(path, f"/signals/input/{leaf}", "SeriesLines:widths")
+    colors = _static(path, f"/signals/input/{leaf}", "SeriesLines:colors")
+    widths, colors = dict(zip(names, widths, strict=True)), dict(zip(names, colors, strict=True))
+    for learned, applied in (("v", "v_applied"), ("omega", "omega_applied")):
+        # the applied input: a wider, fainter band in the same trial colour
+        assert widths[applied] > 2 * widths[learned]
+        assert colors[applied] >> 8 == colors[learned] >> 8  # same RGB
+        assert colors[applied] & 0xFF < colors[learned] & 0xFF == 0xFF  # lower alpha
 
 
 @pytest.mark.parametrize(
@@ -255,6 +305,12 @@ def test_fast_tensor_path_equals_sdk(values, names):
     sdk = rr.Tensor(values, dim_names=names)
     (batch,) = [b for b in sdk.as_component_batches() if "data" in str(b.component_descriptor())]
     assert tensor_arrow(values, names).equals(batch.as_arrow_array())
+
+
+def test_fast_text_path_equals_sdk():
+    sdk = rr.TextDocument("| a |\n|---|\n| 1 |", media_type="text/markdown")
+    (batch,) = [b for b in sdk.as_component_batches() if "text" in str(b.component_descriptor())]
+    assert text_arrow("| a |\n|---|\n| 1 |").equals(batch.as_arrow_array())
 
 
 def test_car_animation_follows_state(run):
@@ -312,7 +368,8 @@ def test_recording_id_and_blueprint(run):
         ("TimeSeries", "/signals/input"),
         ("TimeSeries", "/signals/sector"),
         ("BarChart", "/convergence/log10_rms_error"),
-        ("Tensor", "/error_surface/log10_norm"),
+        ("2D", "/error_surface"),
+        ("TextDocument", "/summary/metrics"),
     ]:
         assert view in views, (view, sorted(views))
 

@@ -2,6 +2,8 @@
 
 The package, one concept per module:
     recorder.py   Recorder: the stream, the per-trial entities, metrics, error surface
+    surface.py    the error surface's placement, colour bar and tick labels
+    viewer.py     `jetracer-ilc view`: the native or web viewer on a run's recording
     blueprint.py  the default blueprint (the views the file opens with)
     car.py        the car drawn in the 3D view (box car or the MJCF's geoms) and its motion
     arrow.py      Arrow columns built directly, sent through rerun's native calls (the one
@@ -26,7 +28,8 @@ trials never overwrite each other and views filter with a trailing `/**`):
 - /signals/input/trial_NNN                 v (m/s), omega (rad/s), v_applied, omega_applied,
                                            delta, delta_cmd_left/right, delta_left/right (rad),
                                            wheel_speed_fl..rr (rad/s), saturated (0/1):
-                                           those present
+                                           those present; the applied input drawn as a wide
+                                           faint band under the thin learned line
 - /signals/sector/trial_NNN                active sector (controller) index, 0-based
 - /signals/slip/trial_NNN                  tyres: sideslip, sideslip_kinematic,
                                            slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
@@ -38,10 +41,15 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            plant metrics), one channel each, on `trial`
 - /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
                                            (Figs. 7, 11: a log scale; re-logged every trial)
-- /error_surface/log10_norm                static Tensor (trial, time) of log10 ||e||, rows =
-                                           trials (Figs. 6, 10; at most SURFACE_MAX_COLUMNS);
+- /summary/metrics                         static markdown table of the metrics per trial,
+                                           newest first (in view on every timeline)
+- /error_surface/log10_norm                static DepthImage (trial, time) of log10 ||e||,
+                                           rows = trials (Figs. 6, 10; at most
+                                           SURFACE_MAX_COLUMNS), stretched over [0, T] s;
                                            re-logged after trial 1, every SURFACE_EVERY-th,
                                            the last, and at close()
+- /error_surface/colorbar, .../*_axis      its colour bar (same colour map and range) and
+                                           the tick labels: time (s), trials, log10 ||e||
 - /world/floor, /world/patches/patch_I     static Boxes3D: floor and friction patches
 - /world/reference, /world/paths/trial_NNN static LineStrips3D on the floor (the paths
                                            of the animated trials)

@@ -77,10 +77,19 @@ BAR_VALUES = rr.BarChart.descriptor_values()
 BAR_ABSCISSA = rr.BarChart.descriptor_abscissa()
 _BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.descriptor_color())
 BAR_COLOR_DESC, BAR_COLOR_ARROW = _BAR_COLOR.component_descriptor(), _BAR_COLOR.as_arrow_array()
-TENSOR_DATA = rr.Tensor.descriptor_data()
-TENSOR_RANGE = rr.Tensor.descriptor_value_range()
-RANGE_TYPE = rr.components.ValueRangeBatch._ARROW_DATATYPE
 SCALARS = rr.Scalars.descriptor_scalars()
+SERIES_WIDTHS = rr.SeriesLines.descriptor_widths()
+TEXT = rr.TextDocument.descriptor_text()
+_TEXT_TYPE = rr.components.TextBatch._ARROW_DATATYPE
+_MARKDOWN = rr.components.MediaTypeBatch("text/markdown").described(
+    rr.TextDocument.descriptor_media_type()
+)
+MEDIA_DESC, MARKDOWN_ARROW = _MARKDOWN.component_descriptor(), _MARKDOWN.as_arrow_array()
+
+
+def text_arrow(text: str) -> pa.Array:
+    """The Text of rr.TextDocument(text) as its Arrow array (a log of one per trial)."""
+    return pa.array([text], type=_TEXT_TYPE)
 
 
 _SCALARS_TYPE = pa.list_(pa.float64())

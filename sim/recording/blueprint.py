@@ -21,8 +21,8 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("e_theta (rad)", "error", ("e_theta",)),
     ),
     "input": (
-        ("v (m/s): learned, applied", "input", ("v", "v_applied")),
-        ("omega (rad/s): learned, applied", "input", ("omega", "omega_applied")),
+        ("v (m/s): learned (line), applied (wide band)", "input", ("v", "v_applied")),
+        ("omega (rad/s): learned (line), applied (band)", "input", ("omega", "omega_applied")),
         ("steering (rad): delta, knuckles", "input", ("delta", "delta_left", "delta_right")),
         ("servo targets (rad)", "input", ("delta_cmd_left", "delta_cmd_right")),
         ("wheel speed (rad/s)", "input", tuple(f"wheel_speed_{w}" for w in WHEELS)),
@@ -55,21 +55,18 @@ def _channel_views(group: str, layout: dict[str, list[str]]) -> list[rrb.TimeSer
     return views
 
 
-# tensor dims (trial, time): time across, trials down (trial 1 at the top)
-_TRIAL_BY_TIME = rrb.TensorSliceSelection(
-    width=rr.encodings.TensorDimensionSelection(1),
-    height=rr.encodings.TensorDimensionSelection(0),
-)
-
-
 def blueprint(
-    layout: dict[str, list[str]], xy_bounds: tuple[float, float, float, float] | None = None
+    layout: dict[str, list[str]],
+    xy_bounds: tuple[float, float, float, float] | None = None,
+    surface_bounds: tuple[float, float, float, float] | None = None,
 ) -> rrb.Blueprint:
     """The layout the file opens with: 3D world and x-y paths; the error channels, inputs,
-    sector and slip over time; the convergence chart and the error surface.
+    sector and slip over time; the convergence chart, the metrics table and the error
+    surface (the last two static, so in view on the default `time` timeline).
 
     layout: signal group -> channel names as logged; xy_bounds: (x_min, x_max, y_min,
-    y_max) m of the x-y view.
+    y_max) m of the x-y view; surface_bounds: the same of the error surface's 2D view
+    (sim/recording/surface.py).
     """
     world = rrb.Spatial3DView(
         origin="/world",
@@ -118,23 +115,27 @@ def blueprint(
         ),
         rrb.TimeSeriesView(
             origin="/metrics",
-            name="metrics (select the trial timeline)",
+            name="metrics over trials (select the trial timeline)",
             plot_legend=rrb.PlotLegend("RightTop"),
         ),
         *other,
     )
-    surface = rrb.TensorView(
-        origin="/error_surface/log10_norm",
-        name="log10 ||e||, trial x time (Figs. 6, 10)",
-        slice_selection=_TRIAL_BY_TIME,
-        scalar_mapping=rrb.TensorScalarMapping(colormap="Viridis"),
-        view_fit="Fill",
+    # the per-trial metrics as a table: static, so in view on the `time` timeline too
+    table = rrb.TextDocumentView(origin="/summary/metrics", name="metrics per trial, newest first")
+    surface = rrb.Spatial2DView(
+        origin="/error_surface",
+        name="log10 ||e||: trials down, time (s) across (Figs. 6, 10)",
+        visual_bounds=(
+            rrb.VisualBounds2D(x_range=surface_bounds[:2], y_range=surface_bounds[2:])
+            if surface_bounds is not None
+            else None
+        ),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(world, paths),
             signals,
-            rrb.Vertical(sector, *([rrb.Tabs(*more)] if more else []), convergence, surface),
+            rrb.Vertical(sector, *([rrb.Tabs(*more)] if more else []), convergence, table, surface),
             column_shares=[4, 4, 3],
         ),
         rrb.TimePanel(timeline="time", state="collapsed"),

@@ -17,7 +17,7 @@ import rerun.blueprint as rrb
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
-from sim.channels import group_columns, layout
+from sim.channels import SIGNALS, group_columns, layout
 from sim.colors import REFERENCE_RGB, grade, to_rgb8, trial_grade, trial_rgb8
 from sim.plant import World
 from sim.recording.arrow import (
@@ -25,21 +25,24 @@ from sim.recording.arrow import (
     BAR_COLOR_ARROW,
     BAR_COLOR_DESC,
     BAR_VALUES,
-    RANGE_TYPE,
+    MARKDOWN_ARROW,
+    MEDIA_DESC,
     SCALARS,
     SERIES_COLORS,
-    TENSOR_DATA,
-    TENSOR_RANGE,
+    SERIES_WIDTHS,
+    TEXT,
     log_static,
     scalars_arrow,
     send_chunk,
     strip2d_arrow,
     tensor_arrow,
+    text_arrow,
     time_column,
     transform_arrow,
 )
 from sim.recording.blueprint import blueprint
 from sim.recording.car import car_geometry, shape_batches, wheel_motion
+from sim.recording.surface import SurfaceLayout
 from sim.references import ReferenceSamples
 
 APP_ID = "jetracer-ilc"
@@ -51,6 +54,19 @@ SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are pick
 SURFACE_EVERY = 5
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
 METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
+# the metrics table's columns: (metric, heading)
+TABLE_COLUMNS = (
+    ("rms_error", "rms \u2016e\u2016"),
+    ("max_error", "max \u2016e\u2016"),
+    ("rms_position_error", "rms position (m)"),
+    ("final_error", "final \u2016e\u2016"),
+    ("saturated_fraction", "saturated"),
+    ("wall_time", "wall (s)"),
+)
+TABLE_ROWS = 200  # the table shows the newest this many trials (all of them in most runs)
+APPLIED = frozenset(SIGNALS["applied_input"].channels)  # drawn as a band under the learned
+LEARNED_WIDTH, APPLIED_WIDTH = 1.5, 6.0  # UI points
+APPLIED_ALPHA = 0x60  # of 0xFF
 
 
 def trial_path(k: int) -> str:
@@ -145,6 +161,8 @@ class Recorder:
         self._rms: list[float] = []
         self._trials: list[int] = []
         self._surface_idx = _surface_columns(len(reference.time))
+        duration = float(reference.time[-1]) if len(reference.time) else 1.0
+        self._surface_layout = SurfaceLayout(duration, len(self._surface_idx), self.n_trials)
         self._surface: list[np.ndarray] = []  # per trial (C,) log10 ||e|| at kept samples
         # the same rows stacked as they come (trial, C), while every row has C columns
         self._surface_buf = np.empty((max(self.n_trials, 1), len(self._surface_idx)), np.float32)
@@ -155,6 +173,8 @@ class Recorder:
         self._series_named: set[str] = set()
         self._other: list[str] = []  # channel names of /metrics/other
         self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
+        self._applied: dict[tuple[str, ...], np.ndarray | None] = {}
+        self._metric_rows: list[str] = []  # the metrics table, one markdown row per trial
         self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
         self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
         self._closed = False
@@ -207,7 +227,7 @@ class Recorder:
         return color
 
     def _blueprint(self) -> rrb.Blueprint:
-        return blueprint(self._layout, self._xy_bounds)
+        return blueprint(self._layout, self._xy_bounds, self._surface_layout.bounds())
 
     # -- static content -----------------------------------------------------------------
 
@@ -274,6 +294,8 @@ class Recorder:
                 ),
                 static=True,
             )
+        for entity, parts in self._surface_layout.static_entities().items():
+            rec.log(entity, *parts, static=True)
         rec.log(
             "/world/reference",
             rr.LineStrips3D(
@@ -299,8 +321,31 @@ class Recorder:
             parts = [(b.component_descriptor(), b.as_arrow_array()) for b in batches]
             self._series_parts[key] = parts
         r, g, b = self._color(k)
-        packed = np.full(len(names), (r << 24) | (g << 16) | (b << 8) | 0xFF, np.uint32)
-        self._static(entity, {**dict(parts), SERIES_COLORS: pa.array(packed, pa.uint32())})
+        rgb = (r << 24) | (g << 16) | (b << 8)
+        applied = self._applied_mask(tuple(names))
+        if applied is None:
+            packed = np.full(len(names), rgb | 0xFF, np.uint32)
+            self._static(entity, {**dict(parts), SERIES_COLORS: pa.array(packed, pa.uint32())})
+            return
+        # learned input: a thin opaque line; applied: a wide faint band under it, so the two
+        # differ where a limit clipped the input (same trial colour, as everywhere)
+        packed = np.where(applied, rgb | APPLIED_ALPHA, rgb | 0xFF).astype(np.uint32)
+        widths = np.where(applied, APPLIED_WIDTH, LEARNED_WIDTH).astype(np.float32)
+        self._static(
+            entity,
+            {
+                **dict(parts),
+                SERIES_COLORS: pa.array(packed, pa.uint32()),
+                SERIES_WIDTHS: pa.array(widths, pa.float32()),
+            },
+        )
+
+    def _applied_mask(self, names: tuple[str, ...]) -> np.ndarray | None:
+        """Which channels are applied inputs, or None when the list has none."""
+        if names not in self._applied:
+            mask = np.array([n in APPLIED for n in names], bool)
+            self._applied[names] = mask if mask.any() else None
+        return self._applied[names]
 
     # -- the direct path to the SDK's native calls (sim/recording/arrow.py says why) -------
 
@@ -380,6 +425,7 @@ class Recorder:
         if self._other:
             row = np.array([numeric.get(key, math.nan) for key in self._other])
             self._send("/metrics/other", trials, {SCALARS: scalars_arrow(row[None])})
+        self._log_table(k, numeric, metrics.get("failed"))
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
         values = _log10(np.array(self._rms))
@@ -391,6 +437,19 @@ class Recorder:
                 BAR_COLOR_DESC: BAR_COLOR_ARROW,
             },
         )
+
+    def _log_table(self, k: int, numeric: dict[str, float], failed: object) -> None:
+        """The metrics of every trial so far as a static markdown table, newest first: the
+        per-trial figures in view whichever timeline is selected (the /metrics series
+        live on `trial` only)."""
+        cells = [f"{numeric[key]:.4g}" if key in numeric else "" for key, _ in TABLE_COLUMNS]
+        note = f" failed: {str(failed)[:80]}" if failed else ""
+        self._metric_rows.append(f"| {k} | " + " | ".join(cells) + f" |{note}")
+        head = "| trial | " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
+        rule = "|---:" * (len(TABLE_COLUMNS) + 1) + "|"
+        rows = self._metric_rows[::-1][:TABLE_ROWS]
+        text = "\n".join([head, rule, *rows])
+        self._static("/summary/metrics", {TEXT: text_arrow(text), MEDIA_DESC: MARKDOWN_ARROW})
 
     def _add_surface_row(self, trial: TrialData) -> None:
         """The trial's row of the error surface: log10 ||e|| at the kept samples."""
@@ -419,13 +478,8 @@ class Recorder:
         # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
         lo = float(np.percentile(finite, 5)) if finite.size else 0.0
         hi = float(finite.max()) if finite.size else 1.0
-        value_range = pa.FixedSizeListArray.from_arrays(
-            pa.array([lo, max(hi, lo + 1e-6)], pa.float64()), type=RANGE_TYPE
-        )  # what rr.components.ValueRangeBatch([(lo, hi)]) holds
-        self._static(
-            "/error_surface/log10_norm",
-            {TENSOR_DATA: tensor_arrow(values, ("trial", "time")), TENSOR_RANGE: value_range},
-        )
+        for entity, parts in self._surface_layout.entities(values, lo, max(hi, lo + 1e-6)).items():
+            self.rec.log(entity, *parts, static=True)
         self._surface_logged = n
 
     def _animate(self, k: int, trial: TrialData) -> None:
