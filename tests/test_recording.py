@@ -137,8 +137,7 @@ def test_entities_present(run):
     ents = _entities(path)
     required = {"/reference/path", "/world/floor", "/world/reference"}
     required |= {"/convergence/log10_rms_error", "/error_surface/log10_norm"}
-    required |= {f"/metrics/{m}" for m in ("rms_error", "max_error", "rms_position_error")}
-    required |= {"/metrics/final_error", "/metrics/wall_time", "/metrics/other"}
+    required |= {"/metrics/per_trial", "/summary/metrics"}
     for k in range(1, N_TRIALS + 1):
         leaf = trial_path(k)
         required |= {f"/trials/path/{leaf}", f"/world/paths/{leaf}", f"/world/car/{leaf}"}
@@ -208,24 +207,21 @@ def test_paths_equal_states(run):
 
 def test_metrics_on_trial_timeline(run):
     path, _, result = run
-    for key in ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time"):
-        entity = f"/metrics/{key}"
-        assert {tuple(c.timeline_names) for c in _chunks(path, entity, False)} == {("trial",)}
-        np.testing.assert_array_equal(_times(path, entity, "trial"), np.arange(1, N_TRIALS + 1))
-        np.testing.assert_array_equal(
-            _scalars(path, entity)[:, 0], [m[key] for m in result.metrics]
-        )
-        assert _static(path, entity, "SeriesLines:names") == [key]
-    # the other numeric metrics (saturated_fraction, ...) are channels of /metrics/other
+    entity = "/metrics/per_trial"
+    assert {tuple(c.timeline_names) for c in _chunks(path, entity, False)} == {("trial",)}
+    np.testing.assert_array_equal(_times(path, entity, "trial"), np.arange(1, N_TRIALS + 1))
+    # the named metrics first, then the others (saturated_fraction, ...) sorted: one channel
+    # each, one row per trial
     others = sorted(
         k
         for k, v in result.metrics[0].items()
         if k not in METRIC_ORDER + ("trial",) and isinstance(v, float)
     )
     assert "saturated_fraction" in others
-    assert _static(path, "/metrics/other", "SeriesLines:names") == others
+    names = [*METRIC_ORDER, *others]
+    assert _static(path, entity, "SeriesLines:names") == names
     np.testing.assert_array_equal(
-        _scalars(path, "/metrics/other"), [[m[k] for k in others] for m in result.metrics]
+        _scalars(path, entity), [[m[k] for k in names] for m in result.metrics]
     )
 
 
@@ -550,7 +546,7 @@ def test_no_extras_logs_error_and_input_only(tmp_path):
     groups = {e.split("/")[2] for e in _entities(path) if e.startswith("/signals/")}
     assert groups == {"error", "input"}
     assert _static(path, f"/signals/input/{trial_path(1)}", "SeriesLines:names") == ["v", "omega"]
-    assert "/metrics/failed" not in _entities(path)
+    assert _static(path, "/metrics/per_trial", "SeriesLines:names") == ["rms_error"]
 
 
 def test_failed_trial_path_skips_nan_rows(tmp_path):

@@ -35,10 +35,10 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
                                            normal_force_fl..rr (N)
 - /signals/other/trial_NNN                 any other extra a plant reports, by its key
-- /metrics/<name>                          rms_error, max_error, rms_position_error,
-                                           final_error, wall_time: one row per trial on `trial`
-- /metrics/other                           the other numeric metrics (saturated_fraction,
-                                           plant metrics), one channel each, on `trial`
+- /metrics/per_trial                       every numeric metric, one channel each: rms_error,
+                                           max_error, rms_position_error, final_error,
+                                           wall_time, then the others (saturated_fraction,
+                                           plant metrics); one row per trial on `trial`
 - /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
                                            (Figs. 7, 11: a log scale; re-logged every trial)
 - /summary/metrics                         static markdown table of the metrics per trial,

@@ -53,6 +53,7 @@ SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are pick
 # SURFACE_EVERY - 1 trials before the kill (their signals are all in the file)
 SURFACE_EVERY = 5
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
+METRICS = "/metrics/per_trial"  # every numeric metric, one row per trial on `trial`
 METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
 # the metrics table's columns: (metric, heading)
 TABLE_COLUMNS = (
@@ -170,8 +171,7 @@ class Recorder:
         self._surface_logged = 0  # rows in the last logged surface
         self._animated: set[int] = set()
         self._last: tuple[int, TrialData] | None = None
-        self._series_named: set[str] = set()
-        self._other: list[str] = []  # channel names of /metrics/other
+        self._metric_names: list[str] = []  # channel names of /metrics/per_trial
         self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
         self._applied: dict[tuple[str, ...], np.ndarray | None] = {}
         self._metric_rows: list[str] = []  # the metrics table, one markdown row per trial
@@ -398,33 +398,28 @@ class Recorder:
         self._flush()
 
     def _log_metrics(self, k: int, metrics: dict) -> None:
-        """The named metrics (METRIC_ORDER) as /metrics/<name>, the others a plant or law
-        adds (saturated_fraction, slip peaks, ...) as channels of /metrics/other; one row
-        per trial on `trial`. Then the convergence chart, re-logged static."""
-        rec = self.rec
+        """Every numeric metric of trial k as one row of /metrics/per_trial on `trial`: the
+        named ones (METRIC_ORDER) first, then those a plant or law adds (saturated_fraction,
+        slip peaks, ...) in first-seen order (NaN where a trial lacks one). One entity, one
+        chunk per trial (an entity per metric cost a chunk each to send and to flush). Then
+        the metrics table and the convergence chart, re-logged static."""
         trials = {"trial": pa.array([k], pa.int64())}  # what rr.TimeColumn(sequence=[k]) sends
         numeric = {
             key: float(v)
             for key, v in metrics.items()
             if key != "trial" and isinstance(v, int | float | np.number) and not isinstance(v, bool)
         }
-        named = [key for key in METRIC_ORDER if key in numeric]
-        # one row [value] per named metric, built at once; each entity gets its row (a slice)
-        rows = scalars_arrow(np.array([[numeric[key]] for key in named]).reshape(-1, 1))
-        for i, key in enumerate(named):
-            entity = f"/metrics/{key}"
-            self._send(entity, trials, {SCALARS: rows.slice(i, 1)})
-            if entity not in self._series_named:
-                rec.log(entity, rr.SeriesLines(names=[key]), static=True)
-                self._series_named.add(entity)
-        # channels of /metrics/other keep their first-seen order; new names are appended
-        new = sorted(key for key in numeric if key not in METRIC_ORDER and key not in self._other)
+        # channels keep their first-seen order; new names are appended (earlier rows keep
+        # their columns), the names re-logged
+        new = [key for key in METRIC_ORDER if key in numeric and key not in self._metric_names]
+        new += sorted(
+            key for key in numeric if key not in METRIC_ORDER and key not in self._metric_names
+        )
         if new:
-            self._other += new
-            rec.log("/metrics/other", rr.SeriesLines(names=self._other), static=True)
-        if self._other:
-            row = np.array([numeric.get(key, math.nan) for key in self._other])
-            self._send("/metrics/other", trials, {SCALARS: scalars_arrow(row[None])})
+            self._metric_names += new
+            self.rec.log(METRICS, rr.SeriesLines(names=self._metric_names), static=True)
+        row = np.array([numeric.get(key, math.nan) for key in self._metric_names])
+        self._send(METRICS, trials, {SCALARS: scalars_arrow(row[None])})
         self._log_table(k, numeric, metrics.get("failed"))
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
