@@ -550,7 +550,12 @@ class MujocoPlant:
     def world(self) -> World:
         """The car of the model file (drawn from its geoms) and the friction patches."""
         return World(
-            "mujoco", self.wheelbase, self.track, self.params.model_path, self.params.patches
+            "mujoco",
+            self.wheelbase,
+            self.track,
+            self.params.model_path,
+            self.params.patches,
+            model=self.model,
         )
 
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:

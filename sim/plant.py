@@ -46,6 +46,9 @@ class World:
     track: float  # m, between the left and right wheels
     model_path: Path | None = None  # MJCF the car is built from (MuJoCo plants)
     patches: tuple = ()
+    # the plant's compiled mujoco.MjModel of model_path, when it has one: the car is drawn
+    # from it without compiling the file a second time
+    model: object | None = field(default=None, compare=False, repr=False)
 
 
 @runtime_checkable

@@ -37,7 +37,7 @@ from sim.recording import (
     trial_path,
     wheel_motion,
 )
-from sim.recording.arrow import tensor_arrow, text_arrow
+from sim.recording.arrow import strip_arrow, tensor_arrow, text_arrow, tinted
 from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
@@ -307,6 +307,31 @@ def test_fast_text_path_equals_sdk():
     sdk = rr.TextDocument("| a |\n|---|\n| 1 |", media_type="text/markdown")
     (batch,) = [b for b in sdk.as_component_batches() if "text" in str(b.component_descriptor())]
     assert text_arrow("| a |\n|---|\n| 1 |").equals(batch.as_arrow_array())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fast_strip_path_equals_sdk(dim):
+    pts = np.arange(5.0 * dim).reshape(5, dim) / 7.0
+    arch = rr.LineStrips2D if dim == 2 else rr.LineStrips3D
+    sdk = {
+        b.component_descriptor(): b.as_arrow_array()
+        for b in arch([pts], colors=[(10, 20, 30)], radii=[0.5]).as_component_batches()
+    }
+    fast = strip_arrow(pts, (10, 20, 30), 0.5)
+    assert set(fast) <= set(sdk)
+    for desc, arr in fast.items():
+        assert arr.equals(sdk[desc]), desc
+
+
+def test_tinted_shapes_equal_sdk_colours():
+    box = rr.Boxes3D(half_sizes=[[1, 2, 3], [4, 5, 6]], colors=[(0, 0, 0, 255)] * 2)
+    parts = {b.component_descriptor(): b.as_arrow_array() for b in box.as_component_batches()}
+    want = rr.Boxes3D(half_sizes=[[1, 2, 3], [4, 5, 6]], colors=[(9, 8, 7, 153)] * 2)
+    want = {b.component_descriptor(): b.as_arrow_array() for b in want.as_component_batches()}
+    got = tinted(parts, (9, 8, 7, 153))
+    assert got.keys() == want.keys()
+    for desc in want:
+        assert got[desc].equals(want[desc]), desc
 
 
 def test_car_animation_follows_state(run):

@@ -126,33 +126,38 @@ def transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
     return out
 
 
-_STRIP2D = {
-    b.component_descriptor(): b.as_arrow_array().type
-    for b in rr.LineStrips2D(
-        [np.zeros((2, 2))], colors=[(0, 0, 0)], radii=[1.0]
-    ).as_component_batches()
+_STRIPS = {  # dimension -> (archetype, strips type)
+    2: (rr.LineStrips2D, rr.components.LineStrip2DBatch._ARROW_DATATYPE),
+    3: (rr.LineStrips3D, rr.components.LineStrip3DBatch._ARROW_DATATYPE),
 }
-_STRIPS2D, _STRIP2D_RADII, _STRIP2D_COLORS = (
-    rr.LineStrips2D.descriptor_strips(),
-    rr.LineStrips2D.descriptor_radii(),
-    rr.LineStrips2D.descriptor_colors(),
-)
-_STRIPS2D_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE
 
 
-def strip2d_arrow(xy: np.ndarray, rgb: tuple[int, int, int], radius: float) -> dict:
-    """One LineStrips2D strip through the points xy (N, 2), opaque colour rgb, radius:
-    what rr.LineStrips2D([xy], colors=[rgb], radii=[radius]) logs."""
-    kind = _STRIPS2D_TYPE
-    flat = pa.array(np.asarray(xy, np.float32).ravel())
-    points = pa.FixedSizeListArray.from_arrays(flat, type=kind.value_type)
-    strips = pa.ListArray.from_arrays(pa.array(np.array([0, len(xy)], np.int32)), points, type=kind)
+def strip_arrow(points: np.ndarray, rgb: tuple[int, int, int], radius: float) -> dict:
+    """One line strip through points (N, 2) or (N, 3), opaque colour rgb, radius: what
+    rr.LineStrips2D / rr.LineStrips3D([points], colors=[rgb], radii=[radius]) logs."""
+    points = np.asarray(points, np.float32)
+    arch, kind = _STRIPS[points.shape[1]]
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(points.ravel()), type=kind.value_type)
+    offsets = pa.array(np.array([0, len(points)], np.int32))
     r, g, b = rgb
     return {
-        _STRIPS2D: strips,
-        _STRIP2D_RADII: pa.array([radius], pa.float32()),
-        _STRIP2D_COLORS: pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()),
+        arch.descriptor_strips(): pa.ListArray.from_arrays(offsets, inner, type=kind),
+        arch.descriptor_radii(): pa.array([radius], pa.float32()),
+        arch.descriptor_colors(): pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()),
     }
+
+
+def tinted(components: dict, rgba: tuple[int, int, int, int]) -> dict:
+    """Component arrays with every colour column (`...:colors`, `...:vertex_colors`) set to
+    one colour rgba (0..255), the others as they are (a prebuilt shape, recoloured)."""
+    r, g, b, a = rgba
+    packed = (r << 24) | (g << 16) | (b << 8) | a
+    out = {}
+    for desc, arr in components.items():
+        if str(desc.component).endswith("colors"):
+            arr = pa.array(np.full(len(arr), packed, np.uint32), type=arr.type)
+        out[desc] = arr
+    return out
 
 
 def time_column(t: np.ndarray) -> rr.TimeColumn:

@@ -121,24 +121,28 @@ def box_car(wheelbase: float, track: float) -> CarGeometry:
     return CarGeometry((chassis,), tuple(wheels), r)
 
 
-def mjcf_car(model_path: Path) -> CarGeometry:
+def mjcf_car(model_path: Path, model: Any = None) -> CarGeometry:
     """The car of an MJCF model from its geoms at qpos0, in the frame of site "rear_axle"
     (or, without it, the car's root body).
 
     The car is the subtree of the body with the free joint. Each child body of the root
     (a knuckle or a wheel) is one wheel part: its hinge joints with a (near-)vertical axis
     steer it, those with a (near-)lateral axis spin it. Invisible geoms (alpha 0: collision
-    tyres, collision boxes) and planes are skipped.
+    tyres, collision boxes) and planes are skipped. model: the file's compiled MjModel when
+    the caller has it (the plant's), read instead of compiling the file again.
     """
     import mujoco
 
     path = Path(model_path)
-    if not path.is_file():
+    if model is not None:
+        m = model
+    elif not path.is_file():
         raise JetracerError(f"recording: car model {path} not found; set the plant's model path")
-    try:
-        m = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        raise JetracerError(f"recording: cannot load car model {path}: {exc}") from None
+    else:
+        try:
+            m = mujoco.MjModel.from_xml_path(str(path))
+        except ValueError as exc:
+            raise JetracerError(f"recording: cannot load car model {path}: {exc}") from None
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
 
@@ -263,7 +267,7 @@ def _wheel_size(m: Any, geoms: Sequence[int]) -> tuple[float, float]:
 def car_geometry(world: World) -> CarGeometry:
     """The car of a plant's world: from the MJCF when it has one, else the box car."""
     if world.kind == "mujoco" and world.model_path is not None:
-        return mjcf_car(world.model_path)
+        return mjcf_car(world.model_path, world.model)
     return box_car(world.wheelbase, world.track)
 
 

@@ -34,10 +34,11 @@ from sim.recording.arrow import (
     log_static,
     scalars_arrow,
     send_chunk,
-    strip2d_arrow,
+    strip_arrow,
     tensor_arrow,
     text_arrow,
     time_column,
+    tinted,
     transform_arrow,
 )
 from sim.recording.blueprint import blueprint
@@ -176,6 +177,7 @@ class Recorder:
         self._applied: dict[tuple[str, ...], np.ndarray | None] = {}
         self._metric_rows: list[str] = []  # the metrics table, one markdown row per trial
         self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
+        self._body_shapes: dict | None = None  # cached body components (colour replaced)
         self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
         self._closed = False
         self._warned = False
@@ -387,7 +389,7 @@ class Recorder:
 
         finite = np.all(np.isfinite(trial.state[:, :2]), axis=1)
         xy = np.asarray(trial.state[finite, :2], float)
-        self._static(f"/trials/path/{leaf}", strip2d_arrow(xy, color, 0.006))
+        self._static(f"/trials/path/{leaf}", strip_arrow(xy, color, 0.006))
         self._log_metrics(k, metrics)
         self._add_surface_row(trial)
         if k == 1 or k % SURFACE_EVERY == 0 or k >= self.n_trials or trial.failed:
@@ -482,21 +484,16 @@ class Recorder:
         if k in self._animated:
             return
         self._animated.add(k)
-        rec, car = self.rec, self._car
+        car = self._car
         root = f"/world/car/{trial_path(k)}"
         ok = np.all(np.isfinite(trial.state), axis=1)
         if not ok.any():
             return
         t = np.asarray(trial.time, float)[ok]
         x, y, th = np.asarray(trial.state, float)[ok].T
-        rec.log(
+        self._static(
             f"/world/paths/{trial_path(k)}",
-            rr.LineStrips3D(
-                [np.column_stack([x, y, np.full_like(x, 0.003)])],
-                colors=[self._color(k)],
-                radii=[0.004],
-            ),
-            static=True,
+            strip_arrow(np.column_stack([x, y, np.full_like(x, 0.003)]), self._color(k), 0.004),
         )
         times = {"time": time_column(t).as_arrow_array()}
         z = np.zeros_like(th)
@@ -509,10 +506,14 @@ class Recorder:
             ),
         )
         # the body in the trial's colour (keeping the model's alpha), on the car entity
-        tint = self._color(k)
-        alpha = car.body[0].rgba[3] if car.body else 255
         if car.body:
-            rec.log(root, shape_batches(car.body, (*tint, alpha)), static=True)
+            if self._body_shapes is None:  # built once, recoloured per trial
+                self._body_shapes = {
+                    b.component_descriptor(): b.as_arrow_array()
+                    for b in shape_batches(car.body, (0, 0, 0, 255))
+                }
+            alpha = car.body[0].rgba[3]
+            self._static(root, tinted(self._body_shapes, (*self._color(k), alpha)))
         sub = trial if ok.all() else _subset(trial, ok)
         for wheel in car.wheels:
             entity = f"{root}/wheel_{wheel.name}"
