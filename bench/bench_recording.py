@@ -7,7 +7,12 @@ the output). Runs without and with a Recorder attached (on_trial -> log_trial, t
 alternate in one process, so drifting machine load hits both alike. Reported: the median
 wall time of each, their ratio, the recorder's own time measured around its calls (init,
 every log_trial, close) as a share of the recorded run, and bytes per trial of the .rrd.
-Target: recording at most 10 percent of a run's wall time. No assertions.
+Target: the recorder's own time at most 5 percent of the recorded run's wall time.
+
+Then, in the same process, the cost of sending one trial's signal groups through rerun's
+public columnar API (rr.send_columns with rr.Scalars.columns) against the recorder's Arrow
+fast path (sim/recording/arrow.py), the two alternated call by call: the reason the fast
+path stays (it is kept only while it is the cheaper one). No assertions.
 
     python bench/bench_recording.py [--trials 30] [--reps 3] [--plant auto|mujoco|kinematic]
                                     [--dt 0.06]
@@ -25,13 +30,14 @@ import numpy as np
 
 from ilc.paper import paper_quadrant_gains
 from ilc.update import DLRPLaw, GainSchedule
-from sim.channels import EXPERIMENT_CHANNELS
+from sim.channels import EXPERIMENT_CHANNELS, group_columns
 from sim.experiment import run_experiment
 from sim.recording import Recorder
+from sim.recording.arrow import SCALARS, scalars_arrow, send_chunk, time_column
 from sim.references import ellipse, time_grid
 from sim.vehicle import VehicleParams
 
-CONTROL_PERIOD = 0.06  # s, the robot's loop (NOTES.md section 5)
+CONTROL_PERIOD = 0.06  # s, the robot's loop (the paper's 60 ms)
 DURATION = 2 * np.pi  # s, the paper's ellipse
 
 
@@ -87,7 +93,7 @@ def main() -> None:
     samples = ref.sample(t)
     K1, K2 = paper_quadrant_gains()
     law = DLRPLaw(GainSchedule(K1, K2))
-    u1 = np.ones((len(t), 2))  # u_1: v = omega = 1 (NOTES.md section 4)
+    u1 = np.ones((len(t), 2))  # u_1: v = omega = 1 (the paper's first trial)
     print(
         f"{what}; ellipse T = {DURATION:.4f} s, dt = {args.dt} s ({len(t)} samples), "
         f"{args.trials} trials, {args.reps} reps of each"
@@ -129,16 +135,58 @@ def main() -> None:
     size = statistics.median(sizes)
     print(
         f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, "
-        f"ratio {r / b:.3f} (target <= 1.10)"
+        f"ratio {r / b:.3f}"
     )
     print(
         f"recorder's own time: {100 * statistics.median(share):.1f} % of the recorded run "
-        f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial)"
+        f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial; "
+        "target <= 5 %)"
     )
     print(
         f"file: {size / 1e6:.2f} MB for {n_done} trials = {size / n_done / 1e3:.1f} kB per "
         f"trial ({len(t)} samples per trial)"
     )
+    pub, fast = columns_api_ratio(result.trials[-1])
+    print(
+        f"one signal group, per call: rr.send_columns {1e6 * pub:.1f} us, fast path "
+        f"{1e6 * fast:.1f} us, ratio {pub / fast:.2f}"
+    )
+
+
+def columns_api_ratio(trial, reps: int = 200) -> tuple[float, float]:
+    """Median seconds per call of sending the trial's signal groups (one entity each)
+    through rr.send_columns and through the recorder's fast path, alternated call by call
+    into one scratch file."""
+    import rerun as rr
+
+    groups = list(group_columns(trial).items())
+    t = np.asarray(trial.time, float)
+    public, fast = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = rr.RecordingStream("bench", recording_id="columns", send_properties=False)
+        rec.set_sinks(rr.FileSink(str(Path(tmp) / "columns.rrd")))
+        native = rec.to_native()
+        for i in range(reps):
+            for group, (_, values) in groups:
+                t0 = time.perf_counter()
+                rec.send_columns(
+                    f"/public/{group}/{i}",
+                    indexes=[time_column(t)],
+                    columns=rr.Scalars.columns(scalars=values),
+                )
+                t1 = time.perf_counter()
+                send_chunk(
+                    native,
+                    f"/fast/{group}/{i}",
+                    {"time": time_column(t).as_arrow_array()},
+                    {SCALARS: scalars_arrow(values)},
+                )
+                t2 = time.perf_counter()
+                public.append(t1 - t0)
+                fast.append(t2 - t1)
+            rec.flush()
+        rec.disconnect()
+    return statistics.median(public), statistics.median(fast)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from sim.plant import World
 from sim.recording import (
     LOG10_FLOOR,
     METRIC_ORDER,
+    SUMMARY_EVERY,
     Recorder,
     box_car,
     mjcf_car,
@@ -228,9 +229,11 @@ def test_metrics_on_trial_timeline(run):
 def test_convergence_chart_and_error_surface(run):
     path, samples, result = run
     rms = np.array([m["rms_error"] for m in result.metrics])
-    # re-logged after every trial: N_TRIALS static versions, the last one complete
+    # re-logged after trial 1 and the last (SUMMARY_EVERY = 5 > N_TRIALS = 3), the last
+    # version complete
     charts = _column(path, "/convergence/log10_rms_error", "BarChart:values", static=True)
-    assert [c[0]["shape"] for c in charts] == [[k] for k in range(1, N_TRIALS + 1)]
+    assert SUMMARY_EVERY > N_TRIALS
+    assert [c[0]["shape"] for c in charts] == [[1], [N_TRIALS]]
     np.testing.assert_array_equal(charts[-1][0]["buffer"], np.log10(rms))
     abscissa = _static(path, "/convergence/log10_rms_error", "BarChart:abscissa")[0]
     np.testing.assert_array_equal(abscissa["buffer"], np.arange(1, N_TRIALS + 1))

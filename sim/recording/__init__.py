@@ -40,13 +40,15 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            wall_time, then the others (saturated_fraction,
                                            plant metrics); one row per trial on `trial`
 - /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
-                                           (Figs. 7, 11: a log scale; re-logged every trial)
+                                           (Figs. 7, 11: a log scale; re-logged with the
+                                           surface)
 - /summary/metrics                         static markdown table of the metrics per trial,
-                                           newest first (in view on every timeline)
+                                           newest first (in view on every timeline;
+                                           re-logged with the surface)
 - /error_surface/log10_norm                static DepthImage (trial, time) of log10 ||e||,
                                            rows = trials (Figs. 6, 10; at most
                                            SURFACE_MAX_COLUMNS), stretched over [0, T] s;
-                                           re-logged after trial 1, every SURFACE_EVERY-th,
+                                           re-logged after trial 1, every SUMMARY_EVERY-th,
                                            the last, and at close()
 - /error_surface/colorbar, .../*_axis      its colour bar (same colour map and range) and
                                            the tick labels: time (s), trials, log10 ||e||
@@ -81,7 +83,7 @@ from sim.recording.recorder import (
     APP_ID,
     LOG10_FLOOR,
     METRIC_ORDER,
-    SURFACE_EVERY,
+    SUMMARY_EVERY,
     SURFACE_MAX_COLUMNS,
     Recorder,
     flatten_properties,
@@ -93,7 +95,7 @@ __all__ = [
     "CHANNEL_VIEWS",
     "LOG10_FLOOR",
     "METRIC_ORDER",
-    "SURFACE_EVERY",
+    "SUMMARY_EVERY",
     "SURFACE_MAX_COLUMNS",
     "CarGeometry",
     "Recorder",

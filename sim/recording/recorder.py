@@ -48,11 +48,12 @@ from sim.references import ReferenceSamples
 
 APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
-# the error surface is re-logged after trial 1, every SURFACE_EVERY-th, the last (and a
-# failed one) and at close(): re-sending the whole (trial, time) tensor after every trial
-# was a tenth of the recorder's time; a killed run's surface lacks at most the
-# SURFACE_EVERY - 1 trials before the kill (their signals are all in the file)
-SURFACE_EVERY = 5
+# the summaries over trials (error surface, convergence chart, metrics table) are
+# re-logged after trial 1, every SUMMARY_EVERY-th, the last (and a failed one) and at
+# close(): re-sending them whole after every trial cost a chunk each per trial (the surface
+# alone was a tenth of the recorder's time); a killed run's summaries lack at most the
+# SUMMARY_EVERY - 1 trials before the kill (their signals and metrics are all in the file)
+SUMMARY_EVERY = 5
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
 METRICS = "/metrics/per_trial"  # every numeric metric, one row per trial on `trial`
 METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
@@ -365,9 +366,9 @@ class Recorder:
     # -- per trial ----------------------------------------------------------------------
 
     def log_trial(self, k: int, trial: TrialData, metrics: dict) -> None:
-        """Send trial k (1-based): its signals, path, metrics, the convergence chart
-        (re-logged static), the error surface (re-logged static every SURFACE_EVERY-th
-        trial), the car animation when selected; then flush."""
+        """Send trial k (1-based): its signals, path and metrics; the summaries (error
+        surface, convergence chart, metrics table; re-logged static every SUMMARY_EVERY-th
+        trial); the car animation when selected; then flush."""
         if self._closed:
             raise RuntimeError("Recorder.log_trial after close()")
         rec = self.rec
@@ -392,8 +393,8 @@ class Recorder:
         self._static(f"/trials/path/{leaf}", strip_arrow(xy, color, 0.006))
         self._log_metrics(k, metrics)
         self._add_surface_row(trial)
-        if k == 1 or k % SURFACE_EVERY == 0 or k >= self.n_trials or trial.failed:
-            self._log_surface()
+        if k == 1 or k % SUMMARY_EVERY == 0 or k >= self.n_trials or trial.failed:
+            self._log_summaries()
         if self.animated(k) or trial.failed:
             self._animate(k, trial)
         self._last = (k, trial)
@@ -403,8 +404,8 @@ class Recorder:
         """Every numeric metric of trial k as one row of /metrics/per_trial on `trial`: the
         named ones (METRIC_ORDER) first, then those a plant or law adds (saturated_fraction,
         slip peaks, ...) in first-seen order (NaN where a trial lacks one). One entity, one
-        chunk per trial (an entity per metric cost a chunk each to send and to flush). Then
-        the metrics table and the convergence chart, re-logged static."""
+        chunk per trial (an entity per metric cost a chunk each to send and to flush). The
+        table row and the chart's bar are kept for _log_summaries."""
         trials = {"trial": pa.array([k], pa.int64())}  # what rr.TimeColumn(sequence=[k]) sends
         numeric = {
             key: float(v)
@@ -422,9 +423,15 @@ class Recorder:
             self.rec.log(METRICS, rr.SeriesLines(names=self._metric_names), static=True)
         row = np.array([numeric.get(key, math.nan) for key in self._metric_names])
         self._send(METRICS, trials, {SCALARS: scalars_arrow(row[None])})
-        self._log_table(k, numeric, metrics.get("failed"))
+        self._add_table_row(k, numeric, metrics.get("failed"))
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
+
+    def _log_summaries(self) -> None:
+        """The error surface, the convergence chart and the metrics table of every trial
+        so far, each re-logged static."""
+        self._log_surface()
+        self._log_table()
         values = _log10(np.array(self._rms))
         self._static(
             "/convergence/log10_rms_error",
@@ -435,13 +442,15 @@ class Recorder:
             },
         )
 
-    def _log_table(self, k: int, numeric: dict[str, float], failed: object) -> None:
-        """The metrics of every trial so far as a static markdown table, newest first: the
-        per-trial figures in view whichever timeline is selected (the /metrics series
-        live on `trial` only)."""
+    def _add_table_row(self, k: int, numeric: dict[str, float], failed: object) -> None:
         cells = [f"{numeric[key]:.4g}" if key in numeric else "" for key, _ in TABLE_COLUMNS]
         note = f" failed: {str(failed)[:80]}" if failed else ""
         self._metric_rows.append(f"| {k} | " + " | ".join(cells) + f" |{note}")
+
+    def _log_table(self) -> None:
+        """The metrics of every trial so far as a static markdown table, newest first: the
+        per-trial figures in view whichever timeline is selected (the /metrics series
+        live on `trial` only)."""
         head = "| trial | " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
         rule = "|---:" * (len(TABLE_COLUMNS) + 1) + "|"
         rows = self._metric_rows[::-1][:TABLE_ROWS]
@@ -550,7 +559,7 @@ class Recorder:
         if self._last is not None:
             self._animate(*self._last)
         if self._surface_logged < len(self._surface):  # a run that stopped early
-            self._log_surface()
+            self._log_summaries()
         self._flush()
         self.rec.disconnect()
         self._closed = True
