@@ -6,7 +6,9 @@ the paper's quadrant gains (DLRP law), u_1 = [1, 1]; on the MuJoCo plant with it
 the output). Runs without and with a Recorder attached (on_trial -> log_trial, then close)
 alternate in one process, so drifting machine load hits both alike. Reported: the median
 wall time of each, their ratio, the recorder's own time measured around its calls (init,
-every log_trial, close) as a share of the recorded run, and bytes per trial of the .rrd.
+every log_trial, close) as a share of the recorded run, split into its cost once per run
+and per trial, the CPU time of both runs (all threads: rerun encodes and writes on its
+own), and bytes per trial of the .rrd.
 Target: the recorder's own time at most 5 percent of the recorded run's wall time.
 
 Then, in the same process, the cost of sending one trial's signal groups through rerun's
@@ -64,19 +66,27 @@ class TimedRecorder:
     """A Recorder with the time spent in its calls summed (s)."""
 
     def __init__(self, *args, **kwargs) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self.inner = Recorder(*args, **kwargs)
-        self.seconds = time.perf_counter() - t0
+        self.fixed = time.perf_counter() - t0  # s, init and close
+        self.trials = 0.0  # s, in log_trial
+        self.cpu = time.thread_time() - c0  # s of this thread's CPU in the recorder's calls
+
+    @property
+    def seconds(self) -> float:
+        return self.fixed + self.trials
 
     def log_trial(self, k, trial, metrics) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self.inner.log_trial(k, trial, metrics)
-        self.seconds += time.perf_counter() - t0
+        self.trials += time.perf_counter() - t0
+        self.cpu += time.thread_time() - c0
 
     def close(self) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         self.inner.close()
-        self.seconds += time.perf_counter() - t0
+        self.fixed += time.perf_counter() - t0
+        self.cpu += time.thread_time() - c0
 
 
 def main() -> None:
@@ -99,15 +109,18 @@ def main() -> None:
         f"{args.trials} trials, {args.reps} reps of each"
     )
 
-    bare, recorded, share, sizes = [], [], [], []
+    bare, recorded, share, sizes, fixed, per_trial = [], [], [], [], [], []
+    bare_cpu, recorded_cpu = [], []  # s of CPU, this process's threads (rerun's included)
+    rec_cpu = []  # s of the calling thread's CPU inside the recorder's calls
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.reps):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             run_experiment(plant, law, t, samples.state, u1, args.trials)
             bare.append(time.perf_counter() - t0)
+            bare_cpu.append(time.process_time() - c0)
 
             path = Path(tmp) / f"rec{rep}.rrd"
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rec = TimedRecorder(
                 path,
                 f"bench-{rep}",
@@ -122,8 +135,12 @@ def main() -> None:
             )
             rec.close()
             wall = time.perf_counter() - t0
+            recorded_cpu.append(time.process_time() - c0)
             recorded.append(wall)
             share.append(rec.seconds / wall)
+            fixed.append(rec.fixed)
+            rec_cpu.append(rec.cpu)
+            per_trial.append(rec.trials / len(result.trials))
             sizes.append(path.stat().st_size)
             print(
                 f"  rep {rep + 1}: without {bare[-1]:7.3f} s   with {wall:7.3f} s   "
@@ -133,10 +150,7 @@ def main() -> None:
 
     b, r = statistics.median(bare), statistics.median(recorded)
     size = statistics.median(sizes)
-    print(
-        f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, "
-        f"ratio {r / b:.3f}"
-    )
+    print(f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, ratio {r / b:.3f}")
     print(
         f"recorder's own time: {100 * statistics.median(share):.1f} % of the recorded run "
         f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial; "
@@ -145,6 +159,20 @@ def main() -> None:
     print(
         f"file: {size / 1e6:.2f} MB for {n_done} trials = {size / n_done / 1e3:.1f} kB per "
         f"trial ({len(t)} samples per trial)"
+    )
+    bc, rc = statistics.median(bare_cpu), statistics.median(recorded_cpu)
+    mc = statistics.median(rec_cpu)
+    print(
+        f"CPU time (all threads), median: without {bc:.3f} s, with {rc:.3f} s; the "
+        f"recorder's calls took {1e3 * mc:.0f} ms of the calling thread's CPU = "
+        f"{100 * mc / rc:.1f} % of the recorded run's CPU (CPU time is steadier than wall "
+        "time on a loaded machine; the rest of the recorder's wall time is waiting for "
+        "rerun's own threads in the per-trial flush)"
+    )
+    print(
+        f"recorder split, median: {1e3 * statistics.median(fixed):.1f} ms once per run (init: "
+        f"stream, blueprint, car, statics; close: footer) + "
+        f"{1e3 * statistics.median(per_trial):.2f} ms per trial"
     )
     pub, fast = columns_api_ratio(result.trials[-1])
     print(
