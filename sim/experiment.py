@@ -108,6 +108,7 @@ def run_experiment(
     tolerance: float = 1e-2,
     on_trial: TrialCallback | None = None,
     report: Callable[[int, TrialData], TrialData] | None = None,
+    keep_trials: bool = True,
 ) -> ExperimentResult:
     """Run n_trials trials of ILC.
 
@@ -119,6 +120,9 @@ def run_experiment(
     replay protocol: learn on one plant, play the learned input on another). The law learns
     from the learning trial; metrics, callbacks and the result hold the reported one, and
     the learning trial's errors are kept as learning_rms_error, learning_rms_position_error.
+
+    keep_trials=False leaves the result's `trials` empty, so memory does not grow with the
+    trials (a run directory keeps them through `on_trial`).
     """
     trials: list[TrialData] = []
     metrics: list[dict] = []
@@ -150,7 +154,8 @@ def run_experiment(
             m["saturated_fraction"] = float(np.nanmean(trial.extras["saturated"]))
         if trial.failed:
             m["failed"] = trial.failed
-        trials.append(trial)
+        if keep_trials:
+            trials.append(trial)
         metrics.append(m)
         if on_trial is not None:
             on_trial(k, trial, m)

@@ -58,6 +58,23 @@ def arc_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
     return np.array([x + v * dt * np.cos(thm), y + v * dt * np.sin(thm), th1])
 
 
+def arc_steps(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """arc_step for many poses (n, 3) and inputs (n,) at once: the same floating-point
+    operations element for element (both branches evaluated, the one arc_step takes
+    kept), so the same bits, without a Python loop."""
+    x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
+    th1 = th + omega * dt
+    arc = np.abs(omega * dt) > 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = v / omega
+        xa = x + r * (np.sin(th1) - np.sin(th))
+        ya = y - r * (np.cos(th1) - np.cos(th))
+    thm = th + 0.5 * omega * dt
+    xs = x + v * dt * np.cos(thm)
+    ys = y + v * dt * np.sin(thm)
+    return np.column_stack([np.where(arc, xa, xs), np.where(arc, ya, ys), th1])
+
+
 class KinematicPlant:
     """Eq. (23) with u = [v, omega]; optional vehicle limits (steering, speed)."""
 

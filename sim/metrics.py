@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ilc.trial import TrialData
-from sim.kinematic import arc_step
+from sim.kinematic import arc_steps
 
 
 def kinematic_residual(trial: TrialData) -> np.ndarray:
@@ -21,7 +21,7 @@ def kinematic_residual(trial: TrialData) -> np.ndarray:
         return np.zeros(0)
     dt = trial.dt
     x = trial.state
-    pred = np.array([arc_step(x[j], u[j, 0], u[j, 1], dt) for j in range(len(x) - 1)])
+    pred = arc_steps(x[:-1], u[:-1, 0], u[:-1, 1], dt)
     return np.linalg.norm(x[1:] - pred, axis=1) / dt
 
 

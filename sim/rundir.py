@@ -202,6 +202,7 @@ class TrialStore:
         self._files: dict[str, Any] = {}
         self._size: dict[str, int] = {}
         self._index: Any = None
+        self._written: list[_Committed] = []  # what this writer committed (no metrics)
 
     def start(self, time: np.ndarray, reference: np.ndarray) -> None:
         """Create the store with the run's grid (before its first trial)."""
@@ -218,7 +219,7 @@ class TrialStore:
     def append(self, k: int, trial: TrialData, metrics: dict) -> None:
         """Append trial k (1-based) with its metrics row: its arrays first, then its index
         line, which commits it. Cost is one write per array, whatever k is."""
-        slots = {}
+        slots: dict[str, _Slot] = {}
         for key, value in _trial_arrays(trial).items():
             if not _KEY.fullmatch(key):
                 raise ValueError(f"array name {key!r} is not a plain identifier")
@@ -229,15 +230,15 @@ class TrialStore:
                 self._size[key] = 0
             data = memoryview(a).cast("B")
             _write_all(fh, data)
-            slots[key] = {
-                "offset": self._size[key],
-                "shape": list(a.shape),
-                "dtype": a.dtype.str,
-                "crc32": zlib.crc32(data),
-            }
+            slots[key] = _Slot(self._size[key], a.shape, a.dtype.str, zlib.crc32(data))
             self._size[key] += data.nbytes
-        line = json.dumps({"trial": k, "arrays": slots, "metrics": json_ready(metrics)})
+        arrays = {
+            key: {"offset": v.offset, "shape": list(v.shape), "dtype": v.dtype, "crc32": v.crc32}
+            for key, v in slots.items()
+        }
+        line = json.dumps({"trial": k, "arrays": arrays, "metrics": json_ready(metrics)})
         _write_all(self._index, (line + "\n").encode())
+        self._written.append(_Committed(k, slots, {}))
 
     def close(self) -> None:
         for fh in self._files.values():
@@ -252,7 +253,9 @@ class TrialStore:
         array at a time so memory stays small, then remove the store."""
         self.close()
         target = self.run_dir / f"{self.name}.npz"
-        committed = _committed(self.folder)
+        # This writer's own record of what it committed; read back from disk (checked
+        # against the CRCs) when another process consolidates a store.
+        committed = self._written or _committed(self.folder)
         with np.load(self.folder / "grid.npz") as grid:
             time, reference = grid["time"], grid["reference"]
 

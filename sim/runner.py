@@ -328,7 +328,8 @@ def execute(
     extra = dict(extra or {})
 
     def on_trial(k: int, trial: TrialData, m: dict) -> None:
-        trials.append(trial)
+        if figures:  # the figures draw every trial; otherwise memory stays at one trial
+            trials.append(trial)
         if recorder is not None:
             recorder.log_trial(k, trial, m)
         writer.append(k, trial, m)
@@ -336,11 +337,11 @@ def execute(
             progress(k, s.ilc.trials, m)
 
     try:
-        result = run_prepared(prep, on_trial)
+        result = run_prepared(prep, on_trial, keep_trials=False)
         status, reason = result.status, result.reason
         if s.protocol.kind == "both":
             store = writer.replay_store()
-            rep = run_prepared(prep, store.append, replay=True)
+            rep = run_prepared(prep, store.append, replay=True, keep_trials=False)
             extra["replay"] = {
                 "status": rep.status,
                 "status_reason": rep.reason,
@@ -353,7 +354,9 @@ def execute(
     return _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra)
 
 
-def run_prepared(prep: Prepared, on_trial=None, replay: bool | None = None):
+def run_prepared(
+    prep: Prepared, on_trial=None, replay: bool | None = None, keep_trials: bool = True
+):
     """The trial loop of a prepared scenario, writing nothing: on the plant, or learned on
     the kinematic learner and replayed open loop on the plant (the paper's Sec. 6 protocol;
     default: as protocol.kind says). Returns the ExperimentResult."""
@@ -384,6 +387,7 @@ def run_prepared(prep: Prepared, on_trial=None, replay: bool | None = None):
         tolerance=s.ilc.tolerance,
         on_trial=on_trial,
         report=report,
+        keep_trials=keep_trials,
     )
 
 
