@@ -67,7 +67,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from ilc.errors import JetracerError
 
@@ -159,6 +158,8 @@ def q_filter_sos(cutoff: float, order: int, dt: float) -> np.ndarray:
             f"learning q_filter_cutoff {cutoff} Hz must lie below the Nyquist frequency "
             f"{nyquist:.4g} Hz of the {dt} s trial grid"
         )
+    from scipy.signal import butter  # imported on use: scipy.signal costs ~1 s to import
+
     return butter(order, cutoff, btype="low", fs=1.0 / dt, output="sos")
 
 
@@ -173,6 +174,8 @@ def q_filter(signal: np.ndarray, dt: float, cutoff: float, order: int) -> np.nda
     padlen = min(n - 1, max(int(default), math.ceil(3.0 / (cutoff * dt))))
     if padlen < 1:
         raise JetracerError(f"the Q-filter needs a trial of at least 2 samples, got {n}")
+    from scipy.signal import sosfiltfilt
+
     return sosfiltfilt(sos, signal, axis=-2, padtype="odd", padlen=padlen)
 
 

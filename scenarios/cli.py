@@ -27,7 +27,17 @@ COMMANDS = (
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as one line and exit code 2."""
+    """argparse that reports bad arguments as one line and exit code 2.
+
+    `description` may be a callable returning the text, called only when help is printed,
+    so that building the parser imports nothing heavy: `--help`, `--version` and bad
+    arguments answer at interpreter start-up speed (bench/bench_cli.py).
+    """
+
+    def format_help(self) -> str:
+        if callable(self.description):
+            self.description = self.description()
+        return super().format_help()
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"jetracer-ilc: error: {message} (see 'jetracer-ilc --help')\n")
@@ -36,11 +46,28 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jetracer-ilc", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"jetracer-ilc {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(name).register(sub)
     return parser
+
+
+class _VersionAction(argparse.Action):
+    """--version: print the version and exit; the package metadata is read only then."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS):
+        super().__init__(
+            option_strings,
+            dest=dest,
+            default=default,
+            nargs=0,
+            help="show program's version number and exit",
+        )
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        sys.stdout.write(f"jetracer-ilc {_version()}\n")
+        parser.exit()
 
 
 def _version() -> str:

@@ -12,11 +12,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from ilc.design import Design, design_gains
 from ilc.errors import JetracerError
+
+if TYPE_CHECKING:  # numpy and the design stack (cvxpy, scipy) load when a design runs
+    import numpy as np
+
+    from ilc.design import Design
 
 
 def _int_arg(name: str, text: str) -> int:
@@ -56,6 +59,8 @@ def _lemma_arg(text: str) -> int:
 
 
 def _matrix_lines(name: str, K: np.ndarray) -> list[str]:
+    import numpy as np
+
     rows = [" ".join(f"{round(v, 4) + 0.0:+8.4f}" for v in row) for row in np.asarray(K)]
     pad = " " * (len(name) + 3)
     return [f"{name} = [{rows[0]}]"] + [f"{pad}[{r}]" for r in rows[1:]]
@@ -108,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
     )
     angles = None if args.vertex_angles is None else _angles_arg(args.vertex_angles)
     lemma = _lemma_arg(args.lemma)
+    from ilc.design import design_gains
+
     design = design_gains(
         n, vertices_per_sector=m, vertex_angles=angles, lemma=lemma, solver=args.solver
     )

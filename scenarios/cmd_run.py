@@ -6,17 +6,21 @@ import argparse
 import sys
 from pathlib import Path
 
-from sim import config
+
+def _description() -> str:
+    from sim import config
+
+    return (
+        f"Run the ILC experiment of a scenario: a built-in name "
+        f"({', '.join(config.BUILTINS)}) or a TOML file. Writes scenario.toml, summary.json, "
+        "trials.npz, recording.rrd and figures/ into the run directory."
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "run",
-        help="run an ILC experiment",
-        description=f"Run the ILC experiment of a scenario: a built-in name "
-        f"({', '.join(config.BUILTINS)}) or a TOML file. Writes scenario.toml, summary.json, "
-        "trials.npz, recording.rrd and figures/ into the run directory.",
-    )
+    # The description names the built-ins, so it is built when help is printed: building
+    # the parser imports nothing heavy (scenarios.cli: start-up time).
+    p = sub.add_parser("run", help="run an ILC experiment", description=_description)
     p.add_argument("scenario", nargs="?", help="built-in name or path to a .toml scenario")
     add_run_options(p)
     p.set_defaults(func=main)
@@ -58,8 +62,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace, name: str | None = None) -> int:
     from ilc.errors import JetracerError
-    from sim.rundir import check_out_dir
-    from sim.runner import execute, prepare, progress_printer
+    from sim import config
 
     if args.keys:
         print(config.key_table_markdown())
@@ -76,7 +79,11 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
         overrides["seed"] = args.seed
     scenario = config.load(source, overrides)
     out = args.out or Path("runs") / f"{scenario.name}-{scenario.plant.kind}"
+    from sim.rundir import check_out_dir
+
     check_out_dir(out, args.force)  # before the design and the plant are built
+    from sim.runner import execute, prepare, progress_printer
+
     prep = prepare(scenario)
     for problem in prep.feasibility.problems():
         sys.stderr.write(f"feasibility: {problem}\n")
