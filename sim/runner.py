@@ -410,8 +410,9 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
 
 def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
     """One line per trial: its errors, then its wall time, from the previous line to this
-    one (the trial on the plant, the learning update, recording and writing), and in
-    brackets the part the plant took (the trial's `wall_time` metric)."""
+    one (the trial on the plant, the learning update, recording and writing; for trial 1
+    from this call, so the run's set-up is in it), and in brackets the part the plant took
+    (the trial's `wall_time` metric)."""
     last = [_time.perf_counter()]
 
     def show(k: int, n: int, m: dict) -> None:
