@@ -864,3 +864,64 @@ def synthesize(
     if lemma == 3:
         return synthesize_lemma3(vertices, solver, eps)
     raise JetracerError(f"lemma must be 2 or 3, got {lemma!r}")
+
+
+@dataclass(frozen=True)
+class GainCheck:
+    """Whether given gains K1, K2 lie in the non-strict LMI (17) set: the largest t with
+    LMI_j(Y, Z, K1 Y, K2 Z) <= 0 at every vertex, t I <= Y <= I, t I <= Z <= I (found by
+    an SDP in Y, Z, which is linear once the gains are fixed), and the largest eigenvalue
+    of the LMIs at that point relative to their largest entry (numpy re-check).
+    holds: t > MARGIN_TOL and max_eig <= CHECK_TOL."""
+
+    t: float
+    max_eig: float
+    Y: np.ndarray
+    Z: np.ndarray
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.t > MARGIN_TOL and self.max_eig <= CHECK_TOL)
+
+
+def check_gains(
+    vertices: Sequence[DLRPPlant], K1: np.ndarray, K2: np.ndarray, solver: str | None = None
+) -> GainCheck:
+    """Lemma 2 with the gains fixed (N = K1 Y, M = K2 Z): is (K1, K2) one of the gain pairs
+    the non-strict LMI allows? See GainCheck."""
+    _check_vertices(vertices)
+    n, m, p = vertices[0].dims
+    K1, K2 = np.asarray(K1, float), np.asarray(K2, float)
+    Y = cp.Variable((n, n), symmetric=True)
+    Z = cp.Variable((p, p), symmetric=True)
+    t = cp.Variable()
+    cons = [Y >> t * np.eye(n), Z >> t * np.eye(p), Y << np.eye(n), Z << np.eye(p)]
+    for v in vertices:
+        N, M = K1 @ Y, K2 @ Z
+        L11 = v.A @ Y + Y @ v.A.T + v.B @ N + N.T @ v.B.T
+        L12 = v.B0 @ Z + v.B @ M
+        L31 = v.C @ Y + v.D @ N
+        L32 = v.D0 @ Z + v.D @ M
+        L = cp.bmat([[L11, L12, L31.T], [L12.T, -Z, L32.T], [L31, L32, -Z]])
+        cons.append((L + L.T) / 2 << 0)
+    prob = cp.Problem(cp.Maximize(t), cons)
+    status = "not solved"
+    for name in resolve_solvers(solver):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                prob.solve(solver=name)
+        except cp.error.SolverError:
+            continue
+        status = prob.status
+        if status in _OK and Y.value is not None:
+            Yv, Zv = Y.value, Z.value
+            worst = -np.inf
+            for v in vertices:
+                L = lemma2_matrix(v, Yv, Zv, K1 @ Yv, K2 @ Zv)
+                L = (L + L.T) / 2
+                worst = max(worst, np.linalg.eigvalsh(L).max() / max(np.abs(L).max(), 1e-300))
+            return GainCheck(float(t.value), float(worst), Yv, Zv)
+        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return GainCheck(-np.inf, np.inf, np.zeros((n, n)), np.zeros((p, p)))
+    raise JetracerError(f"the Lemma 2 gain check could not be solved ({status})")

@@ -220,18 +220,31 @@ def learned_feedforward(
     time: np.ndarray,
     options: LearningOptions,
     u_1: np.ndarray | None = None,
+    leads: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (O): the feedforward of trial k+1 for every sector, (sector, S, 2).
 
     u_k (S, 2) the previous trial's input, edot (S, 3) its error derivative, K2
     (sector, 2, 3), time (S,) s, u_1 (S, 2) the first trial's input (needed when
-    forgetting > 0). Every step that is off is skipped, so the default options return
-    u_k + K2_s edot_k with the plain law's arithmetic.
+    forgetting > 0). leads (sector, 2), s: a designed lead per sector and input row
+    (ilc.update.GainSchedule.lead), added to phase_lead for that row's correction.
+    Every step that is off is skipped, so the default options return u_k + K2_s edot_k
+    with the plain law's arithmetic.
     """
     o = options
-    if o.phase_lead != 0.0:
-        edot = lead(edot, time, o.phase_lead)
     gain = K2 if o.gain_scale == 1.0 else o.gain_scale * K2
+    if leads is not None:
+        leads = np.asarray(leads, float)
+        corr = np.empty((K2.shape[0], len(time), K2.shape[1]))
+        shifted: dict[float, np.ndarray] = {}
+        for s in range(K2.shape[0]):
+            for i in range(K2.shape[1]):
+                tau = o.phase_lead + float(leads[s, i])
+                if tau not in shifted:
+                    shifted[tau] = lead(edot, time, tau)
+                corr[s, :, i] = shifted[tau] @ gain[s, i]
+    elif o.phase_lead != 0.0:
+        edot = lead(edot, time, o.phase_lead)
     base = u_k
     if o.forgetting != 0.0:
         if u_1 is None or np.shape(u_1) != np.shape(u_k):
@@ -240,7 +253,9 @@ def learned_feedforward(
                 f"{np.shape(u_k)}; got {None if u_1 is None else np.shape(u_1)}"
             )
         base = (1.0 - o.forgetting) * u_k + o.forgetting * np.asarray(u_1, float)
-    ff = base[None] + np.einsum("sij,tj->sti", gain, edot)
+    if leads is None:
+        corr = np.einsum("sij,tj->sti", gain, edot)
+    ff = base[None] + corr
     if o.q_filter_cutoff is not None:
         ff = q_filter(ff, float(time[1] - time[0]), o.q_filter_cutoff, o.q_filter_order)
     if o.project_inputs:

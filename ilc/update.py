@@ -24,10 +24,16 @@ ScheduleOn = Literal["measured", "reference"]
 @dataclass(frozen=True)
 class GainSchedule:
     """Gains per heading sector: K1, K2 of shape (sector, 2, 3). Sector i is active while
-    the scheduling heading lies in [i*2pi/N, (i+1)*2pi/N)."""
+    the scheduling heading lies in [i*2pi/N, (i+1)*2pi/N).
+
+    lead (sector, 2), s: the lead of the D-type term per sector and input row, the update
+    uses K2_s[i] edot_k(t + lead[s, i]) for input i (the designed lead of
+    ilc.objective; None = no lead, the paper's law). It adds to learning.phase_lead.
+    """
 
     K1: np.ndarray
     K2: np.ndarray
+    lead: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         K1, K2 = np.asarray(self.K1, float), np.asarray(self.K2, float)
@@ -41,6 +47,11 @@ class GainSchedule:
             )
         object.__setattr__(self, "K1", K1)
         object.__setattr__(self, "K2", K2)
+        if self.lead is not None:
+            lead = np.broadcast_to(np.asarray(self.lead, float), (K1.shape[0], 2)).copy()
+            if not (np.all(np.isfinite(lead)) and np.all(lead >= 0)):
+                raise JetracerError(f"gain schedule leads must be finite and >= 0 s, got {lead}")
+            object.__setattr__(self, "lead", None if not lead.any() else lead)
 
     @property
     def n_sectors(self) -> int:
@@ -178,9 +189,16 @@ class DLRPLaw:
                 raise ValueError("learning start_window needs the reference (S, 3)")
             error = error + start_rectification(prev.time, reference, self.options.start_window)
         edot = error_derivative(error, prev.time)
-        if self.options.active:
+        leads = self.schedule.lead
+        if self.options.active or leads is not None:
             return learned_feedforward(
-                prev.input, edot, self.schedule.K2, prev.time, self.options, self.first_input
+                prev.input,
+                edot,
+                self.schedule.K2,
+                prev.time,
+                self.options,
+                self.first_input,
+                leads=leads,
             )
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
 

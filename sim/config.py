@@ -197,11 +197,13 @@ class LearningConfig:
     project_inputs: bool = _f(
         False, "", "project the learned feedforward onto the speed and steering limits"
     )
-    start_window: float = _f(
-        0.0,
+    start_window: float | None = _f(
+        None,
         "s",
         "rectified start h (0 = off): for t < h the learner aims at a reference that leaves "
-        "at rest and joins the path at h (eq. R of ilc/options.py)",
+        "at rest and joins the path at h (eq. R of ilc/options.py); default: what the design "
+        "model asks for, 4 (tau_v + delay_v) v(0) / v_peak with the lag model of [design] "
+        "(ilc.objective.start_window), 0 for the kinematic model and for the printed gains",
     )
 
 
@@ -257,6 +259,55 @@ class PayloadConfig:
 
 
 @dataclass(frozen=True)
+class DesignConfig:
+    """How ilc.gains = "designed" picks the gains (ilc/objective.py, docs/design_objective.md)."""
+
+    objective: str = _f(
+        "contraction",
+        "",
+        "contraction (the stated objective: worst contraction per trial over the learning "
+        "band, no frequency growing, K1 from the decay rate) | centre (the LMI's analytic "
+        "centre, the rig's former choice)",
+    )
+    model: str = _f(
+        "auto",
+        "",
+        "design model: kinematic (the paper's LPV model) | lag (with the car's actuator "
+        "lags below) | auto (kinematic on the kinematic plant, lag on mujoco)",
+    )
+    harmonics: int = _f(10, "", "learning band [w1, H w1], w1 = 2 pi / T: H harmonics")
+    decay_per_trial: float = _f(
+        1.0, "", "alpha T: the current-trial loop decays at alpha = this / T (sizes K1)"
+    )
+    tau_v: tuple[float, ...] | None = _f(
+        None, "s", "speed lag [lo, hi] (default mujoco: [0.21, 0.26], identified 0.234)"
+    )
+    delay_v: tuple[float, ...] | None = _f(
+        None, "s", "speed delay [lo, hi] (default mujoco: [0, 0.03], identified 0)"
+    )
+    tau_delta: tuple[float, ...] | None = _f(
+        None, "s", "steering lag [lo, hi] (default mujoco: [0.02, 0.04], identified 0.026-0.037)"
+    )
+    yaw_gain: tuple[float, ...] | None = _f(
+        None, "", "yaw gain [lo, hi] (default mujoco: [0.95, 0.98], identified 0.950-0.977)"
+    )
+
+
+#: The MuJoCo JetRacer's lag box for the design (docs/design_objective.md, section 2):
+#: step responses through MujocoPlant at 10 ms (bench/identify_lag.py) gave tau_v = 0.234 s
+#: and no delay at 0.22..1 m/s, tau_delta = 0.026 s and yaw gain 0.977..0.975 at delta =
+#: 0.2 rad, 0.037 s and 0.950 at 0.35 rad. The box adds +-10 % on tau_v and the robot's
+#: 30 ms driver latency as delay.
+MUJOCO_LAG = {
+    "tau_v": (0.21, 0.26),
+    "delay_v": (0.0, 0.03),
+    "tau_delta": (0.02, 0.04),
+    "yaw_gain": (0.95, 0.98),
+}
+LAG_KEYS = ("tau_v", "delay_v", "tau_delta", "yaw_gain")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A resolved scenario: every default filled in."""
 
@@ -279,6 +330,7 @@ class Scenario:
     measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
     tyre: TyreConfig = field(default_factory=TyreConfig)
     payload: PayloadConfig = field(default_factory=PayloadConfig)
+    design: DesignConfig = field(default_factory=DesignConfig)
     source: str = field(default="", metadata={"internal": True})
     base_dir: str = field(default=".", metadata={"internal": True})
     # The table as the user gave it (built-in or file, with the --set overrides), before
@@ -302,6 +354,7 @@ SECTIONS = {
     "measurement": MeasurementConfig,
     "tyre": TyreConfig,
     "payload": PayloadConfig,
+    "design": DesignConfig,
 }
 
 BUILTINS: dict[str, dict[str, Any]] = {
@@ -648,7 +701,11 @@ def resolve(s: Scenario) -> Scenario:
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
     _check_learning(s.learning, plant)
-    if ref.duration is not None and not s.learning.start_window < ref.duration:
+    if (
+        ref.duration is not None
+        and s.learning.start_window is not None
+        and not s.learning.start_window < ref.duration
+    ):
         raise JetracerError(
             f"learning.start_window must be shorter than the trial ({ref.duration:.4g} s), "
             f"got {s.learning.start_window}"
@@ -668,7 +725,47 @@ def resolve(s: Scenario) -> Scenario:
             )
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
-    return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant)
+    design = _resolve_design(s.design, plant)
+    return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant, design=design)
+
+
+def _resolve_design(dc: DesignConfig, plant: PlantConfig) -> DesignConfig:
+    """Check [design] and fill the model and the lag box (MUJOCO_LAG on mujoco, none on the
+    kinematic plant) so that the resolved scenario states the design model in full."""
+    if dc.objective not in ("contraction", "centre"):
+        raise JetracerError(
+            f"design.objective must be 'contraction' or 'centre', got '{dc.objective}'"
+        )
+    if dc.model not in ("auto", "kinematic", "lag"):
+        raise JetracerError(f"design.model must be auto, kinematic or lag, got '{dc.model}'")
+    if dc.harmonics < 1:
+        raise JetracerError(f"design.harmonics must be >= 1, got {dc.harmonics}")
+    if not dc.decay_per_trial > 0:
+        raise JetracerError(f"design.decay_per_trial must be > 0, got {dc.decay_per_trial}")
+    model = dc.model
+    if model == "auto":
+        model = "lag" if plant.kind == "mujoco" else "kinematic"
+    kin = {"tau_v": (0.0, 0.0), "delay_v": (0.0, 0.0), "tau_delta": (0.0, 0.0)}
+    kin["yaw_gain"] = (1.0, 1.0)
+    base = MUJOCO_LAG if model == "lag" else kin
+    filled = {}
+    for key in LAG_KEYS:
+        value = getattr(dc, key)
+        if value is None:
+            filled[key] = tuple(base[key])
+            continue
+        if model == "kinematic":
+            raise JetracerError(f"design.{key} applies to design.model = 'lag'")
+        if len(value) == 1:
+            value = (value[0], value[0])
+        if len(value) != 2 or not value[0] <= value[1]:
+            raise JetracerError(f"design.{key} must be [lo, hi] with lo <= hi, got {list(value)}")
+        low = value[0] > 0 if key == "yaw_gain" else value[0] >= 0
+        if not low:
+            bound = "> 0" if key == "yaw_gain" else ">= 0"
+            raise JetracerError(f"design.{key} must be {bound}, got {list(value)}")
+        filled[key] = tuple(value)
+    return dataclasses.replace(dc, model=model, **filled)
 
 
 def _check_learning(lc: LearningConfig, plant: PlantConfig) -> None:
@@ -687,7 +784,7 @@ def _check_learning(lc: LearningConfig, plant: PlantConfig) -> None:
         raise JetracerError(f"learning.forgetting must lie in [0, 1), got {lc.forgetting}")
     if not lc.phase_lead >= 0:
         raise JetracerError(f"learning.phase_lead must be >= 0 s, got {lc.phase_lead}")
-    if not lc.start_window >= 0:
+    if lc.start_window is not None and not lc.start_window >= 0:
         raise JetracerError(f"learning.start_window must be >= 0 s, got {lc.start_window}")
 
 

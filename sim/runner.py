@@ -99,8 +99,14 @@ def make_true_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
     return make_mujoco_plant(s, vehicle)
 
 
-def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
-    """The switched gains of the scenario and a JSON-ready description with certificates."""
+def design_schedule(
+    s: Scenario, samples: ReferenceSamples | None = None
+) -> tuple[GainSchedule, dict[str, Any]]:
+    """The switched gains of the scenario and a JSON-ready description with certificates.
+
+    samples: the reference on the trial grid, whose duration and sampling the design
+    objective needs (ilc.objective); built from the scenario when not given. The dict's
+    "start_window" is the rectified start the design model asks for (s)."""
     from ilc.certificate import certify_sector
     from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
     from ilc.sectors import make_partition
@@ -133,20 +139,48 @@ def design_schedule(s: Scenario) -> tuple[GainSchedule, dict[str, Any]]:
         return GainSchedule(K1, K2), {
             "source": "paper (Sec. 4, NOTES.md section 3)",
             "sectors": sectors,
+            "start_window": 0.0,
         }
     from ilc.design import design_gains
+    from ilc.objective import DesignObjective, LagRange, start_window
 
+    dc = s.design
+    objective = lag = None
+    window = 0.0
+    if dc.objective == "contraction":
+        if samples is None:
+            ref = build_reference(s.reference)
+            samples = ref.sample(time_grid(ref.duration, s.plant.control_period))
+        dt = s.plant.control_period
+        duration = float(samples.time[-1] - samples.time[0])
+        objective = DesignObjective(
+            duration=duration,
+            period=dt,
+            harmonics=dc.harmonics,
+            decay_per_trial=dc.decay_per_trial,
+        )
+        lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain)
+        speed = np.abs(samples.speed)
+        window = start_window(lag, float(speed[0]), float(speed.max()))
     design = design_gains(
         ilc.sectors,
         vertices_per_sector=ilc.vertices_per_sector,
         vertex_angles=list(ilc.vertex_angles) if ilc.vertex_angles else None,
         lemma=ilc.lemma,
+        objective=objective,
+        lag=lag,
     )
-    return design.schedule, {"source": "designed", **design.to_dict()}
+    return design.schedule, {
+        "source": f"designed ({dc.objective}, {dc.model} model)",
+        **design.to_dict(),
+        "start_window": window,
+    }
 
 
-def learning_options(s: Scenario) -> LearningOptions:
-    """[learning] with the vehicle limits the projection needs, as plain floats."""
+def learning_options(s: Scenario, start_window: float = 0.0) -> LearningOptions:
+    """[learning] with the vehicle limits the projection needs, as plain floats;
+    start_window: the design's rectified start, used where learning.start_window is not
+    given."""
     lc, veh = s.learning, vehicle_params(s)
     return LearningOptions(
         q_filter_cutoff=lc.q_filter_cutoff_hz,
@@ -155,7 +189,7 @@ def learning_options(s: Scenario) -> LearningOptions:
         forgetting=lc.forgetting,
         phase_lead=lc.phase_lead,
         project_inputs=lc.project_inputs,
-        start_window=lc.start_window,
+        start_window=start_window if lc.start_window is None else lc.start_window,
         v_min=veh.v_min,
         v_max=veh.v_max,
         delta_max=veh.delta_max,
@@ -164,14 +198,17 @@ def learning_options(s: Scenario) -> LearningOptions:
 
 
 def make_law(
-    s: Scenario, schedule: GainSchedule, first_input: np.ndarray | None = None
+    s: Scenario,
+    schedule: GainSchedule,
+    first_input: np.ndarray | None = None,
+    start_window: float = 0.0,
 ) -> LearningLaw:
     """The DLRP law with the scenario's learning options; first_input u_1 (S, 2) is what
-    forgetting pulls towards."""
+    forgetting pulls towards; start_window the design's rectified start (s)."""
     return DLRPLaw(
         schedule,
         schedule_on=s.ilc.schedule_on,  # type: ignore[arg-type]
-        options=learning_options(s),
+        options=learning_options(s, start_window),
         first_input=first_input,
     )
 
@@ -194,8 +231,8 @@ def build_law(
     """The scenario's learning law on the reference grid and a JSON-ready description of its
     gains (with certificates for the DLRP law); u1 (S, 2) is trial 1's input."""
     if s.ilc.law == "dlrp":
-        schedule, design = design_schedule(s)
-        return make_law(s, schedule, u1), design
+        schedule, design = design_schedule(s, samples)
+        return make_law(s, schedule, u1, design.get("start_window", 0.0)), design
     from ilc.laws import make_law as make_baseline
 
     law = make_baseline(
