@@ -3,8 +3,13 @@
     jetracer-ilc design --sectors 4                      # the paper's quadrant controllers
     jetracer-ilc design --sectors 1 --vertices-per-sector 4   # the paper's single polytope
     jetracer-ilc design --sectors 2 --vertex-angles 0.5,2.0,4.0 --lemma 3 --json
+    jetracer-ilc design --sectors 4 --model lag --duration 28   # the MuJoCo car, ellipse_slow
+    jetracer-ilc design --sectors 4 --objective centre          # the LMI's analytic centre
 
-Angles are in radians, in [0, 2pi); every sector needs at least one.
+Angles are in radians, in [0, 2pi); every sector needs at least one. The gains are sized
+by the design objective (ilc/objective.py, docs/design_objective.md) for a trial of
+--duration s sampled every --period s on the --model design model; --objective centre
+prints the LMI's analytic centre instead.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ if TYPE_CHECKING:  # numpy and the design stack (cvxpy, scipy) load when a desig
     import numpy as np
 
     from ilc.design import Design
+    from ilc.objective import ChannelDesign
 
 
 def _int_arg(name: str, text: str) -> int:
@@ -66,12 +72,82 @@ def _matrix_lines(name: str, K: np.ndarray) -> list[str]:
     return [f"{name} = [{rows[0]}]"] + [f"{pad}[{r}]" for r in rows[1:]]
 
 
+def _positive(name: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise JetracerError(f"{name} must be a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise JetracerError(f"{name} must be a number > 0, got {text!r}")
+    return value
+
+
+def _range_arg(name: str, text: str) -> tuple[float, float]:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise JetracerError(f"{name} takes LO,HI or one value, got {text!r}") from None
+    if len(values) not in (1, 2) or not all(math.isfinite(v) for v in values):
+        raise JetracerError(f"{name} takes LO,HI or one value, got {text!r}")
+    lo, hi = values[0], values[-1]
+    if lo > hi:
+        raise JetracerError(f"{name}: LO must be <= HI, got {text!r}")
+    return lo, hi
+
+
+def channel_line(c: ChannelDesign) -> str:
+    """One channel of the objective in words."""
+    if not c.learnable:
+        return f"{c.name} channel: not learned (the LMI's pattern or (J2) leaves it out)"
+    if c.k == 0.0:
+        return f"{c.name} channel: k = 0 (some frequency would grow for every k > 0 on this model)"
+    return (
+        f"{c.name} channel: k {c.k:.4f}, c {c.c:.4g} 1/s, lead {c.lead} sample(s) "
+        f"({c.lead_s:.3g} s): contraction per trial <= {c.gamma_check:.4f} over the band "
+        f"({c.contraction_w1:.4f} at w1), largest |T| over all frequencies "
+        f"{c.growth_check:.6f}, current-trial bandwidth {c.bandwidth:.4g} rad/s "
+        f"(decay {c.decay:.4g} 1/s)"
+    )
+
+
+def objective_lines(design: Design) -> list[str]:
+    """The objective's value and what it means per channel (issue 13)."""
+    o, lag = design.objective, design.lag
+    if o is None:
+        return ["gains: the analytic centre of the LMI set (no design objective)"]
+    if lag is None or lag.kinematic:
+        model = "kinematic (the paper's LPV model)"
+    else:
+        model = (
+            f"lag (tau_v {lag.tau_v[0]:g}..{lag.tau_v[1]:g} s, delay {lag.delay_v[0]:g}.."
+            f"{lag.delay_v[1]:g} s, tau_delta {lag.tau_delta[0]:g}..{lag.tau_delta[1]:g} s, "
+            f"yaw gain {lag.yaw_gain[0]:g}..{lag.yaw_gain[1]:g})"
+        )
+    hi = min(o.harmonics * o.w1, o.nyquist)
+    lines = [
+        f"objective: contraction; design model {model}",
+        f"  trial T = {o.duration:.4g} s, period {o.period:g} s, learning band "
+        f"{o.w1:.4g}..{hi:.4g} rad/s ({o.harmonics} harmonics), decay rate {o.alpha:.4g} 1/s",
+        f"  objective value gamma = {design.objective_value:.4f}: the worst contraction of a "
+        "learnable error component per trial over the band, every sector and channel",
+    ]
+    if lag is not None and not lag.kinematic:
+        lagv = max(t + d for t, d in lag.speed_vertices())
+        lines.append(
+            f"  rectified start (learning.start_window default, from rest): h = 4 (tau_v + "
+            f"delay_v) v(0) / v_peak = {4 * lagv:.4g} s x v(0) / v_peak"
+        )
+    return lines
+
+
 def format_design(design: Design) -> str:
     """A readable table: K1, K2 (rows v, omega; columns x, y, theta) per sector, margin and
     certificate summary."""
     lines = [
         f"Lemma {design.lemma} design, {len(design.sectors)} sector(s), solver {design.solver}",
         "gains: rows (v, omega), columns (x, y, theta)",
+        *objective_lines(design),
     ]
     for s in design.sectors:
         verts = ", ".join(f"{v:.4f}" for v in s.vertices)
@@ -88,6 +164,13 @@ def format_design(design: Design) -> str:
             f"  margin {max(s.margin, 0.0):.3g} ({feas}); face margin {lmi.face_margin:.3g} "
             f"after removing {removed} direction(s) per vertex{eps}; {s.status}"
         )
+        if s.channels is not None:
+            lines += [f"  {channel_line(c)}" for c in s.channels]
+            chk = s.gain_check
+            lines.append(
+                f"  Lemma 2 with these gains fixed: {'holds' if chk.holds else 'FAILS'} "
+                f"(t = {chk.t:.3g}, largest LMI eigenvalue {chk.max_eig:.2g}, non-strict)"
+            )
         c = s.certificate
         if c is not None:
             rank = "holds" if c.rank_condition else "fails"
@@ -113,10 +196,39 @@ def run(args: argparse.Namespace) -> int:
     )
     angles = None if args.vertex_angles is None else _angles_arg(args.vertex_angles)
     lemma = _lemma_arg(args.lemma)
+    if args.objective not in ("contraction", "centre"):
+        raise JetracerError(f"--objective must be contraction or centre, got {args.objective!r}")
+    if args.model not in ("kinematic", "lag"):
+        raise JetracerError(f"--model must be kinematic or lag, got {args.model!r}")
+    lag_args = {k: getattr(args, k) for k in ("tau_v", "delay_v", "tau_delta", "yaw_gain")}
+    if args.model == "kinematic" and any(v is not None for v in lag_args.values()):
+        raise JetracerError("--tau-v, --delay-v, --tau-delta, --yaw-gain need --model lag")
+    duration = _positive("--duration", args.duration)
+    period = _positive("--period", args.period or ("0.06" if args.model == "lag" else "0.02"))
+    harmonics = _int_arg("--harmonics", args.harmonics)
     from ilc.design import design_gains
+    from ilc.objective import DesignObjective, LagRange
+    from sim.config import MUJOCO_LAG
 
+    objective = lag = None
+    if args.objective == "contraction":
+        objective = DesignObjective(duration, period, harmonics=harmonics)
+        if args.model == "lag":
+            box = {
+                k: MUJOCO_LAG[k] if v is None else _range_arg(f"--{k.replace('_', '-')}", v)
+                for k, v in lag_args.items()
+            }
+            lag = LagRange(**box)
+        else:
+            lag = LagRange()
     design = design_gains(
-        n, vertices_per_sector=m, vertex_angles=angles, lemma=lemma, solver=args.solver
+        n,
+        vertices_per_sector=m,
+        vertex_angles=angles,
+        lemma=lemma,
+        solver=args.solver,
+        objective=objective,
+        lag=lag,
     )
     if args.json:
         print(json.dumps(design.to_dict()))
@@ -141,6 +253,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--vertex-angles", metavar="A,B,...", help="explicit vertex headings, radians"
     )
     p.add_argument("--lemma", default="2", metavar="2|3", help="LMI form (default 2)")
+    p.add_argument(
+        "--objective",
+        default="contraction",
+        metavar="contraction|centre",
+        help="size the gains by the design objective (default) or take the LMI's centre",
+    )
+    p.add_argument(
+        "--model",
+        default="kinematic",
+        metavar="kinematic|lag",
+        help="design model: the paper's (default) or with the MuJoCo car's lags",
+    )
+    p.add_argument(
+        "--duration", default=str(2 * math.pi), metavar="T", help="trial length, s (2 pi)"
+    )
+    p.add_argument(
+        "--period", default=None, metavar="DT", help="control period, s (0.02; lag: 0.06)"
+    )
+    p.add_argument("--harmonics", default="10", metavar="H", help="learning band, harmonics")
+    for key, unit in (("tau-v", "s"), ("delay-v", "s"), ("tau-delta", "s"), ("yaw-gain", "")):
+        p.add_argument(
+            f"--{key}",
+            default=None,
+            metavar="LO,HI",
+            dest=key.replace("-", "_"),
+            help=f"lag box {key} {unit} (default: the MuJoCo car's, sim.config.MUJOCO_LAG)",
+        )
     p.add_argument("--solver", default=None, help="cvxpy solver (default CLARABEL, then SCS)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

@@ -754,10 +754,10 @@ def _resolve_design(dc: DesignConfig, plant: PlantConfig) -> DesignConfig:
         if value is None:
             filled[key] = tuple(base[key])
             continue
-        if model == "kinematic":
-            raise JetracerError(f"design.{key} applies to design.model = 'lag'")
         if len(value) == 1:
             value = (value[0], value[0])
+        if model == "kinematic" and tuple(value) != kin[key]:
+            raise JetracerError(f"design.{key} applies to design.model = 'lag'")
         if len(value) != 2 or not value[0] <= value[1]:
             raise JetracerError(f"design.{key} must be [lo, hi] with lo <= hi, got {list(value)}")
         low = value[0] > 0 if key == "yaw_gain" else value[0] >= 0
