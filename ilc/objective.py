@@ -417,9 +417,10 @@ class LagRange:
     delay_v: tuple[float, float] = (0.0, 0.0)  # s
     tau_delta: tuple[float, float] = (0.0, 0.0)  # s
     yaw_gain: tuple[float, float] = (1.0, 1.0)  # 1
+    pose_delay: tuple[float, float] = (0.0, 0.0)  # s, age of the measured pose (camera)
 
     def __post_init__(self) -> None:
-        for name in ("tau_v", "delay_v", "tau_delta", "yaw_gain"):
+        for name in ("tau_v", "delay_v", "tau_delta", "yaw_gain", "pose_delay"):
             raw = getattr(self, name)
             if isinstance(raw, int | float):
                 raw = (raw, raw)
@@ -442,22 +443,28 @@ class LagRange:
     @property
     def kinematic(self) -> bool:
         return (
-            self.tau_v == (0.0, 0.0)
+            self.pose_delay == (0.0, 0.0)
+            and self.tau_v == (0.0, 0.0)
             and self.delay_v == (0.0, 0.0)
             and self.tau_delta == (0.0, 0.0)
             and self.yaw_gain == (1.0, 1.0)
         )
 
     def speed_vertices(self) -> list[tuple[float, float]]:
-        """(tau_v, delay_v) corners, each once."""
-        return sorted({(t, d) for t in self.tau_v for d in self.delay_v})
+        """(tau_v, delay) corners, each once; delay = delay_v + pose_delay."""
+        return sorted(
+            {(t, d + p) for t in self.tau_v for d in self.delay_v for p in self.pose_delay}
+        )
 
-    def steering_vertices(self) -> list[tuple[float, float]]:
-        """(yaw_gain, tau_delta) corners, each once."""
-        return sorted({(g, t) for g in self.yaw_gain for t in self.tau_delta})
+    def steering_vertices(self) -> list[tuple[float, float, float]]:
+        """(yaw_gain, tau_delta, pose_delay) corners, each once."""
+        return sorted(
+            {(g, t, p) for g in self.yaw_gain for t in self.tau_delta for p in self.pose_delay}
+        )
 
     def to_dict(self) -> dict:
-        return {k: list(getattr(self, k)) for k in ("tau_v", "delay_v", "tau_delta", "yaw_gain")}
+        keys = ("tau_v", "delay_v", "tau_delta", "yaw_gain", "pose_delay")
+        return {k: list(getattr(self, k)) for k in keys}
 
 
 #: headings per sector at which the speed channel's heading gain cos(theta - theta_c) is
@@ -475,7 +482,7 @@ def start_window(lag: LagRange, v_start: float, v_peak: float) -> float:
 
         h = 4 (tau_v + d)_max v(0) / v_peak     (0 without a speed lag: kinematic).
     """
-    lagv = max(t + d for t, d in lag.speed_vertices())
+    lagv = lag.tau_v[1] + lag.delay_v[1]  # the pose delay is no lag of the car
     if lagv <= 0 or v_peak <= 0:
         return 0.0
     return 4.0 * lagv * abs(v_start) / v_peak
@@ -498,8 +505,10 @@ def sector_channels(
     direction n(theta_c) (None: the LMI leaves position out) and yaw rate (learn_theta).
 
     Speed-channel vertices: heading gains cos(theta - theta_c) over HEADINGS_PER_SECTOR
-    headings of the sector and the polytope vertices, times the (tau_v, delay_v) corners;
-    yaw-channel vertices: the (yaw_gain, tau_delta) corners.
+    headings of the sector and the polytope vertices, times the (tau_v, delay_v +
+    pose_delay) corners; yaw-channel vertices: the (yaw_gain, tau_delta, pose_delay)
+    corners. A measured pose that is pose_delay old delays the error the update and K1
+    see, which is a delay in (P) of both channels.
     """
     if theta_c is None:
         v_vert: tuple[ChannelVertex, ...] = ()
@@ -508,7 +517,7 @@ def sector_channels(
         gains = sorted({round(math.cos(h - theta_c), 12) for h in heads})
         v_vert = tuple(ChannelVertex(g, t, d) for g in gains for t, d in lag.speed_vertices())
     w_vert = (
-        tuple(ChannelVertex(g, t, 0.0) for g, t in lag.steering_vertices()) if learn_theta else ()
+        tuple(ChannelVertex(g, t, p) for g, t, p in lag.steering_vertices()) if learn_theta else ()
     )
     out = []
     for name, verts in (("speed", v_vert), ("yaw", w_vert)):

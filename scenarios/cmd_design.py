@@ -133,7 +133,7 @@ def objective_lines(design: Design) -> list[str]:
         "learnable error component per trial over the band, every sector and channel",
     ]
     if lag is not None and not lag.kinematic:
-        lagv = max(t + d for t, d in lag.speed_vertices())
+        lagv = lag.tau_v[1] + lag.delay_v[1]
         lines.append(
             f"  rectified start (learning.start_window default, from rest): h = 4 (tau_v + "
             f"delay_v) v(0) / v_peak = {4 * lagv:.4g} s x v(0) / v_peak"

@@ -369,16 +369,16 @@ BUILTINS: dict[str, dict[str, Any]] = {
         "name": "ellipse_slow",
         "reference": {"kind": "ellipse", "duration": 28.0},
     },
-    # Issue 6's target on the MuJoCo car: ellipse_slow in the loop, the paper's printed gains,
-    # the start rectified over 0.5 s (the car starts at rest, the path does not) and the
-    # update led by one 60 ms period (the drive's lag); below 5 cm within 30 trials and held
-    # to trial 50 (docs/mujoco_study.md, tests/test_mujoco_ilc.py).
+    # The main job (issues 6, 13): ellipse_slow on the MuJoCo car from rest, 50 trials, the
+    # rig's designed gains with every default: the design on the car's lag model gives the
+    # one-period lead and the rectified start (docs/design_objective.md); below 1 cm by
+    # trial 20 and held to trial 50 (tests/test_mujoco_ilc.py). The paper's printed gains
+    # needed start_window = 0.5 and phase_lead = 0.06 set by hand (docs/mujoco_study.md).
     "ellipse_robot": {
         "name": "ellipse_robot",
         "reference": {"kind": "ellipse", "duration": 28.0},
         "plant": {"kind": "mujoco"},
-        "ilc": {"gains": "paper", "trials": 50},
-        "learning": {"start_window": 0.5, "phase_lead": 0.06},
+        "ilc": {"trials": 50},
     },
 }
 
@@ -437,12 +437,11 @@ BUILTINS.update(
             plant={"friction_random": [0.3, 1.0]},
         ),
         # The pose as the robot gets it: an overhead camera every 60 ms, 60 ms late, 2 mm and
-        # 0.01 rad of noise; the phase lead grows by the latency (0.06 + 0.06 s).
+        # 0.01 rad of noise; the design model takes the latency as a pose delay.
         "ellipse_camera": _derived(
             "ellipse_robot",
             "ellipse_camera",
             measurement={"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01},
-            learning={"phase_lead": 0.12},
         ),
         # A 0.5 kg payload (a 10 x 8 x 5 cm box on the deck) the gains were not designed for,
         # with the Dugoff tyres so that slip below the friction limit is modelled.

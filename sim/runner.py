@@ -159,7 +159,9 @@ def design_schedule(
             harmonics=dc.harmonics,
             decay_per_trial=dc.decay_per_trial,
         )
-        lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain)
+        # a camera's latency delays the pose the update and K1 see (ilc.objective.LagRange)
+        latency = s.measurement.latency if s.measurement.enabled else 0.0
+        lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain, (latency, latency))
         speed = np.abs(samples.speed)
         window = start_window(lag, float(speed[0]), float(speed.max()))
     design = design_gains(

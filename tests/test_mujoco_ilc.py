@@ -1,10 +1,12 @@
-"""In-the-loop ILC on the MuJoCo car at robot speed (issue 6), and the rectified start (eq. R).
+"""In-the-loop ILC on the MuJoCo car at robot speed (issues 6, 13), and the rectified start.
 
 Issue 6's target: at robot speed (peak < 0.5 m/s) and mu = 1, in-the-loop ILC on MuJoCo
 brings the ellipse below 5 cm RMS position error within 30 trials and stays there: no trial
-of 31..50 more than 1.5 times the best. Built-in scenario `ellipse_robot` (the paper's
-printed gains, learning.start_window = 0.5 s, learning.phase_lead = 0.06 s); why those two
-options, and every other setting tried, in docs/mujoco_study.md.
+of 31..50 more than 1.5 times the best. Issue 13's, with the rig's designed gains and no
+hand-set learning option, from rest: below 1 cm by trial 20 and no trial of 21..50 above
+1.2 times the best. Built-in scenario `ellipse_robot` (ellipse_slow on MuJoCo, every
+default: the design on the car's lag model, docs/design_objective.md); the printed gains
+needed learning.start_window = 0.5 s and learning.phase_lead = 0.06 s (docs/mujoco_study.md).
 """
 
 import math
@@ -32,19 +34,33 @@ def _position_rms(name, **over):
 # -- the issue's target ----------------------------------------------------------------
 
 
-def test_ellipse_robot_reaches_5cm_within_30_trials_and_stays():
+TARGET_13_M = 0.01  # m, RMS position error by trial 20 (issue 13)
+HOLD_RATIO_13 = 1.2  # no trial of 21..50 above this times the best (issue 13)
+
+
+def test_ellipse_robot_designed_gains_reach_both_targets():
     r = _position_rms("ellipse_robot")
     assert len(r) == 50
     best = r[:30].min()
-    # measured: best 1.1e-2 at trial 30, max of 31..50 1.0e-2 (docs/mujoco_study.md)
     assert best < TARGET_M, best
     assert r[30:50].max() <= STAY_RATIO * best, (r[30:50].max(), best)
+    assert r[19] < TARGET_13_M, r[19]
+    assert r[20:50].max() <= HOLD_RATIO_13 * r[:50].min(), (r[20:50].max(), r[:50].min())
+    # Measured (docs/design_objective.md, section 5): 6.89e-3 at trial 20, max of 21..50
+    # 6.82e-3, 6.18e-3 at trial 50. The run is deterministic; 5 % covers a different
+    # BLAS or MuJoCo build (the trials contract errors, so rounding does not grow), and
+    # the targets above hold with margin inside it.
+    assert r[19] == pytest.approx(6.89e-3, rel=0.05)
+    assert r[20:50].max() == pytest.approx(6.82e-3, rel=0.05)
 
 
-def test_ellipse_robot_without_the_two_options_misses_the_target():
-    # The paper's law on the same car: 3.9e-2 at trial 23, then the standing-start wind-up
-    # takes it to 0.14 (3.6 x the best). Guards that the options are what passes above.
-    r = _position_rms("ellipse_robot", **{"learning.start_window": 0.0, "learning.phase_lead": 0.0})
+def test_printed_gains_without_the_two_options_miss_the_target():
+    # The paper's law with its printed gains on the same car: 3.9e-2 at trial 23, then the
+    # standing-start wind-up takes it to 0.14 (3.6 x the best).
+    r = _position_rms(
+        "ellipse_robot",
+        **{"ilc.gains": "paper", "learning.start_window": 0.0, "learning.phase_lead": 0.0},
+    )
     best = r[:30].min()
     assert r[30:50].max() > STAY_RATIO * best, (r[30:50].max(), best)
 
@@ -125,4 +141,4 @@ def test_start_window_is_checked():
         config.load("ellipse_slow", {"learning.start_window": 28.0})
     with pytest.raises(JetracerError, match="unknown key 'learning.start_windows'"):
         config.load("ellipse_slow", {"learning.start_windows": 0.5})
-    assert config.load("ellipse_slow").learning.start_window == 0.0
+    assert config.load("ellipse_slow").learning.start_window is None  # the design's
