@@ -241,8 +241,10 @@ def min_feedback(vertices: Sequence[ChannelVertex], dt: float, alpha: float) -> 
     if gmin <= 0:
         return 0.0
 
-    def ok(c: float) -> bool:
-        return all(decay_rate(v, dt, c) >= alpha for v in vertices)
+    unique = sorted(set(vertices), key=lambda v: (abs(v.gain), -v.tau, -v.delay))
+
+    def ok(c: float) -> bool:  # the smallest gain binds first: checked first
+        return all(decay_rate(v, dt, c) >= alpha for v in unique)
 
     lo, hi = 0.0, 2.0 * alpha / gmin
     while not ok(hi):
@@ -251,7 +253,7 @@ def min_feedback(vertices: Sequence[ChannelVertex], dt: float, alpha: float) -> 
             raise JetracerError(
                 f"no current-trial gain reaches the decay rate {alpha:.3g} 1/s on this model"
             )
-    for _ in range(60):
+    while hi - lo > 1e-12 * hi:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi
@@ -363,23 +365,25 @@ def design_channel(
         )
     c = min_feedback(vertices, dt, o.alpha)
     wb, wf = o.band(), o.full()
+    wb2, wf2 = o.band(CHECK_REFINE), o.full(CHECK_REFINE)
+    w1 = np.array([o.w1])
+    # the lead only multiplies by z^m: one response per vertex and grid
+    grids = (wb, wf, wb2, wf2, w1)
+    base = [np.concatenate([learning_response(v, dt, c, 0, w) for v in vertices]) for w in grids]
+    zs = [np.tile(np.exp(1j * w * dt), len(vertices)) for w in grids]
     max_lead = o.max_lead
     if max_lead is None:
         max_lead = max(math.ceil((v.tau + v.delay) / dt - 1e-9) for v in vertices) + 2
     best = None
     for m in range(max_lead + 1):
-        Lb = np.concatenate([learning_response(v, dt, c, m, wb) for v in vertices])
-        Lf = np.concatenate([learning_response(v, dt, c, m, wf) for v in vertices])
-        k, gamma, solver = _solve_k(Lb, Lf, o.k_max, solvers)
+        k, gamma, solver = _solve_k(zs[0] ** m * base[0], zs[1] ** m * base[1], o.k_max, solvers)
         if best is None or gamma < best[1] - _TIE:
             best = (m, gamma, k, solver)
     m, gamma, k, solver = best
     # numpy re-check on a denser grid (solver status is not proof)
-    wb2, wf2 = o.band(CHECK_REFINE), o.full(CHECK_REFINE)
-    g_chk = max(float(np.abs(1 - k * learning_response(v, dt, c, m, wb2)).max()) for v in vertices)
-    grow = max(float(np.abs(1 - k * learning_response(v, dt, c, m, wf2)).max()) for v in vertices)
-    w1 = np.array([o.w1])
-    c_w1 = max(float(np.abs(1 - k * learning_response(v, dt, c, m, w1))[0]) for v in vertices)
+    g_chk = float(np.abs(1 - k * zs[2] ** m * base[2]).max())
+    grow = float(np.abs(1 - k * zs[3] ** m * base[3]).max())
+    c_w1 = float(np.abs(1 - k * zs[4] ** m * base[4]).max())
     if grow > 1.0 + GROWTH_TOL:
         raise JetracerError(
             f"the design objective's {name} channel grows by {grow:.4g} per trial between "
@@ -514,7 +518,8 @@ def sector_channels(
         v_vert: tuple[ChannelVertex, ...] = ()
     else:
         heads = sorted({*map(float, vertices), *np.linspace(lo, hi, HEADINGS_PER_SECTOR).tolist()})
-        gains = sorted({round(math.cos(h - theta_c), 12) for h in heads})
+        # rounded so that sectors related by symmetry share one (cached) channel design
+        gains = sorted({round(math.cos(h - theta_c), 9) for h in heads})
         v_vert = tuple(ChannelVertex(g, t, d) for g in gains for t, d in lag.speed_vertices())
     w_vert = (
         tuple(ChannelVertex(g, t, p) for g, t, p in lag.steering_vertices()) if learn_theta else ()
