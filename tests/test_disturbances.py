@@ -36,6 +36,10 @@ def _run(over):
             "ilc.trials": 3,
             # trial 1 plays the reference's own v, omega: the car starts near the path
             "initial_input.from_reference": True,
+            # the gains these thresholds were measured with: the LMI's analytic centre,
+            # no designed lead or start window (the default before issue 13)
+            "design.objective": "centre",
+            "learning.start_window": 0.0,
             **over,
         },
     )
