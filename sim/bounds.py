@@ -105,6 +105,12 @@ BOUNDS: dict[str, Bound] = {
     "payload.size_x": Bound(0.0, 1.0, "m"),
     "payload.size_y": Bound(0.0, 1.0, "m"),
     "payload.size_z": Bound(0.0, 1.0, "m"),
+    "design.harmonics": Bound(1, 1000, "harmonics of the learning band (a 48-point grid)"),
+    "design.decay_per_trial": Bound(1e-3, 1e3, "e-folds of the current-trial loop per trial"),
+    "design.tau_v": Bound(0.0, 10.0, "s: the car's speed lag is about 0.23 s"),
+    "design.delay_v": Bound(0.0, 10.0, "s"),
+    "design.tau_delta": Bound(0.0, 10.0, "s: the servo's lag is about 0.03 s"),
+    "design.yaw_gain": Bound(1e-3, 10.0, "yaw rate over the kinematic one, about 1"),
 }
 
 
