@@ -235,13 +235,15 @@ def bandwidth(v: ChannelVertex, dt: float, c: float, omegas: np.ndarray) -> floa
 
 
 def min_feedback(vertices: Sequence[ChannelVertex], dt: float, alpha: float) -> float:
-    """The smallest c with decay_rate >= alpha at every vertex (J3), by bisection; the slow
+    """The smallest c with decay_rate >= alpha at every vertex where the channel acts
+    (gain > 0; at a zero or reversed gain no c makes it decay) (J3), by bisection; the slow
     pole is about -c g, so the search starts from alpha / min g."""
-    gmin = min(abs(v.gain) for v in vertices)
-    if gmin <= 0:
+    acting = [v for v in vertices if v.gain > 1e-9]
+    if not acting:
         return 0.0
+    gmin = min(v.gain for v in acting)
 
-    unique = sorted(set(vertices), key=lambda v: (abs(v.gain), -v.tau, -v.delay))
+    unique = sorted(set(acting), key=lambda v: (v.gain, -v.tau, -v.delay))
 
     def ok(c: float) -> bool:  # the smallest gain binds first: checked first
         return all(decay_rate(v, dt, c) >= alpha for v in unique)
@@ -380,6 +382,12 @@ def design_channel(
         if best is None or gamma < best[1] - _TIE:
             best = (m, gamma, k, solver)
     m, gamma, k, solver = best
+    if k == 0.0:
+        # nothing learned: K1 = -K2 Z Y^-1 (section 1) is zero on the channel too
+        c, m = 0.0, 0
+        base = [
+            np.concatenate([learning_response(v, dt, 0.0, 0, w) for v in vertices]) for w in grids
+        ]
     # numpy re-check on a denser grid (solver status is not proof)
     g_chk = float(np.abs(1 - k * zs[2] ** m * base[2]).max())
     grow = float(np.abs(1 - k * zs[3] ** m * base[3]).max())

@@ -141,3 +141,16 @@ def test_bad_objective_and_lag_values_are_refused():
         LagRange((0.3, 0.2))
     with pytest.raises(JetracerError, match="yaw_gain"):
         LagRange(yaw_gain=(0.0, 1.0))
+
+
+def test_one_sector_learns_no_position_and_keeps_no_k1_there():
+    # N = 1, M = 1: the speed channel's heading gain cos(theta - theta_c) reaches -1 in the
+    # sector, where |1 + k L| <= 1 needs Re L <= 0 while Re L > 0 at low frequency: (J2)
+    # forces k = 0, and with it K1 = -K2 Z Y^-1 = 0 on that row (section 1 of the doc);
+    # the yaw channel is the kinematic dead-beat of the quadrant design.
+    d = design_gains(1, 1, objective=DesignObjective(T_PAPER, DT_PAPER), certify=False)
+    (s,) = d.sectors
+    assert np.abs(s.K2[0]).max() == 0.0 and np.abs(s.K1[0]).max() == 0.0
+    assert s.K2[1, 2] == pytest.approx(1.0, abs=1e-4)
+    assert s.gain_check.holds
+    assert d.objective_value == 1.0
