@@ -378,7 +378,7 @@ BUILTINS: dict[str, dict[str, Any]] = {
         "name": "ellipse_robot",
         "reference": {"kind": "ellipse", "duration": 28.0},
         "plant": {"kind": "mujoco"},
-        "ilc": {"trials": 50},
+        "ilc": {"law": "dlrp", "trials": 50},
     },
 }
 
