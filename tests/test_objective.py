@@ -154,3 +154,41 @@ def test_one_sector_learns_no_position_and_keeps_no_k1_there():
     assert s.K2[1, 2] == pytest.approx(1.0, abs=1e-4)
     assert s.gain_check.holds
     assert d.objective_value == 1.0
+
+
+# -- convergence with the designed gains (issue 13's kinematic targets) ----------------
+
+
+def _rms(name, **over):
+    from conftest import run_scenario
+
+    _, res = run_scenario(name, over)
+    return np.array([m["rms_error"] for m in res.metrics])
+
+
+def test_kinematic_ellipse_beats_the_analytic_centre():
+    # Issue 13: at least as good as the analytic centre's 1.98e-5 at trial 30 (the rig's
+    # designed gains before; docs/design_objective.md, section 5). Measured 6.83e-6 (RK45,
+    # the paper's law inside the solver). The error is near the floor that the solver's
+    # tolerances and the 20 ms reference grid set, so the pin allows 15 %.
+    r = _rms("ellipse", **{"ilc.trials": 30})
+    assert r[29] < 1.98e-5
+    assert r[29] == pytest.approx(6.83e-6, rel=0.15)
+
+
+@pytest.mark.parametrize(("name", "measured"), [("ellipse_slow", 5.49e-5), ("u_shape", 1.25e-4)])
+def test_kinematic_robot_loop_below_1e3_by_trial_30(name, measured):
+    # Issue 13: below 1e-3 rms_error by trial 30, here on the robot's loop (60 ms hold,
+    # limits), the harder of the two kinematic settings (plant defaults: 8.2e-7, 1.9e-6).
+    # Fixed-step and deterministic: 5 % covers a different BLAS (the trials contract).
+    r = _rms(
+        name,
+        **{
+            "ilc.trials": 30,
+            "plant.integrator": "fixed",
+            "plant.limits": True,
+            "plant.control_period": 0.06,
+        },
+    )
+    assert r[29] < 1e-3
+    assert r[29] == pytest.approx(measured, rel=0.05)
