@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 from scipy.signal import cont2discrete, freqz
 
 from ilc.design import design_gains
@@ -37,15 +38,19 @@ def _closed_form_L(w: np.ndarray, g: float, c: float, dt: float) -> np.ndarray:
 def _brute_force(gains, T, dt, harmonics=10):
     """(J1)-(J3) solved by hand for kinematic channels with heading gains `gains`:
     c from exp(-alpha dt) = 1 - c g_min dt (the discrete pole of the loop, alpha = 1/T),
-    then k by a scan of 0..2 in steps of 1e-4 on a 2000-point band."""
+    then k minimising the (convex) worst |1 - k L| on a 2000-point band over 0..2 by
+    bounded scalar minimisation to 1e-7 ((J2) allows all of 0..2 here: Re L > 0)."""
     w1 = 2 * math.pi / T
     c = (1.0 - math.exp(-dt / T)) / (min(gains) * dt)
     band = np.geomspace(w1, harmonics * w1, 2000)
     Lb = np.concatenate([_closed_form_L(band, g, c, dt) for g in gains])
-    ks = np.linspace(0.0, 2.0, 20001)
-    obj = np.abs(1.0 - ks[:, None] * Lb[None]).max(axis=1)
-    i = int(np.argmin(obj))
-    return c, ks[i], obj[i]
+    res = minimize_scalar(
+        lambda k: float(np.abs(1.0 - k * Lb).max()),
+        bounds=(0.0, 2.0),
+        method="bounded",
+        options={"xatol": 1e-7},
+    )
+    return c, float(res.x), float(res.fun)
 
 
 def test_channel_response_matches_the_closed_form():
@@ -63,8 +68,8 @@ def test_paper_plant_gains_are_the_hand_solved_objective():
     # Four quadrant sectors (the paper's), kinematic model, the paper's ellipse timing.
     # Yaw channel: gain 1; speed channel: cos(theta - pi/4) over the 9 headings of the
     # quadrant (lo..hi), so g_min = cos(pi/4). Expected values by _brute_force; tolerance
-    # 1e-3 on k: the design solves on a 48-point band, the scan uses 2000 points and a
-    # 1e-4 grid in k; c and the pattern are exact (1e-9).
+    # 1e-3 on k: the design solves on a 48-point band, the hand solution on 2000 points;
+    # c and the pattern are exact (1e-9).
     d = design_gains(4, objective=DesignObjective(T_PAPER, DT_PAPER))
     c_w, k_w, g_w = _brute_force([1.0], T_PAPER, DT_PAPER)
     heads = np.linspace(0.0, math.pi / 2, 9)
