@@ -3,13 +3,19 @@
 Each subcommand lives in its own module `scenarios/cmd_<name>.py` exposing
 `register(subparsers)`, which adds its parser and sets `func(args) -> int`.
 User errors (JetracerError) become one line on stderr and exit code 2; bugs are not caught.
+SIGINT and SIGTERM end a command at any point with one line and exit code 128 + signal
+(130, 143): a run then writes summary.json as "interrupted" and closes its recording; a
+second signal while that happens is ignored, so the run directory is always left whole.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import signal
 import sys
+import threading
 
 from ilc.errors import JetracerError
 
@@ -80,21 +86,71 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+# Failures of the machine, not of the program: one line and exit code 1.
+_MACHINE_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO}
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised where the program is (the run ends as on Ctrl-C)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Signals:
+    """The handlers of SIGINT and SIGTERM while a command runs: the first signal raises
+    Interrupted, later ones are ignored (the cleanup the first started must finish)."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self.previous: dict[int, object] = {}
+
+    def __call__(self, signum: int, frame) -> None:
+        if self.received is None:
+            self.received = signum
+            raise Interrupted(signum)
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():  # where Python allows it
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv: list[str] | None = None) -> int:
+    with _Signals():
+        return run_guarded(lambda: _dispatch(argv))
+
+
+def _dispatch(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    return run_guarded(lambda: args.func(args))
+    return int(args.func(args) or 0)
 
 
 def run_guarded(fn) -> int:
-    """Run a command: user errors become one line on stderr and exit code 2."""
+    """Run a command: user errors become one line on stderr and exit code 2; an interrupt
+    one line and 128 + its signal number."""
     try:
         return int(fn() or 0)
     except JetracerError as exc:
         sys.stderr.write(f"jetracer-ilc: error: {exc}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("jetracer-ilc: interrupted; finished trials are kept\n")
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        name = signal.Signals(signum).name
+        sys.stderr.write(f"jetracer-ilc: interrupted ({name}); finished trials are kept\n")
+        return 128 + int(signum)
+    except OSError as exc:
+        if exc.errno not in _MACHINE_ERRORS:
+            raise
+        where = f": {exc.filename}" if exc.filename else ""
+        sys.stderr.write(f"jetracer-ilc: error: {exc.strerror or exc}{where}\n")
+        return 1
 
 
 if __name__ == "__main__":

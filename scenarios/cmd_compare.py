@@ -29,6 +29,10 @@ def main(args: argparse.Namespace) -> int:
     labels = args.labels.split(",") if args.labels else [None] * len(args.runs)
     if len(labels) != len(args.runs):
         raise JetracerError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
+    if args.out:
+        from sim.rundir import check_writable
+
+        check_writable(args.out)
     from sim.progress import Progress
 
     progress = Progress("compare", len(args.runs))

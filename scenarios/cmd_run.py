@@ -67,6 +67,7 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
     if args.keys:
         print(config.key_table_markdown())
         return 0
+    check_connect_url(args.connect)
     source = name or args.scenario
     if source is None:
         raise JetracerError("name a scenario: a built-in name or a .toml file")
@@ -102,13 +103,42 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
         line = MUJOCO_WARNINGS.summary_line()
         if line:
             sys.stderr.write(line + "\n")
+    if not summary["trials"]:
+        print(f"{summary['status']}: {summary['status_reason']} -> {out}")
+        return 0
     last = summary["trials"][-1]
     print(
         f"{summary['status']}: {summary['status_reason']}; trial {last['trial']} "
-        f"rms_error {last['rms_error']:.3e}, rms_position_error "
-        f"{last['rms_position_error']:.3e} m -> {out}"
+        f"rms_error {_num(last['rms_error'])}, rms_position_error "
+        f"{_num(last['rms_position_error'])} m -> {out}"
     )
     return 0
+
+
+def _num(value: float | None) -> str:
+    """A metric of summary.json: None there is a non-finite value (a diverged trial)."""
+    return "non-finite (diverged)" if value is None else f"{value:.3e}"
+
+
+def check_connect_url(url: str | None) -> None:
+    """--connect takes a rerun gRPC URL, rerun+http(s)://host:port/proxy."""
+    if url is None:
+        return
+    from urllib.parse import urlsplit
+
+    from ilc.errors import JetracerError
+
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError:
+        parts, port = None, None
+    if parts is None or parts.scheme not in ("rerun+http", "rerun+https") or not parts.hostname:
+        raise JetracerError(
+            f"--connect {url!r} is not a rerun viewer URL; give rerun+http://HOST:PORT/proxy "
+            "(the viewer prints it; default rerun+http://127.0.0.1:9876/proxy)"
+        )
+    del port
 
 
 def script(name: str) -> int:
@@ -119,6 +149,7 @@ def script(name: str) -> int:
         prog=f"python -m scenarios.{name}", description=f"Run the built-in '{name}' scenario."
     )
     add_run_options(parser)
-    from scenarios.cli import run_guarded
+    from scenarios.cli import _Signals, run_guarded
 
-    return run_guarded(lambda: main(parser.parse_args(), name=name))
+    with _Signals():
+        return run_guarded(lambda: main(parser.parse_args(), name=name))

@@ -68,6 +68,10 @@ def main(args: argparse.Namespace) -> int:
     from sim.tyre import TyreParams
     from sim.validate import validate_model, validation_steps
 
+    if args.out is not None:
+        from sim.rundir import check_writable
+
+        check_writable(args.out)  # before the computation, not after it
     params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
     tyre = TyreParams(model="dugoff") if args.tyre else None
     progress = Progress("validate-model", validation_steps(tyre=tyre))

@@ -9,6 +9,7 @@ unwrapped so it is continuous (the paper's theta_ref, NOTES.md section 4).
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,6 +164,10 @@ def u_shape(duration: float = 20.0):
     return Reference("u_shape", T, path)
 
 
+WAYPOINT_MAX = 1e4  # m and s: the largest coordinate or time of a waypoint file
+WAYPOINT_ROWS = 100_000  # most rows of a waypoint file
+
+
 def waypoints(file: str | Path, duration: float | None = None):
     """A user path from a CSV of waypoints: columns (x, y) or (t, x, y), with or without a
     header row. Interpolated by a C2 cubic spline; without t the points are spaced by chord
@@ -171,18 +176,31 @@ def waypoints(file: str | Path, duration: float | None = None):
     if not path_.is_file():
         raise JetracerError(f"waypoint file {path_} not found; give a CSV of x,y or t,x,y rows")
     rows: list[list[float]] = []
-    with path_.open(newline="") as fh:
-        for n, row in enumerate(csv.reader(fh), start=1):
-            if not row or all(not c.strip() for c in row):
-                continue
-            try:
-                rows.append([float(c) for c in row])
-            except ValueError:
-                if n == 1 and not rows:
-                    continue  # header row
-                raise JetracerError(
-                    f"{path_}:{n}: waypoint row {row} is not numeric; use x,y or t,x,y"
-                ) from None
+    try:
+        with path_.open(newline="") as fh:
+            for n, row in enumerate(csv.reader(fh), start=1):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                try:
+                    values = [float(c) for c in row]
+                except ValueError:
+                    if n == 1 and not rows:
+                        continue  # header row
+                    raise JetracerError(
+                        f"{path_}:{n}: waypoint row {row} is not numeric; use x,y or t,x,y"
+                    ) from None
+                if not all(math.isfinite(v) and abs(v) <= WAYPOINT_MAX for v in values):
+                    raise JetracerError(
+                        f"{path_}:{n}: waypoint row {row} must hold finite numbers of at most "
+                        f"{WAYPOINT_MAX:g} (m, s)"
+                    )
+                rows.append(values)
+                if len(rows) > WAYPOINT_ROWS:
+                    raise JetracerError(f"{path_}: more than {WAYPOINT_ROWS} waypoint rows")
+    except UnicodeDecodeError:
+        raise JetracerError(f"{path_} is not a UTF-8 text file of x,y or t,x,y rows") from None
+    except csv.Error as exc:
+        raise JetracerError(f"{path_} is not a CSV file: {exc}") from None
     if len(rows) < 4 or len({len(r) for r in rows}) != 1 or len(rows[0]) not in (2, 3):
         raise JetracerError(
             f"{path_}: need at least 4 rows of 2 (x,y) or 3 (t,x,y) numbers, all the same width"

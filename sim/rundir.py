@@ -37,6 +37,7 @@ the same arrays for a finished run and, as far as it got, for a killed one.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import re
@@ -64,6 +65,9 @@ RUN_FILES = (
 RUN_FOLDERS = ("trials", "replay_trials", "figures")
 STORES = ("trials", "replay_trials")  # the per-trial stores a run can have
 TMP_SUFFIX = ".tmp"
+# Held (flock) by the one run that writes the directory; the kernel drops it when that
+# process ends, however it ends, so a killed run leaves no stale lock.
+LOCK_FILE = ".jetracer-ilc.lock"
 # zlib level of the consolidated .npz: level 1 packs these float arrays to within 2 % of
 # level 6 (np.savez_compressed) at about half the time.
 COMPRESSION = 1
@@ -115,21 +119,110 @@ def is_run_dir(path: Path) -> bool:
     return (path / "summary.json").is_file() or (path / "scenario.toml").is_file()
 
 
+def check_writable(out: Path, what: str = "--out") -> Path:
+    """Refuse an output folder that cannot be one before any computation: a file, a path
+    under a file, or a place this process cannot write (read-only, no permission)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise JetracerError(f"{what} {out} exists and is not a directory; choose another")
+    probe = out
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise JetracerError(f"{what} {out}: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise JetracerError(f"{what} {out}: cannot write into {probe} (read-only or no permission)")
+    return out
+
+
+class RunLock:
+    """Exclusive ownership of a run directory: `<out>/.jetracer-ilc.lock`, flock'ed while the
+    run writes. Acquiring it creates `out` (the first write, so an unwritable or read-only
+    place fails here, before any computation writes) and refuses a directory another run
+    holds, with one line."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
+        self.path = self.out / LOCK_FILE
+        self._fd: int | None = None
+        self._created = False
+
+    def acquire(self) -> RunLock:
+        out = self.out
+        if out.exists() and not out.is_dir():
+            raise JetracerError(f"output path {out} exists and is not a directory; choose --out")
+        try:
+            if not out.exists():
+                out.mkdir(parents=True)
+                self._created = True
+            while True:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                    os.close(fd)
+                    raise JetracerError(
+                        f"output directory {out} is in use by another run (pid {pid}); wait "
+                        "for it to end or choose another --out"
+                    ) from None
+                # the holder before us may have removed the file after we opened it
+                if os.path.exists(self.path) and os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    break
+                os.close(fd)
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError as exc:
+            self._undo()
+            raise JetracerError(
+                f"cannot write into output directory {out}: {exc.strerror or exc}; choose "
+                "another --out"
+            ) from None
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Drop the lock and its file (idempotent)."""
+        if self._fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except OSError:
+            pass
+        os.close(self._fd)  # closing drops the flock
+        self._fd = None
+        if self._created:  # a folder this run made and wrote nothing into
+            try:
+                self.out.rmdir()
+            except OSError:
+                pass
+
+    def _undo(self) -> None:
+        if self._created:
+            try:
+                self.path.unlink(missing_ok=True)
+                self.out.rmdir()
+            except OSError:
+                pass
+
+
 def check_out_dir(out: Path, force: bool = False) -> None:
     """Refuse an output folder a run may not write into, before any work is done: an
     existing earlier run without `force` (never overwritten silently), a non-empty folder
     that holds no run (never cleared, even with force), a path that is not a folder."""
     out = Path(out)
     if not out.exists() and not out.is_symlink():
+        check_writable(out)  # under a file, read-only, no permission
         return
     if not out.is_dir() or out.is_symlink():
         raise JetracerError(f"output path {out} exists and is not a directory")
-    if not any(out.iterdir()):
+    if not any(p.name != LOCK_FILE for p in out.iterdir()):
         return
     if not is_run_dir(out):
         raise JetracerError(
-            f"output directory {out} is not empty and holds no earlier run; "
-            "choose another --out"
+            f"output directory {out} is not empty and holds no earlier run; choose another --out"
         )
     if not force:
         raise JetracerError(
@@ -146,6 +239,8 @@ def prepare_out_dir(out: Path, force: bool = False) -> None:
     check_out_dir(out, force)
     if out.is_dir():
         for entry in out.iterdir():
+            if entry.name == LOCK_FILE:
+                continue  # held by this run (RunWriter locks before it prepares)
             if entry.is_dir() and not entry.is_symlink():
                 shutil.rmtree(entry)
             else:
@@ -337,14 +432,19 @@ class RunWriter:
         self.header = json_ready(header)
         self.metrics: list[dict] = []
         self._grid = (time, reference)
-        prepare_out_dir(self.out, force)
-        atomic_write(self.out / "scenario.toml", lambda fh: fh.write(scenario_toml))
-        self.trials = TrialStore(self.out, "trials")
-        self.trials.start(time, reference)
-        self._write_summary(
-            summarize(self.header, [], "running", f"0 of {n_trials} trials done", 0.0)
-        )
         self._replay: TrialStore | None = None
+        self.lock = RunLock(self.out).acquire()
+        try:
+            prepare_out_dir(self.out, force)
+            atomic_write(self.out / "scenario.toml", lambda fh: fh.write(scenario_toml))
+            self.trials = TrialStore(self.out, "trials")
+            self.trials.start(time, reference)
+            self._write_summary(
+                summarize(self.header, [], "running", f"0 of {n_trials} trials done", 0.0)
+            )
+        except BaseException:
+            self.lock.release()
+            raise
 
     def append(self, k: int, trial: TrialData, metrics: dict) -> None:
         """Persist finished trial k and keep its metrics row for the final summary."""
@@ -366,6 +466,13 @@ class RunWriter:
         summary = summarize(self.header, self.metrics, status, reason, wall, extra)
         self._write_summary(summary)
         return summary
+
+    def close(self) -> None:
+        """Release the directory (after `finish`, or after a failure that ends the run)."""
+        for store in (getattr(self, "trials", None), self._replay):
+            if store is not None:
+                store.close()
+        self.lock.release()
 
     def _write_summary(self, summary: dict) -> None:
         atomic_write(
@@ -472,9 +579,16 @@ def _intact(folder: Path, handles: dict, key: str, slot: _Slot) -> bool:
     return len(data) == slot.nbytes and zlib.crc32(data) == slot.crc32
 
 
+#: what summary.json must hold for the readers (compare, export, learn) to use it
+_SUMMARY_KEYS = {"status": str, "plant": str, "config": dict, "trials": list, "trials_to": dict}
+_METRIC_KEYS = ("trial", "rms_error", "rms_position_error")
+
+
 def load_summary(run_dir: Path) -> dict:
-    """summary.json of a run directory. For a run that did not finish (status "running":
-    killed or still going) the per-trial metrics and trials_to come from trials/."""
+    """summary.json of a run directory, checked to be one (a one-line JetracerError for a
+    missing, empty, truncated, non-UTF-8 or foreign file). For a run that did not finish
+    (status "running": killed or still going) the per-trial metrics and trials_to come
+    from trials/."""
     run_dir = Path(run_dir)
     path = run_dir / "summary.json"
     if not path.is_file():
@@ -483,6 +597,9 @@ def load_summary(run_dir: Path) -> dict:
         summary = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise JetracerError(f"{path} is not valid JSON: {exc}") from None
+    except UnicodeDecodeError:
+        raise JetracerError(f"{path} is not a UTF-8 text file") from None
+    _check_summary(summary, path)
     if summary.get("status") == "running" and (run_dir / "trials").is_dir():
         metrics = [c.metrics for c in _committed(run_dir / "trials")]
         summary["trials"] = metrics
@@ -491,6 +608,46 @@ def load_summary(run_dir: Path) -> dict:
             f"{len(metrics)} trials done; the run is still going or was stopped before the end"
         )
     return summary
+
+
+def _check_summary(summary: Any, path: Path) -> None:
+    def bad(what: str) -> JetracerError:
+        return JetracerError(f"{path} is not a jetracer-ilc run summary ({what})")
+
+    if not isinstance(summary, dict):
+        raise bad("not a JSON object")
+    for key, kind in _SUMMARY_KEYS.items():
+        if not isinstance(summary.get(key), kind):
+            raise bad(f"no {kind.__name__} '{key}'")
+    for section in ("ilc", "vehicle"):
+        if not isinstance(summary["config"].get(section), dict):
+            raise bad(f"no config.{section}")
+    for i, m in enumerate(summary["trials"]):
+        if not isinstance(m, dict) or any(k not in m for k in _METRIC_KEYS):
+            raise bad(f"trials[{i}] lacks {', '.join(_METRIC_KEYS)}")
+        for k in _METRIC_KEYS[1:]:
+            if m[k] is not None and not isinstance(m[k], int | float):
+                raise bad(f"trials[{i}].{k} is not a number")
+
+
+#: the arrays every trials file holds: name -> dimensions (trial axis first where stacked)
+_TRIAL_ARRAYS = {"time": 1, "reference": 2, "state": 3, "input": 3, "error": 3}
+# what np.load and reading a damaged or foreign .npz raise
+_NPZ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile)
+
+
+def _check_trials(arrays: dict[str, np.ndarray], where: Path) -> dict[str, np.ndarray]:
+    for key, ndim in _TRIAL_ARRAYS.items():
+        a = arrays.get(key)
+        if a is None or a.ndim != ndim or not np.issubdtype(a.dtype, np.floating):
+            raise JetracerError(
+                f"{where} is not a jetracer-ilc trials file ('{key}' missing or misshapen)"
+            )
+    n = len(arrays["time"])
+    for key in ("state", "input", "error"):
+        if arrays[key].shape[1] != n or arrays[key].shape[0] != arrays["state"].shape[0]:
+            raise JetracerError(f"{where}: '{key}' does not match the time grid of {n} samples")
+    return arrays
 
 
 def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
@@ -503,12 +660,19 @@ def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
     run_dir = Path(run_dir)
     npz, folder = run_dir / f"{name}.npz", run_dir / name
     if npz.is_file():
-        with np.load(npz) as z:
-            return {k: z[k] for k in z.files}
+        try:
+            with np.load(npz) as z:
+                arrays = {k: z[k] for k in z.files}
+        except _NPZ_ERRORS as exc:
+            raise JetracerError(f"{npz} is damaged or not a trials file: {exc}") from None
+        return _check_trials(arrays, npz)
     if not (folder / "grid.npz").is_file():
         raise JetracerError(f"{run_dir} holds no trials (no {name}.npz or {name}/)")
-    with np.load(folder / "grid.npz") as grid:
-        out = {"time": grid["time"], "reference": grid["reference"]}
+    try:
+        with np.load(folder / "grid.npz") as grid:
+            out = {"time": grid["time"], "reference": grid["reference"]}
+    except _NPZ_ERRORS as exc:
+        raise JetracerError(f"{folder / 'grid.npz'} is damaged: {exc}") from None
     committed = _committed(folder)
     if not committed:
         raise JetracerError(f"{run_dir} holds no finished trial yet")
@@ -522,4 +686,4 @@ def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
                 fh.seek(slot.offset)
                 fh.readinto(flat[j])
         out[key] = stacked
-    return out
+    return _check_trials(out, folder)

@@ -347,48 +347,72 @@ def execute(
         s.ilc.trials,
         force=force,
     )
-    recorder = None
-    if recording:
-        from sim.recording import Recorder
+    try:
+        return _execute(prep, writer, recording, figures, connect, progress, dict(extra or {}))
+    finally:
+        writer.close()
 
-        recorder = Recorder(
-            out / "recording.rrd",
-            prep.run_id,
-            properties={"scenario": s.to_dict(), "gains": prep.design, "versions": versions()},
-            reference=prep.samples,
-            n_trials=s.ilc.trials,
-            world=prep.plant.world(),
-            connect=connect,
-            channels=(*prep.plant.channels, *EXPERIMENT_CHANNELS),
-            world_every=s.recording.world_every,
-        )
+
+def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict:
+    s, out = prep.scenario, writer.out
+    recorder = None
     trials: list[TrialData] = []
     t_start = _time.perf_counter()
-    extra = dict(extra or {})
 
     def on_trial(k: int, trial: TrialData, m: dict) -> None:
         if figures:  # the figures draw every trial; otherwise memory stays at one trial
             trials.append(trial)
+        # the store first: a kill between the two leaves a trial the recording lacks,
+        # never one in the recording that summary.json and the store lack
+        writer.append(k, trial, m)
         if recorder is not None:
             recorder.log_trial(k, trial, m)
-        writer.append(k, trial, m)
         if progress is not None:
             progress(k, s.ilc.trials, m)
 
     try:
-        result = run_prepared(prep, on_trial, keep_trials=False)
+        if recording:
+            from sim.recording import Recorder
+
+            recorder = Recorder(
+                out / "recording.rrd",
+                prep.run_id,
+                properties={
+                    "scenario": s.to_dict(),
+                    "gains": prep.design,
+                    "versions": versions(),
+                },
+                reference=prep.samples,
+                n_trials=s.ilc.trials,
+                world=prep.plant.world(),
+                connect=connect,
+                channels=(*prep.plant.channels, *EXPERIMENT_CHANNELS),
+                world_every=s.recording.world_every,
+            )
+        # a diverging run overflows on its way to a non-finite trial, which is reported
+        # as failed in summary.json: numpy's warnings on the way are noise
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            result = run_prepared(prep, on_trial, keep_trials=False)
         status, reason = result.status, result.reason
         if s.protocol.kind == "both":
             store = writer.replay_store()
-            rep = run_prepared(prep, store.append, replay=True, keep_trials=False)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                rep = run_prepared(prep, store.append, replay=True, keep_trials=False)
             extra["replay"] = {
                 "status": rep.status,
                 "status_reason": rep.reason,
                 "trials": list(rep.metrics),
             }
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # SIGINT, and SIGTERM through scenarios.cli's handler
         reason = f"interrupted after {len(writer.metrics)} trials"
         _finish(prep, writer, trials, "interrupted", reason, t_start, recorder, figures, extra)
+        raise
+    except OSError as exc:  # disk full, folder removed: keep what can still be kept
+        reason = f"stopped after {len(writer.metrics)} trials: {exc.strerror or exc}"
+        try:
+            _finish(prep, writer, trials, "failed", reason, t_start, recorder, False, extra)
+        except OSError:
+            pass
         raise
     return _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra)
 

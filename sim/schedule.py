@@ -16,11 +16,15 @@ import numpy as np
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController
+from sim.bounds import BOUNDS
 from sim.experiment import run_trial
 from sim.plant import Plant
 from sim.vehicle import ackermann_angles, omega_from_steering, steering_from_omega
 
 COLUMNS = ("t", "v", "delta", "delta_left", "delta_right", "wheel_speed")
+#: slack on the vehicle limits in the export gate (the plant clips exactly at them; the
+#: (v, omega) -> delta round trip moves a clipped angle by ~1e-15 rad)
+LIMIT_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -34,8 +38,11 @@ class Schedule:
 
     def resample(self, period: float) -> Schedule:
         """Sample-and-hold at a new period (s): value at t is the sample at or before t."""
-        if not period > 0:
-            raise JetracerError(f"--period must be > 0 s, got {period}")
+        b = BOUNDS["plant.control_period"]
+        if not b.lo <= period <= b.hi:
+            raise JetracerError(
+                f"--period must lie in [{b.lo:g}, {b.hi:g}] s (the robot loop: 0.06), got {period}"
+            )
         t = np.arange(0.0, self.time[-1] + 1e-9, period)
         idx = np.clip(np.searchsorted(self.time, t + 1e-9, side="right") - 1, 0, len(self.time) - 1)
         return Schedule(t, self.v[idx], self.delta[idx])
@@ -45,9 +52,10 @@ class Schedule:
         return np.column_stack([self.v, omega_from_steering(self.v, self.delta, wheelbase)])
 
 
-def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, dict]:
+def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, dict, int]:
     """The input the car received in a run's trial (default: the last): the applied input
-    (after limits, including the current-trial feedback), as (v, delta)."""
+    (after limits, including the current-trial feedback), as (v, delta); with the summary
+    and the trial number."""
     from sim.rundir import load_summary, load_trials
 
     run_dir = Path(run_dir)
@@ -59,37 +67,85 @@ def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, 
         raise JetracerError(f"{run_dir} has trials 1..{n}, not {k}")
     u = z["extra_applied_input"][k - 1] if "extra_applied_input" in z else z["input"][k - 1]
     time = z["time"]
-    if not np.all(np.isfinite(u)):
-        raise JetracerError(f"trial {k} of {run_dir} did not finish; export an earlier trial")
-    L = summary["config"]["vehicle"]["wheelbase"]
-    return Schedule(time, u[:, 0], np.asarray(steering_from_omega(u[:, 0], u[:, 1], L))), summary
-
-
-def export_schedule(run_dir: Path, out: Path, period: float, trial: int | None = None) -> Path:
-    """Write the schedule as CSV (t, v, delta, delta_left, delta_right, wheel_speed) at
-    `period` s; wheel angles by Ackermann (eq. 21), rear wheel speed v / r in rad/s."""
-    sched, summary = schedule_of_run(run_dir, trial)
     veh = summary["config"]["vehicle"]
-    return write_schedule(out, sched.resample(period), veh["wheelbase"], veh["track"],
-                          veh["wheel_radius"])  # fmt: skip
+    for key in ("wheelbase", "track", "wheel_radius", "speed_max", "steering_limit_deg"):
+        if not isinstance(veh.get(key), int | float) or not veh[key] > 0:
+            raise JetracerError(f"{run_dir}/summary.json: config.vehicle.{key} is not a number > 0")
+    L = veh["wheelbase"]
+    with np.errstate(all="ignore"):
+        delta = np.asarray(steering_from_omega(u[:, 0], u[:, 1], L))
+    return Schedule(time, u[:, 0], delta), summary, k
 
 
-def write_schedule(
-    out: Path, sched: Schedule, wheelbase: float, track: float, wheel_radius: float
+def unsafe_reasons(sched: Schedule, summary: dict, k: int) -> list[str]:
+    """Why trial k's schedule must not go to the car: the trial did not finish, a value is
+    not finite, or the speed or steering leaves the vehicle's limits (config.vehicle)."""
+    veh = summary["config"]["vehicle"]
+    out = []
+    metrics = next((m for m in summary["trials"] if m.get("trial") == k), None)
+    if metrics is not None and metrics.get("failed"):
+        out.append(f"trial {k} failed ({metrics['failed']})")
+    if not (np.all(np.isfinite(sched.v)) and np.all(np.isfinite(sched.delta))):
+        out.append(f"trial {k} has non-finite inputs")
+        return out
+    v_max, d_max = veh["speed_max"], np.deg2rad(veh["steering_limit_deg"])
+    if sched.v.max() > v_max + LIMIT_SLACK or sched.v.min() < -LIMIT_SLACK:
+        out.append(
+            f"speed reaches {sched.v.min():.4g}..{sched.v.max():.4g} m/s, outside "
+            f"[0, {v_max:g}] (vehicle.speed_max)"
+        )
+    if np.abs(sched.delta).max() > d_max + LIMIT_SLACK:
+        out.append(
+            f"steering reaches {np.rad2deg(np.abs(sched.delta).max()):.4g} deg, beyond "
+            f"{veh['steering_limit_deg']:g} deg (vehicle.steering_limit_deg)"
+        )
+    return out
+
+
+def export_schedule(
+    run_dir: Path,
+    out: Path,
+    period: float,
+    trial: int | None = None,
+    allow_unsafe: bool = False,
 ) -> Path:
-    """Write `sched` as the robot's CSV (COLUMNS; every value to 17 digits, so it reads
-    back bit for bit), atomically: wheel angles by Ackermann (eq. 21) for wheelbase and
-    track (m), rear wheel speed v / wheel_radius in rad/s."""
-    left, right = ackermann_angles(sched.delta, wheelbase, track)
-    wheel = sched.v / wheel_radius
+    """Write the schedule as CSV (t, v, delta, delta_left, delta_right, wheel_speed) at
+    `period` s; wheel angles by Ackermann (eq. 21), rear wheel speed v / r in rad/s.
+
+    The safety gate: only a trial that finished with every value finite and within the
+    vehicle's speed and steering limits is written; otherwise a JetracerError says why.
+    allow_unsafe writes it anyway, with a first line `# UNSAFE (--allow-unsafe): <why>`
+    before the column header."""
     out = Path(out)
-    tmp = out.with_name(out.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
+    if out.is_dir():
+        raise JetracerError(f"--out {out} is a directory; give a CSV file path")
+    if not out.parent.is_dir():
+        raise JetracerError(f"--out {out}: folder {out.parent} does not exist")
+    sched, summary, k = schedule_of_run(run_dir, trial)
+    sched = sched.resample(period)
+    problems = unsafe_reasons(sched, summary, k)
+    if problems and not allow_unsafe:
+        raise JetracerError(
+            f"not exported, unsafe for the car: {'; '.join(problems)}. Export an earlier "
+            "trial (--trial K), or --allow-unsafe to write it with an UNSAFE header line"
+        )
+    if problems and not np.all(np.isfinite(sched.v) & np.isfinite(sched.delta)):
+        raise JetracerError(f"not exported: {'; '.join(problems)} (not even with --allow-unsafe)")
+    veh = summary["config"]["vehicle"]
+    left, right = ackermann_angles(sched.delta, veh["wheelbase"], veh["track"])
+    wheel = sched.v / veh["wheel_radius"]
+
+    def write(fh) -> None:
+        if problems:
+            fh.write(f"# UNSAFE (--allow-unsafe): {'; '.join(problems)}\n")
         w = csv.writer(fh)
         w.writerow(COLUMNS)
         for row in zip(sched.time, sched.v, sched.delta, left, right, wheel, strict=True):
             w.writerow([f"{x:.17g}" for x in row])
-    tmp.replace(out)
+
+    from sim.rundir import atomic_write
+
+    atomic_write(out, write)
     return out
 
 
@@ -98,8 +154,11 @@ def load_schedule(path: Path) -> Schedule:
     path = Path(path)
     if not path.is_file():
         raise JetracerError(f"schedule file {path} not found")
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    except UnicodeDecodeError:
+        raise JetracerError(f"{path} is not a UTF-8 text file") from None
     try:
         t = np.array([float(r["t"]) for r in rows])
         v = np.array([float(r["v"]) for r in rows])

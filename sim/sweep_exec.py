@@ -27,6 +27,7 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import shutil
 import sys
 import threading
@@ -193,12 +194,20 @@ class DaskBackend:
             self.client = distributed.Client(self._cluster)
             self.name = f"dask LocalCluster, {n} worker processes"
         else:
+            if address.endswith(".json"):
+                if not Path(address).is_file():
+                    raise JetracerError(f"--scheduler: scheduler file {address} not found")
+            elif not re.fullmatch(r"(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+", address):
+                raise JetracerError(
+                    f"--scheduler {address!r} is not a Dask scheduler: give tcp://HOST:PORT, "
+                    "a scheduler file (.json) or local:N"
+                )
             try:
                 if address.endswith(".json"):
                     self.client = distributed.Client(scheduler_file=address, timeout=30)
                 else:
                     self.client = distributed.Client(address, timeout=30)
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise JetracerError(
                     f"cannot reach the Dask scheduler at {address}: {exc}"
                 ) from None
@@ -333,8 +342,9 @@ def check_sweep_dir(out: Path, sweep: Sweep, runs: Sequence[RunSpec], resume: bo
     another sweep or plan with it. Writes nothing."""
     plan = _plan_json(sweep, runs)
     plan_path = out / "plan.json"
-    if out.exists() and not out.is_dir():
-        raise JetracerError(f"sweep output {out} exists and is not a directory")
+    from sim.rundir import check_writable
+
+    check_writable(out, "sweep output")
     if out.exists() and any(out.iterdir()):
         if not resume:
             raise JetracerError(
@@ -343,8 +353,12 @@ def check_sweep_dir(out: Path, sweep: Sweep, runs: Sequence[RunSpec], resume: bo
             )
         if not plan_path.is_file():
             raise JetracerError(f"{out} holds no plan.json: not a sweep directory to resume")
-        old = json.loads(plan_path.read_text())
-        if [r["id"] for r in old.get("runs", [])] != [r["id"] for r in plan["runs"]]:
+        try:
+            old = json.loads(plan_path.read_text())
+            old_ids = [r["id"] for r in old.get("runs", [])]
+        except (ValueError, AttributeError, KeyError, TypeError):
+            raise JetracerError(f"{plan_path} is damaged; choose another --out") from None
+        if old_ids != [r["id"] for r in plan["runs"]]:
             raise JetracerError(
                 f"{out} holds a different sweep (its runs differ from this file's); "
                 "choose another --out to run this one"
