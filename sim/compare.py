@@ -26,7 +26,7 @@ def row(run_dir: Path, label: str | None = None) -> dict:
     return {
         "run": label or Path(run_dir).name,
         "plant": s["plant"],
-        "law": s["config"]["ilc"].get("law", "dlrp"),
+        "law": s["config"].get("ilc", {}).get("law", "dlrp"),
         "status": s["status"],
         "trials": len(trials),
         "final_rms_error": rms[-1],

@@ -19,6 +19,9 @@ Layout (docs/run_directory.md says the same, with the reasons):
                          trials/ is removed once trials.npz is in place
     replay_trials/, replay_trials.npz   the same for the replays of protocol "both"
     recording.rrd, figures/             written by sim.recording and sim.figures
+    .jetracer-ilc.lock   while the run writes: flock'ed by it (RunLock), so a second run
+                         into the same folder is refused; removed when the run ends (a
+                         killed run's is stale and harmless: the kernel dropped its lock)
 
 Cost: a finished trial costs one unbuffered write per array and one index line, whatever
 the number of trials before it; summary.json is written twice per run. Safety: a trial is
@@ -465,6 +468,7 @@ class RunWriter:
                 store.consolidate()
         summary = summarize(self.header, self.metrics, status, reason, wall, extra)
         self._write_summary(summary)
+        self.close()  # the run is over: the directory is free
         return summary
 
     def close(self) -> None:
@@ -619,9 +623,9 @@ def _check_summary(summary: Any, path: Path) -> None:
     for key, kind in _SUMMARY_KEYS.items():
         if not isinstance(summary.get(key), kind):
             raise bad(f"no {kind.__name__} '{key}'")
-    for section in ("ilc", "vehicle"):
-        if not isinstance(summary["config"].get(section), dict):
-            raise bad(f"no config.{section}")
+    for section in ("ilc", "vehicle"):  # the readers of these check their keys
+        if not isinstance(summary["config"].get(section, {}), dict):
+            raise bad(f"config.{section} is not a table")
     for i, m in enumerate(summary["trials"]):
         if not isinstance(m, dict) or any(k not in m for k in _METRIC_KEYS):
             raise bad(f"trials[{i}] lacks {', '.join(_METRIC_KEYS)}")

@@ -67,7 +67,7 @@ def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, 
         raise JetracerError(f"{run_dir} has trials 1..{n}, not {k}")
     u = z["extra_applied_input"][k - 1] if "extra_applied_input" in z else z["input"][k - 1]
     time = z["time"]
-    veh = summary["config"]["vehicle"]
+    veh = summary["config"].get("vehicle", {})
     for key in ("wheelbase", "track", "wheel_radius", "speed_max", "steering_limit_deg"):
         if not isinstance(veh.get(key), int | float) or not veh[key] > 0:
             raise JetracerError(f"{run_dir}/summary.json: config.vehicle.{key} is not a number > 0")
@@ -132,21 +132,39 @@ def export_schedule(
     if problems and not np.all(np.isfinite(sched.v) & np.isfinite(sched.delta)):
         raise JetracerError(f"not exported: {'; '.join(problems)} (not even with --allow-unsafe)")
     veh = summary["config"]["vehicle"]
-    left, right = ackermann_angles(sched.delta, veh["wheelbase"], veh["track"])
-    wheel = sched.v / veh["wheel_radius"]
+    comment = f"UNSAFE (--allow-unsafe): {'; '.join(problems)}" if problems else None
+    return write_schedule(
+        out, sched, veh["wheelbase"], veh["track"], veh["wheel_radius"], comment=comment
+    )
+
+
+def write_schedule(
+    out: Path,
+    sched: Schedule,
+    wheelbase: float,
+    track: float,
+    wheel_radius: float,
+    comment: str | None = None,
+) -> Path:
+    """Write `sched` as the robot's CSV (COLUMNS; every value to 17 digits, so it reads
+    back bit for bit), atomically: wheel angles by Ackermann (eq. 21) for wheelbase and
+    track (m), rear wheel speed v / wheel_radius in rad/s. A `comment` goes first, as a
+    line `# <comment>` before the column header."""
+    from sim.rundir import atomic_write
+
+    left, right = ackermann_angles(sched.delta, wheelbase, track)
+    wheel = sched.v / wheel_radius
 
     def write(fh) -> None:
-        if problems:
-            fh.write(f"# UNSAFE (--allow-unsafe): {'; '.join(problems)}\n")
+        if comment:
+            fh.write(f"# {comment}\n")
         w = csv.writer(fh)
         w.writerow(COLUMNS)
         for row in zip(sched.time, sched.v, sched.delta, left, right, wheel, strict=True):
             w.writerow([f"{x:.17g}" for x in row])
 
-    from sim.rundir import atomic_write
-
-    atomic_write(out, write)
-    return out
+    atomic_write(Path(out), write, mode="w")
+    return Path(out)
 
 
 def load_schedule(path: Path) -> Schedule:

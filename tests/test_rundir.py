@@ -15,7 +15,7 @@ import pytest
 from conftest import paper_ellipse_experiment
 
 from ilc.errors import JetracerError
-from sim.rundir import RunWriter, TrialStore, load_summary, load_trials
+from sim.rundir import LOCK_FILE, RunWriter, TrialStore, load_summary, load_trials
 
 HEADER = {
     "protocol": "in_loop",
@@ -213,6 +213,7 @@ def test_a_run_directory_is_reused_only_for_a_run(tmp_path, experiment):
         write_run(tmp_path / "a", samples, result, n=1)
     w = write_run(tmp_path / "a", samples, result, n=1, force=True)
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
+        LOCK_FILE,  # held while the run writes (issue 16), removed at finish
         "scenario.toml",
         "summary.json",
         "trials",
