@@ -83,9 +83,10 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
     from sim.rundir import check_out_dir
 
     check_out_dir(out, args.force)  # before the design and the plant are built
-    from sim.runner import execute, prepare, progress_printer
+    from sim.runner import describe, execute, prepare, progress_printer
 
     prep = prepare(scenario)
+    sys.stderr.write(describe(prep) + "\n")
     for problem in prep.feasibility.problems():
         sys.stderr.write(f"feasibility: {problem}\n")
     summary = execute(

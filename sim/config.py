@@ -48,6 +48,12 @@ class ReferenceConfig:
     file: str | None = _f(
         None, "", "waypoints: CSV of x,y or t,x,y rows (relative to the scenario file)"
     )
+    run_up: float = _f(
+        0.0,
+        "s",
+        "run-up before the path (0 = none): the car leaves at rest on an arc of the path's "
+        "start curvature and joins it tangentially at its start speed (sim.references)",
+    )
 
 
 REFERENCE_PARAMS = {
@@ -149,6 +155,12 @@ class PlantConfig:
         "`seed` (friction that changes between trials); mujoco",
     )
     model: str | None = _f(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
+    start: str = _f(
+        "rest",
+        "",
+        "rest (every trial starts standing, as the real car) | rolling (on the reference's "
+        "start pose with its speed, yaw rate, steering and wheel spins; simulator only)",
+    )
     patches: tuple[PatchConfig, ...] = _f(
         (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
     )
@@ -589,6 +601,8 @@ def resolve(s: Scenario) -> Scenario:
     if filled.get("duration") is not None and not filled["duration"] > 0:
         raise JetracerError(f"reference.duration must be > 0 s, got {filled['duration']}")
     ref = rep(ref, **filled)
+    if not (math.isfinite(ref.run_up) and ref.run_up >= 0):
+        raise JetracerError(f"reference.run_up must be a number >= 0 s, got {ref.run_up}")
 
     ilc = s.ilc
     if ilc.trials < 1:
@@ -628,6 +642,8 @@ def resolve(s: Scenario) -> Scenario:
     plant = s.plant
     if plant.kind not in ("kinematic", "mujoco"):
         raise JetracerError(f"plant.kind '{plant.kind}' is unknown; use kinematic or mujoco")
+    if plant.start not in ("rest", "rolling"):
+        raise JetracerError(f"plant.start must be 'rest' or 'rolling', got '{plant.start}'")
     if plant.integrator not in ("rk45", "fixed"):
         raise JetracerError(f"plant.integrator must be 'rk45' or 'fixed', got '{plant.integrator}'")
     if plant.control_period is None:
@@ -696,6 +712,11 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"protocol.kind = '{s.protocol.kind}' replays on the mujoco plant: set plant.kind = "
             "'mujoco' (the kinematic plant is the learner)"
+        )
+    if plant.start == "rolling" and s.protocol.kind != "in_loop":
+        raise JetracerError(
+            "plant.start = 'rolling' applies to protocol.kind = 'in_loop' (a replay plays "
+            "the learned schedule from rest, as the real car)"
         )
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")

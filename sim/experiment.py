@@ -22,7 +22,7 @@ import numpy as np
 from ilc.trial import TrialData, tracking_error, trial_metrics
 from ilc.update import FeedforwardController, LearningLaw, TrialController
 from sim.metrics import mismatch_metrics
-from sim.plant import Plant
+from sim.plant import Plant, StartMotion
 
 TrialCallback = Callable[[int, TrialData, dict], None]
 
@@ -45,9 +45,11 @@ def run_trial(
     time: np.ndarray,
     reference: np.ndarray,
     trial: int = 1,
+    start: StartMotion | None = None,
 ) -> TrialData:
     """One trial on the control grid `time`: sample j is measured, then u_j is held for one
-    period. The RK45 kinematic plant instead integrates with the law inside the solver."""
+    period. The RK45 kinematic plant instead integrates with the law inside the solver.
+    start: None (the car at rest on reference[0]) or the motion of a rolling start."""
     simulate = getattr(plant, "simulate", None)
     if simulate is not None and getattr(plant.params, "integrator", "fixed") == "rk45":
         state, cmd, applied, saturated = simulate(controller, time, reference[0])
@@ -63,7 +65,9 @@ def run_trial(
     applied = np.zeros((n, 2))
     saturated = np.zeros(n)
     extras: dict[str, np.ndarray] = {}
-    res = plant.reset(reference[0], trial=trial)
+    res = plant.reset(reference[0], trial=trial) if start is None else plant.reset(
+        reference[0], trial=trial, motion=start
+    )
     failed = res.failed
     j_done = 0
     for j in range(n):
@@ -109,6 +113,8 @@ def run_experiment(
     on_trial: TrialCallback | None = None,
     report: Callable[[int, TrialData], TrialData] | None = None,
     keep_trials: bool = True,
+    start: StartMotion | None = None,
+    path_from: float = 0.0,
 ) -> ExperimentResult:
     """Run n_trials trials of ILC.
 
@@ -123,6 +129,9 @@ def run_experiment(
 
     keep_trials=False leaves the result's `trials` empty, so memory does not grow with the
     trials (a run directory keeps them through `on_trial`).
+    start: None (every trial from rest) or the motion of a rolling start (sim.plant).
+    path_from (s): where the path begins after a run-up; rms_position_error_path is the
+    position error over t >= path_from (the path alone; rms_position_error: the trial).
     """
     trials: list[TrialData] = []
     metrics: list[dict] = []
@@ -134,7 +143,7 @@ def run_experiment(
     )
     for k in range(1, n_trials + 1):
         t0 = _time.perf_counter()
-        learned = run_trial(plant, controller, time, reference, trial=k)
+        learned = run_trial(plant, controller, time, reference, trial=k, start=start)
         trial = learned if report is None or learned.failed else report(k, learned)
         active = getattr(law, "active_sector", None)
         if active is not None:
@@ -144,6 +153,7 @@ def run_experiment(
             lm = _safe_metrics(learned)
             m["learning_rms_error"] = lm["rms_error"]
             m["learning_rms_position_error"] = lm["rms_position_error"]
+        m["rms_position_error_path"] = _path_error(trial, reference, time >= path_from - 1e-9)
         m["wall_time"] = _time.perf_counter() - t0
         m.update(mismatch_metrics(trial))
         true = trial.extras.get("true_pose")
@@ -165,6 +175,13 @@ def run_experiment(
             controller = law.controller(learned, reference)
     status, reason = classify(metrics, tolerance)
     return ExperimentResult(tuple(trials), tuple(metrics), status, reason)
+
+
+def _path_error(trial: TrialData, reference: np.ndarray, on_path: np.ndarray) -> float:
+    """RMS position error (m) over the samples `on_path` (finite ones; NaN if none)."""
+    pos = np.linalg.norm(reference[on_path, :2] - trial.state[on_path, :2], axis=1)
+    pos = pos[np.isfinite(pos)]
+    return float(np.sqrt(np.mean(pos**2))) if pos.size else float("nan")
 
 
 def _safe_metrics(trial: TrialData) -> dict[str, float]:

@@ -2,7 +2,9 @@
 
 Checked before every experiment: peak curvature against the tightest turn the steering
 allows (radius L / tan(delta_max), so the bicycle angle needed is arctan(kappa L)), peak
-speed against the speed limit, peak lateral acceleration v^2 kappa against mu g.
+speed against the speed limit, peak lateral acceleration v^2 kappa against mu g and, over
+a run-up from rest (reference.run_up), the whole acceleration sqrt(a_t^2 + a_lat^2)
+against mu g (the friction circle: the launch must not spin the driven wheels).
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ class Feasibility:
     speed: Check
     lateral_accel: Check
     enforced: tuple[str, ...]  # names of checks whose limit the plant applies
+    run_up_accel: Check | None = None  # only with a run-up
+
 
     @property
     def feasible(self) -> bool:
@@ -46,7 +50,8 @@ class Feasibility:
 
     @property
     def checks(self) -> tuple[Check, ...]:
-        return (self.steering, self.speed, self.lateral_accel)
+        extra = (self.run_up_accel,) if self.run_up_accel is not None else ()
+        return (self.steering, self.speed, self.lateral_accel, *extra)
 
     def problems(self, only_enforced: bool = False) -> list[str]:
         """Plain sentences for every exceeded limit."""
@@ -90,12 +95,19 @@ def check_reference(
     vehicle: VehicleParams,
     friction: float,
     enforced: tuple[str, ...],
+    run_up: float = 0.0,
 ) -> Feasibility:
     """Check `ref` against the vehicle's steering and speed limits and friction `friction`.
 
     `enforced` names the limits the plant in use applies ("steering", "speed",
-    "lateral_accel"); the others are reported as what the real car would face.
+    "lateral_accel", "run_up_accel"); the others are reported as what the real car would
+    face. run_up (s): the samples before it are a run-up, checked on the friction circle.
     """
+    run_check = None
+    if run_up > 0:
+        lead = ref.time < run_up
+        total = np.hypot(ref.tangential_accel, ref.lateral_accel)
+        run_check = _check("run_up_accel", np.where(lead, total, 0.0), friction * G, "m/s^2", ref)
     steer = np.rad2deg(np.arctan(np.abs(ref.curvature) * vehicle.wheelbase))
     return Feasibility(
         steering=_check("steering", steer, np.rad2deg(vehicle.delta_max), "deg", ref),
@@ -104,4 +116,5 @@ def check_reference(
             "lateral_accel", np.abs(ref.lateral_accel), friction * G, "m/s^2", ref
         ),
         enforced=tuple(enforced),
+        run_up_accel=run_check,
     )

@@ -18,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 from ilc.errors import JetracerError
 from ilc.update import TrialController
-from sim.plant import StepResult, World
+from sim.plant import StartMotion, StepResult, World
 from sim.vehicle import VehicleParams, apply_limits, steering_from_omega
 
 Integrator = Literal["rk45", "fixed"]
@@ -107,8 +107,10 @@ class KinematicPlant:
     def world(self) -> World:
         return World("kinematic", self.vehicle.wheelbase, self.vehicle.track)
 
-    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
-        del trial
+    def reset(
+        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
+    ) -> StepResult:
+        del trial, motion  # the pose is the whole state: rolling and rest start alike
         self._pose = np.asarray(pose0, float).copy()
         return self._result((0.0, 0.0), False)
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim.plant import Plant, StepResult, World
+from sim.plant import Plant, StartMotion, StepResult, World
 
 STREAM = 0x6D656173  # "meas": keeps these draws apart from other users of the run seed
 
@@ -86,8 +86,10 @@ class MeasuredPlant:
     def world(self) -> World:
         return self.plant.world()
 
-    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
-        res = self.plant.reset(pose0, trial)
+    def reset(
+        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
+    ) -> StepResult:
+        res = self.plant.reset(pose0, trial, motion)
         self._true = [np.asarray(res.pose, float).copy()]
         self._rng = np.random.default_rng([self.measurement.seed, int(trial), STREAM])
         self._noise = []

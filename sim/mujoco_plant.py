@@ -31,7 +31,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from sim.channels import extras_template
-from sim.plant import StepResult, World
+from sim.plant import StartMotion, StepResult, World
 from sim.tyre import WHEELS, TyreForces, TyreParams, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
 
@@ -426,6 +426,8 @@ class MujocoPlant:
         if site.bodyid[0] != self._body_chassis or not np.allclose(site.quat, [1, 0, 0, 0]):
             raise JetracerError("model site 'rear_axle' must sit on 'chassis' with its axes")
         self._axle_offset = tuple(float(c) for c in site.pos)  # m, in the chassis frame
+        self._qadr_steer = [int(m.joint(f"steer_{w}").qposadr[0]) for w in ("fl", "fr")]
+        self._vadr_spin = [int(m.joint(f"spin_{w}").dofadr[0]) for w in WHEELS]
         self._act = [m.actuator(f"servo_{w}").id for w in ("fl", "fr")]
         self._act += [m.actuator(f"motor_{w}").id for w in ("rl", "rr")]
         self._tyre = [m.geom(f"tyre_{w}").id for w in WHEELS]
@@ -558,9 +560,12 @@ class MujocoPlant:
             model=self.model,
         )
 
-    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
+    def reset(
+        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
+    ) -> StepResult:
         """Place the settled car with its rear axle at pose0 = [x, y, theta] (m, m, rad), at
-        rest, with trial `trial`'s friction (1-based); returns the first sample."""
+        rest or rolling with `motion` (`_set_rolling`), with trial `trial`'s friction
+        (1-based); returns the first sample."""
         pose0 = np.asarray(pose0, float)
         if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
             raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
@@ -588,6 +593,8 @@ class MujocoPlant:
         mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
         d.qpos[q + 3 : q + 7] = quat
         d.qvel[:] = 0.0
+        if motion is not None:
+            self._set_rolling(motion, float(pose0[2]), (c * bx - s * by, s * bx + c * by))
 
         self._trial_mu = self.params.friction_for_trial(int(trial))
         self._patches = tuple(p for p in self.params.patches if p.active(int(trial)))
@@ -600,6 +607,26 @@ class MujocoPlant:
         pose, failed = self._measure(first=True)
         self._failed = failed
         return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
+
+    def _set_rolling(
+        self, motion: StartMotion, theta: float, origin: tuple[float, float]
+    ) -> None:
+        """Velocities of a car already driving with `motion`: the rear axle at speed v along
+        theta, the chassis turning at omega (its origin, `origin` m from the axle in the world
+        frame, moves with v + omega x r), the knuckles at the Ackermann angles of delta
+        (eq. 21) and every wheel spinning at its hub's forward speed over r (no slip)."""
+        m, d = self.model, self.data
+        v, w = float(motion.v), float(motion.omega)
+        a = self._vadr_root
+        d.qvel[a] = v * math.cos(theta) - w * origin[1]
+        d.qvel[a + 1] = v * math.sin(theta) + w * origin[0]
+        d.qvel[a + 5] = w  # the free joint's angular velocity is in the chassis frame (z up)
+        left, right = ackermann_angles(float(motion.delta), self.wheelbase, self.track)
+        d.qpos[self._qadr_steer[0]] = left
+        d.qpos[self._qadr_steer[1]] = right
+        mujoco.mj_forward(m, d)  # hub velocimeters at these velocities, wheels not spinning
+        for k, hub in enumerate(self._s_hub):
+            d.qvel[self._vadr_spin[k]] = d.sensordata[hub] / self.wheel_radius
 
     def step(self, u: np.ndarray) -> StepResult:
         """Hold u = [v, omega] (m/s, rad/s) for one control period; see the module docstring."""

@@ -51,6 +51,16 @@ class World:
     model: object | None = field(default=None, compare=False, repr=False)
 
 
+@dataclass(frozen=True)
+class StartMotion:
+    """How the car moves at the start of a trial (plant.start = "rolling"): the reference's
+    start speed, yaw rate and steering angle; the plant sets its wheel spins to match."""
+
+    v: float  # m/s, rear-axle speed along the heading
+    omega: float  # rad/s, yaw rate
+    delta: float  # rad, bicycle steering angle (eq. 25: omega = v tan(delta) / L)
+
+
 @runtime_checkable
 class Plant(Protocol):
     """Shared plant interface (kinematic and MuJoCo pass one conformance test)."""
@@ -64,9 +74,12 @@ class Plant(Protocol):
         """The car and floor this plant simulates, for drawing."""
         ...
 
-    def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
-        """Put the car at pose0 = [x, y, theta] at rest for trial `trial` (1-based); the
-        result's pose is the first measured sample, `applied` is zero."""
+    def reset(
+        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
+    ) -> StepResult:
+        """Put the car at pose0 = [x, y, theta] for trial `trial` (1-based), at rest or, with
+        `motion`, rolling (a plant whose state is the pose alone ignores it); the result's
+        pose is the first measured sample, `applied` is zero."""
         ...
 
     def step(self, u: np.ndarray) -> StepResult:

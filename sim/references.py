@@ -96,6 +96,111 @@ class Reference:
         return np.round((approx - raw_t) / TWO_PI)
 
 
+@dataclass(frozen=True)
+class RunUpReference(Reference):
+    """A path preceded by a run-up of `run_up` s: the car leaves at rest on a circular arc of
+    the path's start curvature kappa_0 and reaches the path's start point, heading and speed
+    v_0 at t = run_up, where the path itself begins (its time shifted by run_up).
+
+    Speed over the run-up, x = t / run_up in [0, 1], a cubic Hermite blend:
+        v(x) = v_0 (3 x^2 - 2 x^3) + a_0 run_up (x^3 - x^2),
+    so v(0) = v'(0) = 0 (a smooth start from rest), v(1) = v_0 and v'(1) = a_0, the path's
+    start tangential acceleration: speed and acceleration are continuous at the join, the
+    heading and the curvature too (the arc has the path's own curvature, so the steering
+    stays at the path's start angle throughout). Peak tangential acceleration 1.5 v_0 / run_up
+    for a_0 = 0, lateral acceleration v^2 kappa_0 <= the path's at its start.
+    """
+
+    base: Reference | None = None
+    run_up: float = 0.0
+    start: tuple[float, ...] = ()  # (x0, y0, theta0, v0, a0, kappa0) of the base at t = 0
+
+    def _lead(self, t: np.ndarray):
+        """pos, vel, acc (each (n, 2)), speed, theta, omega, a_t over the run-up, t in [0, h]."""
+        x0, y0, th0, v0, a0, k0 = self.start
+        h = self.run_up
+        x = np.clip(np.asarray(t, float) / h, 0.0, 1.0)
+        c3 = -2.0 * v0 + a0 * h  # v = v0 (3x^2 - 2x^3) + a0 h (x^3 - x^2) = c2 x^2 + c3 x^3
+        c2 = 3.0 * v0 - a0 * h
+        v = c2 * x**2 + c3 * x**3
+        at = (2.0 * c2 * x + 3.0 * c3 * x**2) / h
+        # arc length still to go to the join: D(x) = h int_x^1 v
+        dist = h * ((c2 / 3.0) * (1.0 - x**3) + (c3 / 4.0) * (1.0 - x**4))
+        th = th0 - k0 * dist
+        if abs(k0) > 1e-12:  # back along the arc of curvature k0 from the join
+            px = x0 + (np.sin(th) - np.sin(th0)) / k0
+            py = y0 - (np.cos(th) - np.cos(th0)) / k0
+        else:
+            px = x0 - dist * np.cos(th0)
+            py = y0 - dist * np.sin(th0)
+        ct, st = np.cos(th), np.sin(th)
+        pos = np.column_stack([px, py])
+        vel = np.column_stack([v * ct, v * st])
+        lat = v**2 * k0
+        acc = np.column_stack([at * ct - lat * st, at * st + lat * ct])
+        return pos, vel, acc, v, th, v * k0, at
+
+    def sample(self, time: np.ndarray) -> ReferenceSamples:
+        t = np.asarray(time, float)
+        lead = t < self.run_up
+        on_path = self.base.sample(np.maximum(t[~lead] - self.run_up, 0.0))
+        _, _, _, v, th, w, at = self._lead(t[lead])
+        k0 = self.start[5]
+
+        def join(lead_part, path_part):
+            out = np.empty((len(t), *np.shape(path_part)[1:]))
+            out[lead], out[~lead] = lead_part, path_part
+            return out
+
+        pos = self._lead(t[lead])[0]
+        return ReferenceSamples(
+            time=t,
+            state=join(np.column_stack([pos, th]), on_path.state),
+            speed=join(v, on_path.speed),
+            omega=join(w, on_path.omega),
+            curvature=join(np.full(lead.sum(), k0), on_path.curvature),
+            lateral_accel=join(v**2 * k0, on_path.lateral_accel),
+            tangential_accel=join(at, on_path.tangential_accel),
+        )
+
+
+def with_run_up(ref: Reference, run_up: float) -> Reference:
+    """`ref` preceded by a run-up of run_up s from rest (RunUpReference); 0: ref itself."""
+    if run_up == 0:
+        return ref
+    if not (np.isfinite(run_up) and run_up > 0):
+        raise JetracerError(f"reference.run_up must be >= 0 s, got {run_up}")
+    s0 = ref.sample(np.array([0.0]))
+    start = (
+        float(s0.state[0, 0]),
+        float(s0.state[0, 1]),
+        float(s0.state[0, 2]),
+        float(s0.speed[0]),
+        float(s0.tangential_accel[0]),
+        float(s0.curvature[0]),
+    )
+    v0, a0 = start[3], start[4]
+    if a0 * run_up >= 3.0 * v0:
+        raise JetracerError(
+            f"reference.run_up {run_up} s is too long for a path that accelerates at "
+            f"{a0:.3g} m/s^2 from {v0:.3g} m/s at its start (the run-up's speed would go "
+            f"negative); use run_up below {3.0 * v0 / a0:.3g} s"
+        )
+
+    def path(t):
+        t = np.asarray(t, float)
+        lead = t < run_up
+        pos, vel, acc = (np.empty((len(t), 2)) for _ in range(3))
+        p0, v0_, a0_ = ref.path(np.maximum(t[~lead] - run_up, 0.0))
+        pos[~lead], vel[~lead], acc[~lead] = p0, v0_, a0_
+        lp, lv, la, *_ = RunUpReference._lead(holder, t[lead])
+        pos[lead], vel[lead], acc[lead] = lp, lv, la
+        return pos, vel, acc
+
+    holder = RunUpReference(ref.name, ref.duration + run_up, path, ref, float(run_up), start)
+    return holder
+
+
 def _check_duration(duration: float) -> float:
     if not (np.isfinite(duration) and duration > 0):
         raise JetracerError(

@@ -487,7 +487,7 @@ class RunWriter:
 def trials_to(metrics: list[dict], key: str, level: float) -> int | None:
     """First trial (1-based) whose `key` is at or below `level`, or None."""
     for m in metrics:
-        v = m[key]
+        v = m.get(key)
         if v is not None and np.isfinite(v) and v <= level:
             return int(m["trial"])
     return None
@@ -500,6 +500,7 @@ def trials_to_levels(metrics: list[dict]) -> dict[str, int | None]:
         "rms_error_1e-3": trials_to(metrics, "rms_error", 1e-3),
         "rms_position_error_5cm": trials_to(metrics, "rms_position_error", 0.05),
         "rms_position_error_1cm": trials_to(metrics, "rms_position_error", 0.01),
+        "rms_position_error_path_1cm": trials_to(metrics, "rms_position_error_path", 0.01),
     }
 
 

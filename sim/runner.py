@@ -33,10 +33,17 @@ from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
 from sim.kinematic import KinematicParams, KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
-from sim.plant import Plant
-from sim.references import Reference, ReferenceSamples, build_reference, first_input, time_grid
+from sim.plant import Plant, StartMotion
+from sim.references import (
+    Reference,
+    ReferenceSamples,
+    build_reference,
+    first_input,
+    time_grid,
+    with_run_up,
+)
 from sim.rundir import RunWriter
-from sim.vehicle import VehicleParams
+from sim.vehicle import VehicleParams, steering_from_omega
 
 
 @dataclass(frozen=True)
@@ -218,7 +225,7 @@ def make_law(
 def enforced_limits(s: Scenario) -> tuple[str, ...]:
     """Limits the plant applies (reference checks against the others are information)."""
     if s.plant.kind == "mujoco":
-        return ("steering", "speed", "lateral_accel")
+        return ("steering", "speed", "lateral_accel", "run_up_accel")
     return ("steering", "speed") if s.plant.limits else ()
 
 
@@ -250,10 +257,12 @@ def build_law(
 def prepare(s: Scenario) -> Prepared:
     """Build and check everything; raises JetracerError before any output exists."""
     vehicle = vehicle_params(s)
-    reference = build_reference(s.reference)
+    reference = with_run_up(build_reference(s.reference), s.reference.run_up)
     time = time_grid(reference.duration, s.plant.control_period)
     samples = reference.sample(time)
-    feas = check_reference(samples, vehicle, s.plant.friction, enforced_limits(s))
+    feas = check_reference(
+        samples, vehicle, s.plant.friction, enforced_limits(s), run_up=s.reference.run_up
+    )
     if not feas.feasible and not s.allow_infeasible:
         raise JetracerError(
             f"reference '{s.reference.kind}' is infeasible for the {s.plant.kind} plant: "
@@ -276,6 +285,29 @@ def prepare(s: Scenario) -> Prepared:
         feasibility=feas,
         run_id=run_id_of(s),
         learner=learner_plant(s, vehicle) if s.protocol.kind != "in_loop" else None,
+    )
+
+
+def setup(prep: Prepared) -> dict[str, Any]:
+    """Which law, learning model and start a run used (summary, recording, first line)."""
+    s = prep.scenario
+    return {
+        "law": s.ilc.law,
+        "gains": s.ilc.gains if s.ilc.law == "dlrp" else None,
+        "model": getattr(prep.law, "model_name", "unicycle"),
+        "start": s.plant.start,
+        "run_up": s.reference.run_up,
+    }
+
+
+def describe(prep: Prepared) -> str:
+    """The run's first line: plant, law, model and start, so no run is mistaken for another."""
+    u = setup(prep)
+    law = f"{u['law']} ({u['gains']} gains)" if u["gains"] else u["law"]
+    run_up = f", run-up {u['run_up']:g} s" if u["run_up"] else ""
+    return (
+        f"{prep.scenario.name} on the {prep.scenario.plant.kind} plant: law {law}, "
+        f"model {u['model']}, start {u['start']}{run_up}, {prep.scenario.ilc.trials} trials"
     )
 
 
@@ -305,6 +337,7 @@ def run_header(prep: Prepared) -> dict:
         "scenario": s.name,
         "run_id": prep.run_id,
         "plant": s.plant.kind,
+        "setup": setup(prep),
         "config": s.to_dict(),
         "feasibility": prep.feasibility.to_dict(),
         "gains": {
@@ -379,6 +412,7 @@ def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict
                 prep.run_id,
                 properties={
                     "scenario": s.to_dict(),
+                    "setup": setup(prep),
                     "gains": prep.design,
                     "versions": versions(),
                 },
@@ -430,8 +464,6 @@ def run_prepared(
     if replay:
         from sim.schedule import Schedule
         from sim.schedule import replay as play
-        from sim.vehicle import steering_from_omega
-
         L = prep.vehicle.wheelbase
         plant = prep.learner
 
@@ -451,7 +483,19 @@ def run_prepared(
         on_trial=on_trial,
         report=report,
         keep_trials=keep_trials,
+        start=None if replay else start_motion(prep),
+        path_from=s.reference.run_up,
     )
+
+
+def start_motion(prep: Prepared) -> StartMotion | None:
+    """plant.start: None (rest) or the reference's own motion at t = 0 (rolling)."""
+    if prep.scenario.plant.start != "rolling":
+        return None
+    smp = prep.samples
+    v, w = float(smp.speed[0]), float(smp.omega[0])
+    delta = float(steering_from_omega(v, w, prep.vehicle.wheelbase))
+    return StartMotion(v=v, omega=w, delta=delta)
 
 
 def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra):
