@@ -65,8 +65,10 @@ def run_trial(
     applied = np.zeros((n, 2))
     saturated = np.zeros(n)
     extras: dict[str, np.ndarray] = {}
-    res = plant.reset(reference[0], trial=trial) if start is None else plant.reset(
-        reference[0], trial=trial, motion=start
+    res = (
+        plant.reset(reference[0], trial=trial)
+        if start is None
+        else plant.reset(reference[0], trial=trial, motion=start)
     )
     failed = res.failed
     j_done = 0

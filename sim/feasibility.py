@@ -42,7 +42,6 @@ class Feasibility:
     enforced: tuple[str, ...]  # names of checks whose limit the plant applies
     run_up_accel: Check | None = None  # only with a run-up
 
-
     @property
     def feasible(self) -> bool:
         """True when no limit the plant enforces is exceeded."""

@@ -107,9 +107,7 @@ class KinematicPlant:
     def world(self) -> World:
         return World("kinematic", self.vehicle.wheelbase, self.vehicle.track)
 
-    def reset(
-        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
-    ) -> StepResult:
+    def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         del trial, motion  # the pose is the whole state: rolling and rest start alike
         self._pose = np.asarray(pose0, float).copy()
         return self._result((0.0, 0.0), False)

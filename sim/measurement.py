@@ -86,9 +86,7 @@ class MeasuredPlant:
     def world(self) -> World:
         return self.plant.world()
 
-    def reset(
-        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
-    ) -> StepResult:
+    def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         res = self.plant.reset(pose0, trial, motion)
         self._true = [np.asarray(res.pose, float).copy()]
         self._rng = np.random.default_rng([self.measurement.seed, int(trial), STREAM])

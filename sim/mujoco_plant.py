@@ -560,9 +560,7 @@ class MujocoPlant:
             model=self.model,
         )
 
-    def reset(
-        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
-    ) -> StepResult:
+    def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         """Place the settled car with its rear axle at pose0 = [x, y, theta] (m, m, rad), at
         rest or rolling with `motion` (`_set_rolling`), with trial `trial`'s friction
         (1-based); returns the first sample."""
@@ -608,9 +606,7 @@ class MujocoPlant:
         self._failed = failed
         return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
 
-    def _set_rolling(
-        self, motion: StartMotion, theta: float, origin: tuple[float, float]
-    ) -> None:
+    def _set_rolling(self, motion: StartMotion, theta: float, origin: tuple[float, float]) -> None:
         """Velocities of a car already driving with `motion`: the rear axle at speed v along
         theta, the chassis turning at omega (its origin, `origin` m from the axle in the world
         frame, moves with v + omega x r), the knuckles at the Ackermann angles of delta

@@ -74,9 +74,7 @@ class Plant(Protocol):
         """The car and floor this plant simulates, for drawing."""
         ...
 
-    def reset(
-        self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None
-    ) -> StepResult:
+    def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         """Put the car at pose0 = [x, y, theta] for trial `trial` (1-based), at rest or, with
         `motion`, rolling (a plant whose state is the pose alone ignores it); the result's
         pose is the first measured sample, `applied` is zero."""

@@ -464,6 +464,7 @@ def run_prepared(
     if replay:
         from sim.schedule import Schedule
         from sim.schedule import replay as play
+
         L = prep.vehicle.wheelbase
         plant = prep.learner
 

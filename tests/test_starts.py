@@ -1,4 +1,4 @@
-"""Starts of a trial: plant.start = rest | rolling and reference.run_up (docs/learning_at_speed.md)."""
+"""Starts of a trial: plant.start = rest | rolling, reference.run_up (docs/learning_at_speed.md)."""
 
 from __future__ import annotations
 
