@@ -29,6 +29,7 @@ COMMANDS = (
     "scenarios.cmd_replay",
     "scenarios.cmd_validate",
     "scenarios.cmd_sweep",
+    "scenarios.cmd_identify",
 )
 
 
