@@ -32,19 +32,20 @@ def identify_run(run_dir: Path, trial: int = 1):
     from ilc.identify import identify
     from sim import config
     from sim.references import build_reference, with_run_up
+    from sim.rundir import load_trials
 
     run_dir = Path(run_dir)
-    npz, toml = run_dir / "trials.npz", run_dir / "scenario.toml"
-    if not npz.is_file() or not toml.is_file():
-        raise JetracerError(f"{run_dir} is not a run directory (no trials.npz / scenario.toml)")
+    toml = run_dir / "scenario.toml"
+    if not toml.is_file():
+        raise JetracerError(f"{run_dir} is not a run directory (no scenario.toml)")
     s = config.load(str(toml))
-    with np.load(npz) as z:
-        n = z["state"].shape[0]
-        if not 1 <= trial <= n:
-            raise JetracerError(f"{run_dir} has trials 1..{n}, not {trial}; pick one of them")
-        pose = z["state"][trial - 1]
-        key = "extra_applied_input" if "extra_applied_input" in z else "input"
-        command = z[key][trial - 1]
+    z = load_trials(run_dir)  # a finished run's trials.npz or a stopped run's finished trials
+    n = z["state"].shape[0]
+    if not 1 <= trial <= n:
+        raise JetracerError(f"{run_dir} has trials 1..{n}, not {trial}; pick one of them")
+    pose = z["state"][trial - 1]
+    key = "extra_applied_input" if "extra_applied_input" in z else "input"
+    command = z[key][trial - 1]
     v0 = w0 = 0.0
     if s.plant.start == "rolling":
         ref = with_run_up(build_reference(s.reference), s.reference.run_up)
@@ -55,7 +56,7 @@ def identify_run(run_dir: Path, trial: int = 1):
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.runner import json_ready
+    from sim.rundir import json_ready
 
     ident, dt = identify_run(args.run_dir, args.trial)
     if args.json:
