@@ -25,7 +25,8 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.lifted import lifted_unicycle, unicycle_model
+from ilc.lag import LagModel
+from ilc.lifted import LTVModel, lifted_unicycle, unicycle_model
 from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, one_blas_thread, vehicle_polytope
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
@@ -247,6 +248,10 @@ class NormOptimalLaw:
     limits: InputPolytope | None = None
     solver: str = "CLARABEL"
     name: str = "noilc"
+    lag: LagModel | None = None
+    identify: bool = False
+    model_name: str = "unicycle"
+    start_speed: float = 0.0
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -268,9 +273,37 @@ class NormOptimalLaw:
         object.__setattr__(self, "reference_state", xs)
         object.__setattr__(self, "reference_input", us)
 
+    def lag_model(self, lag: LagModel) -> LTVModel:
+        """The lag model (ilc.lag) along the reference in this law's (v, omega): its discrete
+        LTV model in the commands (v, delta) with B_j times d(v, delta)/d(v, omega) at the
+        reference's commands (the plant's delta = arctan(omega L / v), eq. 25; v floored at
+        0.05 m/s, where the derivative stays finite)."""
+        from ilc.lag import discrete_model, trajectory_from_path
+
+        t = np.arange(len(self.reference_state)) * self.dt
+        v, w = self.reference_input[:, 0], self.reference_input[:, 1]
+        lags, cmds = trajectory_from_path(lag, t, v, w)
+        xs = np.column_stack([self.reference_state, lags])
+        model = discrete_model(lag, xs[:-1], cmds[:-1], self.dt, self.start_speed)
+        vc = np.maximum(cmds[:-1, 0], 0.05)
+        wc = vc * np.tan(cmds[:-1, 1]) / lag.wheelbase
+        L = lag.wheelbase
+        den = vc**2 + (wc * L) ** 2
+        D = np.zeros((len(vc), 2, 2))
+        D[:, 0, 0] = 1.0
+        D[:, 1, 0] = -wc * L / den  # d delta / d v
+        D[:, 1, 1] = vc * L / den  # d delta / d omega
+        return LTVModel(model.A, np.einsum("jnm,jmk->jnk", model.B, D), model.C)
+
     def solver_for(self, state: np.ndarray, inputs: np.ndarray) -> NOILCStep | NOILCQP:
         """The update du(e, u) for the model linearised along a trial's state (S, 3) and
-        input (S, 2) (its steps 0..S-2): closed form on G, or the constrained QP."""
+        input (S, 2) (its steps 0..S-2): closed form on G, or the constrained QP. With a lag
+        model (ilc.model "bicycle" or "lag") along the reference, `lag_model`."""
+        if self.lag is not None:
+            model = self.lag_model(self._cache.get("lag", self.lag))
+            if self.limits is None:
+                return NOILCStep(model.lifted(), self.q, self.r, self.s)
+            return NOILCQP(model, self.q, self.r, self.s, self.limits, self.solver)
         if self.limits is None:
             return NOILCStep(
                 lifted_unicycle(state[:-1], inputs[:-1], self.dt), self.q, self.r, self.s
@@ -279,6 +312,14 @@ class NormOptimalLaw:
         return NOILCQP(model, self.q, self.r, self.s, self.limits, self.solver)
 
     def _update(self, prev: TrialData) -> NOILCStep | NOILCQP:
+        if self.identify and "lag" not in self._cache:  # the lags fitted to trial 1
+            from ilc.identify import identify
+
+            applied = prev.extras.get("applied_input", prev.input)
+            w0 = float(self.reference_input[0, 1]) if self.start_speed > 0 else 0.0
+            self._cache["lag"] = identify(
+                prev.state, applied, self.dt, self.lag.wheelbase, self.start_speed, w0
+            ).model
         if self.linearize == "previous":
             return self.solver_for(prev.state, prev.input)
         if "reference" not in self._cache:
@@ -404,12 +445,34 @@ class PurePursuitLaw:
 # ---------------------------------------------------------------------------------------
 # Factory
 
-LAW_NAMES = ("dlrp", "p", "pd", "noilc", "feedback")
+LAW_NAMES = ("dlrp", "p", "pd", "noilc", "noilc_box", "feedback")
+# The learning model each law can use (ilc.model; the first is the default): the paper's
+# LPV unicycle, the kinematic bicycle in the car's (v, delta), or the bicycle behind the
+# car's identified lags (ilc.lag). "none": a model-free law.
+LAW_MODELS: dict[str, tuple[str, ...]] = {
+    "dlrp": ("unicycle",),
+    "p": ("none",),
+    "pd": ("none",),
+    "noilc": ("unicycle", "bicycle", "lag"),
+    "noilc_box": ("lag", "bicycle"),
+    "feedback": ("none",),
+}
+_LAG_KEYS = ("tau_v", "delay_v", "tau_delta", "yaw_gain")
 _OPTIONS: dict[str, tuple[str, ...]] = {
     "dlrp": ("schedule_on",),
     "p": ("gamma_p", "feedback", "frame", "lead"),
     "pd": ("gamma_p", "gamma_d", "feedback", "frame", "lead"),
-    "noilc": ("q", "r", "s", "linearize", "limits", "solver"),
+    "noilc": ("q", "r", "s", "linearize", "limits", "solver", "identify", *_LAG_KEYS),
+    "noilc_box": (
+        "q_theta",
+        "r_scale",
+        "launch_time",
+        "launch_accel",
+        "reject_ratio",
+        "min_step",
+        "identify",
+        *_LAG_KEYS,
+    ),
     "feedback": ("lookahead_min", "lookahead_time", "search_window"),
 }
 # Default learning matrices (body frame), see ArimotoLaw: (gamma_p, gamma_d) per law.
@@ -459,6 +522,32 @@ def _choice(name: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     return str(value)
 
 
+GRAVITY = 9.81  # m/s^2
+
+
+def _lag_model(name: str, model: str, opts: Mapping[str, Any], wheelbase: float):
+    """(LagModel, identify) of a model-based law: "bicycle" is the kinematic LagModel;
+    "lag" takes tau_v, delay_v, tau_delta, yaw_gain from the options when given, else it is
+    identified from trial 1 (identify defaults to true exactly then)."""
+    from ilc.lag import LagModel
+
+    given = {k: opts[k] for k in _LAG_KEYS if k in opts}
+    identify = opts.get("identify", model == "lag" and not given)
+    if not isinstance(identify, bool):
+        raise JetracerError(f"[ilc] identify for law '{name}' must be true or false")
+    if model == "bicycle" and (given or identify):
+        raise JetracerError(
+            f"[ilc] law '{name}' with model 'bicycle' has no lags to give or identify; "
+            "use ilc.model = 'lag'"
+        )
+    if given and identify:
+        raise JetracerError(f"[ilc] give the lag keys of law '{name}' or identify = true, not both")
+    for key, value in given.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
+    return LagModel(wheelbase=wheelbase, **{k: float(v) for k, v in given.items()}), identify
+
+
 def _check_grid(reference: ReferenceLike, dt: float) -> None:
     t = np.asarray(reference.time, float)
     if len(t) < 3 or abs((t[1] - t[0]) - dt) > 1e-9 * max(1.0, dt):
@@ -477,11 +566,16 @@ def make_law(
     vehicle: VehicleLike,
     dt: float,
     options: Mapping[str, Any] | None = None,
+    model: str | None = None,
+    start_speed: float = 0.0,
+    friction: float = 1.0,
 ) -> LearningLaw:
-    """The law `name` ("dlrp", "p", "pd", "noilc", "feedback") for one reference on the
-    trial grid of period dt (s); `options` are the law-specific keys of the scenario's
-    [ilc] table (see `_OPTIONS`); "dlrp" needs `schedule`. Unknown names or keys and bad
-    values raise JetracerError naming them."""
+    """The law `name` ("dlrp", "p", "pd", "noilc", "noilc_box", "feedback") for one
+    reference on the trial grid of period dt (s); `options` are the law-specific keys of the
+    scenario's [ilc] table (see `_OPTIONS`); "dlrp" needs `schedule`. model: the learning
+    model of the model-based laws (`LAW_MODELS`, default the first); start_speed (m/s): the
+    car's speed at t = 0 (0 from rest); friction: the floor's nominal mu, which sizes the
+    launch cap of "noilc_box". Unknown names or keys and bad values raise JetracerError."""
     opts = dict(options or {})
     if name not in _OPTIONS:
         raise JetracerError(
@@ -494,6 +588,12 @@ def make_law(
             f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: {allowed})"
         )
     _check_grid(reference, dt)
+    model = model or LAW_MODELS[name][0]
+    if model not in LAW_MODELS[name]:
+        raise JetracerError(
+            f"[ilc] model = {model!r} does not apply to law '{name}'; "
+            f"use one of {', '.join(LAW_MODELS[name])}"
+        )
 
     if name == "dlrp":
         if schedule is None:
@@ -535,8 +635,51 @@ def make_law(
             kw["limits"] = vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
         if "solver" in opts:
             kw["solver"] = _choice(name, "solver", opts["solver"], ("CLARABEL", "OSQP"))
+        if model != "unicycle":
+            lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
+            if kw.get("linearize") == "previous":
+                raise JetracerError(
+                    "[ilc] law 'noilc' with model 'bicycle' or 'lag' linearises along the "
+                    "reference; drop linearize = 'previous'"
+                )
+            kw.update(lag=lag, identify=identify, model_name=model, start_speed=start_speed)
+        elif any(k in opts for k in ("identify", *_LAG_KEYS)):
+            raise JetracerError(
+                "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
+            )
         return NormOptimalLaw(
             np.asarray(reference.state, float), np.asarray(reference.inputs, float), dt, **kw
+        )
+
+    if name == "noilc_box":
+        from ilc.model_ilc import BoxNOILCLaw, Safeguards
+
+        lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
+        sg = {
+            "launch_accel": 0.5 * friction * GRAVITY,
+            **{k: opts[k] for k in ("launch_time", "launch_accel", "reject_ratio", "min_step")
+               if k in opts},
+        }  # fmt: skip
+        for key, value in sg.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
+        weights = {k: _number(name, k, opts[k]) for k in ("q_theta", "r_scale") if k in opts}
+        weights.setdefault("q_theta", vehicle.wheelbase**2)
+        inputs = np.asarray(reference.inputs, float)
+        return BoxNOILCLaw(
+            np.asarray(reference.time, float),
+            np.asarray(reference.state, float),
+            inputs[:, 0],
+            inputs[:, 1],
+            lag,
+            vehicle.v_min,
+            vehicle.v_max,
+            vehicle.delta_max,
+            identify=identify,
+            model_name=model,
+            safeguards=Safeguards(**{k: float(v) for k, v in sg.items()}),
+            start_speed=start_speed,
+            **weights,
         )
 
     # name == "feedback"

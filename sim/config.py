@@ -86,11 +86,20 @@ class InitialInputConfig:
 @dataclass(frozen=True)
 class ILCConfig:
     trials: int = _f(30, "", "number of trials")
-    law: str = _f(
-        "dlrp",
+    law: str | None = _f(
+        None,
         "",
-        "learning law: dlrp (the paper's) | p | pd | noilc (norm-optimal) "
-        "| feedback (pure pursuit, no learning)",
+        "learning law: dlrp (the paper's) | p | pd | noilc (norm-optimal) | noilc_box "
+        "(norm-optimal in (v, delta) with the limits as a box and safeguards) | feedback (pure "
+        "pursuit, no learning). Default: noilc_box on the mujoco plant in the loop (trial 1 "
+        "plays the model's own commands), else dlrp",
+    )
+    model: str | None = _f(
+        None,
+        "",
+        "learning model of the law: unicycle (eq. 23; dlrp, noilc default) | bicycle (the "
+        "kinematics in (v, delta)) | lag (bicycle behind the car's lags, identified from trial "
+        "1 unless given; noilc_box default); none for p, pd, feedback",
     )
     options: dict | None = _f(
         None, "", "[ilc.options] table: options of the chosen law other than dlrp (docs/laws.md)"
@@ -619,10 +628,20 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"ilc.schedule_on must be 'measured' or 'reference', got '{ilc.schedule_on}'"
         )
-    from ilc.laws import LAW_NAMES
+    from ilc.laws import LAW_MODELS, LAW_NAMES
 
+    if ilc.law is None:  # the paper's law, except where it cannot learn: the car in the loop
+        in_loop_car = s.plant.kind == "mujoco" and s.protocol.kind == "in_loop"
+        ilc = rep(ilc, law="noilc_box" if in_loop_car else "dlrp")
     if ilc.law not in LAW_NAMES:
         raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use one of {', '.join(LAW_NAMES)}")
+    if ilc.model is None:
+        ilc = rep(ilc, model=LAW_MODELS[ilc.law][0])
+    if ilc.model not in LAW_MODELS[ilc.law]:
+        raise JetracerError(
+            f"ilc.model '{ilc.model}' does not apply to law '{ilc.law}'; use "
+            + " or ".join(LAW_MODELS[ilc.law])
+        )
     if ilc.options and ilc.law == "dlrp":
         raise JetracerError(
             "[ilc.options] is for the other laws; the dlrp law takes ilc.* and [learning] keys"

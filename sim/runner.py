@@ -250,6 +250,9 @@ def build_law(
         vehicle=vehicle,
         dt=s.plant.control_period,
         options=s.ilc.options,
+        model=s.ilc.model,
+        start_speed=float(samples.speed[0]) if s.plant.start == "rolling" else 0.0,
+        friction=s.plant.friction,
     )
     return law, {"source": f"law '{s.ilc.law}' (no LMI design)"}
 
@@ -294,7 +297,7 @@ def setup(prep: Prepared) -> dict[str, Any]:
     return {
         "law": s.ilc.law,
         "gains": s.ilc.gains if s.ilc.law == "dlrp" else None,
-        "model": getattr(prep.law, "model_name", "unicycle"),
+        "model": s.ilc.model,
         "start": s.plant.start,
         "run_up": s.reference.run_up,
     }

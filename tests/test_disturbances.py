@@ -32,6 +32,7 @@ def _run(over):
         "ellipse",
         {
             "plant.kind": "mujoco",
+            "ilc.law": "dlrp",  # the paper's law (the car's default is noilc_box)
             "reference.duration": 10.0,
             "ilc.trials": 3,
             # trial 1 plays the reference's own v, omega: the car starts near the path

@@ -69,7 +69,8 @@ def test_mujoco_speed_tau_agrees_with_validate_models_speed_step(cli, tmp_path):
     tau_step = step.rise_time / math.log(9.0)
     out = tmp_path / "run"
     done = cli(
-        "run", "ellipse", "--plant", "mujoco", "--trials", "1", "--no-recording",
+        "run", "ellipse", "--plant", "mujoco", "--set", "ilc.law=dlrp", "--trials", "1",
+        "--no-recording",
         "--no-figures", "--quiet", "--out", str(out),
     )  # fmt: skip
     assert done.returncode == 0, done.stderr

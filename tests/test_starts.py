@@ -111,6 +111,7 @@ def test_start_dominates_the_replay_of_the_ideal_input():
             "ellipse",
             {
                 "plant.kind": "mujoco",
+                "ilc.law": "dlrp",  # only trial 1 runs: the initial input's replay
                 "plant.start": start,
                 "initial_input.from_reference": True,
                 "ilc.trials": 1,

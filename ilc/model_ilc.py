@@ -1,0 +1,300 @@
+"""Model-based norm-optimal ILC in the car's own commands (v, delta), with box limits and the
+safeguards a real run needs (docs/learning_at_speed.md).
+
+Model (the ladder's "bicycle" or "lag", ilc.lag): the kinematic bicycle behind the car's
+identified lags, linearised along the reference and the commands that drive it
+(`ilc.lag.trajectory_from_path`), discretised exactly for the zero-order hold
+(`ilc.lag.discrete_model`) and lifted: e_{k+1} = e_k - G (c_{k+1} - c_k) over the outputs
+[x, y, theta] at t_1..t_{S-1} and the commands c = [v_cmd, delta_cmd] at t_0..t_{S-2}.
+
+Update (NOILC with a box, Amann, Owens and Rogers 1996):
+
+    dc = argmin ||e_k - G dc||_Q^2 + ||dc||_R^2   s.t.  lo(t) <= c_k + dc <= hi(t),
+
+lo, hi the speed range [v_min, v_max] and steering limit |delta| <= delta_max per sample
+(exact: the car's limits are a box in (v, delta)), and the launch cap v <= cap for
+t < launch_time. Unconstrained it is the Cholesky solve of (G'QG + R) dc = G'Q e_k; when
+that leaves the box, a bounded least-squares problem (scipy.optimize.lsq_linear) on the
+stacked [sqrt(Q) G; sqrt(R)] -- no QP library needed.
+
+Safeguards (`Safeguards`):
+- launch cap: while the car launches from rest the error is not removable; learners that see
+  it push the first speed commands up until the inner front tyre lifts (issue 12: >= 2 m/s
+  at 0.29 rad), and the trial map is then discontinuous. For t < launch_time the speed
+  command is capped at max(v_ref_cmd(t), sqrt(launch_accel / |kappa_ref(t)|)): no faster
+  than the lateral acceleration launch_accel allows on the path's curvature there, unless
+  the reference itself asks for more (a straight start is not capped).
+- trust region: a trial whose RMS error exceeds `reject_ratio` x the best so far is not
+  learned from; the next trial goes back to the best trial's commands plus a step of half
+  the size (halved again each rejection, doubled back to 1 after an accepted trial).
+- weights: Q = diag(1, 1, q_theta) per sample, R = r_scale x (typical squared column norm of
+  G) per channel, so that the step is scaled by the model's own gain on each channel.
+
+The law's model can come from identification: with `identify` the lag parameters are fitted
+to trial 1 (ilc.identify) and the lifted model rebuilt once from them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg as sla
+
+from ilc.errors import JetracerError
+from ilc.lag import LagModel, discrete_model, trajectory_from_path
+from ilc.trial import TrialData
+from ilc.update import FeedforwardController
+
+MODELS = ("unicycle", "bicycle", "lag")
+
+
+@dataclass(frozen=True)
+class Safeguards:
+    """Safeguards of the model-based law (module docstring); defaults documented there."""
+
+    launch_time: float = 0.3  # s, length of the launch window (~1.5 speed tau of the car)
+    launch_accel: float = 4.9  # m/s^2, lateral acceleration the capped launch may ask: half
+    # of mu g on a dry floor (mu = 1), the other half of the friction circle left to the drive
+    reject_ratio: float = 1.2  # 1, a trial above this x the best RMS error is not learned from
+    min_step: float = 1.0 / 16.0  # 1, smallest step fraction after repeated rejections
+
+    def __post_init__(self) -> None:
+        if not self.launch_time >= 0:
+            raise JetracerError(f"launch_time must be >= 0 s, got {self.launch_time}")
+        if not self.launch_accel > 0:
+            raise JetracerError(f"launch_accel must be > 0 m/s^2, got {self.launch_accel}")
+        if not self.reject_ratio >= 1:
+            raise JetracerError(f"reject_ratio must be >= 1, got {self.reject_ratio}")
+        if not 0 < self.min_step <= 1:
+            raise JetracerError(f"min_step must lie in (0, 1], got {self.min_step}")
+
+
+OFF = Safeguards(launch_time=0.0, reject_ratio=math.inf, min_step=1.0)
+
+
+def commands_to_inputs(c: np.ndarray, wheelbase: float) -> np.ndarray:
+    """(S, 2) [v, omega] the plants take, omega = v tan(delta) / L (eq. 24): the plant's
+    delta = arctan(omega L / v) (eq. 25) gives back delta_cmd exactly for v > 0."""
+    c = np.asarray(c, float)
+    return np.column_stack([c[:, 0], c[:, 0] * np.tan(c[:, 1]) / wheelbase])
+
+
+def inputs_to_commands(u: np.ndarray, wheelbase: float) -> np.ndarray:
+    """(S, 2) [v, delta] from [v, omega] (eq. 25; delta = 0 below 1 mm/s)."""
+    u = np.asarray(u, float)
+    v = u[:, 0]
+    safe = np.abs(v) >= 1e-3
+    d = np.where(safe, np.arctan(u[:, 1] * wheelbase / np.where(safe, v, 1.0)), 0.0)
+    return np.column_stack([v, d])
+
+
+def _curvature(speed: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """|kappa| = |omega / v| (1/m); where the path stands still (v < 1e-6 m/s, e.g. a
+    run-up's first sample) the curvature of the next moving sample."""
+    v = np.abs(np.asarray(speed, float))
+    moving = v >= 1e-6
+    if not moving.any():
+        return np.zeros_like(v)
+    k = np.abs(np.asarray(omega, float)) / np.where(moving, v, 1.0)
+    nxt = np.minimum(np.searchsorted(np.flatnonzero(moving), np.arange(len(v))), moving.sum() - 1)
+    return np.where(moving, k, k[np.flatnonzero(moving)[nxt]])
+
+
+def lifted_lag(model: LagModel, time, speed, omega, state, v_before: float) -> np.ndarray:
+    """G (3 (S-1), 2 (S-1)) of the lag model along a path (speed, omega (S,), pose (S, 3))."""
+    lags, cmds = trajectory_from_path(model, time, speed, omega)
+    xs = np.column_stack([state, lags])
+    return discrete_model(model, xs[:-1], cmds[:-1], float(time[1] - time[0]), v_before).lifted()
+
+
+@dataclass
+class _State:
+    """What the law remembers between trials (mutable; the law itself is frozen)."""
+
+    G: np.ndarray | None = None
+    factor: tuple | None = None
+    model: LagModel | None = None
+    best_rms: float = math.inf
+    best_commands: np.ndarray | None = None
+    best_step: np.ndarray | None = None
+    step: float = 1.0
+    trials: int = 0
+    rejected: list[int] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class BoxNOILCLaw:
+    """The law of the module docstring. reference_time (S,), reference_state (S, 3),
+    reference_speed, reference_omega (S,): the path; model: the lag model (kinematic for the
+    "bicycle"); identify: fit the model to trial 1 first; v_min, v_max (m/s), delta_max (rad)
+    the box; q_theta (m^2/rad^2) the heading weight relative to position; r_scale (1) the
+    step weight relative to G's gain; start_speed (m/s): the car's speed at t = 0 (0 at rest).
+    """
+
+    reference_time: np.ndarray
+    reference_state: np.ndarray
+    reference_speed: np.ndarray
+    reference_omega: np.ndarray
+    model: LagModel
+    v_min: float
+    v_max: float
+    delta_max: float
+    identify: bool = False
+    model_name: str = "lag"
+    q_theta: float = 0.1
+    r_scale: float = 0.1
+    safeguards: Safeguards = field(default_factory=Safeguards)
+    start_speed: float = 0.0
+    name: str = "noilc_box"
+    _s: _State = field(default_factory=_State, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for key in ("q_theta", "r_scale"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0):
+                raise JetracerError(f"law 'noilc_box': {key} must be a number > 0, got {value}")
+        if self.model_name not in ("bicycle", "lag"):
+            raise JetracerError(
+                "law 'noilc_box' learns in (v, delta): use ilc.model = 'bicycle' (the "
+                f"kinematics in the car's steering angle) or 'lag', not {self.model_name!r}"
+            )
+
+    # -- model ------------------------------------------------------------------------
+
+    @property
+    def dt(self) -> float:
+        return float(self.reference_time[1] - self.reference_time[0])
+
+    def reference_commands(self, model: LagModel | None = None) -> np.ndarray:
+        """(S, 2) [v_cmd, delta_cmd] that drive `model` (default the law's) along the path."""
+        _, cmds = trajectory_from_path(
+            model or self.model, self.reference_time, self.reference_speed, self.reference_omega
+        )
+        return cmds
+
+    def first_commands(self) -> np.ndarray:
+        """Trial 1's commands: the reference's own for the model, inside the box."""
+        return self.clip(self.reference_commands())
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """lo, hi (S, 2) of the box with the launch cap."""
+        S = len(self.reference_time)
+        lo = np.tile([self.v_min, -self.delta_max], (S, 1))
+        hi = np.tile([self.v_max, self.delta_max], (S, 1))
+        sg = self.safeguards
+        if sg.launch_time > 0:
+            win = self.reference_time < sg.launch_time
+            kappa = _curvature(self.reference_speed, self.reference_omega)
+            with np.errstate(divide="ignore"):
+                cap = np.sqrt(sg.launch_accel / kappa)
+            cap = np.maximum(cap, self.reference_commands()[:, 0])
+            hi[win, 0] = np.clip(cap[win], self.v_min, hi[win, 0])
+        return lo, hi
+
+    def clip(self, c: np.ndarray) -> np.ndarray:
+        lo, hi = self.bounds()
+        return np.clip(c, lo, hi)
+
+    def _build(self, model: LagModel) -> None:
+        s = self._s
+        G = lifted_lag(
+            model,
+            self.reference_time,
+            self.reference_speed,
+            self.reference_omega,
+            self.reference_state,
+            self.start_speed,
+        )
+        p = len(self.reference_time) - 1
+        q = np.tile([1.0, 1.0, self.q_theta], p)
+        # R per channel: r_scale x the mean squared column norm of G's channel (its gain)
+        col = np.sum(q[:, None] * G**2, axis=0).reshape(p, 2)
+        r = self.r_scale * np.tile(np.mean(col, axis=0), p)
+        H = G.T @ (q[:, None] * G)
+        H[np.diag_indices_from(H)] += r
+        s.G, s.model = G, model
+        s.factor = (sla.cho_factor(H, check_finite=False), q, r)
+
+    # -- the update -------------------------------------------------------------------
+
+    def step_from(self, prev: TrialData, commands: np.ndarray) -> np.ndarray:
+        """dc (S-1, 2) from trial `prev` flown with `commands` (S, 2): the box NOILC step."""
+        s = self._s
+        (cho, q, r) = s.factor
+        e = np.ravel(prev.error[1:])
+        rhs = s.G.T @ (q * e)
+        dc = sla.cho_solve(cho, rhs, check_finite=False)
+        lo, hi = self.bounds()
+        c = commands[:-1].ravel()
+        lo_d, hi_d = lo[:-1].ravel() - c, hi[:-1].ravel() - c
+        if np.all(dc >= lo_d - 1e-12) and np.all(dc <= hi_d + 1e-12):
+            return dc.reshape(-1, 2)
+        from scipy.optimize import lsq_linear
+
+        A = np.vstack([np.sqrt(q)[:, None] * s.G, np.diag(np.sqrt(r))])
+        b = np.r_[np.sqrt(q) * e, np.zeros(len(r))]
+        lo_d, hi_d = np.minimum(lo_d, 0.0), np.maximum(hi_d, 0.0)  # dc = 0 stays feasible
+        res = lsq_linear(A, b, bounds=(lo_d, hi_d), method="bvls", lsmr_tol="auto")
+        return np.asarray(res.x, float).reshape(-1, 2)
+
+    def next_commands(self, prev: TrialData) -> np.ndarray:
+        """c_{k+1} (S, 2) from trial k."""
+        s = self._s
+        s.trials += 1
+        L = self.model.wheelbase
+        flown = inputs_to_commands(prev.input, L)
+        if s.G is None:
+            model = self.model
+            if self.identify:
+                from ilc.identify import identify
+
+                applied = prev.extras.get("applied_input", prev.input)
+                v0 = self.start_speed
+                w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
+                fit = identify(prev.state, applied, self.dt, L, v0, w0)
+                model = fit.model
+            self._build(model)
+        rms = float(np.sqrt(np.mean(np.sum(prev.error[:, :2] ** 2, axis=1))))
+        sg = self.safeguards
+        if np.isfinite(rms) and rms <= sg.reject_ratio * s.best_rms:
+            dc = self.step_from(prev, flown)
+            if rms < s.best_rms:
+                s.best_rms, s.best_commands, s.best_step = rms, flown.copy(), dc
+            s.step = min(1.0, 2.0 * s.step)
+            base = flown
+        else:  # not learned from: back to the best trial with a smaller step
+            s.rejected.append(s.trials)
+            s.step = max(sg.min_step, 0.5 * s.step)
+            base, dc = s.best_commands, s.best_step
+        c = np.array(base, float)
+        c[:-1] += s.step * dc
+        c[-1] = c[-2]
+        return self.clip(c)
+
+    def first_controller(self, time, first_input, reference) -> FeedforwardController:
+        del first_input, reference  # trial 1 plays the model's own reference commands
+        return FeedforwardController(
+            time, commands_to_inputs(self.first_commands(), self.model.wheelbase)
+        )
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
+        del reference
+        c = self.next_commands(prev)
+        return FeedforwardController(prev.time, commands_to_inputs(c, self.model.wheelbase))
+
+    @property
+    def identified(self) -> LagModel | None:
+        """The model the update uses (after trial 1), e.g. the identified one."""
+        return self._s.model
+
+    @property
+    def rejected_trials(self) -> tuple[int, ...]:
+        """Trials that were not learned from (the trust region's rejections)."""
+        return tuple(self._s.rejected)
+
+
+def with_model(law: BoxNOILCLaw, model: LagModel) -> BoxNOILCLaw:
+    """The same law on another model (fresh memory)."""
+    return replace(law, model=model)
