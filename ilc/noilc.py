@@ -25,7 +25,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -34,7 +33,7 @@ from threadpoolctl import ThreadpoolController
 from ilc.errors import JetracerError
 from ilc.lifted import LTVModel
 
-_OK = (cp.OPTIMAL,)
+_OK = ("optimal",)  # cvxpy.OPTIMAL; cvxpy is imported only when a QP is built
 
 
 def _weights(w: np.ndarray | float | None, size: int, name: str) -> np.ndarray:
@@ -163,6 +162,8 @@ class NOILCQP:
         limits: InputPolytope,
         solver: str = "CLARABEL",
     ) -> None:
+        import cvxpy as cp  # lazily: only a constrained update needs it (~1 s to import)
+
         N, n, m, p = model.n_steps, model.n_states, model.n_inputs, model.n_outputs
         self.model, self.limits, self.solver = model, limits, solver
         sq = np.sqrt(_weights(q, N * p, "q"))
