@@ -41,6 +41,7 @@ class Feasibility:
     lateral_accel: Check
     enforced: tuple[str, ...]  # names of checks whose limit the plant applies
     run_up_accel: Check | None = None  # only with a run-up
+    patch_lateral_accel: Check | None = None  # only with friction patches the path crosses
 
     @property
     def feasible(self) -> bool:
@@ -49,7 +50,7 @@ class Feasibility:
 
     @property
     def checks(self) -> tuple[Check, ...]:
-        extra = (self.run_up_accel,) if self.run_up_accel is not None else ()
+        extra = tuple(c for c in (self.run_up_accel, self.patch_lateral_accel) if c is not None)
         return (self.steering, self.speed, self.lateral_accel, *extra)
 
     def problems(self, only_enforced: bool = False) -> list[str]:
@@ -95,18 +96,33 @@ def check_reference(
     friction: float,
     enforced: tuple[str, ...],
     run_up: float = 0.0,
+    patches: tuple = (),
 ) -> Feasibility:
     """Check `ref` against the vehicle's steering and speed limits and friction `friction`.
 
     `enforced` names the limits the plant in use applies ("steering", "speed",
     "lateral_accel", "run_up_accel"); the others are reported as what the real car would
     face. run_up (s): the samples before it are a run-up, checked on the friction circle.
+    patches: floor rectangles with their own friction (x_min, x_max, y_min, y_max, friction);
+    where the path crosses one, its lateral acceleration is checked against that mu g
+    ("patch_lateral_accel", reported as the fraction of grip used, limit 1).
     """
     run_check = None
     if run_up > 0:
         lead = ref.time < run_up
         total = np.hypot(ref.tangential_accel, ref.lateral_accel)
         run_check = _check("run_up_accel", np.where(lead, total, 0.0), friction * G, "m/s^2", ref)
+    patch_check = None
+    if patches:
+        use = np.zeros(len(ref.time))
+        x, y = ref.state[:, 0], ref.state[:, 1]
+        for p in patches:
+            inside = (p.x_min <= x) & (x <= p.x_max) & (p.y_min <= y) & (y <= p.y_max)
+            use = np.where(
+                inside, np.maximum(use, np.abs(ref.lateral_accel) / (p.friction * G)), use
+            )
+        if np.any(use > 0):
+            patch_check = _check("patch_lateral_accel", use, 1.0, "of mu g", ref)
     steer = np.rad2deg(np.arctan(np.abs(ref.curvature) * vehicle.wheelbase))
     return Feasibility(
         steering=_check("steering", steer, np.rad2deg(vehicle.delta_max), "deg", ref),
@@ -116,4 +132,5 @@ def check_reference(
         ),
         enforced=tuple(enforced),
         run_up_accel=run_check,
+        patch_lateral_accel=patch_check,
     )

@@ -264,7 +264,12 @@ def prepare(s: Scenario) -> Prepared:
     time = time_grid(reference.duration, s.plant.control_period)
     samples = reference.sample(time)
     feas = check_reference(
-        samples, vehicle, s.plant.friction, enforced_limits(s), run_up=s.reference.run_up
+        samples,
+        vehicle,
+        s.plant.friction,
+        enforced_limits(s),
+        run_up=s.reference.run_up,
+        patches=tuple(s.plant.patches) if s.plant.kind == "mujoco" else (),
     )
     if not feas.feasible and not s.allow_infeasible:
         raise JetracerError(
