@@ -158,10 +158,12 @@ def identify(
     wheelbase: float,
     v0: float = 0.0,
     omega0: float = 0.0,
+    predict: bool = True,
 ) -> Identified:
     """Fit the LagModel to one trial: poses (N, 3) measured at t_j = j dt and the commands
     (N, 2) [v, omega] sent over [t_j, t_{j+1}) (the last row unused); the car starts at
-    speed v0 and yaw rate omega0 (0, 0: at rest). See the module docstring."""
+    speed v0 and yaw rate omega0 (0, 0: at rest). predict: also simulate the trial open loop
+    for the prediction errors (a diagnostic; NaN without it). See the module docstring."""
     from scipy.optimize import least_squares
 
     pose = np.asarray(pose, float)
@@ -232,10 +234,11 @@ def identify(
     model = LagModel(tau_v, delay_v, tau_delta, yaw_gain, wheelbase)
     commands = np.column_stack([v_cmd, d_cmd])
     x0 = np.array([*pose[0], v0, d0])
-    pred = simulate(model, commands, dt, x0, v_before=v0)
-    kin = simulate(LagModel(wheelbase=wheelbase), commands, dt, x0, v_before=v0)
 
-    def rms_pos(states: np.ndarray) -> float:
+    def rms_pos(m: LagModel) -> float:
+        if not predict:
+            return math.nan
+        states = simulate(m, commands, dt, x0, v_before=v0)
         return float(np.sqrt(np.mean(np.sum((states[:, :2] - pose[:, :2]) ** 2, axis=1))))
 
     return Identified(
@@ -248,7 +251,7 @@ def identify(
         },
         speed_residual=float(np.sqrt(np.mean(fit_v.fun**2))),
         yaw_residual=float(np.sqrt(np.mean(fit_w.fun**2))),
-        prediction_error=rms_pos(pred),
-        kinematic_prediction_error=rms_pos(kin),
+        prediction_error=rms_pos(model),
+        kinematic_prediction_error=rms_pos(LagModel(wheelbase=wheelbase)),
         n_periods=len(vbar),
     )

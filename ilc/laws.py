@@ -318,7 +318,7 @@ class NormOptimalLaw:
             applied = prev.extras.get("applied_input", prev.input)
             w0 = float(self.reference_input[0, 1]) if self.start_speed > 0 else 0.0
             self._cache["lag"] = identify(
-                prev.state, applied, self.dt, self.lag.wheelbase, self.start_speed, w0
+                prev.state, applied, self.dt, self.lag.wheelbase, self.start_speed, w0, False
             ).model
         if self.linearize == "previous":
             return self.solver_for(prev.state, prev.input)

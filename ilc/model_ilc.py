@@ -253,7 +253,7 @@ class BoxNOILCLaw:
                 applied = prev.extras.get("applied_input", prev.input)
                 v0 = self.start_speed
                 w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
-                fit = identify(prev.state, applied, self.dt, L, v0, w0)
+                fit = identify(prev.state, applied, self.dt, L, v0, w0, predict=False)
                 model = fit.model
             self._build(model)
         rms = float(np.sqrt(np.mean(np.sum(prev.error[:, :2] ** 2, axis=1))))
