@@ -224,7 +224,8 @@ class LearningConfig:
         "rectified start h (0 = off): for t < h the learner aims at a reference that leaves "
         "at rest and joins the path at h (eq. R of ilc/options.py); default: what the design "
         "model asks for, 4 (tau_v + delay_v) v(0) / v_peak with the lag model of [design] "
-        "(ilc.objective.start_window), 0 for the kinematic model and for the printed gains",
+        "(ilc.objective.start_window), 0 for the kinematic model, the printed gains and a "
+        "rolling start (a run-up starts at v(0) = 0, so 0 too)",
     )
 
 
@@ -582,9 +583,7 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
     for key, cls in SECTIONS.items():
         kwargs[key] = _build(cls, raw.get(key, {}), key)
     try:
-        return resolve(
-            Scenario(**kwargs, source=source, base_dir=base_dir, user=_deep_copy(raw))
-        )
+        return resolve(Scenario(**kwargs, source=source, base_dir=base_dir, user=_deep_copy(raw)))
     except JetracerError as exc:
         raise JetracerError(f"{source}: {exc}") from None
 
@@ -1030,7 +1029,7 @@ def scenario_file(s: Scenario) -> str:
         f"# The scenario of this run as it was set ({origin}, with any --set overrides).",
         "# Edit it and run it again: jetracer-ilc run scenario.toml --out OTHER_DIR",
         "# Keys not set here take their defaults; the values this run resolved them to are",
-        "# listed as comments at the end (summary.json \"config\" holds the same).",
+        '# listed as comments at the end (summary.json "config" holds the same).',
         "",
     ]
     resolved = to_toml(s.to_dict()).rstrip("\n").splitlines()

@@ -171,6 +171,8 @@ def design_schedule(
         lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain, (latency, latency))
         speed = np.abs(samples.speed)
         window = start_window(lag, float(speed[0]), float(speed.max()))
+        if s.plant.start == "rolling":  # the car starts at the path's speed: nothing to rectify
+            window = 0.0
     design = design_gains(
         ilc.sectors,
         vertices_per_sector=ilc.vertices_per_sector,

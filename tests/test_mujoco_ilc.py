@@ -54,6 +54,21 @@ def test_ellipse_robot_designed_gains_reach_both_targets():
     assert r[20:50].max() == pytest.approx(6.82e-3, rel=0.05)
 
 
+def test_paper_speed_with_a_run_up_below_2cm_by_trial_20():
+    # Issue 13: the paper's ellipse at its speed (T = 2 pi s, 1..2 m/s) on the car with a
+    # run-up (reference.run_up = 1 s: the path starts at v = 0, so the design's rectified
+    # start is 0), the paper's D-type law and the designed gains: below 2 cm by trial 20.
+    # Measured 1.73e-2 m over the path alone (1.61e-2 over the whole trial), still falling
+    # (1.67e-2 at trial 30; docs/design_objective.md, section 5); deterministic, 5 % as above.
+    _, res = run_scenario(
+        "ellipse",
+        {"plant.kind": "mujoco", "ilc.law": "dlrp", "reference.run_up": 1.0, "ilc.trials": 20},
+    )
+    path = res.metrics[19]["rms_position_error_path"]
+    assert path < 0.02, path
+    assert path == pytest.approx(1.73e-2, rel=0.05)
+
+
 def test_printed_gains_without_the_two_options_miss_the_target():
     # The paper's law with its printed gains on the same car: 3.9e-2 at trial 23, then the
     # standing-start wind-up takes it to 0.14 (3.6 x the best).
