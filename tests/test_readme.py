@@ -5,12 +5,14 @@ from pathlib import Path
 
 from sim import config
 
-README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+SCENARIOS_DOC = (ROOT / "docs" / "scenarios.md").read_text()
 
 
-def test_every_scenario_key_is_in_the_readme_table():
+def test_every_scenario_key_is_in_the_scenarios_doc():
     # The table is `jetracer-ilc run --keys`; a key added without regenerating it fails here.
-    assert config.key_table_markdown() in README
+    assert config.key_table_markdown() in SCENARIOS_DOC
 
 
 def test_every_builtin_scenario_is_named_and_has_a_script():
