@@ -1,9 +1,9 @@
 """The ILC experiment loop on the kinematic plant: the paper's Sec. 5 reproduced.
 
-Targets (issue 3): ellipse, 30 trials, rms_error of trial 30 below 5e-3 and falling trial
-over trial (a rise of at most 5 percent between consecutive trials allowed, the jumps the
-paper attributes to sector switching, Fig. 7); Lissajous, 30 trials, unicycle: below 2e-2
-(Fig. 11). Both with the gains this rig designs for 4 sectors (Lemma 2).
+Issue 3's targets (ellipse below 5e-3 at trial 30 and falling trial over trial, Fig. 7;
+Lissajous below 2e-2, Fig. 11) hold with a wide margin; the tests pin the measured values
+with the gains this rig designs for 4 sectors, each tolerance justified where it is set
+(issue 16), and tell the paper's printed gains apart from them.
 """
 
 import numpy as np
@@ -31,23 +31,44 @@ def ellipse_rk45():
 def test_ellipse_converges_like_fig7(ellipse_rk45):
     rms = _rms(ellipse_rk45)
     assert len(rms) == 30
-    assert rms[-1] < 5e-3, rms[-1]
-    assert np.all(rms[1:] <= 1.05 * rms[:-1]), np.max(rms[1:] / rms[:-1])
     assert ellipse_rk45.status == "converged"
+    # Fig. 7's shape: decay trial over trial (a rise of at most 5 % allowed, the jumps the
+    # paper attributes to sector switching; measured: no rise at all, max ratio 0.971).
+    assert np.all(rms[1:] <= 1.05 * rms[:-1]), np.max(rms[1:] / rms[:-1])
+    # Trial 1 is the paper's open-loop u_1 (v = omega = 1): it depends on the reference and
+    # the plant only, not on the gains; 1.2462 measured, RK45's tolerances move it < 1e-4.
+    assert rms[0] == pytest.approx(1.2462, rel=1e-4)
+    # The paper prints no value for Fig. 7. Measured with the designed gains on this main:
+    # 6.83e-6 at trial 30 (RK45 with the law inside the solver); near the floor that the
+    # solver's tolerances and the 20 ms reference grid set, so 15 % (as test_objective).
+    assert rms[-1] == pytest.approx(6.83e-6, rel=0.15)
+
+
+def test_paper_gains_converge_but_far_slower_than_the_designed_ones(ellipse_rk45):
+    # The paper's printed quadrant gains (Sec. 4) on the same run: 5.90e-4 at trial 30,
+    # 86x the designed gains' error (measured); 15 % as above. The fig7 test above would
+    # not pass with them, so it tells the two apart.
+    paper = _rms(_run("ellipse", **{"ilc.gains": "paper"}))
+    assert paper[-1] == pytest.approx(5.90e-4, rel=0.15)
+    assert paper[-1] > 50 * _rms(ellipse_rk45)[-1]
 
 
 def test_lissajous_unicycle_converges_like_fig11():
     rms = _rms(_run("lissajous"))
-    assert rms[-1] < 2e-2, rms[-1]
-    assert rms[-1] < 0.01 * rms[0]
+    # Fig. 11 (the unicycle: the JetRacer cannot steer the loop tips, NOTES fact 5):
+    # 3.546 at trial 1 (u_1 of Sec. 5.2), 7.22e-5 at trial 30 measured (RK45, 15 %).
+    assert rms[0] == pytest.approx(3.546, rel=1e-3)
+    assert rms[-1] == pytest.approx(7.22e-5, rel=0.15)
 
 
 def test_fixed_step_matches_rk45_convergence(ellipse_rk45):
     # ZOH at 20 ms against RK45 with the law inside the solver: the learned trajectory
     # differs by the hold, so the error level differs a little, not the convergence.
     fixed = _rms(_run("ellipse", **{"plant.integrator": "fixed"}))
-    assert fixed[-1] < 5e-3
     np.testing.assert_allclose(fixed[:5], _rms(ellipse_rk45)[:5], rtol=0.1)
+    # Fixed step and deterministic: 1.175e-4 at trial 30 measured; 5 % covers another
+    # BLAS or platform (the hold's floor is what remains: 17x RK45's).
+    assert fixed[-1] == pytest.approx(1.175e-4, rel=0.05)
 
 
 def test_u_shape_at_robot_speed_converges():

@@ -113,3 +113,135 @@ def test_sweep_size_and_name_refused_before_planning(raw, words):
     with pytest.raises(JetracerError) as err:
         parse_sweep(raw, "s.toml", ".")
     assert words in str(err.value) and "\n" not in str(err.value)
+
+
+# -- the CLI on bad files and arguments: one line, exit 2, nothing written ----------------
+
+from scenarios import cli  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A small finished kinematic run (fixed step, 0.05 s) and a diverged one."""
+    base = tmp_path_factory.mktemp("runs")
+    common = ["--quiet", "--no-figures", "--no-recording", "--set", "plant.integrator='fixed'"]
+    common += ["--set", "plant.control_period=0.05"]
+    assert cli.main(["run", "ellipse", "--trials", "3", "--out", str(base / "ok"), *common]) == 0
+    # gain scale 100: the input grows ~100x per trial, far beyond the car's limits
+    diverged = ["--set", "learning.gain_scale=100", "--out", str(base / "div")]
+    assert cli.main(["run", "ellipse", "--trials", "6", *common, *diverged]) == 0
+    return base
+
+
+def _damaged(base, name: str, summary: bytes | None = None, trials: bytes | None = None):
+    import shutil
+
+    d = base / name
+    shutil.copytree(base / "ok", d, dirs_exist_ok=True)
+    if summary is not None:
+        (d / "summary.json").write_bytes(summary)
+    if trials is not None:
+        (d / "trials.npz").write_bytes(trials)
+    return d
+
+
+def _fails_in_one_line(capsys, argv, words) -> None:
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("jetracer-ilc: error: "), err
+    assert words in err, err
+
+
+@pytest.mark.parametrize(
+    ("summary", "trials", "words"),
+    [
+        (b"", None, "is not valid JSON"),
+        (b'{"status": "finished"', None, "is not valid JSON"),
+        (b"\xff\xfe{}", None, "is not a UTF-8 text file"),
+        (b"[1, 2]", None, "not a JSON object"),
+        (b'{"status": "converged", "plant": "x"}', None, "no dict 'config'"),
+        (None, b"", "is damaged or not a trials file"),
+        (None, b"PK\x03\x04 truncated", "is damaged or not a trials file"),
+    ],
+)
+def test_compare_and_export_refuse_damaged_run_files(finished_run, capsys, summary, trials, words):
+    d = _damaged(finished_run, f"bad{abs(hash((summary, trials)))}", summary, trials)
+    before = sorted(p.name for p in d.iterdir())
+    if trials is None:
+        _fails_in_one_line(capsys, ["compare", str(d)], words)
+    _fails_in_one_line(capsys, ["export", str(d)], words)
+    assert sorted(p.name for p in d.iterdir()) == before  # no schedule.csv
+
+
+def test_export_gate_refuses_a_diverged_trial(finished_run, capsys):
+    div = finished_run / "div"
+    _fails_in_one_line(capsys, ["export", str(div)], "not exported, unsafe for the car: ")
+    assert not (div / "schedule.csv").exists()
+    # --allow-unsafe writes it, saying why in the first line
+    assert cli.main(["export", str(div), "--allow-unsafe"]) == 0
+    first = (div / "schedule.csv").read_text().splitlines()[0]
+    assert first.startswith("# UNSAFE (--allow-unsafe): ") and "vehicle.speed_max" in first
+    # a finished trial within the limits is written as before (the paper's ellipse on the
+    # unicycle needs at most 16.7 deg of steering, NOTES fact 5)
+    assert cli.main(["export", str(finished_run / "ok")]) == 0
+    assert (finished_run / "ok" / "schedule.csv").read_text().startswith("t,v,delta,")
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--period", "inf"], "--period must lie in [0.0001, 1]"),
+        (["--period", "nan"], "--period must lie in"),
+        (["--period", "0"], "--period must lie in"),
+        (["--out", "{tmp}"], "is a directory"),
+        (["--out", "{tmp}/missing/s.csv"], "does not exist"),
+    ],
+)
+def test_export_arguments(finished_run, capsys, tmp_path, argv, words):
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    _fails_in_one_line(capsys, ["export", str(finished_run / "ok"), *argv], words)
+
+
+def test_cli_arguments_checked_before_any_work(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    _fails_in_one_line(
+        capsys, ["run", "ellipse", "--connect", "not a url"], "is not a rerun viewer URL"
+    )
+    _fails_in_one_line(
+        capsys, ["validate-model", "--out", str(tmp_path / "file")], "is not a directory"
+    )
+    _fails_in_one_line(
+        capsys, ["compare", str(tmp_path), "--out", str(tmp_path / "file")], "not a directory"
+    )
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('base = "ellipse"\n[set]\n"ilc.trials" = 1\n')
+    _fails_in_one_line(
+        capsys,
+        ["sweep", str(sweep), "--scheduler", "foo", "--out", str(tmp_path / "sw")],
+        "is not a Dask scheduler",
+    )
+    assert not (tmp_path / "sw").exists()
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (b"x,y\n0,0\n1,nan\n2,1\n3,0\n", "must hold finite numbers"),
+        (b"x,y\n0,0\n1,inf\n2,1\n3,0\n", "must hold finite numbers"),
+        (b"x,y\n0,0\n1,1e300\n2,1\n3,0\n", "at most 10000"),
+        (b"\xff\xfe0,0\n1,1\n", "is not a UTF-8 text file"),
+    ],
+)
+def test_waypoint_files(tmp_path, content, words):
+    path = tmp_path / "w.csv"
+    path.write_bytes(content)
+    over = {"reference.kind": "waypoints", "reference.file": str(path), "reference.duration": 9.0}
+    with pytest.raises(JetracerError, match=words.replace("(", r"\(")):
+        config.load("ellipse", over)
+
+
+def test_a_diverged_run_finishes_with_its_summary(finished_run):
+    from sim.rundir import load_summary
+
+    s = load_summary(finished_run / "div")
+    assert s["status"] == "diverged" and len(s["trials"]) == 6
