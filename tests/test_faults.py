@@ -125,8 +125,9 @@ def test_interrupt_in_process_is_one_line_and_130(tmp_path, monkeypatch, capsys)
 
     monkeypatch.setattr(rundir.TrialStore, "append", append)
     assert _run(tmp_path / "r") == 130
-    err = capsys.readouterr().err
-    assert err == "jetracer-ilc: interrupted (SIGINT); finished trials are kept\n"
+    err = capsys.readouterr().err.splitlines()  # (a run's first line says what it runs)
+    assert err[-1] == "jetracer-ilc: interrupted (SIGINT); finished trials are kept"
+    assert [line for line in err if line.startswith("jetracer-ilc:")] == err[-1:]
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["status"] == "interrupted" and len(s["trials"]) == 1
     assert not list((tmp_path / "r").rglob("*.tmp"))
@@ -145,8 +146,9 @@ def test_disk_full_is_one_line_and_cleans_temporaries(tmp_path, monkeypatch, cap
 
     monkeypatch.setattr(rundir, "atomic_write", full)
     assert _run(tmp_path / "r") == 1
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "No space left on device" in err, err
+    err = capsys.readouterr().err.splitlines()
+    assert [line for line in err if line.startswith("jetracer-ilc:")] == err[-1:], err
+    assert "No space left on device" in err[-1] and "Traceback" not in "".join(err)
     assert not list((tmp_path / "r").rglob("*.tmp"))
     assert not (tmp_path / "r" / LOCK_FILE).exists()
     # every finished trial is still readable from the store
@@ -158,8 +160,8 @@ def test_two_runs_into_one_folder(tmp_path, capsys):
     held = RunLock(out).acquire()  # another run owns the folder
     try:
         assert _run(out) == 2
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and f"pid {os.getpid()}" in err and "in use" in err
+        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("jetracer")]
+        assert len(err) == 1 and f"pid {os.getpid()}" in err[0] and "in use" in err[0]
         assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]  # nothing written
     finally:
         held.release()
@@ -179,7 +181,7 @@ def test_read_only_or_file_shaped_out(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(rundir.os, "open", read_only)
     assert _run(tmp_path / "ro") == 2
-    err = capsys.readouterr().err.splitlines()
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("jetracer")]
     assert len(err) == 3 and all(line.startswith("jetracer-ilc: error: ") for line in err)
     assert "Read-only file system" in err[2]
     assert not (tmp_path / "ro").exists()  # the folder it created is removed again
