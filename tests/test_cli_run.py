@@ -108,7 +108,9 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials, at whatever
     # moment the poll lands on; the trials it finished are all readable, from the recording
     # (flushed per trial) and from the per-trial files of trials/ (sim.rundir, one file
-    # renamed into place per finished trial), and they agree.
+    # renamed into place per finished trial), and they agree. A trial is stored before it
+    # is recorded (issue 16), so the recording may lack the last stored trial, never hold
+    # one the store lacks.
     out = tmp_path / "killed"
     proc = subprocess.Popen(
         [
@@ -158,6 +160,7 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*footer")  # a hard kill leaves none
         chunks = RrdReader(out / "recording.rrd").stream().to_chunks()
+        assert not [c for c in chunks if c.entity_path == f"/signals/error/trial_{k + 1:03d}"]
         for j in range(1, k + 1):
             entity = f"/signals/error/trial_{j:03d}"
             rows = [
@@ -165,6 +168,8 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
                 for c in chunks
                 if c.entity_path == entity and "Scalars:scalars" in c.to_record_batch().schema.names
             ]
+            if j == k and not rows:
+                continue  # killed between storing trial k and logging it (stored first)
             assert rows, entity
             values = np.concatenate(
                 [np.array(c.to_record_batch().column("Scalars:scalars").to_pylist()) for c in rows]
