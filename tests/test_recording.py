@@ -262,6 +262,13 @@ def test_convergence_chart_and_error_surface(run):
     labels = _static(path, "/error_surface/time_axis", "Points2D:labels")
     assert labels[0] == "0 s" and len(labels) >= 3
     np.testing.assert_allclose([p[0] for p in ticks], [float(x[:-2]) for x in labels], atol=1e-6)
+    # trials down: each label "trial k" at the centre of row k (row height = the image's y
+    # scale), trial 1 always, none beyond the trials logged
+    rows = _static(path, "/error_surface/trial_axis", "Points2D:positions")
+    labels = _static(path, "/error_surface/trial_axis", "Points2D:labels")
+    ks = [int(x.removeprefix("trial ")) for x in labels]
+    assert ks[0] == 1 and max(ks) <= N_TRIALS
+    np.testing.assert_allclose([p[1] for p in rows], (np.array(ks) - 0.5) * scale[1], rtol=1e-6)
 
 
 def test_metrics_table_static_on_every_timeline(run):

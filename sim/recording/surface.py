@@ -94,8 +94,16 @@ class SurfaceLayout:
         n = len(values)
         depth = {"meter": 1.0, "colormap": COLORMAP, "depth_range": [lo, hi]}
         bar = np.linspace(hi, lo, BAR_ROWS, dtype=np.float32)[:, None]
-        trials = nice_ticks(1.0, float(max(n, 1)), most=6)
-        trials = np.unique(np.r_[1.0, trials[trials >= 1], float(n)]) if n else np.array([])
+        # trial 1, then whole round multiples (step >= 1) far enough below it to keep
+        # the labels apart
+        # the label spacing follows the full height (n_trials rows), so labels stay apart
+        # while the rows fill in
+        step_ticks = nice_ticks(0.0, float(self.n_trials), most=6)
+        step = float(step_ticks[1] - step_ticks[0]) if len(step_ticks) > 1 else 1.0
+        if step < 1.0:
+            step_ticks, step = np.arange(0.0, self.n_trials + 1.0), 1.0
+        keep = (step_ticks >= 1.0 + 0.75 * step) & (step_ticks <= n)
+        trials = np.r_[1.0, step_ticks[keep]] if n else np.array([])
         ty = (trials - 0.5) * self.row
         cv = nice_ticks(lo, hi, most=6)
         cy = (hi - cv) / max(hi - lo, 1e-12) * self.height
