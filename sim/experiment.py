@@ -72,6 +72,7 @@ def run_trial(
     )
     failed = res.failed
     j_done = 0
+    times = time.tolist()  # the same floats as float(time[j]), without a numpy scalar each
     for j in range(n):
         state[j] = res.pose
         _store_extras(extras, res.extras, j, n)
@@ -80,7 +81,7 @@ def run_trial(
         j_done = j
         if failed:
             break
-        u = np.asarray(controller(float(time[j]), res.pose), float)
+        u = np.asarray(controller(times[j], res.pose), float)
         cmd[j] = u
         if j == n - 1:
             break
@@ -97,11 +98,16 @@ def run_trial(
 
 
 def _store_extras(store: dict[str, np.ndarray], new: dict, j: int, n: int) -> None:
+    # Runs every control period: a float or float array is stored as it is (what
+    # np.asarray(value, float) would give, without making the array).
     for key, value in new.items():
-        arr = np.asarray(value, float)
-        if key not in store:
-            store[key] = np.full((n, *arr.shape), np.nan)
-        store[key][j] = arr
+        buf = store.get(key)
+        if buf is None:
+            buf = store[key] = np.full((n, *np.shape(value)), np.nan)
+        if type(value) is float or (type(value) is np.ndarray and value.dtype == np.float64):
+            buf[j] = value
+        else:
+            buf[j] = np.asarray(value, float)
 
 
 def run_experiment(
