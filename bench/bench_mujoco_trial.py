@@ -16,7 +16,7 @@ update); the median over all trials of all repetitions is printed, for wall time
 the process's CPU time (on a loaded machine the wall time also counts waiting for a core;
 the CPU time does not). Target: ratio <= 1.10.
 
-Run: python bench/bench_mujoco_trial.py [--reps 3] [--trials 8]
+Run: python bench/bench_mujoco_trial.py [--reps 3] [--trials 20]
 """
 
 from __future__ import annotations
@@ -90,7 +90,7 @@ def one_run(prep, n: int, out: Path) -> dict[str, list[float]]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--trials", type=int, default=8)
+    ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--scenario", default="ellipse")
     args = ap.parse_args()
     prep = prepare(config.load(args.scenario, {"plant.kind": "mujoco", "ilc.trials": args.trials}))
