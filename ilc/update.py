@@ -158,7 +158,9 @@ class DLRPController:
         s = sector_of(theta, self._n)
         ff = self._ff.at(i, frac, self._ff.values[s])
         dx = np.asarray(x, float) - self._ff.at(i, frac, self._prev)
-        return ff + self._K1[s] @ dx
+        # ndarray.dot: the same BLAS product as `@` (bit for bit), without matmul's
+        # per-call dispatch, which costs more than the 2x3 product itself
+        return ff + self._K1[s].dot(dx)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from sim.metrics import mismatch_metrics
 from sim.plant import Plant, StartMotion
 
 TrialCallback = Callable[[int, TrialData, dict], None]
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -104,7 +105,8 @@ def _store_extras(store: dict[str, np.ndarray], new: dict, j: int, n: int) -> No
         buf = store.get(key)
         if buf is None:
             buf = store[key] = np.full((n, *np.shape(value)), np.nan)
-        if type(value) is float or (type(value) is np.ndarray and value.dtype == np.float64):
+        kind = type(value)
+        if kind is float or kind is np.float64 or (kind is np.ndarray and value.dtype == _F64):
             buf[j] = value
         else:
             buf[j] = np.asarray(value, float)
