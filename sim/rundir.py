@@ -211,16 +211,37 @@ class RunLock:
                 pass
 
 
-def check_out_dir(out: Path, force: bool = False) -> None:
-    """Refuse an output folder a run may not write into, before any work is done: an
-    existing earlier run without `force` (never overwritten silently), a non-empty folder
-    that holds no run (never cleared, even with force), a path that is not a folder."""
+def _refuse_if_locked(out: Path) -> None:
+    """One line if another process holds `out`'s lock (a probe: taken and dropped at once)."""
+    try:
+        fd = os.open(out / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return  # no lock file (or unreadable): RunLock.acquire decides later
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+        raise JetracerError(
+            f"output directory {out} is in use by another run (pid {pid}); wait for it to end "
+            "or choose another --out"
+        ) from None
+    finally:
+        os.close(fd)  # closing drops the probe's lock
+
+
+def check_out_dir(out: Path, force: bool = False, *, lock_held: bool = False) -> None:
+    """Refuse an output folder a run may not write into, before any work is done: a folder
+    another run holds (unless `lock_held`: this run holds it), an existing earlier run
+    without `force` (never overwritten silently), a non-empty folder that holds no run
+    (never cleared, even with force), a path that is not a folder."""
     out = Path(out)
     if not out.exists() and not out.is_symlink():
         check_writable(out)  # under a file, read-only, no permission
         return
     if not out.is_dir() or out.is_symlink():
         raise JetracerError(f"output path {out} exists and is not a directory")
+    if not lock_held:
+        _refuse_if_locked(out)  # a live run's folder is refused as such, --force or not
     if not any(p.name != LOCK_FILE for p in out.iterdir()):
         return
     if not is_run_dir(out):
@@ -237,9 +258,10 @@ def check_out_dir(out: Path, force: bool = False) -> None:
 def prepare_out_dir(out: Path, force: bool = False) -> None:
     """Create `out`; with `force`, first empty an earlier run's folder of everything in it
     (files the new run does not write, such as an exported schedule.csv, must not be left
-    beside its files). Refusals as check_out_dir."""
+    beside its files). Called by RunWriter with this run's lock held; refusals as
+    check_out_dir."""
     out = Path(out)
-    check_out_dir(out, force)
+    check_out_dir(out, force, lock_held=True)
     if out.is_dir():
         for entry in out.iterdir():
             if entry.name == LOCK_FILE:

@@ -160,7 +160,8 @@ def test_two_runs_into_one_folder(tmp_path, capsys):
     held = RunLock(out).acquire()  # another run owns the folder
     try:
         assert _run(out) == 2
-        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("jetracer")]
+        # refused before the run is prepared: the one line is all of stderr
+        err = capsys.readouterr().err.splitlines()
         assert len(err) == 1 and f"pid {os.getpid()}" in err[0] and "in use" in err[0]
         assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]  # nothing written
     finally:
