@@ -16,7 +16,7 @@ Frequency grid (`FREQ_GRID`): w = 0 (limit), 401 log-spaced points 1e-4..1e4 rad
 (G(inf) = D0), then a bounded scalar refinement in log w between the neighbours of the
 largest grid value.
 
-Structural fact (found while building this, beyond NOTES.md): for every ILC process of the
+Structural fact (found while building this, beyond docs/theory.md §5): for every ILC process of the
 form (13), whatever At, Bt, Ct, K1, K2, C_c = -Ct A_c and D0_c = I - Ct B0_c, so every
 (eta, e) with A_c eta + B0_c e = 0 is a standstill (eta' = 0, e_{k+1} = e_k): Lemma 1's
 characteristic polynomial vanishes at (s, z) = (0, 1), G(0) = I wherever the limit exists,

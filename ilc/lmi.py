@@ -40,7 +40,7 @@ How a design is computed (all of it documented in `synthesize`):
    <= CHECK_TOL (non-strict), strictly negative on the face, Y, Z (or G_Y + G_Y',
    G_Z + G_Z') positive definite. A failed check raises JetracerError.
 
-Lemma 3 form used (NOTES.md section 2, checked here): with AG = A G_Y + B N,
+Lemma 3 form used (docs/theory.md §4, checked here): with AG = A G_Y + B N,
 CG = C G_Y + D N, BG = B0 G_Z + B M, DG = D0 G_Z + D M, per-vertex Y_j, Z_j and common
 G_Y, G_Z, N, M, eps > 0,
 
@@ -732,7 +732,7 @@ def _finish(
         )
     d = system.unpack(x)
     K1, K2 = gains_of(d)
-    # numpy re-check (REFERENCE.md: status optimal is not proof).
+    # numpy re-check (docs/theory.md §11: status optimal is not proof).
     lmi_blocks = [b for b, blk in enumerate(system.blocks) if blk.name.startswith("lmi")]
     worst, worst_face = -np.inf, -np.inf
     for j, b in enumerate(lmi_blocks):

@@ -1,4 +1,4 @@
-"""The gains printed in the paper (Sec. 4), signs as reconstructed in NOTES.md section 3.
+"""The gains printed in the paper (Sec. 4), signs as reconstructed in docs/theory.md §6.
 
 Reference data for tests and for comparison tables; the rig designs its own gains.
 """
@@ -21,7 +21,7 @@ def paper_quadrant_gains() -> tuple[np.ndarray, np.ndarray]:
     """K1, K2 for the four quadrants, shape (4, 2, 3).
 
     The paper prints quadrants 1 and 2; quadrants 3 and 4 follow from the same sign rule
-    (first rows carry sign(cos), sign(sin) of the quadrant centre), NOTES.md section 3.
+    (first rows carry sign(cos), sign(sin) of the quadrant centre), docs/theory.md §6.
     """
     K1 = np.zeros((4, 2, 3))
     K2 = np.zeros((4, 2, 3))

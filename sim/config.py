@@ -868,7 +868,7 @@ def _check_tyre_payload(tc: TyreConfig, pc: PayloadConfig, plant: PlantConfig) -
 
 
 def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_dir: str):
-    """Make the waypoint path absolute and fill trial 1's input (NOTES.md section 4: the
+    """Make the waypoint path absolute and fill trial 1's input (docs/theory.md §7: the
     paper's v = omega = 1 at T = 2 pi, scaled as 2 pi / T when the path is driven in T)."""
     if ref.kind == "waypoints":
         path = Path(ref.file)

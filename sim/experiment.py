@@ -1,6 +1,6 @@
 """The ILC experiment loop, plant-agnostic: trial after trial, learn between trials.
 
-Every trial starts on the reference (x_k(0) = s_ref(0), NOTES.md section 4). Trial 1 plays
+Every trial starts on the reference (x_k(0) = s_ref(0), docs/theory.md §7). Trial 1 plays
 the initial input; after each trial the error e_k (theta unwrapped), its derivative and the
 learning law give the controller of the next trial.
 

@@ -249,7 +249,7 @@ class MujocoParams:
     """Settings of the MuJoCo plant (the scenario's [plant] section)."""
 
     model_path: Path = DEFAULT_MODEL_PATH  # MJCF file; default the packaged car
-    control_period: float = 0.06  # s, robot loop period; NOTES.md sec. 5 (60 ms)
+    control_period: float = 0.06  # s, robot loop period; docs/theory.md §8 (60 ms)
     friction: float = 1.0  # 1, sliding mu of tyre on floor; dry floor (estimate)
     patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
     friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1 (last repeats);
@@ -433,7 +433,7 @@ class MujocoPlant:
         self._tyre = [m.geom(f"tyre_{w}").id for w in WHEELS]
         floor = m.geom("floor")
         if int(floor.type[0]) != mujoco.mjtGeom.mjGEOM_PLANE:
-            raise JetracerError("model geom 'floor' must be a plane (REFERENCE.md)")
+            raise JetracerError("model geom 'floor' must be a plane (docs/theory.md §9)")
         self._floor_half = (float(floor.size[0]), float(floor.size[1]))  # m; 0 = infinite
 
         def adr(name: str, dim: int) -> int:
@@ -484,7 +484,9 @@ class MujocoPlant:
         self.track = float(kl[1] - kr[1])  # m, between the steering pivots
         tyre = m.geom("tyre_rl")
         if int(tyre.type[0]) not in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
-            raise JetracerError("model tyre geoms must be spheres or ellipsoids (REFERENCE.md)")
+            raise JetracerError(
+                "model tyre geoms must be spheres or ellipsoids (docs/theory.md §9)"
+            )
         self.wheel_radius = float(tyre.size[0])  # m
         cog = m.site("cog")
         if cog.bodyid[0] != self._body_chassis:

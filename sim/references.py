@@ -3,7 +3,7 @@ experiment (Sec. 6.2) and user waypoints, each driven over a chosen duration T.
 
 A reference is a position p(t) = [x(t), y(t)] on [0, T] with analytic (or spline)
 first and second time derivatives. The heading is the tangent angle atan2(ydot, xdot),
-unwrapped so it is continuous (the paper's theta_ref, NOTES.md section 4).
+unwrapped so it is continuous (the paper's theta_ref, docs/theory.md §7).
 """
 
 from __future__ import annotations
@@ -249,7 +249,7 @@ def lissajous(a: float = 1.0, b: float = 2.0, delta: float = np.pi / 2, duration
 
 
 def u_shape(duration: float = 20.0):
-    """Sec. 6.2 (signs reconstructed, NOTES.md section 5): x(s) = -0.5 (4 (s - 0.5))^2 + 2,
+    """Sec. 6.2 (signs reconstructed, docs/theory.md §7): x(s) = -0.5 (4 (s - 0.5))^2 + 2,
     y(s) = 2 / (1 + exp(-10 (s - 0.5))), s = t / T in [0, 1]. About 5.1 m long."""
     T = _check_duration(duration)
     k = 1.0 / T

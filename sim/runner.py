@@ -144,7 +144,7 @@ def design_schedule(
             for sec in part.sectors
         ]
         return GainSchedule(K1, K2), {
-            "source": "paper (Sec. 4, NOTES.md section 3)",
+            "source": "paper (Sec. 4, docs/theory.md §6)",
             "sectors": sectors,
             "start_window": 0.0,
         }

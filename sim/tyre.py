@@ -1,6 +1,6 @@
 """Tyre forces below the friction limit for the MuJoCo car (docs/tyre_model.md).
 
-MuJoCo's soft contacts are nearly kinematic below the friction limit (REFERENCE.md). With
+MuJoCo's soft contacts are nearly kinematic below the friction limit (docs/theory.md §9). With
 `model = "dugoff"` the tyre contacts keep only their normal force (condim 1, frictionless)
 and every physics step the tangential force of each tyre comes from its slip instead:
 

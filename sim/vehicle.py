@@ -20,7 +20,7 @@ class VehicleParams:
 
     wheelbase: float = 0.15  # m, L; the paper, Sec. 3
     track: float = 0.16  # m, front track width D; estimate for the JetRacer chassis
-    delta_max: float = np.deg2rad(30.0)  # rad, bicycle steering limit; NOTES.md sec. 1
+    delta_max: float = np.deg2rad(30.0)  # rad, bicycle steering limit; docs/theory.md §2
     v_max: float = 2.5  # m/s, top speed; JetRacer estimate
     v_min: float = 0.0  # m/s, no reversing in the paper's experiments
 

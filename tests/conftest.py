@@ -49,7 +49,7 @@ def cli():
 def paper_ellipse_experiment(n_trials: int = 3, dt: float = 0.05):
     """(reference samples, result) of a small, fast experiment: the paper's ellipse on the
     fixed-step kinematic plant with the paper's quadrant gains and u_1: v = omega = 1
-    (NOTES.md section 4)."""
+    (docs/theory.md §7)."""
     from ilc.paper import paper_quadrant_gains
     from ilc.update import DLRPLaw, GainSchedule
     from sim.experiment import run_experiment

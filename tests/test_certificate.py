@@ -5,7 +5,7 @@ With K = [[a1, a2, 0], [0, 0, k]] and n = [cos th, sin th, 0], w = [-sin th, cos
   B(th) K = n (a1, a2, 0) + e3 (0, 0, k), so
   eig(I - B K2) = {1 (left eigenvector w), 1 - a.n, 1 - k},
   eig(B K1)     = {0 (left eigenvector w), a.n, k},
-and w' G(s) = w' for every s, G(0) = I (NOTES.md facts 1 and 3).
+and w' G(s) = w' for every s, G(0) = I (docs/theory.md §5 items 1 and 3).
 """
 
 import numpy as np

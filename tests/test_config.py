@@ -44,7 +44,7 @@ def test_resolved_scenario_round_trips_through_toml():
 
 
 def test_paper_initial_inputs():
-    # NOTES.md section 4: ellipse v = omega = 1; Lissajous omega = +1 then -1 at pi (T = 2 pi).
+    # docs/theory.md §7: ellipse v = omega = 1; Lissajous omega = +1 then -1 at pi (T = 2 pi).
     e = config.load("ellipse").initial_input
     assert (e.v, e.omega, e.omega_flip_at) == (1.0, 1.0, None)
     li = config.load("lissajous").initial_input

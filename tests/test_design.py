@@ -28,7 +28,7 @@ def _snap(K: np.ndarray) -> np.ndarray:
 def test_single_polytope_is_mostly_zero_filled(lemma):
     # Paper Sec. 4, one polytope over {pi/4, 3pi/4, 5pi/4, 7pi/4}:
     # K1 = [[0,0,0],[0,0,-0.0817]], K2 = [[0,0,0],[0,0,0.4525]]. Same zero pattern and
-    # signs (NOTES.md section 3), not the same digits.
+    # signs (docs/theory.md §6), not the same digits.
     d = design_gains(1, 4, lemma=lemma)
     (s,) = d.sectors
     np.testing.assert_allclose(s.vertices, np.pi / 4 * np.array([1, 3, 5, 7]), atol=1e-12)
@@ -41,7 +41,7 @@ def test_single_polytope_is_mostly_zero_filled(lemma):
 
 @pytest.mark.parametrize("lemma", [2, 3])
 def test_quadrant_controllers_have_paper_zero_pattern_and_signs(lemma):
-    # Paper Sec. 4 quadrant gains (NOTES.md section 3): first rows follow (sign cos,
+    # Paper Sec. 4 quadrant gains (docs/theory.md §6): first rows follow (sign cos,
     # sign sin) of the quadrant, K1 negative (damping), K2 positive; the theta column only
     # in the omega row. ilc.paper.paper_quadrant_gains extends quadrants 1-2 to all four.
     d = design_gains(4, lemma=lemma)
@@ -95,7 +95,7 @@ def test_to_dict_shape_and_certificate_values():
     assert s0["lo"] == 0.0 and s0["hi"] == pytest.approx(np.pi / 2, abs=1e-6)
     assert s0["vertices"] == [pytest.approx(np.pi / 4, abs=1e-6)]
     assert np.shape(s0["K1"]) == (2, 3) and np.shape(s0["K2"]) == (2, 3)
-    # NOTES.md facts 1-3 for every sector: margin 0, rank condition fails, rho 1, G(0) = I
+    # docs/theory.md §5 items 1-3 for every sector: margin 0, rank condition fails, rho 1, G(0) = I
     assert s0["margin"] == 0.0 and s0["strictly_feasible"] is False
     c = s0["certificate"]
     assert c["rank_condition"] is False and c["rho_learning"] == 1.0 and c["max_rho_G"] == 1.0

@@ -86,7 +86,7 @@ def test_u_shape_at_robot_speed_converges():
 
 
 def test_lissajous_with_the_steering_limit_is_flagged_and_measured():
-    # NOTES.md fact 5: the loop tips need ~67.6 deg; the JetRacer steers 30 deg.
+    # docs/theory.md §5 item 5: the loop tips need ~67.6 deg; the JetRacer steers 30 deg.
     from ilc.errors import JetracerError
 
     with pytest.raises(JetracerError, match="steering 67.6 deg exceeds the limit 30 deg"):

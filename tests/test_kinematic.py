@@ -41,7 +41,7 @@ def test_rk45_matches_the_closed_form_for_a_smooth_input():
 
 
 def test_steering_limit_clips_omega():
-    # |delta| <= delta_max means |omega| <= v tan(delta_max) / L (NOTES.md section 1).
+    # |delta| <= delta_max means |omega| <= v tan(delta_max) / L (docs/theory.md §2).
     veh = VehicleParams()
     plant = KinematicPlant(veh, KinematicParams(integrator="fixed", limits=True))
     plant.reset(np.zeros(3), 1)

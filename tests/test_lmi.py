@@ -44,7 +44,7 @@ def _lemma3_dual_lyapunov(v: DLRPPlant, K1, K2, Y, Z) -> np.ndarray:
 
 
 def test_random_dlrps_lemma3_feasible_where_lemma2_is_and_gains_pass_lemma1():
-    # NOTES.md section 2: on random general DLRPs the Lemma 3 form and Lemma 2 were feasible
+    # docs/theory.md §4: on random general DLRPs the Lemma 3 form and Lemma 2 were feasible
     # for the same cases and every gain pair passed the frequency test. Here: 16 seeded
     # DLRPs (3 states, 2 inputs, 2 outputs, 2 vertices). Every strictly feasible design of
     # either lemma must pass Lemma 1 at every vertex (independent test), and Lemma 3 must
@@ -80,7 +80,7 @@ def test_random_dlrps_lemma3_feasible_where_lemma2_is_and_gains_pass_lemma1():
 
 
 def test_returned_point_passes_numpy_recheck():
-    # REFERENCE.md: 'optimal' is not proof; recompute LMI (17) from the returned Y, Z, N, M.
+    # docs/theory.md §11: 'optimal' is not proof; recompute LMI (17) from the returned Y, Z, N, M.
     vs = _random_dlrp(0)
     r = synthesize(vs, lemma=2)
     d = r.lyapunov
@@ -98,7 +98,7 @@ def test_returned_point_passes_numpy_recheck():
 
 @pytest.mark.parametrize("lemma", [2, 3])
 def test_paper_plant_margin_is_zero_and_gains_are_nonstrict(lemma):
-    # NOTES.md facts 1-2: for At = 0, Bt = B(th), Ct = I the strict LMI is infeasible (best
+    # docs/theory.md §5 items 1-2: for At = 0, Bt = B(th), Ct = I the strict LMI is infeasible (best
     # margin 0); the design returns the non-strict gains, flagged, and they satisfy the
     # LMI to CHECK_TOL (relative) and strictly on the reduced face.
     r = synthesize(ilc_vertices([np.pi / 4]), lemma=lemma)
@@ -111,8 +111,8 @@ def test_paper_plant_margin_is_zero_and_gains_are_nonstrict(lemma):
 
 
 def test_full_rank_ilc_process_is_still_only_nonstrictly_feasible():
-    # Beyond NOTES.md: even where the rank condition holds (rank Ct Bt = p), the ILC process
-    # (13) has the p-dimensional standstill subspace, so the margin is 0 and exactly p
+    # Beyond docs/theory.md §5: even where the rank condition holds (rank Ct Bt = p), the ILC
+    # process (13) has the p-dimensional standstill subspace, so the margin is 0 and exactly p
     # directions are removed; the analytic centre then learns dead-beat (rho(D0) ~ 0).
     rng = np.random.default_rng(0)
     At, Bt, Ct = (rng.standard_normal((3, 3)) for _ in range(3))

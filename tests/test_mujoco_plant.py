@@ -61,7 +61,7 @@ def test_model_geometry_is_the_vehicle(plant):
     chassis = m.body("chassis").id
     assert m.body_subtreemass[chassis] == pytest.approx(1.2, abs=1e-12)
     np.testing.assert_allclose(d.subtree_com[chassis], d.site_xpos[m.site("cog").id], atol=1e-12)
-    # REFERENCE.md's solver settings
+    # docs/theory.md §9's solver settings
     assert m.opt.timestep == 0.002
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC

@@ -228,7 +228,7 @@ def test_bad_options_are_refused(opts, match):
 
 # --- End to end: the paper's ellipse (Sec. 5.1), kinematic plant, input held per 20 ms ---
 
-# The paper's printed quadrant gains (NOTES.md sec. 3): no LMI solve, the published numbers.
+# The paper's printed quadrant gains (docs/theory.md §6): no LMI solve, the published numbers.
 BASE = {"plant.integrator": "fixed", "ilc.trials": 30, "ilc.gains": "paper"}
 # case: (overrides, bound on trial 30's rms_error, measured value). The plain law reaches
 # 6.6e-4; the bounds are the measured values with about 1.5x headroom, so a regression of
@@ -289,7 +289,7 @@ def test_forgetting_floor_grows_with_lambda():
 
 
 def test_projection_stops_wind_up_when_a_limit_binds():
-    # Steering limit 15 deg against the 16.7 deg the ellipse needs (NOTES.md fact 5): the
+    # Steering limit 15 deg against the 16.7 deg the ellipse needs (docs/theory.md §5 item 5): the
     # reference is infeasible, the error stays ~9e-2 either way. Without P the learned
     # steering runs 2.5 rad/s past the limit (measured); with P it stays on it.
     over = {"plant.limits": True, "vehicle.steering_limit_deg": 15.0, "allow_infeasible": True}

@@ -1,7 +1,7 @@
 """The rerun recording: entities, timelines, values read back equal to what was logged,
 the blueprint, `rerun rrd verify`, reproducibility, and survival of a SIGKILL.
 
-Everything is read back with rerun.chunk.RrdReader (shared/REFERENCE.md, rerun 0.41).
+Everything is read back with rerun.chunk.RrdReader (docs/theory.md §10, rerun 0.41).
 """
 
 from __future__ import annotations
@@ -407,7 +407,7 @@ def test_recording_id_and_blueprint(run):
 
 @pytest.fixture(scope="module")
 def rerun_cli(tmp_path_factory):
-    """The rerun CLI with a scratch HOME and analytics off (shared/REFERENCE.md)."""
+    """The rerun CLI with a scratch HOME and analytics off (docs/theory.md §10)."""
     if not RERUN.exists():
         pytest.skip("rerun CLI not installed next to the interpreter")
     env = {**os.environ, "HOME": str(tmp_path_factory.mktemp("home"))}

@@ -1,4 +1,4 @@
-"""References of the paper (Sec. 5, 6.2) and user waypoints; NOTES.md sections 3-5."""
+"""References of the paper (Sec. 5, 6.2) and user waypoints; docs/theory.md §5-§7."""
 
 import numpy as np
 import pytest
@@ -32,7 +32,7 @@ def test_ellipse_formula_and_tangent_heading():
     np.testing.assert_allclose(s.state[:, 1], y, atol=1e-12)
     # theta_ref = atan2(ydot, xdot), unwrapped: one full turn over the lap.
     np.testing.assert_allclose(s.state[-1, 2] - s.state[0, 2], 2 * np.pi, atol=1e-9)
-    # Path speed 1..2 m/s at T = 2 pi (NOTES.md section 4).
+    # Path speed 1..2 m/s at T = 2 pi (docs/theory.md §7).
     fine = ellipse().sample(np.linspace(0, 2 * np.pi, 4001))
     np.testing.assert_allclose([fine.speed.min(), fine.speed.max()], [1.0, 2.0], atol=1e-6)
 
@@ -50,7 +50,7 @@ def test_heading_is_continuous_even_on_a_coarse_grid():
 
 
 def test_curvature_facts_of_notes_section_3():
-    # NOTES.md fact 5: the Lissajous needs about 67.6 deg of steering at the loop tips,
+    # docs/theory.md §5 item 5: the Lissajous needs about 67.6 deg of steering at the loop tips,
     # curvature about 16.2 1/m; the ellipse about 16.7 deg; the U-shape about 14.3 deg.
     # The notes print one decimal: tolerance 0.05 deg / 0.05 1/m.
     ls = lissajous().sample(np.linspace(0, 2 * np.pi, 20001))
@@ -58,7 +58,7 @@ def test_curvature_facts_of_notes_section_3():
     assert abs(_steer_deg(lissajous()) - 67.6) < 0.05
     assert abs(_steer_deg(ellipse()) - 16.7) < 0.05
     assert abs(_steer_deg(u_shape()) - 14.3) < 0.05
-    # U-shape length about 5.1 m (NOTES.md section 5).
+    # U-shape length about 5.1 m (docs/theory.md §7).
     assert abs(path_length(u_shape()) - 5.1) < 0.05
 
 

@@ -47,7 +47,7 @@ def test_fit_circle_is_exact_on_an_arc():
 @pytest.mark.parametrize("delta", [0.1, 0.25, 0.4])
 def test_low_speed_radius_is_kinematic(dry, v, delta):
     # The paper's no-slip regime (Sec. 3, eq. 24): at v <= 0.3 m/s on mu = 1 the rear axle
-    # turns on R = L / tan(delta). Issue #4's tolerance is 3 percent. REFERENCE.md:
+    # turns on R = L / tan(delta). Issue #4's tolerance is 3 percent. docs/theory.md §9:
     # native soft contacts creep by ~a_c solref/2, i.e. an apparent slip angle under
     # 1 deg, so the sideslip at the CoG is the kinematic atan(l_r tan(delta) / L) within
     # 1 deg.

@@ -26,7 +26,7 @@ def test_ackermann_zero_is_straight():
 
 
 def test_ackermann_inner_wheel_turns_more():
-    # NOTES.md sec. 1: for delta > 0 (left turn) the left wheel is the inner one.
+    # docs/theory.md §2: for delta > 0 (left turn) the left wheel is the inner one.
     d = DELTAS[DELTAS > 0]
     left, right = ackermann_angles(d, L, D)
     assert np.all(left > d) and np.all(d > right) and np.all(right > 0)
@@ -44,7 +44,7 @@ def test_ackermann_mirror_symmetry():
 
 
 def test_ackermann_equals_eq21_arctan_form():
-    # eq. 21 as written in NOTES.md: delta_in/out = arctan(L tan d / (L -+ (D/2) tan d));
+    # eq. 21 as written in docs/theory.md §2: delta_in/out = arctan(L tan d / (L -+ (D/2) tan d));
     # delta = 0 is left out (the ratio form is 0/0-free there anyway). 1e-12: two
     # evaluations of the same closed form in double precision.
     d = DELTAS[DELTAS != 0]

@@ -1,8 +1,8 @@
 <!--
   Waveshare JetRacer: four-wheel car, front Ackermann steering, one DC motor per rear wheel.
 
-  Units: SI (m, kg, s, rad, N, N m). Sources: "paper" = Zaborniak et al. 2025 (NOTES.md);
-  "vehicle.py" = sim/vehicle.py VehicleParams; "REF" = shared/REFERENCE.md (MuJoCo facts);
+  Units: SI (m, kg, s, rad, N, N m). Sources: "paper" = Zaborniak et al. 2025 (docs/theory.md);
+  "vehicle.py" = sim/vehicle.py VehicleParams; "REF" = docs/theory.md §9 (MuJoCo facts);
   "est." = our estimate for the JetRacer (no datasheet at hand), to be replaced by measurement.
 
   Frames: the chassis body origin lies at mid-wheelbase on the centre line, at wheel-centre
