@@ -140,6 +140,16 @@ def check_writable(out: Path, what: str = "--out") -> Path:
     return out
 
 
+def _in_use(out: Path, fd: int) -> JetracerError:
+    """The refusal of a folder whose lock another run holds; fd is open on the lock file,
+    which names the holder's pid."""
+    pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+    return JetracerError(
+        f"output directory {out} is in use by another run (pid {pid}); wait for it to end "
+        "or choose another --out"
+    )
+
+
 class RunLock:
     """Exclusive ownership of a run directory: `<out>/.jetracer-ilc.lock`, flock'ed while the
     run writes. Acquiring it creates `out` (the first write, so an unwritable or read-only
@@ -165,12 +175,9 @@ class RunLock:
                 try:
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
-                    pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                    error = _in_use(out, fd)
                     os.close(fd)
-                    raise JetracerError(
-                        f"output directory {out} is in use by another run (pid {pid}); wait "
-                        "for it to end or choose another --out"
-                    ) from None
+                    raise error from None
                 # the holder before us may have removed the file after we opened it
                 if os.path.exists(self.path) and os.stat(self.path).st_ino == os.fstat(fd).st_ino:
                     break
@@ -220,11 +227,7 @@ def _refuse_if_locked(out: Path) -> None:
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
-        pid = os.read(fd, 32).decode(errors="replace").strip() or "?"
-        raise JetracerError(
-            f"output directory {out} is in use by another run (pid {pid}); wait for it to end "
-            "or choose another --out"
-        ) from None
+        raise _in_use(out, fd) from None
     finally:
         os.close(fd)  # closing drops the probe's lock
 
