@@ -138,7 +138,9 @@ def _diff_json(a, b, where: str, out: list[str]) -> None:
 def compare_case(before: Path, after: Path) -> list[str]:
     """Differences between two run directories of one case (empty: bit-identical)."""
     problems: list[str] = []
-    for npz in sorted({p.name for p in before.glob("*.npz")} | {p.name for p in after.glob("*.npz")}):
+    for npz in sorted(
+        {p.name for p in before.glob("*.npz")} | {p.name for p in after.glob("*.npz")}
+    ):
         if not (before / npz).exists() or not (after / npz).exists():
             problems.append(f"{npz}: missing on one side")
             continue
