@@ -15,7 +15,8 @@ import numpy as np
 from ilc.paper import paper_quadrant_gains
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule
 from sim.experiment import run_trial
-from sim.kinematic import KinematicParams, KinematicPlant
+from sim.kinematic import KinematicPlant
+from sim.params import PlantParams
 from sim.references import ellipse, time_grid
 
 
@@ -26,7 +27,7 @@ def main(reps: int = 50) -> None:
     law = DLRPLaw(GainSchedule(*paper_quadrant_gains()))
     u1 = np.ones((len(t), 2))
     for integrator, n in (("fixed", reps), ("rk45", max(3, reps // 10))):
-        plant = KinematicPlant(params=KinematicParams(integrator=integrator))
+        plant = KinematicPlant(params=PlantParams(integrator=integrator))
         first = run_trial(
             plant,
             law.controller(run_trial(plant, FeedforwardController(t, u1), t, r.state), r.state),

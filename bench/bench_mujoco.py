@@ -22,7 +22,8 @@ import time
 import mujoco
 import numpy as np
 
-from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.mujoco_plant import MujocoPlant
+from sim.params import PlantParams
 from sim.vehicle import VehicleParams
 
 T = 2 * math.pi  # s, trial duration (the paper's ellipse, t in [0, 2 pi])
@@ -73,7 +74,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=31, help="interleaved repetitions")
     args = ap.parse_args()
 
-    plant = MujocoPlant(VehicleParams(), MujocoParams())
+    plant = MujocoPlant(VehicleParams(), PlantParams(kind="mujoco"))
     n = int(round(T / plant.control_period))
     m, d = plant.model, mujoco.MjData(plant.model)  # same compiled model, own data
     plant.reset(np.zeros(3), trial=1)

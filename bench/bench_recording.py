@@ -34,6 +34,7 @@ from ilc.paper import paper_quadrant_gains
 from ilc.update import DLRPLaw, GainSchedule
 from sim.channels import EXPERIMENT_CHANNELS, group_columns
 from sim.experiment import run_experiment
+from sim.params import PlantParams
 from sim.recording import Recorder
 from sim.recording.arrow import SCALARS, scalars_arrow, send_chunk, time_column
 from sim.references import ellipse, time_grid
@@ -47,18 +48,18 @@ def make_plant(kind: str, dt: float):
     """(plant, description) for 'mujoco', 'kinematic' or 'auto'; period dt s."""
     if kind in ("auto", "mujoco"):
         try:
-            from sim.mujoco_plant import MujocoParams, MujocoPlant
+            from sim.mujoco_plant import MujocoPlant
         except ImportError as exc:
             if kind == "mujoco":
                 raise
             print(f"note: MuJoCo plant unavailable ({exc}); using the kinematic plant")
         else:
-            params = MujocoParams(control_period=dt)
+            params = PlantParams(kind="mujoco", control_period=dt)
             plant = MujocoPlant(VehicleParams(), params)
             return plant, "MuJoCo plant (defaults, sim/models/jetracer.xml)"
-    from sim.kinematic import KinematicParams, KinematicPlant
+    from sim.kinematic import KinematicPlant
 
-    plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))
+    plant = KinematicPlant(params=PlantParams(control_period=dt, integrator="fixed"))
     return plant, "kinematic plant (fixed-step exact arcs)"
 
 

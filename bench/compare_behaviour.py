@@ -9,6 +9,9 @@ comparing after it:
     .venv/bin/python bench/compare_behaviour.py capture /tmp/11/after
     .venv/bin/python bench/compare_behaviour.py compare /tmp/11/before /tmp/11/after
 
+(`--ignore config --ignore run_id` when the refactor renamed a scenario key on purpose: the
+echo of the scenario and its hash then differ while every array and metric must not.)
+
 Each case runs through the command line (`jetracer-ilc run`, in process) with
 `--no-recording --no-figures`, so it goes through the same scenario parsing, build and run
 directory as a user's run. Compared: every array of trials.npz (exact equality, NaN equal
@@ -113,9 +116,9 @@ def capture(out: Path, only: list[str] | None = None) -> list[str]:
     return names
 
 
-def _strip(obj):
+def _strip(obj, ignore: tuple[str, ...] = ()):
     if isinstance(obj, dict):
-        return {k: _strip(v) for k, v in obj.items() if k not in VOLATILE}
+        return {k: _strip(v) for k, v in obj.items() if k not in VOLATILE + ignore}
     if isinstance(obj, list):
         return [_strip(v) for v in obj]
     return obj
@@ -135,8 +138,10 @@ def _diff_json(a, b, where: str, out: list[str]) -> None:
         out.append(f"{where}: {a!r} != {b!r}")
 
 
-def compare_case(before: Path, after: Path) -> list[str]:
-    """Differences between two run directories of one case (empty: bit-identical)."""
+def compare_case(before: Path, after: Path, ignore: tuple[str, ...] = ()) -> list[str]:
+    """Differences between two run directories of one case (empty: bit-identical);
+    `ignore`: top-level summary keys left out (e.g. config and run_id when a refactor
+    renamed a scenario key on purpose, which changes the scenario's echo and its hash)."""
     problems: list[str] = []
     for npz in sorted(
         {p.name for p in before.glob("*.npz")} | {p.name for p in after.glob("*.npz")}
@@ -154,13 +159,15 @@ def compare_case(before: Path, after: Path) -> list[str]:
                 elif not np.array_equal(x, y, equal_nan=True):
                     d = np.nanmax(np.abs(x.astype(float) - y.astype(float)))
                     problems.append(f"{npz}[{key}]: differs, max |diff| {d:.3g}")
-    sa = _strip(json.loads((before / "summary.json").read_text()))
-    sb = _strip(json.loads((after / "summary.json").read_text()))
+    sa = _strip(json.loads((before / "summary.json").read_text()), ignore)
+    sb = _strip(json.loads((after / "summary.json").read_text()), ignore)
     _diff_json(sa, sb, "summary", problems)
     return problems
 
 
-def compare(before: Path, after: Path, only: list[str] | None = None) -> dict[str, list[str]]:
+def compare(
+    before: Path, after: Path, only: list[str] | None = None, ignore: tuple[str, ...] = ()
+) -> dict[str, list[str]]:
     """{case: differences} over the cases found in `before` (and `only`, if given)."""
     result = {}
     for name, _, _ in CASES:
@@ -171,7 +178,7 @@ def compare(before: Path, after: Path, only: list[str] | None = None) -> dict[st
         if not (after / name).is_dir():
             result[name] = ["missing after"]
             continue
-        result[name] = compare_case(before / name, after / name)
+        result[name] = compare_case(before / name, after / name, ignore)
     return result
 
 
@@ -185,12 +192,20 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("before", type=Path)
     d.add_argument("after", type=Path)
     d.add_argument("--only", action="append")
+    d.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        help="top-level summary key to leave out (repeat), e.g. config, run_id",
+    )
     args = ap.parse_args(argv)
     if args.cmd == "capture":
         names = capture(args.out, args.only)
         print(f"captured {len(names)} cases into {args.out}")
         return 0
-    result = compare(args.before, args.after, args.only)
+    result = compare(args.before, args.after, args.only, tuple(args.ignore))
+    if args.ignore:
+        print(f"left out of the summaries: {', '.join(args.ignore)}")
     bad = 0
     for name, problems in result.items():
         print(f"{name}: {'identical' if not problems else 'DIFFERS'}")

@@ -18,17 +18,22 @@ the package docstring. ilc/ does not import sim/: the factory takes any referenc
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.fields import param
 from ilc.lifted import lifted_unicycle, unicycle_model
-from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, one_blas_thread, vehicle_polytope
+from ilc.options import LearningOptions, VehicleLike
 from ilc.trial import TrialData
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
+
+if TYPE_CHECKING:  # ilc.noilc imports cvxpy: loaded only when a norm-optimal law is built
+    from ilc.noilc import NOILCQP, InputPolytope, NOILCStep
 
 Frame = Literal["body", "world"]
 Linearize = Literal["reference", "previous"]
@@ -42,15 +47,6 @@ class ReferenceLike(Protocol):
 
     @property
     def inputs(self) -> np.ndarray: ...  # (S, 2) [v, omega] driving the reference
-
-
-class VehicleLike(Protocol):
-    """What the factory needs of the car (sim.vehicle.VehicleParams)."""
-
-    wheelbase: float  # m
-    delta_max: float  # rad
-    v_min: float  # m/s
-    v_max: float  # m/s
 
 
 def heading_frame(theta: np.ndarray) -> np.ndarray:
@@ -271,6 +267,8 @@ class NormOptimalLaw:
     def solver_for(self, state: np.ndarray, inputs: np.ndarray) -> NOILCStep | NOILCQP:
         """The update du(e, u) for the model linearised along a trial's state (S, 3) and
         input (S, 2) (its steps 0..S-2): closed form on G, or the constrained QP."""
+        from ilc.noilc import NOILCQP, NOILCStep
+
         if self.limits is None:
             return NOILCStep(
                 lifted_unicycle(state[:-1], inputs[:-1], self.dt), self.q, self.r, self.s
@@ -292,6 +290,8 @@ class NormOptimalLaw:
                 f"law 'noilc' was built for {len(self.reference_state)} samples, "
                 f"the trial has {len(prev.time)}"
             )
+        from ilc.noilc import one_blas_thread
+
         with one_blas_thread():  # bit-identical for any BLAS thread count
             du = self._update(prev)(prev.error[1:].ravel(), prev.input[:-1].ravel())
         u = np.array(prev.input, float)
@@ -402,24 +402,123 @@ class PurePursuitLaw:
 
 
 # ---------------------------------------------------------------------------------------
-# Factory
+# Options of each law (the scenario's [ilc.options], typed by ilc.law) and the one factory
 
-LAW_NAMES = ("dlrp", "p", "pd", "noilc", "feedback")
-_OPTIONS: dict[str, tuple[str, ...]] = {
-    "dlrp": ("schedule_on",),
-    "p": ("gamma_p", "feedback", "frame", "lead"),
-    "pd": ("gamma_p", "gamma_d", "feedback", "frame", "lead"),
-    "noilc": ("q", "r", "s", "linearize", "limits", "solver"),
-    "feedback": ("lookahead_min", "lookahead_time", "search_window"),
+Matrix = tuple[tuple[float, ...], ...]  # a 2x3 matrix as TOML writes it: [[..], [..]]
+
+
+def _m(rows: np.ndarray) -> Matrix:
+    return tuple(tuple(float(x) for x in row) for row in rows)
+
+
+_ZERO23: Matrix = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+_FRAME_DOC = "body (columns e_long, e_lat, e_theta in the reference heading frame) | world"
+_FEEDBACK_DOC = "current-trial feedback K (2x3, rows v, omega; negative = damping), default 0"
+_LEAD_DOC = "samples l: the update reads the error at t_{j+l}"
+
+
+def _check_matrices(obj: Any, law: str, keys: tuple[str, ...]) -> None:
+    for key in keys:
+        object.__setattr__(obj, key, _m(_matrix(law, key, getattr(obj, key))))
+    lead = getattr(obj, "lead", 0)
+    if isinstance(lead, bool) or not isinstance(lead, int) or lead < 0:
+        raise JetracerError(
+            f"[ilc] lead for law '{law}' must be an integer >= 0 (samples), got {lead!r}"
+        )
+    _choice(law, "frame", obj.frame, ("body", "world"))
+
+
+@dataclass(frozen=True)
+class POptions:
+    """Options of law "p" (ArimotoLaw with gamma_d = 0)."""
+
+    gamma_p: Matrix = param(
+        _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]])),
+        "1/s, rad/(m s), 1/s",
+        "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+    )
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    frame: str = param("body", "", _FRAME_DOC)
+    lead: int = param(1, "", _LEAD_DOC)
+
+    def __post_init__(self) -> None:
+        _check_matrices(self, "p", ("gamma_p", "feedback"))
+
+
+@dataclass(frozen=True)
+class PDOptions:
+    """Options of law "pd" (ArimotoLaw)."""
+
+    gamma_p: Matrix = param(
+        _m(np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]])),
+        "1/s, rad/(m s), 1/s",
+        "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+    )
+    gamma_d: Matrix = param(
+        _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]])),
+        "-, rad/m, -",
+        "D learning matrix Gamma_d (2x3, rows v, omega); see ArimotoLaw",
+    )
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    frame: str = param("body", "", _FRAME_DOC)
+    lead: int = param(1, "", _LEAD_DOC)
+
+    def __post_init__(self) -> None:
+        _check_matrices(self, "pd", ("gamma_p", "gamma_d", "feedback"))
+
+
+@dataclass(frozen=True)
+class NOILCOptions:
+    """Options of law "noilc" (NormOptimalLaw)."""
+
+    q: tuple[float, ...] = param(
+        (1.0, 1.0, 1.0), "1/m^2, 1/m^2, 1/rad^2", "error weights on [e_x, e_y, e_theta] per sample"
+    )
+    r: tuple[float, ...] = param(
+        (1e-3, 1e-3), "(s/m)^2, (s/rad)^2", "input-change weights on [dv, domega] per sample"
+    )
+    s: tuple[float, ...] = param((0.0, 0.0), "", "input-size weights on [v, omega] (0: none)")
+    linearize: str = param(
+        "reference", "", "reference (G built once) | previous (along the last trial)"
+    )
+    limits: bool = param(False, "", "constrain u_{k+1} to the vehicle limits (a QP)")
+    solver: str = param("CLARABEL", "", "QP solver with limits: CLARABEL | OSQP")
+
+    def __post_init__(self) -> None:
+        for key, n in (("q", 3), ("r", 2), ("s", 2)):
+            object.__setattr__(
+                self, key, tuple(float(x) for x in _vector("noilc", key, getattr(self, key), n))
+            )
+        _choice("noilc", "linearize", self.linearize, ("reference", "previous"))
+        if not isinstance(self.limits, bool):
+            raise JetracerError(
+                f"[ilc] limits for law 'noilc' must be true or false, got {self.limits!r}"
+            )
+        _choice("noilc", "solver", self.solver, ("CLARABEL", "OSQP"))
+
+
+@dataclass(frozen=True)
+class FeedbackOptions:
+    """Options of law "feedback" (PurePursuitLaw)."""
+
+    lookahead_min: float = param(0.25, "m", "shortest look-ahead distance L_d")
+    lookahead_time: float = param(0.25, "s", "look-ahead time: L_d = max(min, time v_ref)")
+    search_window: float = param(1.0, "s", "closest point searched within +- this of t")
+
+    def __post_init__(self) -> None:
+        for key in ("lookahead_min", "lookahead_time", "search_window"):
+            object.__setattr__(self, key, _number("feedback", key, getattr(self, key)))
+
+
+# The options dataclass of each law: the one typed route from [ilc.options] to a law.
+LAW_OPTIONS: dict[str, type] = {
+    "dlrp": LearningOptions,
+    "p": POptions,
+    "pd": PDOptions,
+    "noilc": NOILCOptions,
+    "feedback": FeedbackOptions,
 }
-# Default learning matrices (body frame), see ArimotoLaw: (gamma_p, gamma_d) per law.
-DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
-    "p": (np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]]), np.zeros((2, 3))),
-    "pd": (
-        np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]]),
-        np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]]),
-    ),
-}
+LAW_NAMES = tuple(LAW_OPTIONS)
 
 
 def _matrix(name: str, key: str, value: Any) -> np.ndarray:
@@ -459,6 +558,13 @@ def _choice(name: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     return str(value)
 
 
+# Default learning matrices (body frame) of ArimotoLaw: (gamma_p, gamma_d) per law.
+DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "p": (np.array(POptions().gamma_p), np.zeros((2, 3))),
+    "pd": (np.array(PDOptions().gamma_p), np.array(PDOptions().gamma_d)),
+}
+
+
 def _check_grid(reference: ReferenceLike, dt: float) -> None:
     t = np.asarray(reference.time, float)
     if len(t) < 3 or abs((t[1] - t[0]) - dt) > 1e-9 * max(1.0, dt):
@@ -469,6 +575,32 @@ def _check_grid(reference: ReferenceLike, dt: float) -> None:
         )
 
 
+def law_options(name: str, options: Any = None) -> Any:
+    """The options dataclass of law `name` from an instance, a mapping of its keys (the
+    [ilc.options] table) or None (the defaults); unknown names or keys raise JetracerError
+    naming them."""
+    if name not in LAW_OPTIONS:
+        raise JetracerError(
+            f"[ilc] law = {name!r} is unknown; choose one of {', '.join(LAW_NAMES)}"
+        )
+    cls = LAW_OPTIONS[name]
+    if isinstance(options, cls):
+        return options
+    if options is not None and not isinstance(options, Mapping):
+        raise JetracerError(
+            f"[ilc] options of law '{name}' must be a {cls.__name__} or a table, got {options!r}"
+        )
+    opts = dict(options or {})
+    keys = [f.name for f in dataclasses.fields(cls)]
+    bad = sorted(set(opts) - set(keys))
+    if bad:
+        raise JetracerError(
+            f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: "
+            f"{', '.join(keys)})"
+        )
+    return cls(**opts)
+
+
 def make_law(
     name: str,
     *,
@@ -476,70 +608,70 @@ def make_law(
     reference: ReferenceLike,
     vehicle: VehicleLike,
     dt: float,
-    options: Mapping[str, Any] | None = None,
+    options: Any = None,
+    schedule_on: str = "measured",
+    first_input: np.ndarray | None = None,
+    start_window: float = 0.0,
 ) -> LearningLaw:
-    """The law `name` ("dlrp", "p", "pd", "noilc", "feedback") for one reference on the
-    trial grid of period dt (s); `options` are the law-specific keys of the scenario's
-    [ilc] table (see `_OPTIONS`); "dlrp" needs `schedule`. Unknown names or keys and bad
-    values raise JetracerError naming them."""
-    opts = dict(options or {})
-    if name not in _OPTIONS:
-        raise JetracerError(
-            f"[ilc] law = {name!r} is unknown; choose one of {', '.join(LAW_NAMES)}"
-        )
-    bad = sorted(set(opts) - set(_OPTIONS[name]))
-    if bad:
-        allowed = ", ".join(_OPTIONS[name]) or "none"
-        raise JetracerError(
-            f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: {allowed})"
-        )
+    """The one law factory: law `name` (LAW_NAMES) for one reference on the trial grid of
+    period dt (s), with its options (`law_options`: the law's options dataclass, a mapping
+    of its keys or None). "dlrp" needs `schedule` (K1, K2), takes `schedule_on` (which
+    heading selects the sector) and `first_input` u_1 (S, 2), which forgetting pulls
+    towards; `start_window` (s) the rectified start the design asks for, used where the
+    options leave it None. Bad names, keys and values raise JetracerError naming them."""
+    opts = law_options(name, options)
     _check_grid(reference, dt)
 
     if name == "dlrp":
         if schedule is None:
             raise JetracerError("[ilc] law 'dlrp' needs a gain schedule (K1, K2); none given")
-        on = _choice(
-            name, "schedule_on", opts.get("schedule_on", "measured"), ("measured", "reference")
+        on = _choice(name, "schedule_on", schedule_on, ("measured", "reference"))
+        if opts.start_window is None:
+            opts = dataclasses.replace(opts, start_window=float(start_window))
+        return DLRPLaw(
+            schedule,
+            schedule_on=on,  # type: ignore[arg-type]
+            options=opts,
+            first_input=first_input,
+            vehicle=vehicle if opts.project_inputs else None,
         )
-        return DLRPLaw(schedule, schedule_on=on)  # type: ignore[arg-type]
 
     if name in ("p", "pd"):
-        gp0, gd0 = DEFAULT_GAINS[name]
-        gp = _matrix(name, "gamma_p", opts.get("gamma_p", gp0))
-        gd = _matrix(name, "gamma_d", opts.get("gamma_d", gd0))
-        fb = _matrix(name, "feedback", opts.get("feedback", np.zeros((2, 3))))
-        frame = _choice(name, "frame", opts.get("frame", "body"), ("body", "world"))
-        lead = opts.get("lead", 1)
-        if isinstance(lead, bool) or not isinstance(lead, int) or lead < 0:
-            raise JetracerError(
-                f"[ilc] lead for law '{name}' must be an integer >= 0 (samples), got {lead!r}"
-            )
-        return ArimotoLaw(gp, gd, fb, frame=frame, lead=lead, name=name)  # type: ignore[arg-type]
+        gd = opts.gamma_d if name == "pd" else _ZERO23
+        return ArimotoLaw(
+            np.array(opts.gamma_p),
+            np.array(gd),
+            np.array(opts.feedback),
+            frame=opts.frame,  # type: ignore[arg-type]
+            lead=opts.lead,
+            name=name,
+        )
 
     kappa_max = float(np.tan(vehicle.delta_max) / vehicle.wheelbase)
     if name == "noilc":
-        kw: dict[str, Any] = {}
-        for key, n in (("q", 3), ("r", 2), ("s", 2)):
-            if key in opts:
-                kw[key] = _vector(name, key, opts[key], n)
-        if "linearize" in opts:
-            kw["linearize"] = _choice(
-                name, "linearize", opts["linearize"], ("reference", "previous")
-            )
-        limits = opts.get("limits", False)
-        if not isinstance(limits, bool):
-            raise JetracerError(
-                f"[ilc] limits for law 'noilc' must be true or false, got {limits!r}"
-            )
-        if limits:
-            kw["limits"] = vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
-        if "solver" in opts:
-            kw["solver"] = _choice(name, "solver", opts["solver"], ("CLARABEL", "OSQP"))
+        from ilc.noilc import vehicle_polytope
+
         return NormOptimalLaw(
-            np.asarray(reference.state, float), np.asarray(reference.inputs, float), dt, **kw
+            np.asarray(reference.state, float),
+            np.asarray(reference.inputs, float),
+            dt,
+            q=np.array(opts.q),
+            r=np.array(opts.r),
+            s=np.array(opts.s),
+            linearize=opts.linearize,  # type: ignore[arg-type]
+            limits=vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
+            if opts.limits
+            else None,
+            solver=opts.solver,
         )
 
     # name == "feedback"
-    kw = {key: _number(name, key, opts[key]) for key in _OPTIONS["feedback"] if key in opts}
     speed = np.asarray(reference.inputs, float)[:, 0]
-    return PurePursuitLaw(speed, dt, kappa_max, **kw)
+    return PurePursuitLaw(
+        speed,
+        dt,
+        kappa_max,
+        lookahead_min=opts.lookahead_min,
+        lookahead_time=opts.lookahead_time,
+        search_window=opts.search_window,
+    )

@@ -65,72 +65,71 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.fields import check_ranges, param
+
+
+class VehicleLike(Protocol):
+    """The car's input limits as the projection P needs them (sim.vehicle.VehicleParams)."""
+
+    wheelbase: float  # m
+    delta_max: float  # rad
+    v_min: float  # m/s
+    v_max: float  # m/s
 
 
 @dataclass(frozen=True)
 class LearningOptions:
-    """Options of eq. (O); the defaults switch every one off (the paper's law).
+    """Options of eq. (O) and (R): the options of the dlrp law (the scenario's
+    [ilc.options] with ilc.law = "dlrp"; the old spelling [learning] is accepted). The
+    defaults switch every one off: the paper's law, bit for bit."""
 
-    The vehicle limits are plain floats so that ilc/ knows nothing of sim/; they are needed
-    only with project_inputs.
-    """
-
-    q_filter_cutoff: float | None = None  # Hz, Butterworth cutoff f_c of Q; None = no Q
-    q_filter_order: int = 2  # n, Butterworth order (forward-backward doubles it to 2n)
-    gain_scale: float = 1.0  # g in K2 -> g K2, >= 0
-    forgetting: float = 0.0  # lambda in [0, 1), pull of u_{k+1} towards u_1
-    phase_lead: float = 0.0  # s, tau >= 0 in edot_k(t + tau)
-    project_inputs: bool = False  # apply P (the vehicle limits below) to the feedforward
-    v_min: float | None = None  # m/s, lowest speed (P only)
-    v_max: float | None = None  # m/s, top speed (P only)
-    delta_max: float | None = None  # rad, bicycle steering limit (P only)
-    wheelbase: float | None = None  # m, L (P only)
-    start_window: float = 0.0  # s, h >= 0 of eq. (R), the rectified start; 0 = off
+    q_filter_cutoff_hz: float | None = param(
+        None, "Hz", "zero-phase Butterworth Q-filter on the learned input (absent = off)", gt=0.0
+    )
+    q_filter_order: int = param(2, "", "Butterworth order n of the Q-filter (gain |H|^2)", ge=1)
+    gain_scale: float = param(1.0, "", "learning-gain scale g: K2 -> g K2", ge=0.0)
+    forgetting: float = param(
+        0.0, "", "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1", ge=0.0, lt=1.0
+    )
+    phase_lead: float = param(
+        0.0, "s", "phase lead tau: the update uses edot_k(t + tau)", ge=0.0
+    )
+    project_inputs: bool = param(
+        False, "", "project the learned feedforward onto the speed and steering limits"
+    )
+    start_window: float | None = param(
+        None,
+        "s",
+        "rectified start h (0 = off): for t < h the learner aims at a reference that leaves "
+        "at rest and joins the path at h (eq. R of ilc/options.py); default (None): what the "
+        "design model asks for, 4 (tau_v + delay_v) v(0) / v_peak with the lag model of "
+        "[design] (ilc.objective.start_window), 0 for the kinematic model and for the "
+        "printed gains",
+        ge=0.0,
+    )
 
     def __post_init__(self) -> None:
-        c = self.q_filter_cutoff
-        if c is not None and not (c > 0 and math.isfinite(c)):
-            raise JetracerError(f"learning q_filter_cutoff must be > 0 Hz, got {c}")
-        if not (isinstance(self.q_filter_order, int) and self.q_filter_order >= 1):
+        if not isinstance(self.q_filter_order, int) or isinstance(self.q_filter_order, bool):
             raise JetracerError(
-                f"learning q_filter_order must be an integer >= 1, got {self.q_filter_order}"
+                f"ilc.options.q_filter_order must be an integer >= 1, got {self.q_filter_order!r}"
             )
-        if not (self.gain_scale >= 0 and math.isfinite(self.gain_scale)):
-            raise JetracerError(f"learning gain_scale must be >= 0, got {self.gain_scale}")
-        if not 0 <= self.forgetting < 1:
-            raise JetracerError(f"learning forgetting must lie in [0, 1), got {self.forgetting}")
-        if not (self.phase_lead >= 0 and math.isfinite(self.phase_lead)):
-            raise JetracerError(f"learning phase_lead must be >= 0 s, got {self.phase_lead}")
-        if not (self.start_window >= 0 and math.isfinite(self.start_window)):
-            raise JetracerError(f"learning start_window must be >= 0 s, got {self.start_window}")
-        if self.project_inputs:
-            missing = [
-                k for k in ("v_min", "v_max", "delta_max", "wheelbase") if getattr(self, k) is None
-            ]
-            if missing:
-                raise JetracerError(
-                    "learning project_inputs needs the vehicle limits; missing "
-                    + ", ".join(missing)
-                )
-            if not self.v_min <= self.v_max:
-                raise JetracerError("learning projection needs v_min <= v_max")
-            if not (0 < self.delta_max < math.pi / 2 and self.wheelbase > 0):
-                raise JetracerError("learning projection needs 0 < delta_max < pi/2, wheelbase > 0")
+        check_ranges(self, "ilc.options")
 
     @property
     def active(self) -> bool:
         """Whether any option changes the paper's law."""
         return (
-            self.q_filter_cutoff is not None
+            self.q_filter_cutoff_hz is not None
             or self.gain_scale != 1.0
             or self.forgetting != 0.0
             or self.phase_lead != 0.0
             or self.project_inputs
-            or self.start_window != 0.0
+            or bool(self.start_window)
         )
 
 
@@ -221,15 +220,16 @@ def learned_feedforward(
     options: LearningOptions,
     u_1: np.ndarray | None = None,
     leads: np.ndarray | None = None,
+    vehicle: VehicleLike | None = None,
 ) -> np.ndarray:
     """Eq. (O): the feedforward of trial k+1 for every sector, (sector, S, 2).
 
     u_k (S, 2) the previous trial's input, edot (S, 3) its error derivative, K2
     (sector, 2, 3), time (S,) s, u_1 (S, 2) the first trial's input (needed when
-    forgetting > 0). leads (sector, 2), s: a designed lead per sector and input row
-    (ilc.update.GainSchedule.lead), added to phase_lead for that row's correction.
-    Every step that is off is skipped, so the default options return u_k + K2_s edot_k
-    with the plain law's arithmetic.
+    forgetting > 0), vehicle the car's limits (needed with project_inputs). leads
+    (sector, 2), s: a designed lead per sector and input row (ilc.update.GainSchedule.lead),
+    added to phase_lead for that row's correction. Every step that is off is skipped, so
+    the default options return u_k + K2_s edot_k with the plain law's arithmetic.
     """
     o = options
     gain = K2 if o.gain_scale == 1.0 else o.gain_scale * K2
@@ -256,8 +256,10 @@ def learned_feedforward(
     if leads is None:
         corr = np.einsum("sij,tj->sti", gain, edot)
     ff = base[None] + corr
-    if o.q_filter_cutoff is not None:
-        ff = q_filter(ff, float(time[1] - time[0]), o.q_filter_cutoff, o.q_filter_order)
+    if o.q_filter_cutoff_hz is not None:
+        ff = q_filter(ff, float(time[1] - time[0]), o.q_filter_cutoff_hz, o.q_filter_order)
     if o.project_inputs:
-        ff = project(ff, o.v_min, o.v_max, o.delta_max, o.wheelbase)
+        if vehicle is None:
+            raise JetracerError("learning project_inputs needs the vehicle limits; none given")
+        ff = project(ff, vehicle.v_min, vehicle.v_max, vehicle.delta_max, vehicle.wheelbase)
     return ff

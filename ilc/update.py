@@ -8,13 +8,14 @@ are precomputed per sector on the trial grid; only K1 (x - x_k) runs in the loop
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.options import LearningOptions, learned_feedforward, start_rectification
+from ilc.options import LearningOptions, VehicleLike, learned_feedforward, start_rectification
 from ilc.sectors import sector_index, sector_of
 from ilc.trial import TrialData, error_derivative
 
@@ -171,6 +172,7 @@ class DLRPLaw:
     start rectification (eq. R); the default is the paper's law, bit for bit.
     first_input: u_1 (S, 2), which forgetting pulls towards (needed only when
     options.forgetting > 0).
+    vehicle: the car's input limits, which the projection P needs (options.project_inputs).
     """
 
     schedule: GainSchedule
@@ -178,6 +180,17 @@ class DLRPLaw:
     name: str = "dlrp"
     options: LearningOptions = LearningOptions()
     first_input: np.ndarray | None = None
+    vehicle: VehicleLike | None = None
+
+    def __post_init__(self) -> None:
+        if self.options.start_window is None:  # no design asked for a rectified start
+            object.__setattr__(
+                self, "options", dataclasses.replace(self.options, start_window=0.0)
+            )
+        if self.options.project_inputs and self.vehicle is None:
+            raise JetracerError(
+                "learning project_inputs needs the vehicle limits (DLRPLaw vehicle=); none given"
+            )
 
     def feedforward(self, prev: TrialData, reference: np.ndarray | None = None) -> np.ndarray:
         """u_k + K2_s edot_k for every sector s, shape (sector, S, 2); with options, eq. (O).
@@ -198,6 +211,7 @@ class DLRPLaw:
                 prev.time,
                 self.options,
                 self.first_input,
+                self.vehicle,
                 leads=leads,
             )
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)

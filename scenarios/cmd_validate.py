@@ -63,12 +63,12 @@ def _print_tyre(result) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.mujoco_plant import MujocoParams
+    from sim.params import PlantParams, TyreParams
     from sim.progress import Progress
-    from sim.tyre import TyreParams
     from sim.validate import validate_model, validation_steps
 
-    params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
+    model = None if args.model is None else str(args.model)
+    params = PlantParams(kind="mujoco", model=model)
     tyre = TyreParams(model="dugoff") if args.tyre else None
     progress = Progress("validate-model", validation_steps(tyre=tyre))
     result = validate_model(params=params, tyre=tyre, progress=progress.step)

@@ -1,10 +1,18 @@
 """Scenario files: strict TOML schema, built-in scenarios, defaults resolved once.
 
-A scenario is a TOML file (or a built-in name) with the sections below. Unknown keys, wrong
-types and bad values are errors that name the key. Every field carries its unit and meaning
-in `metadata` (the README's key table is generated from it: `jetracer-ilc run --keys`).
-`resolve` fills every default, so the resolved scenario written to a run directory runs again
-to the same result.
+A scenario is a TOML file (or a built-in name) with the sections below. The sections that
+parameterise a plant, the car or a law ARE the runtime parameter dataclasses (their fields
+carry default, unit, meaning and range once): [plant] sim.params.PlantParams, [vehicle]
+sim.vehicle.VehicleParams, [tyre] sim.params.TyreParams, [payload] sim.params.Payload,
+[measurement] sim.params.MeasurementParams, [ilc.options] the chosen law's options
+(ilc.laws.LAW_OPTIONS; for dlrp ilc.options.LearningOptions, whose old spelling [learning]
+is still read). The sections defined here describe the experiment: reference, first input,
+ILC design, protocol, recording.
+
+Unknown keys, wrong types and bad values are errors that name the key. The README's key
+table is generated from the fields' metadata (`jetracer-ilc run --keys`). `resolve` fills
+every default, so the resolved scenario written to a run directory runs again to the same
+result.
 """
 
 from __future__ import annotations
@@ -19,13 +27,14 @@ from pathlib import Path
 from typing import Any
 
 from ilc.errors import JetracerError
+from ilc.fields import param as _f
+from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_options
+from ilc.options import LearningOptions
 from sim import bounds
+from sim.params import FrictionPatch, MeasurementParams, Payload, PlantParams, TyreParams
+from sim.vehicle import VehicleParams
 
 TWO_PI = 2.0 * math.pi
-
-
-def _f(default, unit: str, doc: str, **kw):
-    return field(default=default, metadata={"unit": unit, "doc": doc, **kw})
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,9 @@ class InitialInputConfig:
     from_reference: bool = _f(False, "", "trial 1 plays the reference's own v, omega instead")
 
 
+LawOptions = Any  # one of ilc.laws.LAW_OPTIONS' dataclasses, chosen by ilc.law
+
+
 @dataclass(frozen=True)
 class ILCConfig:
     trials: int = _f(30, "", "number of trials")
@@ -86,8 +98,11 @@ class ILCConfig:
         "learning law: dlrp (the paper's) | p | pd | noilc (norm-optimal) "
         "| feedback (pure pursuit, no learning)",
     )
-    options: dict | None = _f(
-        None, "", "[ilc.options] table: options of the chosen law other than dlrp (docs/laws.md)"
+    options: LawOptions = _f(
+        None,
+        "",
+        "[ilc.options] table: the options of the chosen law (keys ilc.options.* below; "
+        "default: the law's defaults)",
     )
     gains: str = _f(
         "designed", "", "designed (LMI, this rig) | paper (the printed gains; sectors 1 or 4)"
@@ -105,67 +120,6 @@ class ILCConfig:
 
 
 @dataclass(frozen=True)
-class PatchConfig:
-    x_min: float = _f(None, "m", "patch rectangle, world frame")
-    x_max: float = _f(None, "m", "patch rectangle, world frame")
-    y_min: float = _f(None, "m", "patch rectangle, world frame")
-    y_max: float = _f(None, "m", "patch rectangle, world frame")
-    friction: float = _f(None, "", "sliding friction inside the patch")
-    trials: tuple[int, ...] | None = _f(
-        None,
-        "",
-        "trials (1-based) in which the patch lies on "
-        "the floor (default all): a patch that moves is several "
-        "patches with different trials",
-    )
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    kind: str = _f("kinematic", "", "kinematic | mujoco")
-    control_period: float | None = _f(
-        None, "s", "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop)"
-    )
-    integrator: str = _f(
-        "rk45",
-        "",
-        "kinematic only: rk45 (law inside the solver, the paper's "
-        "ode45) | fixed (input held per period)",
-    )
-    limits: bool | None = _f(
-        None,
-        "",
-        "kinematic only: apply steering and speed limits "
-        "(default false: the paper's unicycle). MuJoCo always has them",
-    )
-    friction: float = _f(1.0, "", "floor sliding friction mu (also the mu g lateral check)")
-    friction_per_trial: tuple[float, ...] | None = _f(
-        None, "", "mu of trial k = entry k (the last repeats); mujoco"
-    )
-    friction_random: tuple[float, ...] | None = _f(
-        None,
-        "",
-        "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by "
-        "`seed` (friction that changes between trials); mujoco",
-    )
-    model: str | None = _f(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
-    patches: tuple[PatchConfig, ...] = _f(
-        (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
-    )
-
-
-@dataclass(frozen=True)
-class VehicleConfig:
-    wheelbase: float = _f(0.15, "m", "L, the paper")
-    track: float = _f(0.16, "m", "front track width D (JetRacer estimate)")
-    steering_limit_deg: float = _f(30.0, "deg", "bicycle steering limit delta_max")
-    speed_max: float = _f(2.5, "m/s", "top speed (JetRacer estimate)")
-    wheel_radius: float = _f(
-        0.033, "m", "tyre radius (JetRacer estimate; the exported wheel speed is v / r)"
-    )
-
-
-@dataclass(frozen=True)
 class ProtocolConfig:
     kind: str = _f(
         "in_loop",
@@ -179,83 +133,6 @@ class ProtocolConfig:
 @dataclass(frozen=True)
 class RecordingConfig:
     world_every: int = _f(10, "", "animate the car for trial 1, the last and every Nth")
-
-
-@dataclass(frozen=True)
-class LearningConfig:
-    """Learning options of ilc/options.py (eq. O there); the defaults are the paper's law."""
-
-    q_filter_cutoff_hz: float | None = _f(
-        None, "Hz", "zero-phase Butterworth Q-filter on the learned input (absent = off)"
-    )
-    q_filter_order: int = _f(2, "", "Butterworth order n of the Q-filter (gain |H|^2)")
-    gain_scale: float = _f(1.0, "", "learning-gain scale g: K2 -> g K2")
-    forgetting: float = _f(
-        0.0, "", "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1"
-    )
-    phase_lead: float = _f(0.0, "s", "phase lead tau: the update uses edot_k(t + tau)")
-    project_inputs: bool = _f(
-        False, "", "project the learned feedforward onto the speed and steering limits"
-    )
-    start_window: float | None = _f(
-        None,
-        "s",
-        "rectified start h (0 = off): for t < h the learner aims at a reference that leaves "
-        "at rest and joins the path at h (eq. R of ilc/options.py); default: what the design "
-        "model asks for, 4 (tau_v + delay_v) v(0) / v_peak with the lag model of [design] "
-        "(ilc.objective.start_window), 0 for the kinematic model and for the printed gains",
-    )
-
-
-@dataclass(frozen=True)
-class MeasurementConfig:
-    """The pose as the robot's overhead camera gives it (sim/measurement.py)."""
-
-    enabled: bool = _f(False, "", "measure the pose by camera frames instead of exactly")
-    period: float = _f(
-        0.06, "s", "frame period (>= plant.control_period; frames between samples interpolated)"
-    )
-    noise_xy: float = _f(0.0, "m", "std of the Gaussian noise on x and on y, per frame")
-    noise_theta: float = _f(0.0, "rad", "std of the Gaussian noise on theta, per frame")
-    latency: float = _f(0.0, "s", "time from a frame's capture to its arrival")
-
-
-@dataclass(frozen=True)
-class TyreConfig:
-    """Tyre forces of the mujoco plant (sim/tyre.py, docs/tyre_model.md)."""
-
-    model: str = _f(
-        "native",
-        "",
-        "native (MuJoCo friction contacts: nearly kinematic below the friction limit) | "
-        "dugoff (slip-angle / slip-ratio tyre forces saturating at mu Fz; mujoco)",
-    )
-    cornering_stiffness_front: float = _f(
-        12.0, "N/rad", "C_alpha per front tyre (F1TENTH C_S = 4.95 /rad x Fz 2.35 N, estimate)"
-    )
-    cornering_stiffness_rear: float = _f(
-        20.0, "N/rad", "C_alpha per rear tyre (F1TENTH C_S = 5.72 /rad x Fz 3.53 N, estimate)"
-    )
-    longitudinal_stiffness: float = _f(
-        30.0, "N", "C_kappa per tyre, force per unit slip ratio (about 10 Fz, estimate)"
-    )
-    low_speed: float = _f(
-        0.05, "m/s", "slip denominators max(|v_x|, low_speed): below it the tyre is a damper"
-    )
-
-
-@dataclass(frozen=True)
-class PayloadConfig:
-    """A box fixed to the chassis; position in the chassis frame: origin at mid-wheelbase
-    on the centre line at wheel-centre height, x forward, y left, z up (mujoco)."""
-
-    mass: float = _f(0.0, "kg", "added mass (0: none)")
-    offset_x: float = _f(0.0, "m", "box centre ahead of mid-wheelbase (rear axle at -0.075)")
-    offset_y: float = _f(0.0, "m", "box centre left of the centre line")
-    offset_z: float = _f(0.07, "m", "box centre above the wheel centres (0.07: on the deck)")
-    size_x: float = _f(0.0, "m", "box length (uniform box; 0 0 0: a point mass)")
-    size_y: float = _f(0.0, "m", "box width")
-    size_z: float = _f(0.0, "m", "box height")
 
 
 @dataclass(frozen=True)
@@ -322,14 +199,13 @@ class Scenario:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     initial_input: InitialInputConfig = field(default_factory=InitialInputConfig)
     ilc: ILCConfig = field(default_factory=ILCConfig)
-    plant: PlantConfig = field(default_factory=PlantConfig)
-    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    plant: PlantParams = field(default_factory=PlantParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
-    learning: LearningConfig = field(default_factory=LearningConfig)
-    measurement: MeasurementConfig = field(default_factory=MeasurementConfig)
-    tyre: TyreConfig = field(default_factory=TyreConfig)
-    payload: PayloadConfig = field(default_factory=PayloadConfig)
+    measurement: MeasurementParams = field(default_factory=MeasurementParams)
+    tyre: TyreParams = field(default_factory=TyreParams)
+    payload: Payload = field(default_factory=Payload)
     design: DesignConfig = field(default_factory=DesignConfig)
     source: str = field(default="", metadata={"internal": True})
     base_dir: str = field(default=".", metadata={"internal": True})
@@ -346,16 +222,17 @@ SECTIONS = {
     "reference": ReferenceConfig,
     "initial_input": InitialInputConfig,
     "ilc": ILCConfig,
-    "plant": PlantConfig,
-    "vehicle": VehicleConfig,
+    "plant": PlantParams,
+    "vehicle": VehicleParams,
     "protocol": ProtocolConfig,
     "recording": RecordingConfig,
-    "learning": LearningConfig,
-    "measurement": MeasurementConfig,
-    "tyre": TyreConfig,
-    "payload": PayloadConfig,
+    "measurement": MeasurementParams,
+    "tyre": TyreParams,
+    "payload": Payload,
     "design": DesignConfig,
 }
+# Classes that appear as field types (arrays of tables).
+_TABLE_TYPES = {"FrictionPatch": FrictionPatch}
 
 BUILTINS: dict[str, dict[str, Any]] = {
     # The paper's Sec. 5.1 case study.
@@ -383,13 +260,20 @@ BUILTINS: dict[str, dict[str, Any]] = {
 }
 
 
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`base` with the tables of `over` merged in, key by key (nested tables too)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
 def _derived(base: str, name: str, **sections: dict[str, Any]) -> dict[str, Any]:
     """A built-in made from another with some sections' keys replaced."""
-    raw = copy.deepcopy(BUILTINS[base])
-    raw["name"] = name
-    for section, keys in sections.items():
-        raw.setdefault(section, {}).update(keys)
-    return raw
+    return _merged(BUILTINS[base], {"name": name, **sections})
 
 
 # The ellipse's far tip, where it turns hardest (t = T/2, kappa = 2 1/m): a wet patch there.
@@ -455,12 +339,15 @@ BUILTINS.update(
 )
 
 
+def _public_fields(cls) -> list[dataclasses.Field]:
+    """The fields of a section that are scenario keys (not internal, not derived)."""
+    return [f for f in dataclasses.fields(cls) if f.init and not f.metadata.get("internal")]
+
+
 def _to_dict(obj) -> Any:
     if dataclasses.is_dataclass(obj):
         out = {}
-        for f in dataclasses.fields(obj):
-            if f.metadata.get("internal"):
-                continue
+        for f in _public_fields(type(obj)):
             value = _to_dict(getattr(obj, f.name))
             if value is not None:
                 out[f.name] = value
@@ -468,10 +355,6 @@ def _to_dict(obj) -> Any:
     if isinstance(obj, tuple):
         return [_to_dict(v) for v in obj]
     return obj
-
-
-def _type_name(tp) -> str:
-    return str(tp).replace("typing.", "").replace("<class '", "").replace("'>", "")
 
 
 def _coerce(value: Any, tp: str, where: str) -> Any:
@@ -496,10 +379,6 @@ def _coerce(value: Any, tp: str, where: str) -> Any:
                 raise JetracerError(f"{where} must be a finite number, got {value!r}")
             return v
         raise JetracerError(f"{where} must be a number, got {value!r}")
-    if base == "dict":
-        if isinstance(value, dict):
-            return dict(value)
-        raise JetracerError(f"{where} must be a table, got {value!r}")
     if base == "str":
         if isinstance(value, str):
             return value
@@ -512,21 +391,28 @@ def _coerce(value: Any, tp: str, where: str) -> Any:
         if isinstance(value, list | tuple):
             return tuple(_coerce(v, "int", f"{where}[{i}]") for i, v in enumerate(value))
         raise JetracerError(f"{where} must be a list of integers, got {value!r}")
-    if base == "tuple[PatchConfig, ...]":
-        if isinstance(value, list | tuple):
+    if base == "Matrix":  # ilc.laws.Matrix: rows of numbers; the law checks the shape
+        if isinstance(value, list | tuple) and all(isinstance(r, list | tuple) for r in value):
             return tuple(
-                _build(PatchConfig, v, f"{where}[{i}]", required=True) for i, v in enumerate(value)
+                _coerce(r, "tuple[float, ...]", f"{where}[{i}]") for i, r in enumerate(value)
             )
+        return value  # the law's options name the expected shape
+    if base.startswith("tuple[") and base.endswith(", ...]") and base[6:-6] in _TABLE_TYPES:
+        cls = _TABLE_TYPES[base[6:-6]]
+        if isinstance(value, list | tuple):
+            return tuple(_build(cls, v, f"{where}[{i}]") for i, v in enumerate(value))
         raise JetracerError(f"{where} must be an array of tables [[...]], got {value!r}")
     raise AssertionError(f"unhandled field type {tp}")  # a bug, not user input
 
 
-def _build(cls, table: Any, where: str, required: bool = False):
+def _build(cls, table: Any, where: str):
+    """The section dataclass `cls` from a TOML table: unknown keys, missing required keys
+    and wrong types are errors naming the key; the values are checked by the class."""
     if isinstance(table, cls):
         return table
     if not isinstance(table, dict):
         raise JetracerError(f"[{where}] must be a table, got {table!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    fields = {f.name: f for f in _public_fields(cls)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
         raise JetracerError(
@@ -537,9 +423,55 @@ def _build(cls, table: Any, where: str, required: bool = False):
         if name in table:
             kwargs[name] = _coerce(table[name], str(f.type), f"{where}.{name}")
             bounds.check_bound(re.sub(r"\[\d+\]", "", f"{where}.{name}"), kwargs[name])
-        elif required and "None" not in str(f.type):
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise JetracerError(f"missing key '{where}.{name}'")
     return cls(**kwargs)
+
+
+def _law_options(raw: dict[str, Any]) -> tuple[str, Any]:
+    """(law, its options dataclass) from the raw [ilc] table and the old [learning] table
+    (the dlrp law's options before they moved to [ilc.options])."""
+    ilc = raw.get("ilc", {})
+    if not isinstance(ilc, dict):
+        raise JetracerError(f"[ilc] must be a table, got {ilc!r}")
+    law = ilc.get("law", ILCConfig.law)
+    if not isinstance(law, str) or law not in LAW_NAMES:
+        raise JetracerError(f"ilc.law '{law}' is unknown; use one of {', '.join(LAW_NAMES)}")
+    table = ilc.get("options")
+    legacy = raw.get("learning")
+    if legacy is not None:
+        if law != "dlrp":
+            raise JetracerError(
+                f"[learning] holds options of the dlrp law; law '{law}' takes its options in "
+                "[ilc.options]"
+            )
+        if not isinstance(legacy, dict):
+            raise JetracerError(f"[learning] must be a table, got {legacy!r}")
+        if table is None:
+            table = legacy
+        elif isinstance(table, dict):
+            for key in sorted(set(table) & set(legacy)):
+                if table[key] != legacy[key]:
+                    raise JetracerError(
+                        f"ilc.options.{key} and learning.{key} (its old spelling) disagree; "
+                        "give it once, as ilc.options." + key
+                    )
+            table = {**legacy, **table}
+    where = "ilc.options"
+    if table is None:
+        return law, law_options(law)
+    if isinstance(table, LAW_OPTIONS[law]):
+        return law, table
+    if not isinstance(table, dict):
+        raise JetracerError(f"[{where}] must be a table, got {table!r}")
+    keys = [f.name for f in _public_fields(LAW_OPTIONS[law])]
+    unknown = sorted(set(table) - set(keys))
+    if unknown:
+        raise JetracerError(
+            f"unknown key '{where}.{unknown[0]}': not an option of law '{law}' (its options: "
+            f"{', '.join(keys)})"
+        )
+    return law, _build(LAW_OPTIONS[law], table, where)
 
 
 def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> Scenario:
@@ -547,29 +479,33 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
     if not isinstance(raw, dict):
         raise JetracerError(f"{source}: a scenario must be a TOML table")
     top = {f.name for f in dataclasses.fields(Scenario) if not f.metadata.get("internal")}
-    unknown = sorted(set(raw) - top)
+    unknown = sorted(set(raw) - top - {"learning"})
     if unknown:
         raise JetracerError(
             f"{source}: unknown key '{unknown[0]}'; allowed: {', '.join(sorted(top))}"
         )
-    kwargs: dict[str, Any] = {}
-    for key in ("name", "seed", "allow_infeasible"):
-        if key in raw:
-            f = next(f for f in dataclasses.fields(Scenario) if f.name == key)
-            kwargs[key] = _coerce(raw[key], str(f.type), key)
-            bounds.check_bound(key, kwargs[key])
-    for key, cls in SECTIONS.items():
-        kwargs[key] = _build(cls, raw.get(key, {}), key)
     try:
-        return resolve(
-            Scenario(**kwargs, source=source, base_dir=base_dir, user=_deep_copy(raw))
-        )
+        kwargs: dict[str, Any] = {}
+        for key in ("name", "seed", "allow_infeasible"):
+            if key in raw:
+                f = next(f for f in dataclasses.fields(Scenario) if f.name == key)
+                kwargs[key] = _coerce(raw[key], str(f.type), key)
+                bounds.check_bound(key, kwargs[key])
+        _, options = _law_options(raw)
+        for key, cls in SECTIONS.items():
+            table = raw.get(key, {})
+            if key == "ilc" and isinstance(table, dict):
+                table = {k: v for k, v in table.items() if k != "options"}
+            kwargs[key] = _build(cls, table, key)
+        kwargs["ilc"] = dataclasses.replace(kwargs["ilc"], options=options)
+        return resolve(Scenario(**kwargs, source=source, base_dir=base_dir, user=_deep_copy(raw)))
     except JetracerError as exc:
         raise JetracerError(f"{source}: {exc}") from None
 
 
 def resolve(s: Scenario) -> Scenario:
-    """Fill kind-dependent defaults and check values; returns a new Scenario."""
+    """Fill the defaults that depend on other keys and check what relates two sections;
+    returns a new Scenario. (Each section checks its own values when it is made.)"""
     rep = dataclasses.replace
     bounds.check_name(s.name, "name")
     ref = s.reference
@@ -605,14 +541,9 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"ilc.schedule_on must be 'measured' or 'reference', got '{ilc.schedule_on}'"
         )
-    from ilc.laws import LAW_NAMES
-
     if ilc.law not in LAW_NAMES:
         raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use one of {', '.join(LAW_NAMES)}")
-    if ilc.options and ilc.law == "dlrp":
-        raise JetracerError(
-            "[ilc.options] is for the other laws; the dlrp law takes ilc.* and [learning] keys"
-        )
+    ilc = rep(ilc, options=law_options(ilc.law, ilc.options))
     if not ilc.tolerance > 0:
         raise JetracerError(f"ilc.tolerance must be > 0, got {ilc.tolerance}")
     if ilc.vertices_per_sector is not None and ilc.vertex_angles is not None:
@@ -626,68 +557,9 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
 
     plant = s.plant
-    if plant.kind not in ("kinematic", "mujoco"):
-        raise JetracerError(f"plant.kind '{plant.kind}' is unknown; use kinematic or mujoco")
-    if plant.integrator not in ("rk45", "fixed"):
-        raise JetracerError(f"plant.integrator must be 'rk45' or 'fixed', got '{plant.integrator}'")
-    if plant.control_period is None:
-        plant = rep(plant, control_period=0.02 if plant.kind == "kinematic" else 0.06)
-    if not plant.control_period > 0:
-        raise JetracerError(f"plant.control_period must be > 0 s, got {plant.control_period}")
-    if plant.limits is None:
-        plant = rep(plant, limits=plant.kind == "mujoco")
-    if plant.kind == "mujoco" and not plant.limits:
-        raise JetracerError(
-            "plant.limits = false is impossible on the mujoco plant: the car "
-            "steers at most steering_limit_deg"
-        )
-    if plant.kind == "mujoco":
-        plant = rep(plant, integrator="fixed")
-    if not plant.friction > 0:
-        raise JetracerError(f"plant.friction must be > 0, got {plant.friction}")
-    if plant.friction_random is not None:
-        fr = plant.friction_random
-        if len(fr) != 2 or not 0 < fr[0] <= fr[1]:
-            raise JetracerError(
-                f"plant.friction_random must be [low, high] with 0 < low <= high, got {list(fr)}"
-            )
-        if plant.friction_per_trial is not None:
-            raise JetracerError("give plant.friction_random or plant.friction_per_trial, not both")
-    for i, mu in enumerate(plant.friction_per_trial or ()):
-        if not mu > 0:
-            raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu}")
-    for i, p in enumerate(plant.patches):
-        if not (p.x_min < p.x_max and p.y_min < p.y_max):
-            raise JetracerError(f"plant.patches[{i}] needs x_min < x_max and y_min < y_max")
-        if not p.friction > 0:
-            raise JetracerError(f"plant.patches[{i}].friction must be > 0, got {p.friction}")
-        if p.trials is not None and not all(k >= 1 for k in p.trials):
-            raise JetracerError(f"plant.patches[{i}].trials must be trial numbers >= 1")
-
-    if plant.kind != "mujoco":
-        for key in ("friction_per_trial", "friction_random", "model"):
-            if getattr(plant, key) is not None:
-                raise JetracerError(
-                    f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
-                    "or drop the key (the kinematic plant would ignore it)"
-                )
-        if plant.patches:
-            raise JetracerError(
-                "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or drop "
-                "them (the kinematic plant would ignore them)"
-            )
-
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
     bounds.check_run_size(ilc.trials, ref.duration, plant.control_period)
 
-    veh = s.vehicle
-    for key in ("wheelbase", "track", "speed_max", "wheel_radius"):
-        if not getattr(veh, key) > 0:
-            raise JetracerError(f"vehicle.{key} must be > 0, got {getattr(veh, key)}")
-    if not 0 < veh.steering_limit_deg < 90:
-        raise JetracerError(
-            f"vehicle.steering_limit_deg must be in (0, 90), got {veh.steering_limit_deg}"
-        )
     if s.protocol.kind not in ("in_loop", "replay", "both"):
         raise JetracerError(
             f"protocol.kind must be in_loop, replay or both, got '{s.protocol.kind}'"
@@ -699,22 +571,10 @@ def resolve(s: Scenario) -> Scenario:
         )
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
-    _check_learning(s.learning, plant)
-    if (
-        ref.duration is not None
-        and s.learning.start_window is not None
-        and not s.learning.start_window < ref.duration
-    ):
-        raise JetracerError(
-            f"learning.start_window must be shorter than the trial ({ref.duration:.4g} s), "
-            f"got {s.learning.start_window}"
-        )
-    if ilc.law != "dlrp" and s.learning != LearningConfig():
-        raise JetracerError(
-            f"[learning] options shape the dlrp law; law '{ilc.law}' takes [ilc.options] instead"
-        )
+    if isinstance(ilc.options, LearningOptions):
+        _check_learning(ilc.options, plant, ref)
     for key, value in (
-        ("learning.phase_lead", s.learning.phase_lead),
+        ("ilc.options.phase_lead", ilc.options.phase_lead if ilc.law == "dlrp" else 0.0),
         ("measurement.latency", s.measurement.latency if s.measurement.enabled else 0.0),
         ("measurement.period", s.measurement.period if s.measurement.enabled else 0.0),
     ):
@@ -725,10 +585,10 @@ def resolve(s: Scenario) -> Scenario:
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
     design = _resolve_design(s.design, plant)
-    return rep(s, reference=ref, initial_input=init, ilc=ilc, plant=plant, design=design)
+    return rep(s, reference=ref, initial_input=init, ilc=ilc, design=design)
 
 
-def _resolve_design(dc: DesignConfig, plant: PlantConfig) -> DesignConfig:
+def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
     """Check [design] and fill the model and the lag box (MUJOCO_LAG on mujoco, none on the
     kinematic plant) so that the resolved scenario states the design model in full."""
     if dc.objective not in ("contraction", "centre"):
@@ -767,30 +627,26 @@ def _resolve_design(dc: DesignConfig, plant: PlantConfig) -> DesignConfig:
     return dataclasses.replace(dc, model=model, **filled)
 
 
-def _check_learning(lc: LearningConfig, plant: PlantConfig) -> None:
+def _check_learning(lo: LearningOptions, plant: PlantParams, ref: ReferenceConfig) -> None:
     nyquist = 0.5 / plant.control_period
-    c = lc.q_filter_cutoff_hz
+    c = lo.q_filter_cutoff_hz
     if c is not None and not 0 < c < nyquist:
         raise JetracerError(
-            f"learning.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the Nyquist "
-            f"frequency 1 / (2 plant.control_period); got {c}"
+            f"ilc.options.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the "
+            f"Nyquist frequency 1 / (2 plant.control_period); got {c}"
         )
-    if lc.q_filter_order < 1:
-        raise JetracerError(f"learning.q_filter_order must be >= 1, got {lc.q_filter_order}")
-    if not lc.gain_scale >= 0:
-        raise JetracerError(f"learning.gain_scale must be >= 0, got {lc.gain_scale}")
-    if not 0 <= lc.forgetting < 1:
-        raise JetracerError(f"learning.forgetting must lie in [0, 1), got {lc.forgetting}")
-    if not lc.phase_lead >= 0:
-        raise JetracerError(f"learning.phase_lead must be >= 0 s, got {lc.phase_lead}")
-    if lc.start_window is not None and not lc.start_window >= 0:
-        raise JetracerError(f"learning.start_window must be >= 0 s, got {lc.start_window}")
+    if (
+        ref.duration is not None
+        and lo.start_window is not None
+        and not lo.start_window < ref.duration
+    ):
+        raise JetracerError(
+            f"ilc.options.start_window must be shorter than the trial ({ref.duration:.4g} s), "
+            f"got {lo.start_window}"
+        )
 
 
-def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
-    for key in ("noise_xy", "noise_theta", "latency"):
-        if not getattr(mc, key) >= 0:
-            raise JetracerError(f"measurement.{key} must be >= 0, got {getattr(mc, key)}")
+def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
     if not mc.enabled:
         return
     # Frames faster than the loop would never be seen; frames at instants between control
@@ -807,20 +663,7 @@ def _check_measurement(mc: MeasurementConfig, plant: PlantConfig) -> None:
         )
 
 
-def _check_tyre_payload(tc: TyreConfig, pc: PayloadConfig, plant: PlantConfig) -> None:
-    if tc.model not in ("native", "dugoff"):
-        raise JetracerError(f"tyre.model must be 'native' or 'dugoff', got '{tc.model}'")
-    for key in (
-        "cornering_stiffness_front",
-        "cornering_stiffness_rear",
-        "longitudinal_stiffness",
-        "low_speed",
-    ):
-        if not getattr(tc, key) > 0:
-            raise JetracerError(f"tyre.{key} must be > 0, got {getattr(tc, key)}")
-    for key in ("mass", "size_x", "size_y", "size_z"):
-        if not getattr(pc, key) >= 0:
-            raise JetracerError(f"payload.{key} must be >= 0, got {getattr(pc, key)}")
+def _check_tyre_payload(tc: TyreParams, pc: Payload, plant: PlantParams) -> None:
     if plant.kind != "mujoco":
         if tc.model != "native":
             raise JetracerError("tyre.model applies to the mujoco plant: set plant.kind = 'mujoco'")
@@ -888,6 +731,8 @@ def load(source: str, overrides: dict[str, Any] | None = None) -> Scenario:
             f"'{source}' is neither a built-in scenario ({', '.join(BUILTINS)}) nor a .toml file"
         )
     for key, value in (overrides or {}).items():
+        if key.startswith("learning."):  # the old spelling of the dlrp law's options
+            key = "ilc.options." + key.removeprefix("learning.")
         set_dotted(raw, key, value)
     return parse(raw, origin, base)
 
@@ -990,7 +835,7 @@ def scenario_file(s: Scenario) -> str:
         f"# The scenario of this run as it was set ({origin}, with any --set overrides).",
         "# Edit it and run it again: jetracer-ilc run scenario.toml --out OTHER_DIR",
         "# Keys not set here take their defaults; the values this run resolved them to are",
-        "# listed as comments at the end (summary.json \"config\" holds the same).",
+        '# listed as comments at the end (summary.json "config" holds the same).',
         "",
     ]
     resolved = to_toml(s.to_dict()).rstrip("\n").splitlines()
@@ -1001,20 +846,29 @@ def scenario_file(s: Scenario) -> str:
 
 def key_table() -> list[tuple[str, str, str, str]]:
     """(key, default, unit, meaning) for every scenario key, for the README."""
+
+    def rows_of(prefix: str, cls, required: str | None = None) -> list[tuple[str, ...]]:
+        out = []
+        for g in _public_fields(cls):
+            if g.default is not dataclasses.MISSING:
+                d = repr(g.default)
+            else:
+                d = required or ""
+            out.append((f"{prefix}{g.name}", d, g.metadata["unit"], g.metadata["doc"]))
+        return out
+
     rows = []
     for f in dataclasses.fields(Scenario):
         if f.metadata.get("internal"):
             continue
         if f.name in SECTIONS:
-            for g in dataclasses.fields(SECTIONS[f.name]):
-                d = g.default if g.default is not dataclasses.MISSING else ""
-                rows.append((f"{f.name}.{g.name}", repr(d), g.metadata["unit"], g.metadata["doc"]))
+            rows += rows_of(f"{f.name}.", SECTIONS[f.name])
         else:
             rows.append((f.name, repr(f.default), f.metadata["unit"], f.metadata["doc"]))
-    for g in dataclasses.fields(PatchConfig):
-        rows.append(
-            (f"plant.patches[].{g.name}", "required", g.metadata["unit"], g.metadata["doc"])
-        )
+    rows += rows_of("plant.patches[].", FrictionPatch, "required")
+    for law, cls in LAW_OPTIONS.items():
+        for key, d, unit, doc in rows_of("ilc.options.", cls):
+            rows.append((key, d, unit, f"law {law}: {doc}"))
     return rows
 
 

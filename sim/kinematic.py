@@ -1,47 +1,23 @@
 """The kinematic plant: the paper's own simulation (eq. 23), as a unicycle or with the
 JetRacer's limits.
 
-Two integrators:
+Parameters: sim.params.PlantParams (kind "kinematic"). Two integrators:
 - "rk45": scipy solve_ivp RK45 with the control law evaluated inside the right-hand side
-  (current-trial feedback, as the paper's ode45 run). Tolerances rtol, atol below.
+  (current-trial feedback, as the paper's ode45 run). Tolerances PlantParams.rtol, atol, max_step.
 - "fixed": the input held over each control period (the robot's loop); integrated exactly
   (constant v, omega trace a circular arc), so no integration error at all.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
-
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from ilc.errors import JetracerError
 from ilc.update import TrialController
+from sim.params import PlantParams
 from sim.plant import StepResult, World
 from sim.vehicle import VehicleParams, apply_limits, steering_from_omega
-
-Integrator = Literal["rk45", "fixed"]
-
-
-@dataclass(frozen=True)
-class KinematicParams:
-    """Settings of the kinematic plant."""
-
-    control_period: float = 0.02  # s, sample period of the stored trial (and ZOH in "fixed")
-    integrator: Integrator = "rk45"  # "rk45" (paper, ode45-like) or "fixed" (ZOH, exact arcs)
-    limits: bool = False  # apply steering/speed limits; False = the paper's unicycle
-    rtol: float = 1e-8  # RK45 relative tolerance (MATLAB ode45 default is 1e-3; we are tighter)
-    atol: float = 1e-10  # RK45 absolute tolerance, m and rad
-    max_step: float = 0.01  # s, RK45 step cap so sector switches are not stepped over
-
-    def __post_init__(self) -> None:
-        if not (self.control_period > 0 and np.isfinite(self.control_period)):
-            raise JetracerError(f"plant.control_period must be > 0 s, got {self.control_period}")
-        if self.integrator not in ("rk45", "fixed"):
-            raise JetracerError(
-                f"plant.integrator must be 'rk45' or 'fixed', got {self.integrator!r}"
-            )
 
 
 def arc_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
@@ -81,9 +57,14 @@ class KinematicPlant:
     name = "kinematic"
     channels = ("delta",)  # sim/channels.py
 
-    def __init__(self, vehicle: VehicleParams | None = None, params: KinematicParams | None = None):
+    def __init__(self, vehicle: VehicleParams | None = None, params: PlantParams | None = None):
         self.vehicle = vehicle or VehicleParams()
-        self.params = params or KinematicParams()
+        self.params = params or PlantParams()
+        if self.params.kind != "kinematic":
+            raise JetracerError(
+                "KinematicPlant takes plant.kind = 'kinematic' parameters, "
+                f"got '{self.params.kind}'"
+            )
         self.control_period = self.params.control_period
         self._pose = np.zeros(3)
 

@@ -21,45 +21,27 @@ StepResult.pose is the measured pose, what the learner stores and the error e_k 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from ilc.errors import JetracerError
+from sim.params import MeasurementParams
 from sim.plant import Plant, StepResult, World
 
 STREAM = 0x6D656173  # "meas": keeps these draws apart from other users of the run seed
 
 
-@dataclass(frozen=True)
-class MeasurementParams:
-    """The camera of the robot's loop."""
-
-    period: float = 0.06  # s, frame period P; the paper's 60 ms loop (Sec. 6)
-    noise_xy: float = 0.0  # m, std of the noise on x and on y (independent), per frame
-    noise_theta: float = 0.0  # rad, std of the noise on theta, per frame
-    latency: float = 0.0  # s, tau: capture to arrival at the controller
-    seed: int = 0  # run seed; combined with the trial number
-
-    def __post_init__(self) -> None:
-        if not (self.period > 0 and math.isfinite(self.period)):
-            raise JetracerError(f"measurement.period must be > 0 s, got {self.period}")
-        for key in ("noise_xy", "noise_theta", "latency"):
-            value = getattr(self, key)
-            if not (value >= 0 and math.isfinite(value)):
-                raise JetracerError(f"measurement.{key} must be >= 0, got {value}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise JetracerError(
-                f"seed must be an integer >= 0 for the camera noise, got {self.seed}"
-            )
-
-
 class MeasuredPlant:
     """Any Plant seen through the camera of MeasurementParams (module docstring)."""
 
-    def __init__(self, plant: Plant, params: MeasurementParams | None = None) -> None:
+    def __init__(
+        self, plant: Plant, params: MeasurementParams | None = None, seed: int = 0
+    ) -> None:
+        if isinstance(seed, bool) or not (isinstance(seed, int) and seed >= 0):
+            raise JetracerError(f"seed must be an integer >= 0 for the camera noise, got {seed}")
         self.plant = plant
         self.measurement = params or MeasurementParams()
+        self.seed = seed
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
         self.channels = (*plant.channels, "true_pose")
@@ -89,7 +71,7 @@ class MeasuredPlant:
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
         res = self.plant.reset(pose0, trial)
         self._true = [np.asarray(res.pose, float).copy()]
-        self._rng = np.random.default_rng([self.measurement.seed, int(trial), STREAM])
+        self._rng = np.random.default_rng([self.seed, int(trial), STREAM])
         self._noise = []
         self._first_frame = self._frame_at(0)
         return self._measured(res)

@@ -10,37 +10,28 @@ Timing of what a step reports: `pose` is exact at the end of the period (from qp
 the extras come from MuJoCo's sensors and contacts, which are evaluated at the start of
 the last physics step, i.e. one timestep (2 ms) before the end of the period.
 
-Options (MujocoParams): `tyre` replaces the tyres' MuJoCo friction by a slip-based tyre-force
-model (sim/tyre.py, docs/tyre_model.md); `payload` adds a mass to the chassis (the model's
-inertials edited after load). Both default to off, and then nothing differs from the plain
-model: the same file, the same calls, bit for bit.
+Parameters: sim.params.PlantParams (kind "mujoco": period, floor friction, patches,
+model file), TyreParams and Payload. `tyre` replaces the tyres' MuJoCo friction by a
+slip-based tyre-force model (sim/tyre.py, docs/tyre_model.md); `payload` adds a mass to
+the chassis (the model's inertials edited after load). Both default to off, and then
+nothing differs from the plain model: the same file, the same calls, bit for bit.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from importlib import resources
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
 from sim.channels import extras_template
+from sim.params import DEFAULT_MODEL_PATH, FrictionPatch, Payload, PlantParams, TyreParams
 from sim.plant import StepResult, World
-from sim.tyre import WHEELS, TyreForces, TyreParams, add_tyre_actuators
+from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
-
-if TYPE_CHECKING:
-    from sim.config import Scenario
-
-# The car ships inside the package (sim/models/, package data), found through importlib.resources
-# so a wheel install runs it; an installed package is a directory, so this is a real file.
-DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"))
 
 # the extras every step reports (units, shapes and meaning: sim/channels.py)
 MUJOCO_CHANNELS = (
@@ -110,85 +101,6 @@ def capture_mujoco_warnings() -> None:
         mujoco.set_mju_user_warning(MUJOCO_WARNINGS)
 
 
-@dataclass(frozen=True)
-class FrictionPatch:
-    """An axis-aligned rectangle of the floor with its own sliding friction (a wet patch)."""
-
-    x_min: float  # m, world frame
-    x_max: float  # m, world frame
-    y_min: float  # m, world frame
-    y_max: float  # m, world frame
-    friction: float  # 1, sliding mu of the tyres on the patch
-    trials: tuple[int, ...] | None = None  # trials (1-based) with the patch; None = all
-
-    def __post_init__(self) -> None:
-        if self.trials is not None:
-            if not all(isinstance(k, int) and k >= 1 for k in self.trials):
-                raise JetracerError(
-                    f"friction patch trials must be integers >= 1, got {self.trials}"
-                )
-            object.__setattr__(self, "trials", tuple(self.trials))
-        for name in ("x_min", "x_max", "y_min", "y_max", "friction"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise JetracerError(f"friction patch {name} must be a finite number, got {value!r}")
-        if not (self.x_min < self.x_max and self.y_min < self.y_max):
-            raise JetracerError(f"friction patch needs x_min < x_max and y_min < y_max, got {self}")
-        if not self.friction > 0:
-            raise JetracerError(f"friction patch friction must be > 0, got {self.friction}")
-
-    def active(self, trial: int) -> bool:
-        """Whether the patch lies on the floor in trial `trial` (a patch that moves between
-        trials is several patches with disjoint trial lists)."""
-        return self.trials is None or trial in self.trials
-
-    def contains(self, x: float, y: float) -> bool:
-        """Whether the point (x, y) (m) lies on the patch (edges included)."""
-        return self.x_min <= x <= self.x_max and self.y_min <= y <= self.y_max
-
-    def edge_distance(self, x: float, y: float) -> float:
-        """m, a lower bound on the distance from (x, y) to the patch edge (inside or out)."""
-        dx = max(self.x_min - x, x - self.x_max)
-        dy = max(self.y_min - y, y - self.y_max)
-        if dx <= 0 and dy <= 0:
-            return min(-dx, -dy)
-        return max(dx, dy)
-
-
-@dataclass(frozen=True)
-class Payload:
-    """A uniform box fixed to the chassis (a camera, a battery, a sensor mast).
-
-    The offsets place the box's centre in the chassis frame of sim/models/jetracer.xml: origin
-    at mid-wheelbase on the centre line at wheel-centre height (0.033 m above the floor),
-    x forward, y left, z up. The default centre sits on the deck, the top of the body shell
-    (z = 0.04 + 0.03 m). The box's axes are the chassis axes; size 0 is a point mass.
-    """
-
-    mass: float = 0.0  # kg, added to the chassis body; 0 = no payload
-    offset_x: float = 0.0  # m, ahead of mid-wheelbase (the rear axle is at -0.075)
-    offset_y: float = 0.0  # m, left of the centre line
-    offset_z: float = 0.07  # m, above the wheel centres; on the deck
-    size_x: float = 0.0  # m, box length
-    size_y: float = 0.0  # m, box width
-    size_z: float = 0.0  # m, box height
-
-    def __post_init__(self) -> None:
-        for name in ("mass", "offset_x", "offset_y", "offset_z", "size_x", "size_y", "size_z"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise JetracerError(f"payload {name} must be a finite number, got {value!r}")
-        for name in ("mass", "size_x", "size_y", "size_z"):
-            if getattr(self, name) < 0:
-                raise JetracerError(f"payload {name} must be >= 0, got {getattr(self, name)}")
-
-    @property
-    def inertia(self) -> np.ndarray:
-        """kg m^2, diagonal inertia about its own centre, chassis axes: m (b^2 + c^2) / 12."""
-        a, b, c = self.size_x**2, self.size_y**2, self.size_z**2
-        return self.mass / 12.0 * np.array((b + c, a + c, a + b))
-
-
 def add_payload(m: mujoco.MjModel, body: int, payload: Payload) -> None:
     """Combine `payload` with body `body`'s inertial in place (parallel-axis theorem, principal
     axes by eigendecomposition) and recompute the model's derived constants (mj_setConst)."""
@@ -226,73 +138,6 @@ def add_payload(m: mujoco.MjModel, body: int, payload: Payload) -> None:
     m.body_inertia[body] = principal
     m.body_iquat[body] = quat
     mujoco.mj_setConst(m, mujoco.MjData(m))
-
-
-def _as_patch(item: object) -> FrictionPatch:
-    if isinstance(item, FrictionPatch):
-        return item
-    if isinstance(item, Mapping):
-        keys = {"x_min", "x_max", "y_min", "y_max", "friction"}
-        unknown = set(item) - keys
-        missing = keys - set(item)
-        if unknown or missing:
-            raise JetracerError(
-                f"friction patch keys must be {sorted(keys)}; unknown {sorted(unknown)}, "
-                f"missing {sorted(missing)}"
-            )
-        return FrictionPatch(**{k: item[k] for k in keys})
-    raise JetracerError(f"friction patch must be a table of x_min..friction, got {item!r}")
-
-
-@dataclass(frozen=True)
-class MujocoParams:
-    """Settings of the MuJoCo plant (the scenario's [plant] section)."""
-
-    model_path: Path = DEFAULT_MODEL_PATH  # MJCF file; default the packaged car
-    control_period: float = 0.06  # s, robot loop period; NOTES.md sec. 5 (60 ms)
-    friction: float = 1.0  # 1, sliding mu of tyre on floor; dry floor (estimate)
-    patches: tuple[FrictionPatch, ...] = ()  # floor rectangles with their own mu
-    friction_per_trial: tuple[float, ...] | None = None  # 1, trial k: entry k-1 (last repeats);
-    # when given it replaces `friction` (the floor mu between trials); patches keep theirs
-    tyre: TyreParams = TyreParams()  # tyre forces; default "native": MuJoCo's own contacts
-    payload: Payload = Payload()  # mass added to the chassis; default none
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "model_path", Path(self.model_path))
-        if not (isinstance(self.control_period, int | float) and self.control_period > 0):
-            raise JetracerError(f"plant control_period must be > 0 s, got {self.control_period!r}")
-        _check_mu("plant friction", self.friction)
-        if isinstance(self.patches, FrictionPatch | Mapping) or not isinstance(
-            self.patches, Sequence
-        ):
-            raise JetracerError("plant patches must be a list of friction patches")
-        object.__setattr__(self, "patches", tuple(_as_patch(p) for p in self.patches))
-        if self.friction_per_trial is not None:
-            if isinstance(self.friction_per_trial, str) or not isinstance(
-                self.friction_per_trial, Sequence
-            ):
-                raise JetracerError("plant friction_per_trial must be a list of numbers")
-            mus = tuple(self.friction_per_trial)
-            if not mus:
-                raise JetracerError("plant friction_per_trial must not be empty (omit it instead)")
-            for k, mu in enumerate(mus, start=1):
-                _check_mu(f"plant friction_per_trial entry {k}", mu)
-            object.__setattr__(self, "friction_per_trial", tuple(float(mu) for mu in mus))
-        if not isinstance(self.tyre, TyreParams):
-            raise JetracerError(f"plant tyre must be TyreParams, got {self.tyre!r}")
-        if not isinstance(self.payload, Payload):
-            raise JetracerError(f"plant payload must be a Payload, got {self.payload!r}")
-
-    def friction_for_trial(self, trial: int) -> float:
-        """Floor mu of trial `trial` (1-based): friction_per_trial[trial-1], the last repeats."""
-        if self.friction_per_trial is None:
-            return float(self.friction)
-        return self.friction_per_trial[min(trial, len(self.friction_per_trial)) - 1]
-
-
-def _check_mu(what: str, mu: object) -> None:
-    if not isinstance(mu, int | float) or not math.isfinite(mu) or not mu > 0:
-        raise JetracerError(f"{what} must be a number > 0, got {mu!r}")
 
 
 def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
@@ -351,10 +196,28 @@ class MujocoPlant:
     name = "mujoco"
     channels = MUJOCO_CHANNELS
 
-    def __init__(self, vehicle: VehicleParams, params: MujocoParams) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        params: PlantParams | None = None,
+        tyre: TyreParams | None = None,
+        payload: Payload | None = None,
+    ) -> None:
+        params = PlantParams(kind="mujoco") if params is None else params
+        if not isinstance(params, PlantParams) or params.kind != "mujoco":
+            raise JetracerError(
+                f"MujocoPlant takes PlantParams(kind='mujoco', ...), got {params!r}"
+            )
+        if not isinstance(tyre, TyreParams | None):
+            raise JetracerError(f"MujocoPlant tyre must be TyreParams, got {tyre!r}")
+        if not isinstance(payload, Payload | None):
+            raise JetracerError(f"MujocoPlant payload must be a Payload, got {payload!r}")
         self.vehicle = vehicle
         self.params = params
-        self.model = m = load_model(params.model_path, tyre_actuators=params.tyre.enabled)
+        self.tyre_params = tyre = tyre or TyreParams()
+        self.payload = payload = payload or Payload()
+        self.model_path = params.model_path  # the MJCF the car is built from
+        self.model = m = load_model(params.model_path, tyre_actuators=tyre.enabled)
         self.data = d = mujoco.MjData(m)
 
         n = round(params.control_period / m.opt.timestep)
@@ -372,8 +235,8 @@ class MujocoPlant:
             raise JetracerError(
                 f"model file {params.model_path} lacks an element the plant needs: {exc}"
             ) from None
-        if params.payload.mass > 0:
-            add_payload(m, self._body_chassis, params.payload)
+        if payload.mass > 0:
+            add_payload(m, self._body_chassis, payload)
             self._move_cog_site()
         self._check_vehicle()
 
@@ -396,9 +259,9 @@ class MujocoPlant:
         self._settled_qpos = self._settle()
         # the tyre model starts after the settle: the car rests on the same normal forces
         self.tyre: TyreForces | None = None
-        if params.tyre.enabled:
+        if tyre.enabled:
             try:
-                self.tyre = TyreForces(m, params.tyre, self.wheel_radius)
+                self.tyre = TyreForces(m, tyre, self.wheel_radius)
             except KeyError as exc:
                 raise JetracerError(
                     f"model file {params.model_path} lacks an element the tyre model needs: {exc}"
@@ -787,60 +650,14 @@ class MujocoPlant:
         return StepResult(self._last_pose.copy(), np.zeros(2), False, extras, reason)
 
 
-def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
-    """The floor mu of each trial when plant.friction_random = [low, high]: U(low, high)
-    draws from numpy's default_rng(seed), one per trial in trial order; else None."""
-    fr = scenario.plant.friction_random
-    if fr is None:
-        return None
-    rng = np.random.default_rng(scenario.seed)
-    return tuple(float(x) for x in rng.uniform(fr[0], fr[1], scenario.ilc.trials))
-
-
-def make_mujoco_plant(scenario: Scenario, vehicle: VehicleParams) -> MujocoPlant:
-    """The MuJoCo plant of a resolved scenario's [plant] section (sim/config.py).
-
-    A relative `model` path is taken relative to the scenario file's folder. The
-    scenario's vehicle.wheel_radius must agree with the model's tyre radius.
-    """
-    p = scenario.plant
-    model = DEFAULT_MODEL_PATH
-    if p.model is not None:
-        model = Path(p.model)
-        if not model.is_absolute():
-            model = Path(scenario.base_dir) / model
-    params = MujocoParams(
-        model_path=model,
-        control_period=p.control_period if p.control_period is not None else 0.06,
-        friction=p.friction,
-        patches=tuple(
-            FrictionPatch(q.x_min, q.x_max, q.y_min, q.y_max, q.friction, q.trials)
-            for q in p.patches
-        ),
-        friction_per_trial=friction_draws(scenario) or p.friction_per_trial,
-        tyre=TyreParams(**dataclasses.asdict(scenario.tyre)),
-        payload=Payload(**dataclasses.asdict(scenario.payload)),
-    )
-    plant = MujocoPlant(vehicle, params)
-    r = scenario.vehicle.wheel_radius
-    if abs(r - plant.wheel_radius) > 1e-9:
-        raise JetracerError(
-            f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
-            f"{plant.wheel_radius:g} m ({model}); make them equal"
-        )
-    return plant
-
-
 __all__ = [
     "DEFAULT_MODEL_PATH",
     "MUJOCO_WARNINGS",
     "MUJOCO_CHANNELS",
     "FrictionPatch",
-    "MujocoParams",
     "MujocoPlant",
     "Payload",
     "WHEELS",
     "add_payload",
     "load_model",
-    "make_mujoco_plant",
 ]

@@ -398,14 +398,14 @@ def learn_scenario(
 ) -> LearnResult:
     """`learn` for a resolved scenario: its law, reference grid (plant.control_period) and
     trial-1 input; no plant is built."""
+    from sim import build
     from sim.references import build_reference, first_input, time_grid
-    from sim.runner import build_law, vehicle_params
 
-    vehicle = vehicle_params(scenario)
+    vehicle = scenario.vehicle
     reference = build_reference(scenario.reference)
     samples = reference.sample(time_grid(reference.duration, scenario.plant.control_period))
     u1 = first_input(scenario.initial_input, samples)
-    law, _ = build_law(scenario, samples, vehicle, u1)
+    law, _ = build.law(scenario, samples, u1)
     return learn(
         scenario,
         law,

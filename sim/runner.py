@@ -24,15 +24,13 @@ from typing import Any
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.options import LearningOptions
 from ilc.trial import TrialData
-from ilc.update import DLRPLaw, GainSchedule, LearningLaw
+from ilc.update import LearningLaw
+from sim import build
 from sim.channels import EXPERIMENT_CHANNELS
 from sim.config import Scenario, scenario_file
 from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
-from sim.kinematic import KinematicParams, KinematicPlant
-from sim.measurement import MeasuredPlant, MeasurementParams
 from sim.plant import Plant
 from sim.references import Reference, ReferenceSamples, build_reference, first_input, time_grid
 from sim.rundir import RunWriter
@@ -56,165 +54,6 @@ class Prepared:
     learner: Plant | None = None  # the kinematic plant that learns in the replay protocols
 
 
-def learner_plant(s: Scenario, vehicle: VehicleParams) -> KinematicPlant:
-    """The paper's offline learner for the replay protocol: the kinematic model at the
-    robot's control period with the car's steering and speed limits."""
-    return KinematicPlant(
-        vehicle,
-        KinematicParams(control_period=s.plant.control_period, integrator="fixed", limits=True),
-    )
-
-
-def vehicle_params(s: Scenario) -> VehicleParams:
-    v = s.vehicle
-    return VehicleParams(
-        wheelbase=v.wheelbase,
-        track=v.track,
-        delta_max=float(np.deg2rad(v.steering_limit_deg)),
-        v_max=v.speed_max,
-    )
-
-
-def make_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
-    """The scenario's plant, seen through the camera of [measurement] when enabled."""
-    plant = make_true_plant(s, vehicle)
-    m = s.measurement
-    if not m.enabled:
-        return plant
-    params = MeasurementParams(m.period, m.noise_xy, m.noise_theta, m.latency, seed=s.seed)
-    return MeasuredPlant(plant, params)
-
-
-def make_true_plant(s: Scenario, vehicle: VehicleParams) -> Plant:
-    p = s.plant
-    if p.kind == "kinematic":
-        return KinematicPlant(
-            vehicle,
-            KinematicParams(
-                control_period=p.control_period, integrator=p.integrator, limits=bool(p.limits)
-            ),
-        )
-    from sim.mujoco_plant import make_mujoco_plant
-
-    return make_mujoco_plant(s, vehicle)
-
-
-def design_schedule(
-    s: Scenario, samples: ReferenceSamples | None = None
-) -> tuple[GainSchedule, dict[str, Any]]:
-    """The switched gains of the scenario and a JSON-ready description with certificates.
-
-    samples: the reference on the trial grid, whose duration and sampling the design
-    objective needs (ilc.objective); built from the scenario when not given. The dict's
-    "start_window" is the rectified start the design model asks for (s)."""
-    from ilc.certificate import certify_sector
-    from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
-    from ilc.sectors import make_partition
-
-    ilc = s.ilc
-    if ilc.gains == "paper":
-        if ilc.sectors == 4:
-            K1, K2 = paper_quadrant_gains()
-        else:
-            K1, K2 = K1_SINGLE[None], K2_SINGLE[None]
-        part = make_partition(
-            ilc.sectors,
-            ilc.vertices_per_sector,
-            list(ilc.vertex_angles) if ilc.vertex_angles else None,
-        )
-        sectors = [
-            {
-                "index": sec.index,
-                "lo": sec.lo,
-                "hi": sec.hi,
-                "vertices": list(sec.vertices),
-                "K1": K1[sec.index],
-                "K2": K2[sec.index],
-                "certificate": certify_sector(
-                    K1[sec.index], K2[sec.index], sec.lo, sec.hi, sec.vertices
-                ).to_dict(),
-            }
-            for sec in part.sectors
-        ]
-        return GainSchedule(K1, K2), {
-            "source": "paper (Sec. 4, NOTES.md section 3)",
-            "sectors": sectors,
-            "start_window": 0.0,
-        }
-    from ilc.design import design_gains
-    from ilc.objective import DesignObjective, LagRange, start_window
-
-    dc = s.design
-    objective = lag = None
-    window = 0.0
-    if dc.objective == "contraction":
-        if samples is None:
-            ref = build_reference(s.reference)
-            samples = ref.sample(time_grid(ref.duration, s.plant.control_period))
-        dt = s.plant.control_period
-        duration = float(samples.time[-1] - samples.time[0])
-        objective = DesignObjective(
-            duration=duration,
-            period=dt,
-            harmonics=dc.harmonics,
-            decay_per_trial=dc.decay_per_trial,
-        )
-        # a camera's latency delays the pose the update and K1 see (ilc.objective.LagRange)
-        latency = s.measurement.latency if s.measurement.enabled else 0.0
-        lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain, (latency, latency))
-        speed = np.abs(samples.speed)
-        window = start_window(lag, float(speed[0]), float(speed.max()))
-    design = design_gains(
-        ilc.sectors,
-        vertices_per_sector=ilc.vertices_per_sector,
-        vertex_angles=list(ilc.vertex_angles) if ilc.vertex_angles else None,
-        lemma=ilc.lemma,
-        objective=objective,
-        lag=lag,
-    )
-    return design.schedule, {
-        "source": f"designed ({dc.objective}, {dc.model} model)",
-        **design.to_dict(),
-        "start_window": window,
-    }
-
-
-def learning_options(s: Scenario, start_window: float = 0.0) -> LearningOptions:
-    """[learning] with the vehicle limits the projection needs, as plain floats;
-    start_window: the design's rectified start, used where learning.start_window is not
-    given."""
-    lc, veh = s.learning, vehicle_params(s)
-    return LearningOptions(
-        q_filter_cutoff=lc.q_filter_cutoff_hz,
-        q_filter_order=lc.q_filter_order,
-        gain_scale=lc.gain_scale,
-        forgetting=lc.forgetting,
-        phase_lead=lc.phase_lead,
-        project_inputs=lc.project_inputs,
-        start_window=start_window if lc.start_window is None else lc.start_window,
-        v_min=veh.v_min,
-        v_max=veh.v_max,
-        delta_max=veh.delta_max,
-        wheelbase=veh.wheelbase,
-    )
-
-
-def make_law(
-    s: Scenario,
-    schedule: GainSchedule,
-    first_input: np.ndarray | None = None,
-    start_window: float = 0.0,
-) -> LearningLaw:
-    """The DLRP law with the scenario's learning options; first_input u_1 (S, 2) is what
-    forgetting pulls towards; start_window the design's rectified start (s)."""
-    return DLRPLaw(
-        schedule,
-        schedule_on=s.ilc.schedule_on,  # type: ignore[arg-type]
-        options=learning_options(s, start_window),
-        first_input=first_input,
-    )
-
-
 def enforced_limits(s: Scenario) -> tuple[str, ...]:
     """Limits the plant applies (reference checks against the others are information)."""
     if s.plant.kind == "mujoco":
@@ -227,29 +66,9 @@ def run_id_of(s: Scenario) -> str:
     return f"{s.name}-{s.plant.kind}-{digest}"
 
 
-def build_law(
-    s: Scenario, samples: ReferenceSamples, vehicle: VehicleParams, u1: np.ndarray
-) -> tuple[LearningLaw, dict[str, Any]]:
-    """The scenario's learning law on the reference grid and a JSON-ready description of its
-    gains (with certificates for the DLRP law); u1 (S, 2) is trial 1's input."""
-    if s.ilc.law == "dlrp":
-        schedule, design = design_schedule(s, samples)
-        return make_law(s, schedule, u1, design.get("start_window", 0.0)), design
-    from ilc.laws import make_law as make_baseline
-
-    law = make_baseline(
-        s.ilc.law,
-        reference=samples,
-        vehicle=vehicle,
-        dt=s.plant.control_period,
-        options=s.ilc.options,
-    )
-    return law, {"source": f"law '{s.ilc.law}' (no LMI design)"}
-
-
 def prepare(s: Scenario) -> Prepared:
     """Build and check everything; raises JetracerError before any output exists."""
-    vehicle = vehicle_params(s)
+    vehicle = s.vehicle
     reference = build_reference(s.reference)
     time = time_grid(reference.duration, s.plant.control_period)
     samples = reference.sample(time)
@@ -262,8 +81,8 @@ def prepare(s: Scenario) -> Prepared:
             "what the ILC does anyway"
         )
     u1 = first_input(s.initial_input, samples)
-    law, design = build_law(s, samples, vehicle, u1)
-    plant = make_plant(s, vehicle)
+    law, design = build.law(s, samples, u1)
+    plant = build.plant(s)
     return Prepared(
         scenario=s,
         reference=reference,
@@ -275,7 +94,7 @@ def prepare(s: Scenario) -> Prepared:
         design=design,
         feasibility=feas,
         run_id=run_id_of(s),
-        learner=learner_plant(s, vehicle) if s.protocol.kind != "in_loop" else None,
+        learner=build.learner(s) if s.protocol.kind != "in_loop" else None,
     )
 
 

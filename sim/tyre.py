@@ -36,55 +36,12 @@ compares against (sim/validate.py).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
 from sim.channels import WHEELS  # order of every per-wheel array and channel
-
-TYRE_MODELS = ("native", "dugoff")
-
-
-@dataclass(frozen=True)
-class TyreParams:
-    """Tyre-force model of the MuJoCo plant; per tyre, in the wheel's ground-plane frame.
-
-    Cornering stiffness: C_alpha = mu C_S Fz with the F1TENTH (1/10 RC car) single-track
-    coefficients C_S = 4.718 (front) and 5.4562 (rear) 1/rad at mu = 1.0489 (f1tenth_gym,
-    CommonRoad ST parameters), times this car's static tyre loads 2.35 N front and 3.53 N
-    rear (sim/models/jetracer.xml: 1.2 kg, 60 percent on the rear axle): 11.6 and 20.2 N/rad.
-    """
-
-    model: str = "native"  # native (MuJoCo friction contacts) | dugoff (this module)
-    cornering_stiffness_front: float = 12.0  # N/rad, C_alpha per front tyre (see docstring)
-    cornering_stiffness_rear: float = 20.0  # N/rad, C_alpha per rear tyre (see docstring)
-    longitudinal_stiffness: float = 30.0  # N per unit slip ratio, C_kappa per tyre; est. about
-    # 10 Fz (car tyres: C_kappa / C_alpha ~ 1.5-2); no RC-tyre data at hand
-    low_speed: float = 0.05  # m/s, v_low: slip denominators never below it (docs/tyre_model.md)
-
-    def __post_init__(self) -> None:
-        if self.model not in TYRE_MODELS:
-            raise JetracerError(
-                f"tyre model '{self.model}' is unknown; use one of {', '.join(TYRE_MODELS)}"
-            )
-        for name in (
-            "cornering_stiffness_front",
-            "cornering_stiffness_rear",
-            "longitudinal_stiffness",
-            "low_speed",
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or not value > 0:
-                raise JetracerError(f"tyre {name} must be a number > 0, got {value!r}")
-
-    @property
-    def enabled(self) -> bool:
-        """Whether the plant replaces MuJoCo's tangential contact forces by this model."""
-        return self.model != "native"
-
+from sim.params import TYRE_MODELS, TyreParams
 
 # -- the tyre, as plain functions --------------------------------------------------------
 

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.mujoco_plant import MujocoPlant
+from sim.params import PlantParams
 from sim.tyre import TyreParams, single_track_steady_state, understeer_gradient
 from sim.vehicle import G, VehicleParams, ackermann_angles
 
@@ -416,7 +417,7 @@ def run_circle(plant: MujocoPlant, v: float, delta: float, grid: ValidationGrid)
 
 
 def run_speed_step(
-    vehicle: VehicleParams, params: MujocoParams, grid: ValidationGrid
+    vehicle: VehicleParams, params: PlantParams, grid: ValidationGrid
 ) -> SpeedStepResult:
     """Straight line from rest at v = grid.step_speed, sampled every grid.step_period."""
     plant = MujocoPlant(vehicle, dataclasses.replace(params, control_period=grid.step_period))
@@ -577,7 +578,7 @@ def check_tyre_targets(
 
 def validate_tyre(
     vehicle: VehicleParams,
-    params: MujocoParams,
+    params: PlantParams,
     tyre: TyreParams,
     grid: TyreGrid | None = None,
     timing: ValidationGrid | None = None,
@@ -589,11 +590,11 @@ def validate_tyre(
         raise JetracerError("the tyre validation needs a tyre model, e.g. model = 'dugoff'")
     grid = grid or TyreGrid()
     timing = timing or ValidationGrid()
-    params = dataclasses.replace(params, patches=(), friction_per_trial=None, tyre=tyre)
+    params = dataclasses.replace(params, patches=(), friction_per_trial=None)
     out = []
     single_track = None
     for mu in grid.frictions:
-        plant = MujocoPlant(vehicle, dataclasses.replace(params, friction=mu))
+        plant = MujocoPlant(vehicle, dataclasses.replace(params, friction=mu), tyre)
         single_track = SingleTrack.of(plant, tyre)
         for v in grid.speeds:
             for delta in grid.deltas:
@@ -627,7 +628,7 @@ def validation_steps(
 
 def validate_model(
     vehicle: VehicleParams | None = None,
-    params: MujocoParams | None = None,
+    params: PlantParams | None = None,
     grid: ValidationGrid | None = None,
     tyre: TyreParams | None = None,
     tyre_grid: TyreGrid | None = None,
@@ -637,7 +638,7 @@ def validate_model(
     (a tyre model) also the tyre circles against the single-track model. `progress(what)`
     is called after each circle and the step (validation_steps counts them)."""
     vehicle = vehicle or VehicleParams()
-    params = params or MujocoParams()
+    params = params or PlantParams(kind="mujoco")
     grid = grid or ValidationGrid()
     params = dataclasses.replace(params, patches=(), friction_per_trial=None)
     circles = []

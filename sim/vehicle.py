@@ -5,33 +5,41 @@ and the input limits of the Waveshare JetRacer.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ilc.errors import JetracerError
+from ilc.fields import check_ranges, param
 
 G = 9.81  # m/s^2, standard gravity
 
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Geometry and limits of the car (bicycle level)."""
+    """Geometry and limits of the car (bicycle level): the scenario's [vehicle] section.
 
-    wheelbase: float = 0.15  # m, L; the paper, Sec. 3
-    track: float = 0.16  # m, front track width D; estimate for the JetRacer chassis
-    delta_max: float = np.deg2rad(30.0)  # rad, bicycle steering limit; NOTES.md sec. 1
-    v_max: float = 2.5  # m/s, top speed; JetRacer estimate
-    v_min: float = 0.0  # m/s, no reversing in the paper's experiments
+    delta_max (rad), v_max and v_min (m/s) are derived once here, as the plants and laws
+    use them: delta_max = steering_limit_deg in radians, v_max = speed_max, v_min = 0 (no
+    reversing in the paper's experiments)."""
+
+    wheelbase: float = param(0.15, "m", "L, the paper", gt=0.0)
+    track: float = param(0.16, "m", "front track width D (JetRacer estimate)", gt=0.0)
+    steering_limit_deg: float = param(
+        30.0, "deg", "bicycle steering limit delta_max", gt=0.0, lt=90.0
+    )
+    speed_max: float = param(2.5, "m/s", "top speed (JetRacer estimate)", gt=0.0)
+    wheel_radius: float = param(
+        0.033, "m", "tyre radius (JetRacer estimate; the exported wheel speed is v / r)", gt=0.0
+    )
+    delta_max: float = field(init=False, repr=False, compare=False, metadata={"internal": True})
+    v_max: float = field(init=False, repr=False, compare=False, metadata={"internal": True})
+    v_min: float = field(init=False, repr=False, compare=False, metadata={"internal": True})
 
     def __post_init__(self) -> None:
-        for name in ("wheelbase", "track", "delta_max", "v_max"):
-            if not getattr(self, name) > 0:
-                raise JetracerError(f"vehicle {name} must be > 0, got {getattr(self, name)}")
-        if not self.delta_max < np.pi / 2:
-            raise JetracerError("vehicle delta_max must be below 90 deg")
-        if self.v_min > self.v_max:
-            raise JetracerError("vehicle v_min must not exceed v_max")
+        check_ranges(self, "vehicle")
+        object.__setattr__(self, "delta_max", float(np.deg2rad(self.steering_limit_deg)))
+        object.__setattr__(self, "v_max", float(self.speed_max))
+        object.__setattr__(self, "v_min", 0.0)
 
     @property
     def min_turn_radius(self) -> float:

@@ -53,12 +53,23 @@ def paper_ellipse_experiment(n_trials: int = 3, dt: float = 0.05):
     from ilc.paper import paper_quadrant_gains
     from ilc.update import DLRPLaw, GainSchedule
     from sim.experiment import run_experiment
-    from sim.kinematic import KinematicParams, KinematicPlant
+    from sim.kinematic import KinematicPlant
+    from sim.params import PlantParams
     from sim.references import ellipse, time_grid
 
     ref = ellipse()
     t = time_grid(ref.duration, dt)
     samples = ref.sample(t)
-    plant = KinematicPlant(params=KinematicParams(control_period=dt, integrator="fixed"))
+    plant = KinematicPlant(params=PlantParams(control_period=dt, integrator="fixed"))
     law = DLRPLaw(GainSchedule(*paper_quadrant_gains()))
     return samples, run_experiment(plant, law, t, samples.state, np.ones((len(t), 2)), n_trials)
+
+
+def mujoco_plant(vehicle, tyre=None, payload=None, **plant):
+    """The MuJoCo plant with [plant] keys `plant` (kind mujoco), a TyreParams and a Payload."""
+    from sim.mujoco_plant import MujocoPlant
+    from sim.params import PlantParams
+
+    if "model_path" in plant:
+        plant["model"] = str(plant.pop("model_path"))
+    return MujocoPlant(vehicle, PlantParams(kind="mujoco", **plant), tyre, payload)

@@ -17,9 +17,10 @@ from sim.channels import (
     layout,
     trial_signals,
 )
-from sim.kinematic import KinematicParams, KinematicPlant
+from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
-from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.mujoco_plant import MujocoPlant
+from sim.params import PlantParams
 from sim.vehicle import VehicleParams
 
 
@@ -38,10 +39,10 @@ def test_registry_is_consistent():
 
 
 PLANTS = {
-    "kinematic": lambda: KinematicPlant(params=KinematicParams(integrator="fixed")),
-    "mujoco": lambda: MujocoPlant(VehicleParams(), MujocoParams()),
+    "kinematic": lambda: KinematicPlant(params=PlantParams(integrator="fixed")),
+    "mujoco": lambda: MujocoPlant(VehicleParams(), PlantParams(kind="mujoco")),
     "kinematic+camera": lambda: MeasuredPlant(
-        KinematicPlant(params=KinematicParams(integrator="fixed")), MeasurementParams()
+        KinematicPlant(params=PlantParams(integrator="fixed")), MeasurementParams()
     ),
 }
 

@@ -106,5 +106,11 @@ def test_key_table_documents_every_key():
     keys = {row[0] for row in config.key_table()}
     for section, cls in config.SECTIONS.items():
         for f in dataclasses.fields(cls):
-            assert f"{section}.{f.name}" in keys
+            if f.init and not f.metadata.get("internal"):
+                assert f"{section}.{f.name}" in keys
+    from ilc.laws import LAW_OPTIONS
+
+    for cls in LAW_OPTIONS.values():  # [ilc.options], typed by the law
+        for f in dataclasses.fields(cls):
+            assert f"ilc.options.{f.name}" in keys
     assert all(row[3] for row in config.key_table())

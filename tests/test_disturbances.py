@@ -7,7 +7,7 @@ import pytest
 from conftest import run_scenario
 
 from sim import config
-from sim.mujoco_plant import friction_draws
+from sim.build import friction_draws
 from sim.runner import prepare
 
 

@@ -3,7 +3,8 @@
 import numpy as np
 
 from ilc.update import FeedforwardController
-from sim.kinematic import KinematicParams, KinematicPlant, arc_step
+from sim.kinematic import KinematicPlant, arc_step
+from sim.params import PlantParams
 from sim.vehicle import VehicleParams
 
 
@@ -29,7 +30,7 @@ def test_rk45_matches_the_closed_form_for_a_smooth_input():
     def law(t, x):
         return np.array([1.0, np.cos(t)])
 
-    rk = KinematicPlant(params=KinematicParams(control_period=0.05, integrator="rk45"))
+    rk = KinematicPlant(params=PlantParams(control_period=0.05, integrator="rk45"))
     st, cmd, applied, sat = rk.simulate(law, time, np.zeros(3))
     np.testing.assert_allclose(st[:, 2], np.sin(time), atol=1e-7)
     x = [quad(lambda s: np.cos(np.sin(s)), 0, t, epsabs=1e-12)[0] for t in time[::20]]
@@ -43,7 +44,7 @@ def test_rk45_matches_the_closed_form_for_a_smooth_input():
 def test_steering_limit_clips_omega():
     # |delta| <= delta_max means |omega| <= v tan(delta_max) / L (NOTES.md section 1).
     veh = VehicleParams()
-    plant = KinematicPlant(veh, KinematicParams(integrator="fixed", limits=True))
+    plant = KinematicPlant(veh, PlantParams(integrator="fixed", limits=True))
     plant.reset(np.zeros(3), 1)
     r = plant.step(np.array([0.5, 10.0]))
     assert r.saturated
@@ -54,7 +55,7 @@ def test_steering_limit_clips_omega():
 
 
 def test_unicycle_has_no_limits():
-    plant = KinematicPlant(params=KinematicParams(integrator="fixed"))
+    plant = KinematicPlant(params=PlantParams(integrator="fixed"))
     plant.reset(np.zeros(3), 1)
     r = plant.step(np.array([0.5, 10.0]))
     assert not r.saturated and r.applied[1] == 10.0

@@ -32,7 +32,8 @@ from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController, GainSchedule
 from sim.experiment import run_experiment, run_trial
-from sim.kinematic import KinematicParams, KinematicPlant, arc_step
+from sim.kinematic import KinematicPlant, arc_step
+from sim.params import PlantParams
 from sim.references import ellipse, time_grid
 from sim.vehicle import VehicleParams
 
@@ -397,7 +398,7 @@ def test_noilc_law_follows_the_lifted_theory_to_second_order():
     # Jacobian leaves a first-order remainder (ratio about 2).
     dt, S = 0.05, 80
     t, x_ref, u_ref = _reachable_reference(dt, S)
-    plant = KinematicPlant(VehicleParams(), KinematicParams(control_period=dt, integrator="fixed"))
+    plant = KinematicPlant(VehicleParams(), PlantParams(control_period=dt, integrator="fixed"))
     q, r = np.ones(3), np.full(2, 1e-2)
     law = NormOptimalLaw(x_ref, u_ref, dt, q=q, r=r)
     G = lifted_unicycle(x_ref[:-1], u_ref[:-1], dt)
@@ -480,7 +481,7 @@ N_TRIALS = 30
 def _run(name: str, options: dict | None = None, n_trials: int = N_TRIALS, limits=False):
     t, ref = _ellipse_setup()
     veh = VehicleParams()
-    plant = KinematicPlant(veh, KinematicParams(integrator="fixed", limits=limits))
+    plant = KinematicPlant(veh, PlantParams(integrator="fixed", limits=limits))
     sched = GainSchedule(*paper_quadrant_gains())
     law = make_law(name, schedule=sched, reference=ref, vehicle=veh, dt=0.02, options=options)
     assert law.name == name

@@ -9,17 +9,17 @@ from scipy.stats import chi2
 
 from ilc.errors import JetracerError
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule
-from sim import config
+from sim import build, config
 from sim.experiment import run_experiment, run_trial
-from sim.kinematic import KinematicParams, KinematicPlant
+from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant, MeasurementParams
-from sim.runner import make_plant, vehicle_params
+from sim.params import PlantParams
 
 DT = 0.02
 
 
 def _kinematic(**kw) -> KinematicPlant:
-    return KinematicPlant(params=KinematicParams(control_period=DT, integrator="fixed", **kw))
+    return KinematicPlant(params=PlantParams(control_period=DT, integrator="fixed", **kw))
 
 
 def _drive(plant, u, n: int, pose0=(0.0, 0.0, 0.0), trial: int = 1):
@@ -59,9 +59,9 @@ def test_latency_shifts_the_pose_by_v_tau_within_the_frame_hold(latency, period)
         assert np.mean(ages[:n3]) == pytest.approx((period - DT) / 2, abs=1e-12)
 
 
-def _still_noise(n: int, trial: int = 1, **kw) -> np.ndarray:
+def _still_noise(n: int, trial: int = 1, seed: int = 0, **kw) -> np.ndarray:
     """Measured minus true pose of a car standing still for n control periods."""
-    cam = MeasuredPlant(_kinematic(), MeasurementParams(**kw))
+    cam = MeasuredPlant(_kinematic(), MeasurementParams(**kw), seed=seed)
     meas, true, _ = _drive(cam, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5), trial=trial)
     return meas - true
 
@@ -106,7 +106,7 @@ def test_noise_is_deterministic_per_seed_and_differs_between_trials():
     assert not np.any(a == _still_noise(200, trial=2, seed=7, **kw))
     assert not np.any(a == _still_noise(200, trial=1, seed=8, **kw))
     # Resetting the same plant to the same trial replays the same noise.
-    cam = MeasuredPlant(_kinematic(), MeasurementParams(seed=7, **kw))
+    cam = MeasuredPlant(_kinematic(), MeasurementParams(**kw), seed=7)
     first = _drive(cam, lambda t: (0.0, 0.0), 50, trial=3)[0]
     _drive(cam, lambda t: (0.0, 0.0), 50, trial=4)
     np.testing.assert_array_equal(first, _drive(cam, lambda t: (0.0, 0.0), 50, trial=3)[0])
@@ -171,11 +171,12 @@ def test_scenario_measurement_section():
             "measurement.latency": 0.1,
         },
     )
-    plant = make_plant(s, vehicle_params(s))
+    plant = build.plant(s)
     assert isinstance(plant, MeasuredPlant)
-    assert plant.measurement == MeasurementParams(0.06, 0.002, 0.0, 0.1, seed=3)
+    assert plant.measurement == MeasurementParams(True, 0.06, 0.002, 0.0, 0.1)
+    assert plant.seed == 3
     off = config.load("ellipse")
-    assert not isinstance(make_plant(off, vehicle_params(off)), MeasuredPlant)
+    assert not isinstance(build.plant(off), MeasuredPlant)
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,9 @@ import numpy as np
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController
 from sim.experiment import run_trial
-from sim.kinematic import KinematicParams, KinematicPlant
+from sim.kinematic import KinematicPlant
 from sim.metrics import kinematic_residual, mismatch_metrics
+from sim.params import PlantParams
 
 
 def _circle_trial(plant, v=0.5, omega=0.5, n=101, dt=0.06):
@@ -19,7 +20,7 @@ def test_kinematic_residual_is_zero_on_the_kinematic_plant():
     # The fixed-step plant integrates eq. (23) exactly under a held input, which is what
     # the residual compares against: 0 to rounding.
     trial = _circle_trial(
-        KinematicPlant(params=KinematicParams(integrator="fixed", control_period=0.06))
+        KinematicPlant(params=PlantParams(integrator="fixed", control_period=0.06))
     )
     assert np.max(kinematic_residual(trial)) < 1e-12
     m = mismatch_metrics(trial)

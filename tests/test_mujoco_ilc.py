@@ -135,10 +135,12 @@ def test_start_window_is_checked():
         LearningOptions(start_window=-0.1)
     with pytest.raises(JetracerError, match="start_window"):
         start_rectification(TIME, _line(np.ones(3)), TIME[-1])
-    with pytest.raises(JetracerError, match="learning.start_window"):
-        config.load("ellipse_slow", {"learning.start_window": -1.0})
+    with pytest.raises(JetracerError, match="ilc.options.start_window must be >= 0"):
+        config.load("ellipse_slow", {"learning.start_window": -1.0})  # the old spelling
+    with pytest.raises(JetracerError, match="ilc.options.start_window must be >= 0"):
+        config.load("ellipse_slow", {"ilc.options.start_window": -1.0})
     with pytest.raises(JetracerError, match="shorter than the trial"):
-        config.load("ellipse_slow", {"learning.start_window": 28.0})
-    with pytest.raises(JetracerError, match="unknown key 'learning.start_windows'"):
-        config.load("ellipse_slow", {"learning.start_windows": 0.5})
-    assert config.load("ellipse_slow").learning.start_window is None  # the design's
+        config.load("ellipse_slow", {"ilc.options.start_window": 28.0})
+    with pytest.raises(JetracerError, match="unknown key 'ilc.options.start_windows'"):
+        config.load("ellipse_slow", {"ilc.options.start_windows": 0.5})
+    assert config.load("ellipse_slow").ilc.options.start_window is None  # the design's

@@ -8,7 +8,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from conftest import drive, wavy_inputs
+from conftest import drive, mujoco_plant, wavy_inputs
 
 from ilc.errors import JetracerError
 from sim.channels import SIGNALS
@@ -17,9 +17,9 @@ from sim.mujoco_plant import (
     MUJOCO_CHANNELS,
     WHEELS,
     FrictionPatch,
-    MujocoParams,
     MujocoPlant,
 )
+from sim.params import PlantParams
 from sim.plant import Plant, StepResult
 from sim.vehicle import G, VehicleParams, ackermann_angles
 
@@ -28,7 +28,7 @@ VEH = VehicleParams()
 
 @pytest.fixture(scope="module")
 def plant() -> MujocoPlant:
-    return MujocoPlant(VEH, MujocoParams())
+    return mujoco_plant(VEH)
 
 
 def tyre_contact_friction(plant: MujocoPlant) -> dict[str, float]:
@@ -195,7 +195,7 @@ def test_trials_are_bit_identical(plant):
     # Same inputs -> the same trial, bit for bit: twice on one plant, and on a fresh one.
     a = _signature(drive(plant, wavy_inputs()))
     b = _signature(drive(plant, wavy_inputs()))
-    c = _signature(drive(MujocoPlant(VEH, MujocoParams()), wavy_inputs()))
+    c = _signature(drive(mujoco_plant(VEH), wavy_inputs()))
     for x, y, z in zip(a, b, c, strict=True):
         np.testing.assert_array_equal(x, y)
         np.testing.assert_array_equal(x, z)
@@ -206,8 +206,8 @@ def test_fine_stepping_changes_nothing():
     # mj_step(nstep=n) and n single steps are the same computation, so the trial must be
     # bit-identical to the plant without patches.
     inputs = wavy_inputs()
-    plain = _signature(drive(MujocoPlant(VEH, MujocoParams()), inputs))
-    same_mu = MujocoParams(patches=(FrictionPatch(0.2, 0.5, -1.0, 1.0, 1.0),))
+    plain = _signature(drive(mujoco_plant(VEH), inputs))
+    same_mu = PlantParams(kind="mujoco", patches=(FrictionPatch(0.2, 0.5, -1.0, 1.0, 1.0),))
     patched = _signature(drive(MujocoPlant(VEH, same_mu), inputs))
     for x, y in zip(plain, patched, strict=True):
         np.testing.assert_array_equal(x, y)
@@ -218,11 +218,11 @@ def test_fine_stepping_changes_nothing():
 
 def test_friction_per_trial():
     # Trial k uses entry k-1; the last one repeats.
-    p = MujocoPlant(VEH, MujocoParams(friction=0.9, friction_per_trial=(0.8, 0.5)))
+    p = mujoco_plant(VEH, friction=0.9, friction_per_trial=(0.8, 0.5))
     for trial, mu in ((1, 0.8), (2, 0.5), (7, 0.5)):
         p.reset(np.zeros(3), trial)
         assert tyre_contact_friction(p) == {w: mu for w in WHEELS}
-    p = MujocoPlant(VEH, MujocoParams(friction=0.7))
+    p = mujoco_plant(VEH, friction=0.7)
     p.reset(np.zeros(3), 3)
     assert tyre_contact_friction(p) == {w: 0.7 for w in WHEELS}
 
@@ -233,7 +233,7 @@ def test_patch_sets_the_contact_friction_under_each_wheel():
     # chosen from the wheel position one physics step earlier (0.5 m/s * 2 ms = 1 mm), so
     # contacts within 2 mm of the edge are not judged.
     patch = FrictionPatch(0.3, 3.0, -1.0, 1.0, 0.2)
-    p = MujocoPlant(VEH, MujocoParams(friction=1.0, patches=(patch,)))
+    p = mujoco_plant(VEH, friction=1.0, patches=(patch,))
     p.reset(np.zeros(3), 1)
     assert tyre_contact_friction(p) == {w: 1.0 for w in WHEELS}
     m, d = p.model, p.data
@@ -257,8 +257,8 @@ def test_patch_changes_the_dynamics():
     # The same launch at full command: on mu = 1 the rear wheels grip, on a mu = 0.1 patch
     # under the whole car they spin (slip ratio >> 0.1) and the car gains less speed.
     launch = [[VEH.v_max, 0.0]] * 5
-    dry = drive(MujocoPlant(VEH, MujocoParams()), launch)[-1]
-    wet = MujocoParams(patches=(FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1),))
+    dry = drive(mujoco_plant(VEH), launch)[-1]
+    wet = PlantParams(kind="mujoco", patches=(FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1),))
     slick = drive(MujocoPlant(VEH, wet), launch)[-1]
     assert slick.extras["slip_ratio"][2:].min() > 0.1
     assert slick.pose[0] < dry.pose[0]
@@ -270,7 +270,7 @@ def test_patch_changes_the_dynamics():
 def test_missing_model_file(tmp_path):
     path = tmp_path / "nope.xml"
     with pytest.raises(JetracerError, match=r"model file .*nope\.xml not found") as err:
-        MujocoPlant(VEH, MujocoParams(model_path=path))
+        mujoco_plant(VEH, model_path=path)
     assert "\n" not in str(err.value)
 
 
@@ -278,14 +278,14 @@ def test_malformed_model_file(tmp_path):
     path = tmp_path / "bad.xml"
     path.write_text("<mujoco><worldbody><body></mujoco>\n")
     with pytest.raises(JetracerError, match=r"model file .*bad\.xml is not valid MJCF: ") as err:
-        MujocoPlant(VEH, MujocoParams(model_path=path))
+        mujoco_plant(VEH, model_path=path)
     assert "\n" not in str(err.value)
     # tinyxml's error and its line, not only the header "XML parse error 14:"
     assert "MISMATCHED_ELEMENT" in str(err.value) and "Line number=1" in str(err.value)
     # a schema error keeps MuJoCo's element and line
     path.write_text("<mujoco>\n<worldbody>\n<geom type='sphre' size='0.1'/>\n</worldbody></mujoco>")
     with pytest.raises(JetracerError, match=r"invalid keyword: 'sphre'; Element 'geom', line 3"):
-        MujocoPlant(VEH, MujocoParams(model_path=path))
+        mujoco_plant(VEH, model_path=path)
 
 
 def test_model_without_the_cars_elements(tmp_path):
@@ -295,7 +295,7 @@ def test_model_without_the_cars_elements(tmp_path):
         "<geom size='0.1'/></body></worldbody></mujoco>"
     )
     with pytest.raises(JetracerError, match="lacks an element"):
-        MujocoPlant(VEH, MujocoParams(model_path=path))
+        mujoco_plant(VEH, model_path=path)
 
 
 @pytest.mark.parametrize(
@@ -303,18 +303,18 @@ def test_model_without_the_cars_elements(tmp_path):
     [
         ({"control_period": 0.061}, "integer multiple"),
         ({"control_period": 0.0}, "control_period must be > 0"),
-        ({"friction": 0.0}, "friction must be a number > 0"),
-        ({"friction": -1.0}, "friction must be a number > 0"),
-        ({"friction": math.nan}, "friction must be a number > 0"),
+        ({"friction": 0.0}, r"plant.friction must be > 0, got 0.0"),
+        ({"friction": -1.0}, r"plant.friction must be > 0, got -1.0"),
+        ({"friction": math.nan}, "plant.friction must be a finite number"),
         ({"friction_per_trial": ()}, "must not be empty"),
-        ({"friction_per_trial": (1.0, 0.0)}, "entry 2 must be a number > 0"),
+        ({"friction_per_trial": (1.0, 0.0)}, r"friction_per_trial\[1\] must be > 0"),
         ({"patches": ({"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1},)}, "missing"),
         ({"patches": (FrictionPatch(0, 1, 0, 1, 0.5), "wet")}, "friction patch must be"),
     ],
 )
 def test_bad_parameters(kwargs, message):
     with pytest.raises(JetracerError, match=message):
-        MujocoPlant(VEH, MujocoParams(**kwargs))
+        mujoco_plant(VEH, **kwargs)
 
 
 def test_bad_patch():
@@ -322,30 +322,32 @@ def test_bad_patch():
         FrictionPatch(1.0, 0.0, 0.0, 1.0, 0.5)
     with pytest.raises(JetracerError, match="friction must be > 0"):
         FrictionPatch(0.0, 1.0, 0.0, 1.0, 0.0)
-    p = MujocoParams(patches=[{"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "friction": 0.4}])
+    p = PlantParams(
+        kind="mujoco", patches=[{"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "friction": 0.4}]
+    )
     assert p.patches == (FrictionPatch(0, 1, 0, 1, 0.4),)
 
 
 def test_vehicle_must_agree_with_the_model():
     with pytest.raises(JetracerError, match="track 0.18 m disagrees with the model's 0.16"):
-        MujocoPlant(dataclasses.replace(VEH, track=0.18), MujocoParams())
+        MujocoPlant(dataclasses.replace(VEH, track=0.18), PlantParams(kind="mujoco"))
     with pytest.raises(JetracerError, match="cannot reach the inner wheel"):
-        MujocoPlant(dataclasses.replace(VEH, delta_max=math.radians(40)), MujocoParams())
+        MujocoPlant(dataclasses.replace(VEH, steering_limit_deg=40.0), PlantParams(kind="mujoco"))
 
 
 def test_scenario_factory():
+    from sim.build import true_plant
     from sim.config import parse
-    from sim.mujoco_plant import make_mujoco_plant
 
     raw = {"plant": {"kind": "mujoco", "patches": [dict(x_min=0, x_max=1, y_min=0, y_max=1,
                                                         friction=0.3)]}}  # fmt: skip
     s = parse(raw)
-    p = make_mujoco_plant(s, VEH)
+    p = true_plant(s)
     assert p.params.patches == (FrictionPatch(0, 1, 0, 1, 0.3),)
     assert p.control_period == pytest.approx(0.06)
     s = parse({"plant": {"kind": "mujoco"}, "vehicle": {"wheel_radius": 0.05}})
     with pytest.raises(JetracerError, match="wheel_radius"):
-        make_mujoco_plant(s, VEH)
+        true_plant(s)
 
 
 # -- failures are reasons, not exceptions ----------------------------------------------------
@@ -383,7 +385,7 @@ def test_divergence_fails_cleanly(tmp_path, monkeypatch, capfd):
 
     monkeypatch.chdir(tmp_path)
     MUJOCO_WARNINGS.clear()
-    p = MujocoPlant(VEH, MujocoParams())
+    p = mujoco_plant(VEH)
     chassis = p.model.body("chassis").id
 
     def poison(m, d):
@@ -428,7 +430,7 @@ def test_servo_bandwidth_is_as_stated():
     # -235 rad/s (equivalent time constant 1/85 + 1/235 = 16 ms) and a slew limit of
     # 0.28 N m / 0.032 N m s/rad = 8.75 rad/s. Small step: 63 percent within 12..25 ms
     # (one-timestep resolution around 16 ms); large step: peak rate 8.75 rad/s to 1 percent.
-    p = MujocoPlant(VEH, MujocoParams())
+    p = mujoco_plant(VEH)
     m, d = p.model, p.data
     q = m.joint("steer_fl").qposadr[0]
     servo = m.actuator("servo_fl").id

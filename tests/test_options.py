@@ -44,7 +44,7 @@ U1 = np.ones((len(TIME), 2))
 
 
 def _ff(**opts) -> np.ndarray:
-    law = DLRPLaw(SCHED, options=LearningOptions(**opts), first_input=U1)
+    law = DLRPLaw(SCHED, options=LearningOptions(**opts), first_input=U1, vehicle=VEH)
     return law.feedforward(PREV)
 
 
@@ -58,14 +58,14 @@ def test_default_options_are_the_plain_law_bit_for_bit():
     plain = PREV.input[None] + np.einsum("sij,tj->sti", SCHED.K2, edot)
     assert np.array_equal(DLRPLaw(SCHED).feedforward(PREV), plain)
     # Options present but all off (vehicle limits given): still the same bits ...
-    assert not LearningOptions(**LIMITS).active
-    assert np.array_equal(_ff(**LIMITS), plain)
+    assert not LearningOptions().active
+    assert np.array_equal(_ff(), plain)
     # ... and the full option pipeline with everything off reproduces them too.
     full = learned_feedforward(PREV.input, edot, SCHED.K2, TIME, LearningOptions(), U1)
     assert np.array_equal(full, plain)
     # The controller of the next trial is the same function of (t, x).
     a = DLRPLaw(SCHED).controller(PREV, PREV.state)
-    b = DLRPLaw(SCHED, options=LearningOptions(**LIMITS)).controller(PREV, PREV.state)
+    b = DLRPLaw(SCHED, options=LearningOptions(), vehicle=VEH).controller(PREV, PREV.state)
     for t, x in zip(TIME[::7], PREV.state[::7] + 0.01, strict=True):
         assert np.array_equal(a(float(t), x), b(float(t), x))
 
@@ -103,7 +103,7 @@ def test_q_filter_is_zero_phase_butterworth(order):
     # On the law: FF with Q is Q applied to the plain FF, sector by sector.
     plain = _ff()
     np.testing.assert_allclose(
-        _ff(q_filter_cutoff=fc, q_filter_order=order), q_filter(plain, DT, fc, order), atol=1e-15
+        _ff(q_filter_cutoff_hz=fc, q_filter_order=order), q_filter(plain, DT, fc, order), atol=1e-15
     )
 
 
@@ -118,7 +118,7 @@ def test_q_filter_keeps_a_ramp_at_the_edges():
 
 def test_q_filter_rejects_cutoff_above_nyquist():
     with pytest.raises(JetracerError, match="Nyquist"):
-        _ff(q_filter_cutoff=30.0)
+        _ff(q_filter_cutoff_hz=30.0)
 
 
 def test_gain_scale_scales_the_correction_exactly():
@@ -204,11 +204,11 @@ def test_projection_lands_on_feasible_inputs():
         np.testing.assert_array_equal(apply_limits(x[0], x[1], VEH)[:2], y)
     # On the law: every sector's feedforward is feasible, even from an infeasible u_k.
     wild = TrialData(TIME, PREV.state, PREV.input * 5 - 2, PREV.error * 20)
-    law = DLRPLaw(SCHED, options=LearningOptions(project_inputs=True, **LIMITS))
+    law = DLRPLaw(SCHED, options=LearningOptions(project_inputs=True), vehicle=VEH)
     ff = law.feedforward(wild)
     assert ff.shape == (SCHED.n_sectors, len(TIME), 2) and _feasible(ff)
     with pytest.raises(JetracerError, match="vehicle limits"):
-        LearningOptions(project_inputs=True)
+        DLRPLaw(SCHED, options=LearningOptions(project_inputs=True))
 
 
 @pytest.mark.parametrize(
@@ -217,7 +217,7 @@ def test_projection_lands_on_feasible_inputs():
         ({"forgetting": 1.0}, "forgetting must lie in"),
         ({"gain_scale": -0.1}, "gain_scale must be >= 0"),
         ({"phase_lead": -0.02}, "phase_lead must be >= 0"),
-        ({"q_filter_cutoff": 0.0}, "q_filter_cutoff must be > 0"),
+        ({"q_filter_cutoff_hz": 0.0}, "q_filter_cutoff_hz must be > 0"),
         ({"q_filter_order": 0}, "q_filter_order must be"),
     ],
 )

@@ -7,9 +7,10 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import mujoco_plant
 
 from ilc.errors import JetracerError
-from sim.mujoco_plant import DEFAULT_MODEL_PATH, MujocoParams, MujocoPlant, Payload
+from sim.mujoco_plant import DEFAULT_MODEL_PATH, Payload
 from sim.tyre import TyreParams
 from sim.validate import SingleTrack, ValidationGrid, run_circle, run_tyre_circle
 from sim.vehicle import G, VehicleParams
@@ -26,7 +27,7 @@ def test_total_mass_and_centre_of_gravity():
     # frame. With 0.3 kg at (0.05, 0.02, 0.07) m the car weighs 1.5 kg and its CoG is the
     # mass-weighted mean; the plant moves site 'cog' there (sideslip is measured at it) and
     # l_r (cog_distance) follows. Exact up to rounding.
-    p = MujocoPlant(VEH, MujocoParams(payload=BOX))
+    p = mujoco_plant(VEH, payload=BOX)
     m = p.model
     chassis = m.body("chassis").id
     assert m.body_subtreemass[chassis] == pytest.approx(1.5, abs=1e-12)
@@ -50,7 +51,7 @@ def test_inertia_equals_a_welded_body():
     box.inertia = BOX.inertia.tolist()
     box.explicitinertial = True
     ref = spec.compile()
-    p = MujocoPlant(VEH, MujocoParams(payload=BOX))
+    p = mujoco_plant(VEH, payload=BOX)
     qpos = ref.qpos0.copy()
     qpos[3:7] = np.array([0.9, 0.2, -0.3, 0.25]) / np.linalg.norm([0.9, 0.2, -0.3, 0.25])
     qpos[7:] = [0.3, 0.2, 1.0, -2.0, 0.5, 4.0][: len(qpos) - 7]
@@ -67,7 +68,7 @@ def test_inertia_equals_a_welded_body():
 
 def test_settles_on_the_new_loads():
     # At rest the four normal forces carry (1.2 + 0.3) g, the front axle l_r / L of it.
-    p = MujocoPlant(VEH, MujocoParams(payload=BOX))
+    p = mujoco_plant(VEH, payload=BOX)
     f = p.reset(np.zeros(3), 1).extras["normal_force"]
     assert f.sum() == pytest.approx(1.5 * G, rel=2e-3)
     assert f[0] + f[1] == pytest.approx(p.cog_distance / p.wheelbase * 1.5 * G, rel=5e-3)
@@ -77,7 +78,7 @@ def test_settles_on_the_new_loads():
 def test_still_drives_a_circle():
     # Native tyres, 0.5 kg on the deck: still the kinematic circle at low speed (the
     # issue-#4 band of 3 percent).
-    p = MujocoPlant(VEH, MujocoParams(payload=Payload(mass=0.5)))
+    p = mujoco_plant(VEH, payload=Payload(mass=0.5))
     c = run_circle(p, 0.3, 0.3, GRID)
     assert c.failed is None
     assert abs(c.radius_error) <= 0.03
@@ -96,7 +97,7 @@ def test_payload_shifts_the_understeer_gradient():
         ("front 0.6", Payload(mass=0.6, offset_x=0.06)),
         ("rear 0.6", Payload(mass=0.6, offset_x=-0.06)),
     ):
-        p = MujocoPlant(VEH, MujocoParams(tyre=DUGOFF, payload=payload))
+        p = mujoco_plant(VEH, tyre=DUGOFF, payload=payload)
         st = SingleTrack.of(p, DUGOFF)
         c = run_tyre_circle(p, st, 2.0, 0.1, GRID)
         assert c.steady and c.lateral_accel_mu_g < 0.3
@@ -109,22 +110,22 @@ def test_payload_shifts_the_understeer_gradient():
 
 
 def test_bad_payloads():
-    with pytest.raises(JetracerError, match="payload mass must be >= 0"):
+    with pytest.raises(JetracerError, match="payload.mass must be >= 0"):
         Payload(mass=-0.1)
-    with pytest.raises(JetracerError, match="payload offset_x must be a finite number"):
+    with pytest.raises(JetracerError, match="payload.offset_x must be a finite number"):
         Payload(mass=0.1, offset_x=math.inf)
-    with pytest.raises(JetracerError, match="payload size_z must be >= 0"):
+    with pytest.raises(JetracerError, match="payload.size_z must be >= 0"):
         Payload(mass=0.1, size_z=-1.0)
 
 
 def test_config_section_builds_the_payload():
-    from sim.config import PayloadConfig, parse
-    from sim.mujoco_plant import make_mujoco_plant
+    from sim.build import true_plant
+    from sim.config import parse
 
-    assert PayloadConfig().__dict__ == Payload().__dict__
     s = parse({"plant": {"kind": "mujoco"}, "payload": {"mass": 0.25, "offset_x": -0.02}})
-    p = make_mujoco_plant(s, VEH)
-    assert p.params.payload == Payload(mass=0.25, offset_x=-0.02)
+    assert s.payload == Payload(mass=0.25, offset_x=-0.02)  # the section is the runtime object
+    p = true_plant(s)
+    assert p.payload == Payload(mass=0.25, offset_x=-0.02)
     assert p.model.body_subtreemass[p.model.body("chassis").id] == pytest.approx(1.45)
     with pytest.raises(JetracerError, match="payload applies to the mujoco plant"):
         parse({"payload": {"mass": 0.25}})

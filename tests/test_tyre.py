@@ -4,14 +4,13 @@ linear single-track model (sim/validate.py, docs/tyre_model.md)."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 
 import mujoco
 import numpy as np
 import pytest
-from conftest import drive, wavy_inputs
+from conftest import drive, mujoco_plant, wavy_inputs
 
 from ilc.errors import JetracerError
 from sim import validate
@@ -19,7 +18,6 @@ from sim.mujoco_plant import (
     DEFAULT_MODEL_PATH,
     MUJOCO_CHANNELS,
     FrictionPatch,
-    MujocoParams,
     MujocoPlant,
     Payload,
 )
@@ -41,7 +39,7 @@ TOL = TyreGrid()
 
 @pytest.fixture(scope="module")
 def tyred() -> MujocoPlant:
-    return MujocoPlant(VEH, MujocoParams(tyre=DUGOFF))
+    return mujoco_plant(VEH, tyre=DUGOFF)
 
 
 @pytest.fixture(scope="module")
@@ -70,8 +68,8 @@ def test_native_default_is_bit_identical():
     # was before these options: the same compiled model (every array the options write),
     # no hook, MuJoCo's own mj_step(nstep) on the plant's controls, and the trajectory the
     # plant gave before the options existed (commit 52e5e82; 60 wavy steps, final pose).
-    plain = MujocoPlant(VEH, MujocoParams())
-    explicit = MujocoPlant(VEH, MujocoParams(tyre=TyreParams(model="native"), payload=Payload()))
+    plain = mujoco_plant(VEH)
+    explicit = mujoco_plant(VEH, tyre=TyreParams(model="native"), payload=Payload())
     assert plain.tyre is None and explicit.tyre is None
     ref = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))
     for name in ("geom_condim", "body_mass", "body_ipos", "body_inertia", "body_iquat",
@@ -174,11 +172,11 @@ def test_single_track_textbook_formulas():
 
 
 def test_bad_tyre_parameters():
-    with pytest.raises(JetracerError, match="tyre model 'pacejka' is unknown"):
+    with pytest.raises(JetracerError, match="tyre.model 'pacejka' is unknown"):
         TyreParams(model="pacejka")
-    with pytest.raises(JetracerError, match="cornering_stiffness_rear must be a number > 0"):
+    with pytest.raises(JetracerError, match="tyre.cornering_stiffness_rear must be > 0"):
         TyreParams(model="dugoff", cornering_stiffness_rear=0.0)
-    with pytest.raises(JetracerError, match="low_speed must be a number > 0"):
+    with pytest.raises(JetracerError, match="tyre.low_speed must be "):
         TyreParams(low_speed=math.nan)
 
 
@@ -189,19 +187,19 @@ def test_model_without_wheels_is_a_user_error(tmp_path):
         "<geom size='0.1'/></body></worldbody></mujoco>"
     )
     with pytest.raises(JetracerError, match="lacks an element the tyre model needs: 'wheel_fl'"):
-        MujocoPlant(VEH, MujocoParams(model_path=path, tyre=DUGOFF))
+        mujoco_plant(VEH, model_path=path, tyre=DUGOFF)
 
 
 def test_config_section_builds_the_tyre_plant():
-    # [tyre] of a scenario reaches the plant; the config defaults are the plant's defaults.
-    from sim.config import TyreConfig, parse
-    from sim.mujoco_plant import make_mujoco_plant
+    # [tyre] of a scenario is the plant's TyreParams (one class: one set of defaults).
+    from sim.build import true_plant
+    from sim.config import parse
 
-    assert dataclasses.asdict(TyreConfig()) == dataclasses.asdict(TyreParams())
     s = parse({"plant": {"kind": "mujoco"},
                "tyre": {"model": "dugoff", "cornering_stiffness_front": 10.0}})  # fmt: skip
-    p = make_mujoco_plant(s, VEH)
-    assert p.tyre is not None and p.params.tyre == TyreParams("dugoff", 10.0)
+    assert s.tyre == TyreParams("dugoff", 10.0)
+    p = true_plant(s)
+    assert p.tyre is not None and p.tyre_params == TyreParams("dugoff", 10.0)
     with pytest.raises(JetracerError, match="tyre.model applies to the mujoco plant"):
         parse({"tyre": {"model": "dugoff"}})
     with pytest.raises(JetracerError, match="tyre.longitudinal_stiffness must lie in"):
@@ -241,7 +239,7 @@ def test_starts_stops_and_launches(tyred):
 def test_trials_are_bit_identical(tyred):
     a = signature(drive(tyred, wavy_inputs(30)))
     b = signature(drive(tyred, wavy_inputs(30)))
-    c = signature(drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF)), wavy_inputs(30)))
+    c = signature(drive(mujoco_plant(VEH, tyre=DUGOFF), wavy_inputs(30)))
     for x, y, z in zip(a, b, c, strict=True):
         np.testing.assert_array_equal(x, y)
         np.testing.assert_array_equal(x, z)
@@ -252,8 +250,8 @@ def test_patch_friction_reaches_the_tyre_model():
     # launch on a mu = 0.1 patch spins the rear wheels and gains less ground than on mu = 1.
     launch = [[VEH.v_max, 0.0]] * 5
     wet = FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1)
-    dry = drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF)), launch)[-1]
-    slick = drive(MujocoPlant(VEH, MujocoParams(tyre=DUGOFF, patches=(wet,))), launch)[-1]
+    dry = drive(mujoco_plant(VEH, tyre=DUGOFF), launch)[-1]
+    slick = drive(mujoco_plant(VEH, tyre=DUGOFF, patches=(wet,)), launch)[-1]
     assert slick.failed is None
     assert slick.extras["slip_ratio"][2:].min() > 0.5
     assert slick.pose[0] < 0.5 * dry.pose[0]
@@ -294,7 +292,7 @@ def test_saturates_below_mu_g():
     # slip. The most used tyre is within 15 percent of mu Fz, the steady lateral
     # acceleration stays below mu g (2 percent: the implicit force's one-step term) and
     # the yaw rate falls far (> 20 percent) below the linear model: saturation.
-    plant = MujocoPlant(VEH, MujocoParams(tyre=DUGOFF, friction=0.5))
+    plant = mujoco_plant(VEH, tyre=DUGOFF, friction=0.5)
     c = run_tyre_circle(plant, SingleTrack.of(plant, DUGOFF), 2.0, 0.3, GRID)
     assert c.steady and c.circle.grip_use > 1.5
     assert c.grip_use > 0.85

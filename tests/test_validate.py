@@ -9,9 +9,11 @@ import math
 
 import numpy as np
 import pytest
+from conftest import mujoco_plant
 
 from sim import validate
-from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.mujoco_plant import MujocoPlant
+from sim.params import PlantParams
 from sim.validate import (
     ValidationGrid,
     check_targets,
@@ -27,12 +29,12 @@ GRID = ValidationGrid()
 
 @pytest.fixture(scope="module")
 def dry() -> MujocoPlant:
-    return MujocoPlant(VEH, MujocoParams(friction=1.0))
+    return mujoco_plant(VEH, friction=1.0)
 
 
 @pytest.fixture(scope="module")
 def icy() -> MujocoPlant:
-    return MujocoPlant(VEH, MujocoParams(friction=0.3))
+    return mujoco_plant(VEH, friction=0.3)
 
 
 def test_fit_circle_is_exact_on_an_arc():
@@ -86,7 +88,7 @@ def test_speed_step():
     # percent rise of 2.2 tau = 0.48 s for a first-order lag (0.35..0.7 s leaves room for
     # the wheel inertia and the motors' torque limit); the steady speed droops by the
     # rolling drag only (within 2 percent of the command), with no overshoot beyond 1 percent.
-    s = run_speed_step(VEH, MujocoParams(), GRID)
+    s = run_speed_step(VEH, PlantParams(kind="mujoco"), GRID)
     assert 0.35 < s.rise_time < 0.7
     assert s.steady_speed == pytest.approx(GRID.step_speed, rel=2e-2)
     assert s.overshoot < 0.01

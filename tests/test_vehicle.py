@@ -103,5 +103,5 @@ def test_apply_limits():
 def test_vehicle_params_reject_bad_values():
     with pytest.raises(JetracerError, match="wheelbase"):
         VehicleParams(wheelbase=0.0)
-    with pytest.raises(JetracerError, match="delta_max"):
-        VehicleParams(delta_max=2.0)
+    with pytest.raises(JetracerError, match=r"steering_limit_deg must lie in \(0, 90\)"):
+        VehicleParams(steering_limit_deg=114.6)

@@ -1,0 +1,78 @@
+"""Parameter fields written once: default, unit, meaning and range on the field itself.
+
+Every runtime parameter dataclass of the project (the learning options here, the plant,
+vehicle, tyre, payload and camera parameters of sim/params.py, the law options of
+ilc/laws.py) declares its fields with `param`; those dataclasses ARE the sections of a
+scenario file (sim/config.py reads the types, defaults and `doc` of these fields, and the
+key table `jetracer-ilc run --keys` is generated from them). `check_ranges` applies the
+declared ranges in `__post_init__`, so a value is checked in one place whichever way the
+object is made (a scenario file, the Python API, a test).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import field
+from typing import Any
+
+from ilc.errors import JetracerError
+
+
+def param(
+    default: Any,
+    unit: str,
+    doc: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    choices: tuple[str, ...] | None = None,
+    internal: bool = False,
+) -> Any:
+    """A dataclass field with its unit ("" for none), meaning (with its source) and range:
+    gt / ge / lt bounds for numbers (None values are not checked), choices for strings.
+    `internal`: not a scenario key (a setting of the Python API only)."""
+    meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "choices": choices}
+    if internal:
+        meta["internal"] = True
+    if isinstance(default, list | dict):
+        raise TypeError("mutable default")  # a bug in a declaration
+    return field(default=default, metadata=meta)
+
+
+def check_ranges(obj: Any, section: str) -> None:
+    """Raise JetracerError "<section>.<key> must be ..." for the first field of `obj` outside
+    its declared range (finite numbers only; None is 'not given' and passes)."""
+    for f in dataclasses.fields(obj):
+        meta = f.metadata
+        if "unit" not in meta:
+            continue
+        value = getattr(obj, f.name)
+        if value is None:
+            continue
+        where = f"{section}.{f.name}"
+        choices = meta.get("choices")
+        if choices is not None:
+            if value not in choices:
+                raise JetracerError(
+                    f"{where} {value!r} is unknown; use one of {', '.join(choices)}"
+                )
+            continue
+        bounds = [(meta.get(k), k) for k in ("gt", "ge", "lt")]
+        if all(b is None for b, _ in bounds):
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise JetracerError(f"{where} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise JetracerError(f"{where} must be a finite number, got {value!r}")
+        gt, ge, lt = (b for b, _ in bounds)
+        if gt is not None and not value > gt:
+            raise JetracerError(f"{where} must be > {gt:g}, got {value}")
+        if ge is not None and not value >= ge:
+            raise JetracerError(f"{where} must be >= {ge:g}, got {value}")
+        if lt is not None and not value < lt:
+            lo = f"[{ge:g}, " if ge is not None else (f"({gt:g}, " if gt is not None else None)
+            if lo is not None:
+                raise JetracerError(f"{where} must lie in {lo}{lt:g}), got {value}")
+            raise JetracerError(f"{where} must be < {lt:g}, got {value}")

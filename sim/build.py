@@ -1,0 +1,213 @@
+"""Everything a run is made of, built from a resolved scenario in one place: the car, the
+plant (kinematic or MuJoCo, seen through the camera when [measurement] is enabled), the
+replay protocol's learner, the gains and the learning law, the recording's world.
+
+The scenario's sections are the runtime parameter objects themselves (sim/params.py,
+ilc/options.py, ilc/laws.py), so building is passing them on; what is computed here is only
+what needs more than one section: the per-trial friction draws (seed and trial count), a
+model path relative to the scenario file, the gains (LMI design or the paper's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.laws import make_law
+from ilc.update import GainSchedule, LearningLaw
+from sim.kinematic import KinematicPlant
+from sim.measurement import MeasuredPlant
+from sim.params import PlantParams
+from sim.plant import Plant
+from sim.references import ReferenceSamples, build_reference, time_grid
+from sim.vehicle import VehicleParams
+
+if TYPE_CHECKING:
+    from sim.config import Scenario
+    from sim.recording import WorldSpec
+
+
+def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
+    """The floor mu of each trial when plant.friction_random = [low, high]: U(low, high)
+    draws from numpy's default_rng(seed), one per trial in trial order; else None."""
+    fr = scenario.plant.friction_random
+    if fr is None:
+        return None
+    rng = np.random.default_rng(scenario.seed)
+    return tuple(float(x) for x in rng.uniform(fr[0], fr[1], scenario.ilc.trials))
+
+
+def plant_params(scenario: Scenario) -> PlantParams:
+    """[plant] as the plant takes it: a relative model path made relative to the scenario
+    file's folder, friction_random drawn into friction_per_trial."""
+    p = scenario.plant
+    changes: dict[str, Any] = {}
+    if p.model is not None and not Path(p.model).is_absolute():
+        changes["model"] = str(Path(scenario.base_dir) / p.model)
+    draws = friction_draws(scenario)
+    if draws is not None:
+        changes.update(friction_per_trial=draws, friction_random=None)
+    return dataclasses.replace(p, **changes) if changes else p
+
+
+def true_plant(scenario: Scenario) -> Plant:
+    """The scenario's plant with the exact pose."""
+    params = plant_params(scenario)
+    if params.kind == "kinematic":
+        return KinematicPlant(scenario.vehicle, params)
+    from sim.mujoco_plant import MujocoPlant
+
+    plant = MujocoPlant(scenario.vehicle, params, scenario.tyre, scenario.payload)
+    r = scenario.vehicle.wheel_radius
+    if abs(r - plant.wheel_radius) > 1e-9:
+        raise JetracerError(
+            f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
+            f"{plant.wheel_radius:g} m ({params.model_path}); make them equal"
+        )
+    return plant
+
+
+def plant(scenario: Scenario) -> Plant:
+    """The scenario's plant, seen through the camera of [measurement] when enabled."""
+    p = true_plant(scenario)
+    if not scenario.measurement.enabled:
+        return p
+    return MeasuredPlant(p, scenario.measurement, seed=scenario.seed)
+
+
+def learner(scenario: Scenario) -> KinematicPlant:
+    """The paper's offline learner for the replay protocols: the kinematic model at the
+    robot's control period with the car's steering and speed limits."""
+    return KinematicPlant(
+        scenario.vehicle,
+        PlantParams(
+            kind="kinematic",
+            control_period=scenario.plant.control_period,
+            integrator="fixed",
+            limits=True,
+        ),
+    )
+
+
+def gains(
+    scenario: Scenario, samples: ReferenceSamples | None = None
+) -> tuple[GainSchedule, dict[str, Any]]:
+    """The switched gains of the scenario and a JSON-ready description with certificates.
+
+    samples: the reference on the trial grid, whose duration and sampling the design
+    objective needs (ilc.objective); built from the scenario when not given. The dict's
+    "start_window" is the rectified start the design model asks for (s)."""
+    from ilc.certificate import certify_sector
+    from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
+    from ilc.sectors import make_partition
+
+    s = scenario
+    ilc = s.ilc
+    if ilc.gains == "paper":
+        if ilc.sectors == 4:
+            K1, K2 = paper_quadrant_gains()
+        else:
+            K1, K2 = K1_SINGLE[None], K2_SINGLE[None]
+        part = make_partition(
+            ilc.sectors,
+            ilc.vertices_per_sector,
+            list(ilc.vertex_angles) if ilc.vertex_angles else None,
+        )
+        sectors = [
+            {
+                "index": sec.index,
+                "lo": sec.lo,
+                "hi": sec.hi,
+                "vertices": list(sec.vertices),
+                "K1": K1[sec.index],
+                "K2": K2[sec.index],
+                "certificate": certify_sector(
+                    K1[sec.index], K2[sec.index], sec.lo, sec.hi, sec.vertices
+                ).to_dict(),
+            }
+            for sec in part.sectors
+        ]
+        return GainSchedule(K1, K2), {
+            "source": "paper (Sec. 4, NOTES.md section 3)",
+            "sectors": sectors,
+            "start_window": 0.0,
+        }
+    from ilc.design import design_gains
+    from ilc.objective import DesignObjective, LagRange, start_window
+
+    dc = s.design
+    objective = lag = None
+    window = 0.0
+    if dc.objective == "contraction":
+        if samples is None:
+            ref = build_reference(s.reference)
+            samples = ref.sample(time_grid(ref.duration, s.plant.control_period))
+        dt = s.plant.control_period
+        duration = float(samples.time[-1] - samples.time[0])
+        objective = DesignObjective(
+            duration=duration,
+            period=dt,
+            harmonics=dc.harmonics,
+            decay_per_trial=dc.decay_per_trial,
+        )
+        # a camera's latency delays the pose the update and K1 see (ilc.objective.LagRange)
+        latency = s.measurement.latency if s.measurement.enabled else 0.0
+        lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain, (latency, latency))
+        speed = np.abs(samples.speed)
+        window = start_window(lag, float(speed[0]), float(speed.max()))
+    design = design_gains(
+        ilc.sectors,
+        vertices_per_sector=ilc.vertices_per_sector,
+        vertex_angles=list(ilc.vertex_angles) if ilc.vertex_angles else None,
+        lemma=ilc.lemma,
+        objective=objective,
+        lag=lag,
+    )
+    return design.schedule, {
+        "source": f"designed ({dc.objective}, {dc.model} model)",
+        **design.to_dict(),
+        "start_window": window,
+    }
+
+
+def law(
+    scenario: Scenario, samples: ReferenceSamples, first_input: np.ndarray
+) -> tuple[LearningLaw, dict[str, Any]]:
+    """The scenario's learning law on the reference samples (trial grid) and the JSON-ready
+    description of its gains (the LMI design or the paper's, with certificates)."""
+    ilc = scenario.ilc
+    schedule, design = None, {"source": f"law '{ilc.law}' (no LMI design)"}
+    if ilc.law == "dlrp":
+        schedule, design = gains(scenario, samples)
+    built = make_law(
+        ilc.law,
+        schedule=schedule,
+        reference=samples,
+        vehicle=scenario.vehicle,
+        dt=scenario.plant.control_period,
+        options=ilc.options,
+        schedule_on=ilc.schedule_on,
+        first_input=first_input,
+        start_window=design.get("start_window", 0.0),
+    )
+    return built, design
+
+
+def world(scenario: Scenario, plant: Plant, vehicle: VehicleParams) -> WorldSpec:
+    """What the recording draws: the floor's patches and the car (the MJCF the MuJoCo plant
+    is built from, else the box car of the vehicle's geometry)."""
+    from sim.recording import WorldSpec
+
+    model = getattr(plant, "model_path", None)
+    return WorldSpec(
+        plant=scenario.plant.kind,
+        model_path=Path(model) if model else None,
+        patches=tuple(scenario.plant.patches),
+        wheelbase=vehicle.wheelbase,
+        track=vehicle.track,
+        world_every=scenario.recording.world_every,
+    )

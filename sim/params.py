@@ -1,0 +1,327 @@
+"""The runtime parameters of the plants, written once: each dataclass is both what a plant
+is built from and a section of the scenario file (sim/config.py reads these fields: their
+types, defaults, units and meanings; `jetracer-ilc run --keys` lists them).
+
+    [plant]        PlantParams     (kinematic and mujoco; [[plant.patches]]: FrictionPatch)
+    [tyre]         TyreParams      (mujoco)
+    [payload]      Payload         (mujoco)
+    [measurement]  MeasurementParams
+    [vehicle]      sim.vehicle.VehicleParams
+
+Each checks its own values in __post_init__ (ranges declared on the fields, ilc.fields);
+checks that relate two sections (a Q-filter cutoff below the plant's Nyquist frequency, a
+camera period no shorter than the control period, a payload only on the MuJoCo car) are in
+sim/config.resolve. No mujoco import here: the CLI reads scenarios without loading MuJoCo.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import MISSING, dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from ilc.fields import check_ranges, param
+
+# The car ships inside the package (sim/models/, package data), found through importlib.resources
+# so a wheel install runs it; an installed package is a directory, so this is a real file.
+DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"))
+PLANT_KINDS = ("kinematic", "mujoco")
+# s, default sample-and-hold period per plant kind: the paper's simulation grid (20 ms) and
+# the robot's control loop (60 ms, the paper's Sec. 6), which the MuJoCo car reproduces.
+DEFAULT_CONTROL_PERIOD = {"kinematic": 0.02, "mujoco": 0.06}
+TYRE_MODELS = ("native", "dugoff")
+
+
+@dataclass(frozen=True)
+class FrictionPatch:
+    """An axis-aligned rectangle of the floor with its own sliding friction (a wet patch)."""
+
+    x_min: float = param(MISSING, "m", "patch rectangle, world frame")
+    x_max: float = param(MISSING, "m", "patch rectangle, world frame")
+    y_min: float = param(MISSING, "m", "patch rectangle, world frame")
+    y_max: float = param(MISSING, "m", "patch rectangle, world frame")
+    friction: float = param(MISSING, "", "sliding friction inside the patch", gt=0.0)
+    trials: tuple[int, ...] | None = param(
+        None,
+        "",
+        "trials (1-based) in which the patch lies on the floor (default all): a patch that "
+        "moves is several patches with different trials",
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("x_min", "x_max", "y_min", "y_max", "friction"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise JetracerError(f"plant.patches {name} must be a number, got {value!r}")
+        check_ranges(self, "plant.patches")
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise JetracerError(f"plant.patches needs x_min < x_max and y_min < y_max, got {self}")
+        if self.trials is not None:
+            if isinstance(self.trials, str) or not all(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 1 for k in self.trials
+            ):
+                raise JetracerError(
+                    f"plant.patches trials must be trial numbers >= 1, got {self.trials!r}"
+                )
+            object.__setattr__(self, "trials", tuple(self.trials))
+
+    def active(self, trial: int) -> bool:
+        """Whether the patch lies on the floor in trial `trial` (a patch that moves between
+        trials is several patches with disjoint trial lists)."""
+        return self.trials is None or trial in self.trials
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether the point (x, y) (m) lies on the patch (edges included)."""
+        return self.x_min <= x <= self.x_max and self.y_min <= y <= self.y_max
+
+    def edge_distance(self, x: float, y: float) -> float:
+        """m, a lower bound on the distance from (x, y) to the patch edge (inside or out)."""
+        dx = max(self.x_min - x, x - self.x_max)
+        dy = max(self.y_min - y, y - self.y_max)
+        if dx <= 0 and dy <= 0:
+            return min(-dx, -dy)
+        return max(dx, dy)
+
+
+def _as_patch(item: object) -> FrictionPatch:
+    if isinstance(item, FrictionPatch):
+        return item
+    if isinstance(item, Mapping):
+        keys = {f.name for f in dataclasses.fields(FrictionPatch)}
+        required = keys - {"trials"}
+        unknown, missing = set(item) - keys, required - set(item)
+        if unknown or missing:
+            raise JetracerError(
+                f"friction patch keys are {sorted(keys)}; unknown {sorted(unknown)}, "
+                f"missing {sorted(missing)}"
+            )
+        return FrictionPatch(**item)
+    raise JetracerError(f"friction patch must be a table of x_min..friction, got {item!r}")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The plant: which one, its loop period and its floor. Fields marked kinematic or
+    mujoco apply to that plant only; the defaults that depend on the kind (control_period,
+    limits, integrator) are filled here, once."""
+
+    kind: str = param("kinematic", "", "kinematic | mujoco", choices=PLANT_KINDS)
+    control_period: float | None = param(
+        None,
+        "s",
+        "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop)",
+        gt=0.0,
+    )
+    integrator: str = param(
+        "rk45",
+        "",
+        "kinematic only: rk45 (law inside the solver, the paper's ode45) | fixed (input held "
+        "per period)",
+        choices=("rk45", "fixed"),
+    )
+    limits: bool | None = param(
+        None,
+        "",
+        "kinematic only: apply steering and speed limits (default false: the paper's "
+        "unicycle). MuJoCo always has them",
+    )
+    friction: float = param(
+        1.0, "", "floor sliding friction mu (also the mu g lateral check)", gt=0.0
+    )
+    friction_per_trial: tuple[float, ...] | None = param(
+        None, "", "mu of trial k = entry k (the last repeats); mujoco"
+    )
+    friction_random: tuple[float, ...] | None = param(
+        None,
+        "",
+        "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by `seed` "
+        "(friction that changes between trials); mujoco",
+    )
+    model: str | None = param(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
+    patches: tuple[FrictionPatch, ...] = param(
+        (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
+    )
+    # RK45 solver settings of the kinematic plant (Python API only, not scenario keys)
+    rtol: float = param(
+        1e-8, "", "RK45 relative tolerance (MATLAB ode45's default is 1e-3)", internal=True
+    )
+    atol: float = param(1e-10, "m, rad", "RK45 absolute tolerance", internal=True)
+    max_step: float = param(
+        0.01, "s", "RK45 step cap so sector switches are not stepped over", internal=True
+    )
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        check_ranges(self, "plant")
+        if self.control_period is None:
+            set_(self, "control_period", DEFAULT_CONTROL_PERIOD[self.kind])
+        if self.limits is None:
+            set_(self, "limits", self.kind == "mujoco")
+        if self.kind == "mujoco":
+            if not self.limits:
+                raise JetracerError(
+                    "plant.limits = false is impossible on the mujoco plant: the car steers "
+                    "at most steering_limit_deg"
+                )
+            set_(self, "integrator", "fixed")
+        if self.kind != "mujoco":
+            for key in ("friction_per_trial", "friction_random", "model"):
+                if getattr(self, key) is not None:
+                    raise JetracerError(
+                        f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
+                        "or drop the key (the kinematic plant would ignore it)"
+                    )
+            if self.patches:
+                raise JetracerError(
+                    "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or "
+                    "drop them (the kinematic plant would ignore them)"
+                )
+        if isinstance(self.patches, FrictionPatch | Mapping) or not isinstance(
+            self.patches, Sequence
+        ):
+            raise JetracerError("plant.patches must be a list of friction patches")
+        set_(self, "patches", tuple(_as_patch(p) for p in self.patches))
+        if self.friction_random is not None:
+            fr = self.friction_random
+            if len(fr) != 2 or not 0 < fr[0] <= fr[1]:
+                raise JetracerError(
+                    f"plant.friction_random must be [low, high] with 0 < low <= high, "
+                    f"got {list(fr)}"
+                )
+            if self.friction_per_trial is not None:
+                raise JetracerError(
+                    "give plant.friction_random or plant.friction_per_trial, not both"
+                )
+        if self.friction_per_trial is not None:
+            if isinstance(self.friction_per_trial, str) or not isinstance(
+                self.friction_per_trial, Sequence
+            ):
+                raise JetracerError("plant.friction_per_trial must be a list of numbers")
+            if not self.friction_per_trial:
+                raise JetracerError("plant.friction_per_trial must not be empty (omit it instead)")
+            for i, mu in enumerate(self.friction_per_trial):
+                if isinstance(mu, bool) or not isinstance(mu, int | float) or not mu > 0:
+                    raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu!r}")
+            set_(self, "friction_per_trial", tuple(float(mu) for mu in self.friction_per_trial))
+
+    @property
+    def model_path(self) -> Path:
+        """The MJCF file of the mujoco plant (`model`, or the repository's model)."""
+        return DEFAULT_MODEL_PATH if self.model is None else Path(self.model)
+
+    def friction_for_trial(self, trial: int) -> float:
+        """Floor mu of trial `trial` (1-based): friction_per_trial[trial-1], the last repeats."""
+        if self.friction_per_trial is None:
+            return float(self.friction)
+        return self.friction_per_trial[min(trial, len(self.friction_per_trial)) - 1]
+
+
+@dataclass(frozen=True)
+class TyreParams:
+    """Tyre-force model of the MuJoCo plant (sim/tyre.py, docs/tyre_model.md); per tyre, in
+    the wheel's ground-plane frame.
+
+    Cornering stiffness: C_alpha = mu C_S Fz with the F1TENTH (1/10 RC car) single-track
+    coefficients C_S = 4.718 (front) and 5.4562 (rear) 1/rad at mu = 1.0489 (f1tenth_gym,
+    CommonRoad ST parameters), times this car's static tyre loads 2.35 N front and 3.53 N
+    rear (sim/models/jetracer.xml: 1.2 kg, 60 percent on the rear axle): 11.6 and 20.2 N/rad.
+    """
+
+    model: str = param(
+        "native",
+        "",
+        "native (MuJoCo friction contacts: nearly kinematic below the friction limit) | "
+        "dugoff (slip-angle / slip-ratio tyre forces saturating at mu Fz; mujoco)",
+        choices=TYRE_MODELS,
+    )
+    cornering_stiffness_front: float = param(
+        12.0,
+        "N/rad",
+        "C_alpha per front tyre (F1TENTH C_S = 4.95 /rad x Fz 2.35 N, estimate)",
+        gt=0.0,
+    )
+    cornering_stiffness_rear: float = param(
+        20.0,
+        "N/rad",
+        "C_alpha per rear tyre (F1TENTH C_S = 5.72 /rad x Fz 3.53 N, estimate)",
+        gt=0.0,
+    )
+    longitudinal_stiffness: float = param(
+        30.0,
+        "N",
+        "C_kappa per tyre, force per unit slip ratio (about 10 Fz, estimate; car tyres have "
+        "C_kappa / C_alpha ~ 1.5-2, no RC-tyre data at hand)",
+        gt=0.0,
+    )
+    low_speed: float = param(
+        0.05,
+        "m/s",
+        "slip denominators max(|v_x|, low_speed): below it the tyre is a damper",
+        gt=0.0,
+    )
+
+    def __post_init__(self) -> None:
+        check_ranges(self, "tyre")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the plant replaces MuJoCo's tangential contact forces by this model."""
+        return self.model != "native"
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A uniform box fixed to the chassis (a camera, a battery, a sensor mast); mujoco.
+
+    The offsets place the box's centre in the chassis frame of sim/models/jetracer.xml: origin
+    at mid-wheelbase on the centre line at wheel-centre height (0.033 m above the floor),
+    x forward, y left, z up. The default centre sits on the deck, the top of the body shell
+    (z = 0.04 + 0.03 m). The box's axes are the chassis axes; size 0 is a point mass.
+    """
+
+    mass: float = param(0.0, "kg", "added mass (0: none)", ge=0.0)
+    offset_x: float = param(
+        0.0, "m", "box centre ahead of mid-wheelbase (rear axle at -0.075)", gt=-math.inf
+    )
+    offset_y: float = param(0.0, "m", "box centre left of the centre line", gt=-math.inf)
+    offset_z: float = param(
+        0.07, "m", "box centre above the wheel centres (0.07: on the deck)", gt=-math.inf
+    )
+    size_x: float = param(0.0, "m", "box length (uniform box; 0 0 0: a point mass)", ge=0.0)
+    size_y: float = param(0.0, "m", "box width", ge=0.0)
+    size_z: float = param(0.0, "m", "box height", ge=0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self, "payload")
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """kg m^2, diagonal inertia about its own centre, chassis axes: m (b^2 + c^2) / 12."""
+        a, b, c = self.size_x**2, self.size_y**2, self.size_z**2
+        return self.mass / 12.0 * np.array((b + c, a + c, a + b))
+
+
+@dataclass(frozen=True)
+class MeasurementParams:
+    """The pose as the robot's overhead camera gives it (sim/measurement.py)."""
+
+    enabled: bool = param(False, "", "measure the pose by camera frames instead of exactly")
+    period: float = param(
+        0.06,
+        "s",
+        "frame period (>= plant.control_period; frames between samples interpolated; the "
+        "paper's 60 ms loop, Sec. 6)",
+        gt=0.0,
+    )
+    noise_xy: float = param(0.0, "m", "std of the Gaussian noise on x and on y, per frame", ge=0.0)
+    noise_theta: float = param(0.0, "rad", "std of the Gaussian noise on theta, per frame", ge=0.0)
+    latency: float = param(0.0, "s", "time from a frame's capture to its arrival", ge=0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self, "measurement")
