@@ -170,18 +170,6 @@ class PlantParams:
                     "at most steering_limit_deg"
                 )
             set_(self, "integrator", "fixed")
-        if self.kind != "mujoco":
-            for key in ("friction_per_trial", "friction_random", "model"):
-                if getattr(self, key) is not None:
-                    raise JetracerError(
-                        f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
-                        "or drop the key (the kinematic plant would ignore it)"
-                    )
-            if self.patches:
-                raise JetracerError(
-                    "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or "
-                    "drop them (the kinematic plant would ignore them)"
-                )
         if isinstance(self.patches, FrictionPatch | Mapping) or not isinstance(
             self.patches, Sequence
         ):
@@ -209,6 +197,18 @@ class PlantParams:
                 if isinstance(mu, bool) or not isinstance(mu, int | float) or not mu > 0:
                     raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu!r}")
             set_(self, "friction_per_trial", tuple(float(mu) for mu in self.friction_per_trial))
+        if self.kind != "mujoco":
+            for key in ("friction_per_trial", "friction_random", "model"):
+                if getattr(self, key) is not None:
+                    raise JetracerError(
+                        f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
+                        "or drop the key (the kinematic plant would ignore it)"
+                    )
+            if self.patches:
+                raise JetracerError(
+                    "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or "
+                    "drop them (the kinematic plant would ignore them)"
+                )
 
     @property
     def model_path(self) -> Path:
