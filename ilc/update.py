@@ -211,8 +211,8 @@ class DLRPLaw:
                 prev.time,
                 self.options,
                 self.first_input,
-                self.vehicle,
                 leads=leads,
+                vehicle=self.vehicle,
             )
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
 
