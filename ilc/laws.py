@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
 import numpy as np
 
@@ -30,7 +30,14 @@ from ilc.fields import param
 from ilc.lifted import lifted_unicycle, unicycle_model
 from ilc.options import LearningOptions, VehicleLike
 from ilc.trial import TrialData
-from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
+from ilc.update import (
+    DLRPLaw,
+    FeedforwardController,
+    GainSchedule,
+    LawBase,
+    LearningLaw,
+    _UniformTable,
+)
 
 if TYPE_CHECKING:  # ilc.noilc imports cvxpy: loaded only when a norm-optimal law is built
     from ilc.noilc import NOILCQP, InputPolytope, NOILCStep
@@ -124,7 +131,7 @@ def _zeros23() -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ArimotoLaw:
+class ArimotoLaw(LawBase):
     """P-type (gamma_d = 0) or PD-type ILC (Arimoto, Kawamura and Miyazaki 1984):
 
         u_{k+1}(t_j) = u_k(t_j) + Gamma_p(t) e_k(t_{j+l}) + Gamma_d(t) edot_k(t_{j+l})
@@ -157,6 +164,8 @@ class ArimotoLaw:
     [[-1, 0, 0], [0, -1, -1]]. It vanishes once trials repeat, so the learned input is
     pure feedforward.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     gamma_p: np.ndarray
     gamma_d: np.ndarray = field(default_factory=_zeros23)
@@ -201,7 +210,7 @@ class ArimotoLaw:
 
 
 @dataclass(frozen=True)
-class NormOptimalLaw:
+class NormOptimalLaw(LawBase):
     """Norm-optimal ILC (Amann, Owens and Rogers 1996) on the linearised unicycle.
 
     Model: eq. (23) linearised along a trajectory, A(t) = [[0, 0, -v sin th],
@@ -232,6 +241,8 @@ class NormOptimalLaw:
     v_min <= v <= v_max, |omega| <= v tan(delta_max)/L, exact in v); then the update is a
     QP solved by cvxpy with `solver`.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     reference_state: np.ndarray
     reference_input: np.ndarray
@@ -354,7 +365,7 @@ class PurePursuitController:
 
 
 @dataclass(frozen=True)
-class PurePursuitLaw:
+class PurePursuitLaw(LawBase):
     """The no-learning floor: every trial, including the first, runs the same pure-pursuit
     tracker (`PurePursuitController`); nothing is learned between trials.
 
@@ -364,6 +375,8 @@ class PurePursuitLaw:
     closest point is searched within +-1 s of the reference time, so crossing paths
     (Lissajous) do not make it jump to the other branch.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     speed: np.ndarray
     dt: float

@@ -70,12 +70,33 @@ class TrialController(Protocol):
 
 
 class LearningLaw(Protocol):
-    """Turns the previous trial into the controller of the next one."""
+    """Turns the previous trial into the controller of the next one.
+
+    Every law declares what its callers need, so nobody probes for attributes: the first
+    trial's controller, the heading sector in force at each sample (None for a law without
+    sectors) and its gain schedule K1, K2 (None for a law without one). `LawBase` gives the
+    defaults: the open-loop first input, no sectors.
+    """
 
     name: str
 
+    @property
+    def schedule(self) -> GainSchedule | None:
+        """The switched gains (K1, K2) of the law, or None."""
+        ...
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> TrialController:
+        """Controller of trial 1 on the grid `time` (S,), u_1 (S, 2), reference (S, 3)."""
+        ...
+
     def controller(self, prev: TrialData, reference: np.ndarray) -> TrialController:
         """Controller for trial k+1 from trial k and the reference (S, 3) on the same grid."""
+        ...
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        """Sector index (S,) in force at each sample of a trial, or None (no sectors)."""
         ...
 
 
@@ -122,6 +143,21 @@ class FeedforwardController:
         return self._table.at(*self._table.index(t))
 
 
+class LawBase:
+    """Defaults of the LearningLaw protocol: trial 1 plays u_1 open loop; no sectors. (A law
+    with a gain schedule declares its `schedule`; the others say `schedule = None`.)"""
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> TrialController:
+        del reference
+        return FeedforwardController(time, first_input)
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        del state, reference
+        return None
+
+
 class DLRPController:
     """u(t) = FF_s(t) + K1_s (x - x_k(t)), s the active sector (eq. 28).
 
@@ -163,7 +199,7 @@ class DLRPController:
 
 
 @dataclass(frozen=True)
-class DLRPLaw:
+class DLRPLaw(LawBase):
     """The paper's law (eq. 28) with switched gains.
 
     schedule_on: which heading selects the sector, the measured theta of the running trial

@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module `scenarios/cmd_<name>.py` exposing
 `register(subparsers)`, which adds its parser and sets `func(args) -> int`.
-User errors (JetracerError) become one line on stderr and exit code 2; bugs are not caught.
+User errors (JetracerError) become one line on stderr and exit code 2; bugs are not caught
+(scenarios/guard.py, which the subcommands' own entry points share).
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import argparse
 import importlib
 import sys
 
-from ilc.errors import JetracerError
+from scenarios.guard import Parser as _Parser
+from scenarios.guard import run_guarded
 
 COMMANDS = (
     "scenarios.cmd_design",
@@ -24,24 +26,6 @@ COMMANDS = (
     "scenarios.cmd_validate",
     "scenarios.cmd_sweep",
 )
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as one line and exit code 2.
-
-    `description` may be a callable returning the text, called only when help is printed,
-    so that building the parser imports nothing heavy: `--help`, `--version` and bad
-    arguments answer at interpreter start-up speed (bench/bench_cli.py).
-    """
-
-    def format_help(self) -> str:
-        if callable(self.description):
-            self.description = self.description()
-        return super().format_help()
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"jetracer-ilc: error: {message} (see 'jetracer-ilc --help')\n")
-        raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,18 +67,6 @@ def _version() -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return run_guarded(lambda: args.func(args))
-
-
-def run_guarded(fn) -> int:
-    """Run a command: user errors become one line on stderr and exit code 2."""
-    try:
-        return int(fn() or 0)
-    except JetracerError as exc:
-        sys.stderr.write(f"jetracer-ilc: error: {exc}\n")
-        return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("jetracer-ilc: interrupted; finished trials are kept\n")
-        return 130
 
 
 if __name__ == "__main__":

@@ -113,12 +113,12 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
 
 def script(name: str) -> int:
     """Entry point of the scripts in scenarios/: `python -m scenarios.<name> [options]`."""
-    from scenarios.cli import _Parser
+    from scenarios.guard import Parser as _Parser
 
     parser = _Parser(
         prog=f"python -m scenarios.{name}", description=f"Run the built-in '{name}' scenario."
     )
     add_run_options(parser)
-    from scenarios.cli import run_guarded
+    from scenarios.guard import run_guarded
 
     return run_guarded(lambda: main(parser.parse_args(), name=name))

@@ -81,7 +81,9 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
         figures.append(plot_validation(result, args.out / "validate_model.png"))
         if result.tyre_circles:
-            figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png"))
+            from sim.validate import TyreGrid
+
+            figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png", TyreGrid()))
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")

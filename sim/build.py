@@ -1,6 +1,7 @@
 """Everything a run is made of, built from a resolved scenario in one place: the car, the
 plant (kinematic or MuJoCo, seen through the camera when [measurement] is enabled), the
-replay protocol's learner, the gains and the learning law, the recording's world.
+replay protocol's learner, the gains and the learning law. (What a recording draws comes
+from the plant itself: Plant.world().)
 
 The scenario's sections are the runtime parameter objects themselves (sim/params.py,
 ilc/options.py, ilc/laws.py), so building is passing them on; what is computed here is only
@@ -24,11 +25,9 @@ from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
 from sim.plant import Plant
 from sim.references import ReferenceSamples, build_reference, time_grid
-from sim.vehicle import VehicleParams
 
 if TYPE_CHECKING:
     from sim.config import Scenario
-    from sim.recording import WorldSpec
 
 
 def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
@@ -195,19 +194,3 @@ def law(
         start_window=design.get("start_window", 0.0),
     )
     return built, design
-
-
-def world(scenario: Scenario, plant: Plant, vehicle: VehicleParams) -> WorldSpec:
-    """What the recording draws: the floor's patches and the car (the MJCF the MuJoCo plant
-    is built from, else the box car of the vehicle's geometry)."""
-    from sim.recording import WorldSpec
-
-    model = getattr(plant, "model_path", None)
-    return WorldSpec(
-        plant=scenario.plant.kind,
-        model_path=Path(model) if model else None,
-        patches=tuple(scenario.plant.patches),
-        wheelbase=vehicle.wheelbase,
-        track=vehicle.track,
-        world_every=scenario.recording.world_every,
-    )

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc.trial import TrialData, tracking_error, trial_metrics
-from ilc.update import FeedforwardController, LearningLaw, TrialController
+from ilc.update import LearningLaw, TrialController
 from sim.metrics import mismatch_metrics
-from sim.plant import Plant
+from sim.plant import Plant, TrialIntegrator
 
 TrialCallback = Callable[[int, TrialData, dict], None]
 
@@ -48,9 +48,8 @@ def run_trial(
 ) -> TrialData:
     """One trial on the control grid `time`: sample j is measured, then u_j is held for one
     period. The RK45 kinematic plant instead integrates with the law inside the solver."""
-    simulate = getattr(plant, "simulate", None)
-    if simulate is not None and getattr(plant.params, "integrator", "fixed") == "rk45":
-        state, cmd, applied, saturated = simulate(controller, time, reference[0])
+    if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
+        state, cmd, applied, saturated = plant.simulate(controller, time, reference[0])
         failed = (
             None if np.all(np.isfinite(state)) else "RK45 integration failed (non-finite state)"
         )
@@ -126,19 +125,14 @@ def run_experiment(
     """
     trials: list[TrialData] = []
     metrics: list[dict] = []
-    first = getattr(law, "first_controller", None)
-    controller: TrialController = (
-        first(time, first_input, reference)
-        if first is not None
-        else FeedforwardController(time, first_input)
-    )
+    controller: TrialController = law.first_controller(time, first_input, reference)
     for k in range(1, n_trials + 1):
         t0 = _time.perf_counter()
         learned = run_trial(plant, controller, time, reference, trial=k)
         trial = learned if report is None or learned.failed else report(k, learned)
-        active = getattr(law, "active_sector", None)
-        if active is not None:
-            trial.extras["sector"] = active(trial.state, reference).astype(float)
+        sector = law.active_sector(trial.state, reference)
+        if sector is not None:
+            trial.extras["sector"] = sector.astype(float)
         m = {"trial": k, **_safe_metrics(trial)}
         if trial is not learned:
             lm = _safe_metrics(learned)

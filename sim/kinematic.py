@@ -66,6 +66,8 @@ class KinematicPlant:
                 f"got '{self.params.kind}'"
             )
         self.control_period = self.params.control_period
+        # sim.plant.TrialIntegrator: RK45 integrates the trial with the law inside the solver
+        self.integrates_trial = self.params.integrator == "rk45"
         self._pose = np.zeros(3)
 
     def _limit(self, u: np.ndarray) -> tuple[float, float, bool]:
@@ -89,11 +91,17 @@ class KinematicPlant:
         return World("kinematic", self.vehicle.wheelbase, self.vehicle.track)
 
     def reset(self, pose0: np.ndarray, trial: int) -> StepResult:
-        del trial
-        self._pose = np.asarray(pose0, float).copy()
+        pose0 = np.asarray(pose0, float)
+        if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
+            raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
+        if int(trial) != trial or trial < 1:
+            raise ValueError(f"trial must be an integer >= 1, got {trial}")
+        self._pose = pose0.copy()
         return self._result((0.0, 0.0), False)
 
     def step(self, u: np.ndarray) -> StepResult:
+        if np.shape(u) != (2,):
+            raise ValueError(f"input u must have shape (2,) [v, omega], got {np.shape(u)}")
         v, w, sat = self._limit(u)
         self._pose = arc_step(self._pose, v, w, self.control_period)
         return self._result((v, w), sat)

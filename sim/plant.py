@@ -72,3 +72,20 @@ class Plant(Protocol):
     def step(self, u: np.ndarray) -> StepResult:
         """Hold input u = [v, omega] for one control period and report the new sample."""
         ...
+
+
+@runtime_checkable
+class TrialIntegrator(Plant, Protocol):
+    """Optional: a plant that can integrate a whole trial with the controller evaluated
+    inside its ODE solver (the paper's ode45 run: current-trial feedback on the exact
+    state) instead of step by step. The experiment uses `simulate` when `integrates_trial`
+    is true (the kinematic plant with integrator "rk45")."""
+
+    integrates_trial: bool
+
+    def simulate(
+        self, controller, time: np.ndarray, pose0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(state (S, 3), commanded input (S, 2), applied input (S, 2), saturated (S,)) of
+        one trial on the grid `time` from pose0."""
+        ...

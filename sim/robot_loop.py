@@ -45,7 +45,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData, tracking_error, trial_metrics
-from ilc.update import FeedforwardController, LearningLaw
+from ilc.update import FeedforwardController, GainSchedule, LearningLaw
 from sim.config import Scenario
 from sim.schedule import Schedule, load_schedule, write_schedule
 from sim.vehicle import VehicleParams, steering_from_omega
@@ -84,9 +84,18 @@ class FeedforwardPart:
     def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
         return FeedforwardController(prev.time, open_loop_input(self.law, prev, reference))
 
+    @property
+    def schedule(self) -> GainSchedule | None:
+        return self.law.schedule
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> FeedforwardController:
+        del reference
+        return FeedforwardController(time, first_input)
+
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
-        active = getattr(self.law, "active_sector", None)
-        return None if active is None else active(state, reference)
+        return self.law.active_sector(state, reference)
 
 
 def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> Schedule:
@@ -300,7 +309,7 @@ def learn(
     state_path = Path(state_path) if state_path is not None else default_state_path(out)
     fp = fingerprint(scenario)
     wheel = (vehicle.wheelbase, vehicle.track, scenario.vehicle.wheel_radius)
-    if getattr(law, "name", "") == "feedback":
+    if law.name == "feedback":
         raise JetracerError("law 'feedback' does not learn: choose a learning law (ilc.law)")
     if not out.parent.is_dir():
         raise JetracerError(f"folder of --out {out.parent} does not exist")

@@ -118,7 +118,7 @@ def _versions() -> dict[str, str]:
 def run_header(prep: Prepared) -> dict:
     """The part of summary.json that does not change during a run (sim.rundir.summarize)."""
     s = prep.scenario
-    schedule = getattr(prep.law, "schedule", None)
+    schedule = prep.law.schedule
     return {
         "protocol": s.protocol.kind,
         "scenario": s.name,
@@ -260,7 +260,7 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
             prep.samples,
             trials,
             writer.metrics,
-            getattr(getattr(prep.law, "schedule", None), "n_sectors", 1),
+            1 if prep.law.schedule is None else prep.law.schedule.n_sectors,
             vehicle=prep.vehicle,
         )
     return writer.finish(status, reason, _time.perf_counter() - t_start, extra)

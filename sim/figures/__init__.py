@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -28,8 +29,10 @@ from matplotlib.ticker import MaxNLocator
 
 from ilc.trial import TrialData
 from sim.colors import REFERENCE_RGB, grade, trial_rgb
-from sim.references import ReferenceSamples
 from sim.vehicle import VehicleParams, steering_from_omega
+
+if TYPE_CHECKING:  # figures draw samples; they compute nothing of sim.references
+    from sim.references import ReferenceSamples
 
 DPI = 150
 SURFACE_MAX_COLUMNS = 200  # time samples per surface row (picked evenly): keeps files small

@@ -10,12 +10,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+from typing import TYPE_CHECKING  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from sim.sweep_table import HeatmapCells  # noqa: E402
+if TYPE_CHECKING:  # the figure draws the table's cells; it computes nothing of the sweep
+    from sim.sweep_table import HeatmapCells
 
 
 def _label(v: Any) -> str:

@@ -9,10 +9,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+from typing import TYPE_CHECKING  # noqa: E402
+
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sim.validate import CircleResult, TyreGrid, ValidationResult  # noqa: E402
+if TYPE_CHECKING:  # the figure draws results; it computes nothing of sim.validate
+    from sim.validate import CircleResult, TyreGrid, ValidationResult
 
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 
@@ -103,14 +106,12 @@ def plot_validation(result: ValidationResult, path: Path) -> Path:
     return path
 
 
-def plot_tyre_validation(
-    result: ValidationResult, path: Path, grid: TyreGrid | None = None
-) -> Path:
+def plot_tyre_validation(result: ValidationResult, path: Path, grid: TyreGrid) -> Path:
     """Four panels of the tyre-model circles (validate-model --tyre): yaw-rate gain and CoG
     sideslip against speed on the highest mu, with the linear single-track model (and the
     textbook one without the drive's yaw damping); steady lateral acceleration against the
-    no-slip demand (saturation); yaw-rate error against lateral acceleration. PNG at `path`."""
-    grid = grid or TyreGrid()
+    no-slip demand (saturation); yaw-rate error against lateral acceleration; `grid` gives
+    the linear range and the tolerance drawn. PNG at `path`."""
     st = result.single_track
     if st is None or not result.tyre_circles:
         raise ValueError("plot_tyre_validation needs a result with tyre circles")

@@ -1,0 +1,192 @@
+"""`check_plant`: does a plant keep the Plant protocol (sim/plant.py)? In the spirit of
+Gymnasium's `check_env`: one call that drives the plant and raises PlantCheckError naming
+the first broken promise.
+
+Checked, in order:
+- the attributes: `name` (a string), `control_period` (a finite number > 0 s), `channels`
+  (a tuple of keys registered in sim/channels.py, no duplicates);
+- `world()`: a sim.plant.World of the plant's kind with wheelbase and track > 0; a MuJoCo
+  world names an MJCF file that exists;
+- `reset(pose0, trial)`: a StepResult with pose (3,) finite, applied = [0, 0], no failure,
+  extras exactly the declared channels with their registered shapes;
+- `step(u)` over an input sequence: pose (3,) and applied (2,) finite, saturated a bool,
+  extras as declared, no failure;
+- replays: a second reset to the same trial and the same inputs give the same bits (pose,
+  applied, saturated, every extra); a reset to another trial and back does too;
+- bad input: a start pose of the wrong shape or not finite and an input of the wrong shape
+  raise (JetracerError or ValueError) with a message; a non-finite input ends in a failed
+  step, never in a pose that looks valid;
+- plants that integrate a trial themselves (sim.plant.TrialIntegrator with
+  integrates_trial): `simulate` returns state (S, 3), commanded and applied input (S, 2),
+  saturated (S,), finite, and the same bits when run twice.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ilc.errors import JetracerError
+from sim.channels import SIGNALS
+from sim.plant import Plant, StepResult, TrialIntegrator, World
+
+
+class PlantCheckError(AssertionError):
+    """A plant broke a promise of the Plant protocol (the message says which)."""
+
+
+def default_inputs(n: int = 40, period: float = 0.06) -> np.ndarray:
+    """A non-trivial input sequence: speed ramping 0.3 -> 0.8 m/s over 1 s and turns that
+    alternate (omega = 1.5 sin(2 t) rad/s), within the JetRacer's limits."""
+    t = period * np.arange(n)
+    return np.c_[0.3 + 0.5 * np.minimum(t, 1.0), 1.5 * np.sin(2.0 * t)]
+
+
+def _fail(plant: Plant, what: str) -> PlantCheckError:
+    return PlantCheckError(f"plant {getattr(plant, 'name', type(plant).__name__)!r}: {what}")
+
+
+def _check_result(plant: Plant, res: object, where: str, first: bool = False) -> StepResult:
+    if not isinstance(res, StepResult):
+        raise _fail(plant, f"{where} returned {type(res).__name__}, not a StepResult")
+    pose, applied = np.asarray(res.pose), np.asarray(res.applied)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise _fail(plant, f"{where}: pose must be 3 finite numbers, got {res.pose!r}")
+    if applied.shape != (2,) or not np.all(np.isfinite(applied)):
+        raise _fail(plant, f"{where}: applied must be 2 finite numbers, got {res.applied!r}")
+    if first and np.any(applied != 0.0):
+        raise _fail(plant, f"{where}: applied must be [0, 0] at reset, got {res.applied!r}")
+    if not isinstance(res.saturated, bool | np.bool_):
+        raise _fail(plant, f"{where}: saturated must be a bool, got {res.saturated!r}")
+    if res.failed is not None:
+        raise _fail(plant, f"{where}: failed on a valid input: {res.failed}")
+    declared = set(plant.channels)
+    if set(res.extras) != declared:
+        extra, missing = sorted(set(res.extras) - declared), sorted(declared - set(res.extras))
+        raise _fail(
+            plant,
+            f"{where}: extras {sorted(res.extras)} are not the declared channels "
+            f"(undeclared {extra}, missing {missing})",
+        )
+    for key, value in res.extras.items():
+        arr = np.asarray(value, float)
+        shape = SIGNALS[key].shape
+        if arr.shape != shape:
+            raise _fail(plant, f"{where}: extra {key!r} has shape {arr.shape}, registered {shape}")
+        if not np.all(np.isfinite(arr)):
+            raise _fail(plant, f"{where}: extra {key!r} is not finite: {value!r}")
+    return res
+
+
+def _signature(results: Sequence[StepResult]) -> list[tuple]:
+    return [
+        (
+            np.asarray(r.pose).tobytes(),
+            np.asarray(r.applied).tobytes(),
+            bool(r.saturated),
+            tuple((k, np.asarray(v, float).tobytes()) for k, v in sorted(r.extras.items())),
+        )
+        for r in results
+    ]
+
+
+def _drive(plant: Plant, pose0: np.ndarray, trial: int, inputs: np.ndarray) -> list[StepResult]:
+    out = [_check_result(plant, plant.reset(pose0, trial), f"reset(trial={trial})", first=True)]
+    for j, u in enumerate(inputs):
+        out.append(_check_result(plant, plant.step(u), f"step {j + 1} (u = {u.tolist()})"))
+    return out
+
+
+def _raises(plant: Plant, what: str, call) -> None:
+    try:
+        call()
+    except (JetracerError, ValueError) as exc:
+        if not str(exc):
+            raise _fail(plant, f"{what} raised {type(exc).__name__} without a message") from None
+        return
+    except Exception as exc:  # the wrong kind of error: a crash, not a clear message
+        raise _fail(plant, f"{what} raised {type(exc).__name__}: {exc}") from None
+    raise _fail(plant, f"{what} was accepted")
+
+
+def check_plant(
+    plant: Plant,
+    inputs: np.ndarray | None = None,
+    pose0: Sequence[float] = (0.5, -0.3, 0.4),
+) -> None:
+    """Raise PlantCheckError at the first promise of the Plant protocol `plant` breaks
+    (module docstring); `inputs` (n, 2) [v, omega] default `default_inputs()`."""
+    name = getattr(plant, "name", None)
+    if not isinstance(name, str) or not name:
+        raise _fail(plant, f"name must be a non-empty string, got {name!r}")
+    dt = getattr(plant, "control_period", None)
+    if (
+        isinstance(dt, bool)
+        or not isinstance(dt, int | float)
+        or not (math.isfinite(dt) and dt > 0)
+    ):
+        raise _fail(plant, f"control_period must be a finite number > 0 s, got {dt!r}")
+    channels = getattr(plant, "channels", None)
+    if not isinstance(channels, tuple) or len(set(channels)) != len(channels):
+        raise _fail(plant, f"channels must be a tuple of distinct keys, got {channels!r}")
+    unknown = [k for k in channels if k not in SIGNALS]
+    if unknown:
+        raise _fail(plant, f"channels {unknown} are not registered in sim/channels.py")
+    if not isinstance(plant, Plant):
+        raise _fail(plant, "does not implement the Plant protocol (world, reset, step)")
+
+    world = plant.world()
+    if not isinstance(world, World):
+        raise _fail(plant, f"world() returned {type(world).__name__}, not a sim.plant.World")
+    if world.kind not in ("kinematic", "mujoco") or not name.startswith(world.kind):
+        raise _fail(plant, f"world().kind {world.kind!r} does not name the plant's kind")
+    if not (world.wheelbase > 0 and world.track > 0):
+        raise _fail(plant, f"world() wheelbase and track must be > 0, got {world}")
+    if world.kind == "mujoco" and (world.model_path is None or not world.model_path.is_file()):
+        raise _fail(
+            plant, f"world() of a MuJoCo plant must name its MJCF file, got {world.model_path}"
+        )
+
+    u = default_inputs(period=dt) if inputs is None else np.asarray(inputs, float)
+    p0 = np.asarray(pose0, float)
+    first = _signature(_drive(plant, p0, 1, u))
+    if _signature(_drive(plant, p0, 1, u)) != first:
+        raise _fail(plant, "two runs of trial 1 with the same inputs differ (not replayable)")
+    _drive(plant, p0, 2, u[: len(u) // 2])
+    if _signature(_drive(plant, p0, 1, u)) != first:
+        raise _fail(plant, "trial 1 after a trial 2 differs from trial 1 before it")
+
+    _raises(plant, "reset with a pose of 2 numbers", lambda: plant.reset(np.zeros(2), 1))
+    _raises(plant, "reset with a non-finite pose", lambda: plant.reset(np.array([0, np.nan, 0]), 1))
+    plant.reset(p0, 1)
+    _raises(plant, "step with an input of 3 numbers", lambda: plant.step(np.ones(3)))
+    plant.reset(p0, 1)
+    res = plant.step(np.array([np.nan, 0.0]))
+    if res.failed is None:
+        raise _fail(plant, "a non-finite input did not fail the step")
+
+    if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
+        _check_simulate(plant, p0, u)
+
+
+def _check_simulate(plant: TrialIntegrator, pose0: np.ndarray, inputs: np.ndarray) -> None:
+    time = plant.control_period * np.arange(len(inputs))
+
+    def controller(t: float, x: np.ndarray) -> np.ndarray:  # u_j held, no feedback
+        return inputs[min(int(round(t / plant.control_period)), len(inputs) - 1)]
+
+    out = plant.simulate(controller, time, pose0)
+    shapes = ((len(time), 3), (len(time), 2), (len(time), 2), (len(time),))
+    for arr, shape, what in zip(
+        out, shapes, ("state", "command", "applied", "saturated"), strict=True
+    ):
+        arr = np.asarray(arr, float)
+        if arr.shape != shape or not np.all(np.isfinite(arr)):
+            raise _fail(plant, f"simulate: {what} must be finite of shape {shape}, got {arr.shape}")
+    if not np.array_equal(out[0][0], pose0):
+        raise _fail(plant, f"simulate: the state must start at pose0, got {out[0][0]}")
+    again = plant.simulate(controller, time, pose0)
+    if any(not np.array_equal(a, b) for a, b in zip(out, again, strict=True)):
+        raise _fail(plant, "simulate: two runs with the same controller differ")

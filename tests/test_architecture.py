@@ -1,0 +1,165 @@
+"""The layering of the code (docs/architecture.md), read from the source with ast: every
+import statement, including those inside functions (a lazy import is still a dependency);
+imports under `if TYPE_CHECKING:` are for annotations only and left out.
+
+- ilc/ is the theory: it imports nothing from sim/ or scenarios/, nor mujoco, rerun or
+  matplotlib.
+- sim/ never imports scenarios/ (the command line sits on top).
+- the plants, their parameters and the trial loop never import the scenario schema
+  (sim/config.py) or the run (sim/build.py, sim/runner.py): a scenario is turned
+  into plants and laws in one place, sim/build.py.
+- figures draw data: sim/figures/ imports no computing module of sim/ at run time (the
+  vehicle geometry, sim/vehicle.py, it may: the inputs figure draws delta from omega).
+- the subcommands scenarios/cmd_*.py do not import the dispatcher scenarios/cli.py.
+- no import cycle among the project's modules.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("ilc", "sim", "scenarios")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _type_checking_blocks(tree: ast.AST) -> set[int]:
+    skip = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for sub in node.body:
+                skip.update(id(n) for n in ast.walk(sub))
+    return skip
+
+
+def _imports(name: str) -> set[str]:
+    """Every module imported by module `name` (absolute names, project modules resolved to
+    the module, not the attribute)."""
+    path = MODULES[name]
+    tree = ast.parse(path.read_text())
+    skip = _type_checking_blocks(tree)
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module
+            found.add(mod)
+            found.update(f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in MODULES)
+    return found
+
+
+IMPORTS = {name: _imports(name) for name in MODULES}
+
+
+def _project(mod: str) -> str | None:
+    while mod and mod not in MODULES:
+        if "." not in mod:
+            return None
+        mod = mod.rpartition(".")[0]
+    return mod
+
+
+def _offenders(importer_prefix: str, banned: tuple[str, ...]) -> list[str]:
+    bad = []
+    for name, mods in IMPORTS.items():
+        if name != importer_prefix and not name.startswith(importer_prefix + "."):
+            continue
+        for m in mods:
+            if any(m == b or m.startswith(b + ".") for b in banned):
+                bad.append(f"{name} imports {m}")
+    return sorted(bad)
+
+
+def test_the_scan_sees_the_imports():
+    # The scan itself: known imports are found, lazy ones included, TYPE_CHECKING ones not.
+    assert "ilc.update" in IMPORTS["ilc.laws"]
+    assert "sim.mujoco_plant" in IMPORTS["sim.build"]  # imported inside true_plant()
+    assert "sim.config" not in IMPORTS["sim.build"]  # under TYPE_CHECKING only
+    assert len(MODULES) > 40
+
+
+def test_ilc_is_pure_theory():
+    assert _offenders("ilc", ("sim", "scenarios", "mujoco", "rerun", "matplotlib")) == []
+
+
+def test_sim_does_not_import_the_command_line():
+    assert _offenders("sim", ("scenarios",)) == []
+
+
+def test_plants_and_trial_loop_do_not_import_the_scenario_or_the_run():
+    lower = (
+        "sim.params", "sim.vehicle", "sim.plant", "sim.channels", "sim.kinematic",
+        "sim.mujoco_plant", "sim.tyre", "sim.measurement", "sim.experiment", "sim.check",
+        "sim.references", "sim.feasibility", "sim.metrics", "sim.schedule",
+    )  # fmt: skip
+    bad = []
+    for mod in lower:
+        bad += _offenders(mod, ("sim.config", "sim.build", "sim.runner"))
+    assert bad == []
+
+
+def test_figures_import_no_computing_module():
+    allowed = ("sim.figures", "sim.colors", "sim.channels", "sim.vehicle")
+    bad = [
+        f"{name} imports {m}"
+        for name, mods in IMPORTS.items()
+        if name.startswith("sim.figures")
+        for m in mods
+        if m.startswith("sim.") and not m.startswith(allowed)
+    ]
+    assert bad == []
+
+
+def test_subcommands_do_not_import_the_dispatcher():
+    bad = [
+        f"{name} imports {m}"
+        for name, mods in IMPORTS.items()
+        if name.startswith("scenarios.cmd_")
+        for m in mods
+        if m == "scenarios.cli"
+    ]
+    assert bad == []
+
+
+def test_no_import_cycle():
+    graph = {
+        name: {p for m in mods if (p := _project(m)) is not None and p != name}
+        for name, mods in IMPORTS.items()
+    }
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycles.append(stack[stack.index(nxt) :] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack)
+        stack.pop()
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [])
+    assert cycles == []

@@ -1,0 +1,83 @@
+"""check_plant (sim/check.py) over every plant and plant option, built from scenarios as a
+user writes them (sim.build): the Plant protocol's promises hold for each, and the check
+itself catches a plant that breaks one."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim import build, config
+from sim.check import PlantCheckError, check_plant
+from sim.kinematic import KinematicPlant
+from sim.params import PlantParams
+from sim.plant import StepResult
+
+_CAMERA = {"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01}
+_PATCH = {"x_min": 0.4, "x_max": 2.0, "y_min": -1.0, "y_max": 1.0, "friction": 0.3}
+
+PLANTS = {
+    "kinematic_fixed": {"plant": {"integrator": "fixed"}},
+    "kinematic_fixed_limits": {"plant": {"integrator": "fixed", "limits": True}},
+    "kinematic_rk45": {"plant": {"integrator": "rk45"}},
+    "mujoco_native": {"plant": {"kind": "mujoco"}},
+    "mujoco_patch_per_trial_mu": {
+        "plant": {"kind": "mujoco", "patches": [_PATCH], "friction_per_trial": [1.0, 0.6]}
+    },
+    "mujoco_dugoff": {"plant": {"kind": "mujoco"}, "tyre": {"model": "dugoff"}},
+    "mujoco_payload": {
+        "plant": {"kind": "mujoco"},
+        "payload": {"mass": 0.5, "size_x": 0.1, "size_y": 0.08, "size_z": 0.05},
+    },
+    "camera_kinematic": {"plant": {"integrator": "fixed"}, "measurement": _CAMERA},
+    "camera_mujoco": {"plant": {"kind": "mujoco"}, "measurement": _CAMERA},
+}
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_every_plant_keeps_the_protocol(name):
+    plant = build.plant(config.parse({**PLANTS[name], "reference": {"kind": "u_shape"}}))
+    check_plant(plant)
+
+
+class _Wrapped:
+    """A kinematic plant with one thing broken (the `fault`), to see the check catch it."""
+
+    def __init__(self, fault: str) -> None:
+        self.inner = KinematicPlant(params=PlantParams(integrator="fixed"))
+        self.fault = fault
+        self.name, self.control_period = "kinematic", self.inner.control_period
+        self.channels = ("delta",) if fault != "unregistered" else ("delta", "wobble")
+        self._rng = np.random.default_rng(0)
+
+    def world(self):
+        return self.inner.world()
+
+    def reset(self, pose0, trial):
+        return self._spoil(self.inner.reset(pose0, trial))
+
+    def step(self, u):
+        return self._spoil(self.inner.step(u))
+
+    def _spoil(self, res: StepResult) -> StepResult:
+        if self.fault == "undeclared":
+            return dataclasses.replace(res, extras={**res.extras, "sideslip": 0.0})
+        if self.fault == "noisy":  # not replayable
+            return dataclasses.replace(res, pose=res.pose + self._rng.normal(size=3) * 1e-12)
+        if self.fault == "shape":
+            return dataclasses.replace(res, extras={"delta": np.zeros(2)})
+        return res
+
+
+@pytest.mark.parametrize(
+    "fault, message",
+    [
+        ("undeclared", r"not the declared channels \(undeclared \['sideslip'\]"),
+        ("noisy", "not replayable"),
+        ("shape", "extra 'delta' has shape \\(2,\\), registered \\(\\)"),
+        ("unregistered", r"channels \['wobble'\] are not registered"),
+    ],
+)
+def test_the_check_names_what_a_plant_breaks(fault, message):
+    with pytest.raises(PlantCheckError, match=message):
+        check_plant(_Wrapped(fault))
