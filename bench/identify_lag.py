@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from sim.mujoco_plant import MujocoParams, MujocoPlant
+from sim.mujoco_plant import MujocoPlant
+from sim.params import PlantParams
 from sim.vehicle import VehicleParams
 
 DT = 0.01  # s, finer than the 60 ms loop so that the delay is resolved
@@ -22,7 +23,7 @@ DT = 0.01  # s, finer than the 60 ms loop so that the delay is resolved
 
 def speed_step(v_cmd: float) -> tuple[float, float, float, float]:
     """(tau_v, delay_v, speed gain, rms residual m) of a speed step from rest."""
-    plant = MujocoPlant(VehicleParams(), MujocoParams(control_period=DT))
+    plant = MujocoPlant(VehicleParams(), PlantParams(kind="mujoco", control_period=DT))
     plant.reset(np.zeros(3), trial=1)
     poses = [np.zeros(3)] + [plant.step(np.array([v_cmd, 0.0])).pose for _ in range(300)]
     p = np.array(poses)
@@ -43,7 +44,7 @@ def speed_step(v_cmd: float) -> tuple[float, float, float, float]:
 def steering_step(v: float, delta: float) -> tuple[float, float, float]:
     """(tau_delta, yaw gain, rms residual rad) of a yaw-rate step at steady speed v."""
     veh = VehicleParams()
-    plant = MujocoPlant(veh, MujocoParams(control_period=DT))
+    plant = MujocoPlant(veh, PlantParams(kind="mujoco", control_period=DT))
     plant.reset(np.zeros(3), trial=1)
     for _ in range(300):
         plant.step(np.array([v, 0.0]))

@@ -15,7 +15,7 @@ from sim.api import load_scenario, read_run, run
 def main(out: Path) -> None:
     for label, overrides in (
         ("paper", {}),  # the paper's law (Sec. 5.1)
-        ("half_gain", {"learning.gain_scale": 0.5}),  # K2 -> 0.5 K2
+        ("half_gain", {"ilc.options.gain_scale": 0.5}),  # K2 -> 0.5 K2
     ):
         scenario = load_scenario("ellipse", {"ilc.trials": 5, **overrides})
         data = read_run(run(scenario, out / label, recording=False, figures=False, force=True))

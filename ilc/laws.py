@@ -18,18 +18,30 @@ the package docstring. ilc/ does not import sim/: the factory takes any referenc
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.lag import LagModel
+from ilc.fields import param
 from ilc.lifted import LTVModel, lifted_unicycle, unicycle_model
-from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, one_blas_thread, vehicle_polytope
+from ilc.options import LearningOptions, VehicleLike
 from ilc.trial import TrialData
-from ilc.update import DLRPLaw, FeedforwardController, GainSchedule, LearningLaw, _UniformTable
+from ilc.update import (
+    DLRPLaw,
+    FeedforwardController,
+    GainSchedule,
+    LawBase,
+    LearningLaw,
+    _UniformTable,
+)
+
+if TYPE_CHECKING:  # ilc.noilc imports cvxpy: loaded only when a norm-optimal law is built
+    from ilc.lag import LagModel
+    from ilc.noilc import NOILCQP, InputPolytope, NOILCStep
 
 Frame = Literal["body", "world"]
 Linearize = Literal["reference", "previous"]
@@ -43,15 +55,6 @@ class ReferenceLike(Protocol):
 
     @property
     def inputs(self) -> np.ndarray: ...  # (S, 2) [v, omega] driving the reference
-
-
-class VehicleLike(Protocol):
-    """What the factory needs of the car (sim.vehicle.VehicleParams)."""
-
-    wheelbase: float  # m
-    delta_max: float  # rad
-    v_min: float  # m/s
-    v_max: float  # m/s
 
 
 def heading_frame(theta: np.ndarray) -> np.ndarray:
@@ -129,7 +132,7 @@ def _zeros23() -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ArimotoLaw:
+class ArimotoLaw(LawBase):
     """P-type (gamma_d = 0) or PD-type ILC (Arimoto, Kawamura and Miyazaki 1984):
 
         u_{k+1}(t_j) = u_k(t_j) + Gamma_p(t) e_k(t_{j+l}) + Gamma_d(t) edot_k(t_{j+l})
@@ -162,6 +165,8 @@ class ArimotoLaw:
     [[-1, 0, 0], [0, -1, -1]]. It vanishes once trials repeat, so the learned input is
     pure feedforward.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     gamma_p: np.ndarray
     gamma_d: np.ndarray = field(default_factory=_zeros23)
@@ -206,7 +211,7 @@ class ArimotoLaw:
 
 
 @dataclass(frozen=True)
-class NormOptimalLaw:
+class NormOptimalLaw(LawBase):
     """Norm-optimal ILC (Amann, Owens and Rogers 1996) on the linearised unicycle.
 
     Model: eq. (23) linearised along a trajectory, A(t) = [[0, 0, -v sin th],
@@ -237,6 +242,8 @@ class NormOptimalLaw:
     v_min <= v <= v_max, |omega| <= v tan(delta_max)/L, exact in v); then the update is a
     QP solved by cvxpy with `solver`.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     reference_state: np.ndarray
     reference_input: np.ndarray
@@ -299,6 +306,8 @@ class NormOptimalLaw:
         """The update du(e, u) for the model linearised along a trial's state (S, 3) and
         input (S, 2) (its steps 0..S-2): closed form on G, or the constrained QP. With a lag
         model (ilc.model "bicycle" or "lag") along the reference, `lag_model`."""
+        from ilc.noilc import NOILCQP, NOILCStep
+
         if self.lag is not None:
             model = self.lag_model(self._cache.get("lag", self.lag))
             if self.limits is None:
@@ -333,6 +342,8 @@ class NormOptimalLaw:
                 f"law 'noilc' was built for {len(self.reference_state)} samples, "
                 f"the trial has {len(prev.time)}"
             )
+        from ilc.noilc import one_blas_thread
+
         with one_blas_thread():  # bit-identical for any BLAS thread count
             du = self._update(prev)(prev.error[1:].ravel(), prev.input[:-1].ravel())
         u = np.array(prev.input, float)
@@ -395,7 +406,7 @@ class PurePursuitController:
 
 
 @dataclass(frozen=True)
-class PurePursuitLaw:
+class PurePursuitLaw(LawBase):
     """The no-learning floor: every trial, including the first, runs the same pure-pursuit
     tracker (`PurePursuitController`); nothing is learned between trials.
 
@@ -405,6 +416,8 @@ class PurePursuitLaw:
     closest point is searched within +-1 s of the reference time, so crossing paths
     (Lissajous) do not make it jump to the other branch.
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     speed: np.ndarray
     dt: float
@@ -443,9 +456,8 @@ class PurePursuitLaw:
 
 
 # ---------------------------------------------------------------------------------------
-# Factory
+# Options of each law (the scenario's [ilc.options], typed by ilc.law) and the one factory
 
-LAW_NAMES = ("dlrp", "p", "pd", "noilc", "noilc_box", "feedback")
 # The learning model each law can use (ilc.model; the first is the default): the paper's
 # LPV unicycle, the kinematic bicycle in the car's (v, delta), or the bicycle behind the
 # car's identified lags (ilc.lag). "none": a model-free law.
@@ -458,31 +470,179 @@ LAW_MODELS: dict[str, tuple[str, ...]] = {
     "feedback": ("none",),
 }
 _LAG_KEYS = ("tau_v", "delay_v", "tau_delta", "yaw_gain")
-_OPTIONS: dict[str, tuple[str, ...]] = {
-    "dlrp": ("schedule_on",),
-    "p": ("gamma_p", "feedback", "frame", "lead"),
-    "pd": ("gamma_p", "gamma_d", "feedback", "frame", "lead"),
-    "noilc": ("q", "r", "s", "linearize", "limits", "solver", "identify", *_LAG_KEYS),
-    "noilc_box": (
-        "q_theta",
-        "r_scale",
-        "launch_time",
-        "launch_accel",
-        "reject_ratio",
-        "min_step",
-        "identify",
-        *_LAG_KEYS,
-    ),
-    "feedback": ("lookahead_min", "lookahead_time", "search_window"),
+Matrix = tuple[tuple[float, ...], ...]  # a 2x3 matrix as TOML writes it: [[..], [..]]
+
+
+def _m(rows: np.ndarray) -> Matrix:
+    return tuple(tuple(float(x) for x in row) for row in rows)
+
+
+_ZERO23: Matrix = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+_FRAME_DOC = "body (columns e_long, e_lat, e_theta in the reference heading frame) | world"
+_FEEDBACK_DOC = "current-trial feedback K (2x3, rows v, omega; negative = damping), default 0"
+_LEAD_DOC = "samples l: the update reads the error at t_{j+l}"
+_IDENTIFY_DOC = (
+    "fit the lag model to trial 1 (default: true for ilc.model = 'lag' when no lag key is "
+    "given, else false)"
+)
+_LAG_DOC = "%s of ilc.model = 'lag' (ilc.lag.LagModel; default: identified from trial 1)"
+
+
+def _check_matrices(obj: Any, law: str, keys: tuple[str, ...]) -> None:
+    for key in keys:
+        object.__setattr__(obj, key, _m(_matrix(law, key, getattr(obj, key))))
+    lead = getattr(obj, "lead", 0)
+    if isinstance(lead, bool) or not isinstance(lead, int) or lead < 0:
+        raise JetracerError(
+            f"[ilc] lead for law '{law}' must be an integer >= 0 (samples), got {lead!r}"
+        )
+    _choice(law, "frame", obj.frame, ("body", "world"))
+
+
+@dataclass(frozen=True)
+class POptions:
+    """Options of law "p" (ArimotoLaw with gamma_d = 0)."""
+
+    gamma_p: Matrix = param(
+        _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]])),
+        "1/s, rad/(m s), 1/s",
+        "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+    )
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    frame: str = param("body", "", _FRAME_DOC)
+    lead: int = param(1, "", _LEAD_DOC)
+
+    def __post_init__(self) -> None:
+        _check_matrices(self, "p", ("gamma_p", "feedback"))
+
+
+@dataclass(frozen=True)
+class PDOptions:
+    """Options of law "pd" (ArimotoLaw)."""
+
+    gamma_p: Matrix = param(
+        _m(np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]])),
+        "1/s, rad/(m s), 1/s",
+        "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+    )
+    gamma_d: Matrix = param(
+        _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]])),
+        "-, rad/m, -",
+        "D learning matrix Gamma_d (2x3, rows v, omega); see ArimotoLaw",
+    )
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    frame: str = param("body", "", _FRAME_DOC)
+    lead: int = param(1, "", _LEAD_DOC)
+
+    def __post_init__(self) -> None:
+        _check_matrices(self, "pd", ("gamma_p", "gamma_d", "feedback"))
+
+
+@dataclass(frozen=True)
+class NOILCOptions:
+    """Options of law "noilc" (NormOptimalLaw)."""
+
+    q: tuple[float, ...] = param(
+        (1.0, 1.0, 1.0), "1/m^2, 1/m^2, 1/rad^2", "error weights on [e_x, e_y, e_theta] per sample"
+    )
+    r: tuple[float, ...] = param(
+        (1e-3, 1e-3), "(s/m)^2, (s/rad)^2", "input-change weights on [dv, domega] per sample"
+    )
+    s: tuple[float, ...] = param((0.0, 0.0), "", "input-size weights on [v, omega] (0: none)")
+    linearize: str = param(
+        "reference", "", "reference (G built once) | previous (along the last trial)"
+    )
+    limits: bool = param(False, "", "constrain u_{k+1} to the vehicle limits (a QP)")
+    solver: str = param("CLARABEL", "", "QP solver with limits: CLARABEL | OSQP")
+
+    identify: bool | None = param(None, "", _IDENTIFY_DOC)
+    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
+    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
+    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
+    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
+
+    def __post_init__(self) -> None:
+        for key, n in (("q", 3), ("r", 2), ("s", 2)):
+            object.__setattr__(
+                self, key, tuple(float(x) for x in _vector("noilc", key, getattr(self, key), n))
+            )
+        _choice("noilc", "linearize", self.linearize, ("reference", "previous"))
+        if not isinstance(self.limits, bool):
+            raise JetracerError(
+                f"[ilc] limits for law 'noilc' must be true or false, got {self.limits!r}"
+            )
+        _choice("noilc", "solver", self.solver, ("CLARABEL", "OSQP"))
+        _check_lag_keys(self, "noilc")
+
+
+@dataclass(frozen=True)
+class NoilcBoxOptions:
+    """Options of law "noilc_box" (ilc.model_ilc.BoxNOILCLaw and its Safeguards). None: the
+    default that follows from the car and the floor, stated per key."""
+
+    q_theta: float | None = param(
+        None, "m^2/rad^2", "heading weight relative to position (default L^2, the wheelbase)"
+    )
+    r_scale: float | None = param(
+        None, "", "step weight relative to the model's gain (default 0.1, ilc.model_ilc)"
+    )
+    launch_time: float | None = param(
+        None, "s", "length of the capped launch window (default 0.3, ~1.5 speed lags)"
+    )
+    launch_accel: float | None = param(
+        None,
+        "m/s^2",
+        "lateral acceleration the launch may ask (default half of mu g, mu = plant.friction)",
+    )
+    reject_ratio: float | None = param(
+        None, "", "a trial above this x the best RMS error is not learned from (default 1.2)"
+    )
+    min_step: float | None = param(
+        None, "", "smallest step fraction after repeated rejections (default 1/16)"
+    )
+    identify: bool | None = param(None, "", _IDENTIFY_DOC)
+    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
+    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
+    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
+    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
+
+    def __post_init__(self) -> None:
+        for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
+            value = getattr(self, key)
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if value is not None and not number:
+                raise JetracerError(
+                    f"[ilc] {key} for law 'noilc_box' must be a number, got {value!r}"
+                )
+        for key in ("q_theta", "r_scale"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _number("noilc_box", key, getattr(self, key)))
+        _check_lag_keys(self, "noilc_box")
+
+
+@dataclass(frozen=True)
+class FeedbackOptions:
+    """Options of law "feedback" (PurePursuitLaw)."""
+
+    lookahead_min: float = param(0.25, "m", "shortest look-ahead distance L_d")
+    lookahead_time: float = param(0.25, "s", "look-ahead time: L_d = max(min, time v_ref)")
+    search_window: float = param(1.0, "s", "closest point searched within +- this of t")
+
+    def __post_init__(self) -> None:
+        for key in ("lookahead_min", "lookahead_time", "search_window"):
+            object.__setattr__(self, key, _number("feedback", key, getattr(self, key)))
+
+
+# The options dataclass of each law: the one typed route from [ilc.options] to a law.
+LAW_OPTIONS: dict[str, type] = {
+    "dlrp": LearningOptions,
+    "p": POptions,
+    "pd": PDOptions,
+    "noilc": NOILCOptions,
+    "noilc_box": NoilcBoxOptions,
+    "feedback": FeedbackOptions,
 }
-# Default learning matrices (body frame), see ArimotoLaw: (gamma_p, gamma_d) per law.
-DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
-    "p": (np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]]), np.zeros((2, 3))),
-    "pd": (
-        np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]]),
-        np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]]),
-    ),
-}
+LAW_NAMES = tuple(LAW_OPTIONS)
 
 
 def _matrix(name: str, key: str, value: Any) -> np.ndarray:
@@ -522,19 +682,33 @@ def _choice(name: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     return str(value)
 
 
+# Default learning matrices (body frame) of ArimotoLaw: (gamma_p, gamma_d) per law.
+DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "p": (np.array(POptions().gamma_p), np.zeros((2, 3))),
+    "pd": (np.array(PDOptions().gamma_p), np.array(PDOptions().gamma_d)),
+}
+
+
 GRAVITY = 9.81  # m/s^2
 
 
-def _lag_model(name: str, model: str, opts: Mapping[str, Any], wheelbase: float):
+def _check_lag_keys(opts: Any, name: str) -> None:
+    if opts.identify is not None and not isinstance(opts.identify, bool):
+        raise JetracerError(f"[ilc] identify for law '{name}' must be true or false")
+    for key in _LAG_KEYS:
+        value = getattr(opts, key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
+
+
+def _lag_model(name: str, model: str, opts: Any, wheelbase: float):
     """(LagModel, identify) of a model-based law: "bicycle" is the kinematic LagModel;
     "lag" takes tau_v, delay_v, tau_delta, yaw_gain from the options when given, else it is
     identified from trial 1 (identify defaults to true exactly then)."""
     from ilc.lag import LagModel
 
-    given = {k: opts[k] for k in _LAG_KEYS if k in opts}
-    identify = opts.get("identify", model == "lag" and not given)
-    if not isinstance(identify, bool):
-        raise JetracerError(f"[ilc] identify for law '{name}' must be true or false")
+    given = {k: getattr(opts, k) for k in _LAG_KEYS if getattr(opts, k) is not None}
+    identify = opts.identify if opts.identify is not None else (model == "lag" and not given)
     if model == "bicycle" and (given or identify):
         raise JetracerError(
             f"[ilc] law '{name}' with model 'bicycle' has no lags to give or identify; "
@@ -542,9 +716,6 @@ def _lag_model(name: str, model: str, opts: Mapping[str, Any], wheelbase: float)
         )
     if given and identify:
         raise JetracerError(f"[ilc] give the lag keys of law '{name}' or identify = true, not both")
-    for key, value in given.items():
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
     return LagModel(wheelbase=wheelbase, **{k: float(v) for k, v in given.items()}), identify
 
 
@@ -558,6 +729,32 @@ def _check_grid(reference: ReferenceLike, dt: float) -> None:
         )
 
 
+def law_options(name: str, options: Any = None) -> Any:
+    """The options dataclass of law `name` from an instance, a mapping of its keys (the
+    [ilc.options] table) or None (the defaults); unknown names or keys raise JetracerError
+    naming them."""
+    if name not in LAW_OPTIONS:
+        raise JetracerError(
+            f"[ilc] law = {name!r} is unknown; choose one of {', '.join(LAW_NAMES)}"
+        )
+    cls = LAW_OPTIONS[name]
+    if isinstance(options, cls):
+        return options
+    if options is not None and not isinstance(options, Mapping):
+        raise JetracerError(
+            f"[ilc] options of law '{name}' must be a {cls.__name__} or a table, got {options!r}"
+        )
+    opts = dict(options or {})
+    keys = [f.name for f in dataclasses.fields(cls)]
+    bad = sorted(set(opts) - set(keys))
+    if bad:
+        raise JetracerError(
+            f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: "
+            f"{', '.join(keys)})"
+        )
+    return cls(**opts)
+
+
 def make_law(
     name: str,
     *,
@@ -565,28 +762,24 @@ def make_law(
     reference: ReferenceLike,
     vehicle: VehicleLike,
     dt: float,
-    options: Mapping[str, Any] | None = None,
+    options: Any = None,
+    schedule_on: str = "measured",
+    first_input: np.ndarray | None = None,
+    start_window: float = 0.0,
     model: str | None = None,
     start_speed: float = 0.0,
     friction: float = 1.0,
 ) -> LearningLaw:
-    """The law `name` ("dlrp", "p", "pd", "noilc", "noilc_box", "feedback") for one
-    reference on the trial grid of period dt (s); `options` are the law-specific keys of the
-    scenario's [ilc] table (see `_OPTIONS`); "dlrp" needs `schedule`. model: the learning
-    model of the model-based laws (`LAW_MODELS`, default the first); start_speed (m/s): the
-    car's speed at t = 0 (0 from rest); friction: the floor's nominal mu, which sizes the
-    launch cap of "noilc_box". Unknown names or keys and bad values raise JetracerError."""
-    opts = dict(options or {})
-    if name not in _OPTIONS:
-        raise JetracerError(
-            f"[ilc] law = {name!r} is unknown; choose one of {', '.join(LAW_NAMES)}"
-        )
-    bad = sorted(set(opts) - set(_OPTIONS[name]))
-    if bad:
-        allowed = ", ".join(_OPTIONS[name]) or "none"
-        raise JetracerError(
-            f"[ilc] key {bad[0]!r} is not an option of law '{name}' (its options: {allowed})"
-        )
+    """The one law factory: law `name` (LAW_NAMES) for one reference on the trial grid of
+    period dt (s), with its options (`law_options`: the law's options dataclass, a mapping
+    of its keys or None). "dlrp" needs `schedule` (K1, K2), takes `schedule_on` (which
+    heading selects the sector) and `first_input` u_1 (S, 2), which forgetting pulls
+    towards; `start_window` (s) the rectified start the design asks for, used where the
+    options leave it None. model: the learning model of the model-based laws
+    (`LAW_MODELS`, default the first); start_speed (m/s): the car's speed at t = 0 (0 from
+    rest); friction: the floor's nominal mu, which sizes the launch cap of "noilc_box".
+    Bad names, keys and values raise JetracerError naming them."""
+    opts = law_options(name, options)
     _check_grid(reference, dt)
     model = model or LAW_MODELS[name][0]
     if model not in LAW_MODELS[name]:
@@ -598,73 +791,71 @@ def make_law(
     if name == "dlrp":
         if schedule is None:
             raise JetracerError("[ilc] law 'dlrp' needs a gain schedule (K1, K2); none given")
-        on = _choice(
-            name, "schedule_on", opts.get("schedule_on", "measured"), ("measured", "reference")
+        on = _choice(name, "schedule_on", schedule_on, ("measured", "reference"))
+        if opts.start_window is None:
+            opts = dataclasses.replace(opts, start_window=float(start_window))
+        return DLRPLaw(
+            schedule,
+            schedule_on=on,  # type: ignore[arg-type]
+            options=opts,
+            first_input=first_input,
+            vehicle=vehicle if opts.project_inputs else None,
         )
-        return DLRPLaw(schedule, schedule_on=on)  # type: ignore[arg-type]
 
     if name in ("p", "pd"):
-        gp0, gd0 = DEFAULT_GAINS[name]
-        gp = _matrix(name, "gamma_p", opts.get("gamma_p", gp0))
-        gd = _matrix(name, "gamma_d", opts.get("gamma_d", gd0))
-        fb = _matrix(name, "feedback", opts.get("feedback", np.zeros((2, 3))))
-        frame = _choice(name, "frame", opts.get("frame", "body"), ("body", "world"))
-        lead = opts.get("lead", 1)
-        if isinstance(lead, bool) or not isinstance(lead, int) or lead < 0:
-            raise JetracerError(
-                f"[ilc] lead for law '{name}' must be an integer >= 0 (samples), got {lead!r}"
-            )
-        return ArimotoLaw(gp, gd, fb, frame=frame, lead=lead, name=name)  # type: ignore[arg-type]
+        gd = opts.gamma_d if name == "pd" else _ZERO23
+        return ArimotoLaw(
+            np.array(opts.gamma_p),
+            np.array(gd),
+            np.array(opts.feedback),
+            frame=opts.frame,  # type: ignore[arg-type]
+            lead=opts.lead,
+            name=name,
+        )
 
     kappa_max = float(np.tan(vehicle.delta_max) / vehicle.wheelbase)
     if name == "noilc":
+        from ilc.noilc import vehicle_polytope
+
         kw: dict[str, Any] = {}
-        for key, n in (("q", 3), ("r", 2), ("s", 2)):
-            if key in opts:
-                kw[key] = _vector(name, key, opts[key], n)
-        if "linearize" in opts:
-            kw["linearize"] = _choice(
-                name, "linearize", opts["linearize"], ("reference", "previous")
-            )
-        limits = opts.get("limits", False)
-        if not isinstance(limits, bool):
-            raise JetracerError(
-                f"[ilc] limits for law 'noilc' must be true or false, got {limits!r}"
-            )
-        if limits:
-            kw["limits"] = vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
-        if "solver" in opts:
-            kw["solver"] = _choice(name, "solver", opts["solver"], ("CLARABEL", "OSQP"))
         if model != "unicycle":
             lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
-            if kw.get("linearize") == "previous":
+            if opts.linearize == "previous":
                 raise JetracerError(
                     "[ilc] law 'noilc' with model 'bicycle' or 'lag' linearises along the "
                     "reference; drop linearize = 'previous'"
                 )
             kw.update(lag=lag, identify=identify, model_name=model, start_speed=start_speed)
-        elif any(k in opts for k in ("identify", *_LAG_KEYS)):
+        elif opts.identify is not None or any(getattr(opts, k) is not None for k in _LAG_KEYS):
             raise JetracerError(
                 "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
             )
         return NormOptimalLaw(
-            np.asarray(reference.state, float), np.asarray(reference.inputs, float), dt, **kw
+            np.asarray(reference.state, float),
+            np.asarray(reference.inputs, float),
+            dt,
+            q=np.array(opts.q),
+            r=np.array(opts.r),
+            s=np.array(opts.s),
+            linearize=opts.linearize,  # type: ignore[arg-type]
+            limits=vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
+            if opts.limits
+            else None,
+            solver=opts.solver,
+            **kw,
         )
 
     if name == "noilc_box":
         from ilc.model_ilc import BoxNOILCLaw, Safeguards
 
         lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
-        sg = {
-            "launch_accel": 0.5 * friction * GRAVITY,
-            **{k: opts[k] for k in ("launch_time", "launch_accel", "reject_ratio", "min_step")
-               if k in opts},
-        }  # fmt: skip
-        for key, value in sg.items():
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
-        weights = {k: _number(name, k, opts[k]) for k in ("q_theta", "r_scale") if k in opts}
-        weights.setdefault("q_theta", vehicle.wheelbase**2)
+        sg = {"launch_accel": 0.5 * friction * GRAVITY}
+        for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
+            if getattr(opts, key) is not None:
+                sg[key] = getattr(opts, key)
+        weights = {"q_theta": vehicle.wheelbase**2 if opts.q_theta is None else opts.q_theta}
+        if opts.r_scale is not None:
+            weights["r_scale"] = opts.r_scale
         inputs = np.asarray(reference.inputs, float)
         return BoxNOILCLaw(
             np.asarray(reference.time, float),
@@ -683,6 +874,12 @@ def make_law(
         )
 
     # name == "feedback"
-    kw = {key: _number(name, key, opts[key]) for key in _OPTIONS["feedback"] if key in opts}
     speed = np.asarray(reference.inputs, float)[:, 0]
-    return PurePursuitLaw(speed, dt, kappa_max, **kw)
+    return PurePursuitLaw(
+        speed,
+        dt,
+        kappa_max,
+        lookahead_min=opts.lookahead_min,
+        lookahead_time=opts.lookahead_time,
+        search_window=opts.search_window,
+    )

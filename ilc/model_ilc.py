@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg as sla
@@ -45,7 +46,7 @@ import scipy.linalg as sla
 from ilc.errors import JetracerError
 from ilc.lag import LagModel, discrete_model, trajectory_from_path
 from ilc.trial import TrialData
-from ilc.update import FeedforwardController
+from ilc.update import FeedforwardController, GainSchedule, LawBase
 
 MODELS = ("unicycle", "bicycle", "lag")
 
@@ -125,13 +126,15 @@ class _State:
 
 
 @dataclass(frozen=True)
-class BoxNOILCLaw:
+class BoxNOILCLaw(LawBase):
     """The law of the module docstring. reference_time (S,), reference_state (S, 3),
     reference_speed, reference_omega (S,): the path; model: the lag model (kinematic for the
     "bicycle"); identify: fit the model to trial 1 first; v_min, v_max (m/s), delta_max (rad)
     the box; q_theta (m^2/rad^2) the heading weight relative to position; r_scale (1) the
     step weight relative to G's gain; start_speed (m/s): the car's speed at t = 0 (0 at rest).
     """
+
+    schedule: ClassVar[GainSchedule | None] = None  # no heading-sector gains
 
     reference_time: np.ndarray
     reference_state: np.ndarray

@@ -8,13 +8,14 @@ are precomputed per sector on the trial grid; only K1 (x - x_k) runs in the loop
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.options import LearningOptions, learned_feedforward, start_rectification
+from ilc.options import LearningOptions, VehicleLike, learned_feedforward, start_rectification
 from ilc.sectors import sector_index, sector_of
 from ilc.trial import TrialData, error_derivative
 
@@ -28,7 +29,7 @@ class GainSchedule:
 
     lead (sector, 2), s: the lead of the D-type term per sector and input row, the update
     uses K2_s[i] edot_k(t + lead[s, i]) for input i (the designed lead of
-    ilc.objective; None = no lead, the paper's law). It adds to learning.phase_lead.
+    ilc.objective; None = no lead, the paper's law). It adds to ilc.options.phase_lead.
     """
 
     K1: np.ndarray
@@ -69,12 +70,33 @@ class TrialController(Protocol):
 
 
 class LearningLaw(Protocol):
-    """Turns the previous trial into the controller of the next one."""
+    """Turns the previous trial into the controller of the next one.
+
+    Every law declares what its callers need, so nobody probes for attributes: the first
+    trial's controller, the heading sector in force at each sample (None for a law without
+    sectors) and its gain schedule K1, K2 (None for a law without one). `LawBase` gives the
+    defaults: the open-loop first input, no sectors.
+    """
 
     name: str
 
+    @property
+    def schedule(self) -> GainSchedule | None:
+        """The switched gains (K1, K2) of the law, or None."""
+        ...
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> TrialController:
+        """Controller of trial 1 on the grid `time` (S,), u_1 (S, 2), reference (S, 3)."""
+        ...
+
     def controller(self, prev: TrialData, reference: np.ndarray) -> TrialController:
         """Controller for trial k+1 from trial k and the reference (S, 3) on the same grid."""
+        ...
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        """Sector index (S,) in force at each sample of a trial, or None (no sectors)."""
         ...
 
 
@@ -121,6 +143,21 @@ class FeedforwardController:
         return self._table.at(*self._table.index(t))
 
 
+class LawBase:
+    """Defaults of the LearningLaw protocol: trial 1 plays u_1 open loop; no sectors. (A law
+    with a gain schedule declares its `schedule`; the others say `schedule = None`.)"""
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> TrialController:
+        del reference
+        return FeedforwardController(time, first_input)
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        del state, reference
+        return None
+
+
 class DLRPController:
     """u(t) = FF_s(t) + K1_s (x - x_k(t)), s the active sector (eq. 28).
 
@@ -164,7 +201,7 @@ class DLRPController:
 
 
 @dataclass(frozen=True)
-class DLRPLaw:
+class DLRPLaw(LawBase):
     """The paper's law (eq. 28) with switched gains.
 
     schedule_on: which heading selects the sector, the measured theta of the running trial
@@ -173,6 +210,7 @@ class DLRPLaw:
     start rectification (eq. R); the default is the paper's law, bit for bit.
     first_input: u_1 (S, 2), which forgetting pulls towards (needed only when
     options.forgetting > 0).
+    vehicle: the car's input limits, which the projection P needs (options.project_inputs).
     """
 
     schedule: GainSchedule
@@ -180,6 +218,17 @@ class DLRPLaw:
     name: str = "dlrp"
     options: LearningOptions = LearningOptions()
     first_input: np.ndarray | None = None
+    vehicle: VehicleLike | None = None
+
+    def __post_init__(self) -> None:
+        if self.options.start_window is None:  # no design asked for a rectified start
+            object.__setattr__(
+                self, "options", dataclasses.replace(self.options, start_window=0.0)
+            )
+        if self.options.project_inputs and self.vehicle is None:
+            raise JetracerError(
+                "learning project_inputs needs the vehicle limits (DLRPLaw vehicle=); none given"
+            )
 
     def feedforward(self, prev: TrialData, reference: np.ndarray | None = None) -> np.ndarray:
         """u_k + K2_s edot_k for every sector s, shape (sector, S, 2); with options, eq. (O).
@@ -201,6 +250,7 @@ class DLRPLaw:
                 self.options,
                 self.first_input,
                 leads=leads,
+                vehicle=self.vehicle,
             )
         return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
 

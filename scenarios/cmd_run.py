@@ -144,13 +144,13 @@ def check_connect_url(url: str | None) -> None:
 
 def script(name: str) -> int:
     """Entry point of the scripts in scenarios/: `python -m scenarios.<name> [options]`."""
-    from scenarios.cli import _Parser
+    from scenarios.guard import Parser as _Parser
 
     parser = _Parser(
         prog=f"python -m scenarios.{name}", description=f"Run the built-in '{name}' scenario."
     )
     add_run_options(parser)
-    from scenarios.cli import _Signals, run_guarded
+    from scenarios.guard import Signals, run_guarded
 
-    with _Signals():
+    with Signals():
         return run_guarded(lambda: main(parser.parse_args(), name=name))

@@ -63,16 +63,16 @@ def _print_tyre(result) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.mujoco_plant import MujocoParams
+    from sim.params import PlantParams, TyreParams
     from sim.progress import Progress
-    from sim.tyre import TyreParams
     from sim.validate import validate_model, validation_steps
 
     if args.out is not None:
         from sim.rundir import check_writable
 
         check_writable(args.out)  # before the computation, not after it
-    params = MujocoParams() if args.model is None else MujocoParams(model_path=args.model)
+    model = None if args.model is None else str(args.model)
+    params = PlantParams(kind="mujoco", model=model)
     tyre = TyreParams(model="dugoff") if args.tyre else None
     progress = Progress("validate-model", validation_steps(tyre=tyre))
     result = validate_model(params=params, tyre=tyre, progress=progress.step)
@@ -85,7 +85,9 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
         figures.append(plot_validation(result, args.out / "validate_model.png"))
         if result.tyre_circles:
-            figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png"))
+            from sim.validate import TyreGrid
+
+            figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png", TyreGrid()))
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")

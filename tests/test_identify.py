@@ -61,11 +61,12 @@ def test_mujoco_speed_tau_agrees_with_validate_models_speed_step(cli, tmp_path):
     # rest with its u_1 = (1, 1), a speed step) agrees within 15 % with the tau of
     # validate-model's straight-line speed step, rise time (10 -> 90 %) / ln 9 for a
     # first-order lag. Measured: 0.249 s against 0.236 s (+6 %).
-    from sim.mujoco_plant import MujocoParams
+    from sim.params import PlantParams
     from sim.validate import ValidationGrid, run_speed_step
     from sim.vehicle import VehicleParams
 
-    step = run_speed_step(VehicleParams(), MujocoParams(control_period=DT), ValidationGrid())
+    params = PlantParams(kind="mujoco", control_period=DT)
+    step = run_speed_step(VehicleParams(), params, ValidationGrid())
     tau_step = step.rise_time / math.log(9.0)
     out = tmp_path / "run"
     done = cli(

@@ -88,10 +88,11 @@ def test_rolling_start_sets_the_car_in_motion():
     # A rolling reset on the ellipse's start: every wheel spins at its hub's speed over r
     # (no slip), so the rear wheels at v -+ omega D/2 with v = 1 m/s, omega = 2 rad/s,
     # D = 0.16 m (the hub track): 0.84 / 0.033 and 1.16 / 0.033 rad/s (hand computation).
-    from sim.mujoco_plant import MujocoParams, MujocoPlant
+    from sim.mujoco_plant import MujocoPlant
+    from sim.params import PlantParams
     from sim.plant import StartMotion
 
-    plant = MujocoPlant(VehicleParams(), MujocoParams(control_period=0.06))
+    plant = MujocoPlant(VehicleParams(), PlantParams(kind="mujoco", control_period=0.06))
     res = plant.reset(np.zeros(3), 1, StartMotion(v=1.0, omega=2.0, delta=np.arctan(0.3)))
     np.testing.assert_allclose(res.pose, 0.0, atol=1e-6)
     r = plant.wheel_radius
