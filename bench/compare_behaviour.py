@@ -82,6 +82,8 @@ CASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
         ),
     ),
     ("mj_robot", "ellipse_robot", ("ilc.trials=2",)),
+    # the car's default law (noilc_box) in the loop; 3 trials: trial 3 learns from a boxed step
+    ("mj_default", "ellipse", ("ilc.trials=3", "plant.kind=mujoco")),
     ("mj_wet_moving", "ellipse_wet_moving", ("ilc.trials=2",)),
     ("mj_friction_random", "ellipse_friction_random", ("ilc.trials=2",)),
     ("mj_camera", "ellipse_camera", ("ilc.trials=2", "reference.duration=12.0")),

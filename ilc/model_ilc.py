@@ -13,9 +13,12 @@ Update (NOILC with a box, Amann, Owens and Rogers 1996):
 
 lo, hi the speed range [v_min, v_max] and steering limit |delta| <= delta_max per sample
 (exact: the car's limits are a box in (v, delta)), and the launch cap v <= cap for
-t < launch_time. Unconstrained it is the Cholesky solve of (G'QG + R) dc = G'Q e_k; when
-that leaves the box, a bounded least-squares problem (scipy.optimize.lsq_linear) on the
-stacked [sqrt(Q) G; sqrt(R)] -- no QP library needed.
+t < launch_time. Unconstrained it is the Cholesky solve of (G'QG + R) dc = G'Q e_k, H = G'QG + R
+factored once per run; when that leaves the box, the box QP is solved exactly by an active
+set on the same factor (`ilc.noilc.box_minimiser`, a fraction of a millisecond), or, should
+its active set not settle, as a bounded least-squares problem (scipy.optimize.lsq_linear,
+BVLS) on the stacked [sqrt(Q) G; sqrt(R)]; both give the QP's unique minimiser (to
+rounding, ~1e-13 relative on the car's ellipse) -- no QP library needed.
 
 Safeguards (`Safeguards`):
 - launch cap: while the car launches from rest the error is not removable; learners that see
@@ -44,6 +47,7 @@ import scipy.linalg as sla
 
 from ilc.errors import JetracerError
 from ilc.lag import LagModel, discrete_model, trajectory_from_path
+from ilc.noilc import box_minimiser
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController
 
@@ -115,6 +119,7 @@ class _State:
 
     G: np.ndarray | None = None
     factor: tuple | None = None
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # the box, fixed for a law
     model: LagModel | None = None
     best_rms: float = math.inf
     best_commands: np.ndarray | None = None
@@ -179,7 +184,15 @@ class BoxNOILCLaw:
         return self.clip(self.reference_commands())
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """lo, hi (S, 2) of the box with the launch cap."""
+        """lo, hi (S, 2) of the box with the launch cap (computed once per law: they depend
+        only on its frozen fields; copies, so a caller cannot change the cached box)."""
+        s = self._s
+        if s.bounds is None:
+            s.bounds = self._box()
+        lo, hi = s.bounds
+        return lo.copy(), hi.copy()
+
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
         S = len(self.reference_time)
         lo = np.tile([self.v_min, -self.delta_max], (S, 1))
         hi = np.tile([self.v_max, self.delta_max], (S, 1))
@@ -215,14 +228,14 @@ class BoxNOILCLaw:
         H = G.T @ (q[:, None] * G)
         H[np.diag_indices_from(H)] += r
         s.G, s.model = G, model
-        s.factor = (sla.cho_factor(H, check_finite=False), q, r)
+        s.factor = (sla.cho_factor(H, check_finite=False), q, r, np.diag(H).copy())
 
     # -- the update -------------------------------------------------------------------
 
     def step_from(self, prev: TrialData, commands: np.ndarray) -> np.ndarray:
         """dc (S-1, 2) from trial `prev` flown with `commands` (S, 2): the box NOILC step."""
         s = self._s
-        (cho, q, r) = s.factor
+        (cho, q, r, diag) = s.factor
         e = np.ravel(prev.error[1:])
         rhs = s.G.T @ (q * e)
         dc = sla.cho_solve(cho, rhs, check_finite=False)
@@ -231,11 +244,14 @@ class BoxNOILCLaw:
         lo_d, hi_d = lo[:-1].ravel() - c, hi[:-1].ravel() - c
         if np.all(dc >= lo_d - 1e-12) and np.all(dc <= hi_d + 1e-12):
             return dc.reshape(-1, 2)
-        from scipy.optimize import lsq_linear
+        lo_d, hi_d = np.minimum(lo_d, 0.0), np.maximum(hi_d, 0.0)  # dc = 0 stays feasible
+        boxed = box_minimiser(cho, dc, diag, lo_d, hi_d)
+        if boxed is not None:
+            return boxed.reshape(-1, 2)
+        from scipy.optimize import lsq_linear  # the active set did not settle: BVLS
 
         A = np.vstack([np.sqrt(q)[:, None] * s.G, np.diag(np.sqrt(r))])
         b = np.r_[np.sqrt(q) * e, np.zeros(len(r))]
-        lo_d, hi_d = np.minimum(lo_d, 0.0), np.maximum(hi_d, 0.0)  # dc = 0 stays feasible
         res = lsq_linear(A, b, bounds=(lo_d, hi_d), method="bvls", lsmr_tol="auto")
         return np.asarray(res.x, float).reshape(-1, 2)
 

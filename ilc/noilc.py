@@ -118,6 +118,60 @@ def noilc_update(
     return NOILCStep(G, q, r, s)(e, u)
 
 
+def box_minimiser(
+    factor: tuple,
+    x0: np.ndarray,
+    diag: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    max_iter: int = 50,
+) -> np.ndarray | None:
+    """argmin 0.5 x'Hx - g'x subject to lo <= x <= hi, for H positive definite given by its
+    Cholesky factor `factor` (scipy.linalg.cho_factor), x0 = H^-1 g the unconstrained
+    minimiser and diag = diag(H); None if the active set did not settle in max_iter steps.
+
+    Primal-dual active set (Hintermueller, Ito and Kunisch 2003), each step exact: with the
+    set A of variables held at a bound b_A (selector E), the minimiser on that face is
+    x = x0 - W mu, W = H^-1 E, from the small system (E' W) mu = E'x0 - b_A, and mu the
+    multipliers (mu = -(Hx - g)_A). The sets are re-chosen from mu and x,
+        upper: mu_i + d_i (x_i - hi_i) > 0,   lower: mu_i + d_i (x_i - lo_i) < 0,
+    (d_i = H_ii makes the test scale-free) until they repeat. Repeating sets are exactly the
+    KKT conditions of the box QP (free x within its bounds, mu >= 0 on upper, mu <= 0 on
+    lower bounds), so the result is the QP's unique minimiser, the same point as any exact
+    bounded least-squares solver gives, to rounding. The cached factor is reused: a step
+    costs |A| triangular solves and a |A| x |A| solve, no refactorisation. It runs on one
+    BLAS thread (`one_blas_thread`): bit-identical on any machine, and two threads only wait
+    on each other at this size.
+    """
+    with one_blas_thread():
+        return _box_active_set(factor, x0, diag, lo, hi, max_iter)
+
+
+def _box_active_set(factor, x0, diag, lo, hi, max_iter):
+    n = x0.size
+    up = x0 > hi
+    low = x0 < lo
+    for _ in range(max_iter):
+        act = np.flatnonzero(up | low)
+        x = x0.copy()
+        mu = np.zeros(n)
+        if act.size:
+            bound = np.where(up[act], hi[act], lo[act])
+            E = np.zeros((n, act.size))
+            E[act, np.arange(act.size)] = 1.0
+            W = sla.cho_solve(factor, E, check_finite=False)
+            m = np.linalg.solve(W[act], x0[act] - bound)
+            x -= W @ m
+            x[act] = bound
+            mu[act] = m
+        new_up = mu + diag * (x - hi) > 0
+        new_low = mu + diag * (x - lo) < 0
+        if np.array_equal(new_up, up) and np.array_equal(new_low, low):
+            return x
+        up, low = new_up, new_low
+    return None
+
+
 @dataclass(frozen=True)
 class InputPolytope:
     """Per-sample input constraints P u(t_j) <= h: P (c, m), h (c,)."""

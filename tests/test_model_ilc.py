@@ -105,3 +105,77 @@ def test_identify_from_trial_1_finds_the_plants_lags():
     law.next_commands(_trial(CAR, law, law.first_commands(), smp))
     assert law.identified.tau_v == pytest.approx(CAR.tau_v, rel=0.01)
     assert law.identified.yaw_gain == pytest.approx(CAR.yaw_gain, rel=0.01)
+
+
+def _kkt_violation(H, g, lo, hi, x) -> float:
+    """Largest violation of the box QP's KKT conditions at x (theory: x within the box, the
+    gradient Hx - g zero on free entries, >= 0 at a lower and <= 0 at an upper bound)."""
+    grad = H @ x - g
+    at_lo, at_hi = x <= lo, x >= hi
+    free = ~(at_lo | at_hi)
+    return max(
+        float(np.max(lo - x)),
+        float(np.max(x - hi)),
+        float(np.max(np.abs(grad[free]), initial=0.0)),
+        float(np.max(-grad[at_lo], initial=0.0)),
+        float(np.max(grad[at_hi], initial=0.0)),
+    )
+
+
+def test_box_minimiser_is_the_box_qp_minimiser_bvls_finds():
+    # min 0.5 x'Hx - g'x on a box (H > 0: one minimiser, its KKT point). Random SPD H of
+    # condition ~1e4 (the law's own H has ~1e5) with about a third of the entries pushed
+    # outside the box by the unconstrained minimiser. The active set must satisfy KKT to
+    # rounding (1e-10 on a gradient of order 1: cond x eps) and agree with scipy's BVLS on
+    # the same problem written as least squares, ||A x - b||, A'A = H, A'b = g, to 1e-12
+    # (both exact on the same face: the difference is rounding, cond x eps ~ 1e-12).
+    import scipy.linalg as sla
+    from scipy.optimize import lsq_linear
+
+    from ilc.noilc import box_minimiser
+
+    rng = np.random.default_rng(14)
+    for _ in range(5):
+        n = 40
+        Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        H = Q @ np.diag(np.logspace(0, 4, n)) @ Q.T
+        g = rng.standard_normal(n) * 10
+        cho = sla.cho_factor(H)
+        x0 = sla.cho_solve(cho, g)
+        lo = -np.abs(x0) * rng.uniform(0.3, 1.5, n)
+        hi = np.abs(x0) * rng.uniform(0.3, 1.5, n)
+        x = box_minimiser(cho, x0, np.diag(H).copy(), lo, hi)
+        assert x is not None
+        assert np.any(x == lo) and np.any(x == hi)  # the box is active on both sides
+        assert _kkt_violation(H, g, lo, hi, x) < 1e-10
+        A = sla.cholesky(H)  # upper: A'A = H
+        b = sla.solve_triangular(A, g, trans="T")  # A'b = g
+        ref = lsq_linear(A, b, bounds=(lo, hi), method="bvls").x
+        np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_box_step_of_the_law_equals_bvls_on_its_stacked_problem():
+    # The law's boxed step (active set on its cached factor) against the bounded least-
+    # squares problem it replaces (scipy lsq_linear, BVLS, on [sqrt(Q) G; sqrt(R)]) for an
+    # error that drives the box active: the same minimiser, to 1e-12 relative (rounding of
+    # two exact solvers on H of condition ~1e5; measured 1e-13 on the MuJoCo ellipse).
+    from scipy.optimize import lsq_linear
+
+    smp = _path()
+    law = _law(CAR, Safeguards())
+    c1 = law.first_commands()
+    big = TrialData(
+        smp.time, smp.state, commands_to_inputs(c1, L),
+        np.tile([0.3, -0.3, 0.2], (len(smp.time), 1)), {}, None,
+    )  # fmt: skip
+    law.next_commands(big)  # builds G and the factor
+    dc = law.step_from(big, c1).ravel()
+    G, (_, q, r, _) = law._s.G, law._s.factor
+    lo, hi = law.bounds()
+    c = c1[:-1].ravel()
+    lo_d, hi_d = np.minimum(lo[:-1].ravel() - c, 0.0), np.maximum(hi[:-1].ravel() - c, 0.0)
+    assert np.any(dc == lo_d) or np.any(dc == hi_d)  # the box is active
+    A = np.vstack([np.sqrt(q)[:, None] * G, np.diag(np.sqrt(r))])
+    b = np.r_[np.sqrt(q) * np.ravel(big.error[1:]), np.zeros(len(r))]
+    ref = lsq_linear(A, b, bounds=(lo_d, hi_d), method="bvls").x
+    np.testing.assert_allclose(dc, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
