@@ -1,7 +1,7 @@
 """Everything a run is made of, built from a resolved scenario in one place: the car, the
 plant (kinematic or MuJoCo, seen through the camera when [measurement] is enabled), the
-replay protocol's learner, the gains and the learning law. (What a recording draws comes
-from the plant itself: Plant.world().)
+replay protocol's learner, the gains, the learning law and the recorder (which draws what
+the plant describes, Plant.world(), and records the channels it declares).
 
 The scenario's sections are the runtime parameter objects themselves (sim/params.py,
 ilc/options.py, ilc/laws.py), so building is passing them on; what is computed here is only
@@ -28,6 +28,7 @@ from sim.references import ReferenceSamples, build_reference, time_grid
 
 if TYPE_CHECKING:
     from sim.config import Scenario
+    from sim.recording import Recorder
 
 
 def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
@@ -199,3 +200,31 @@ def law(
         friction=scenario.plant.friction,
     )
     return built, design
+
+
+def recorder(
+    scenario: Scenario,
+    path: Path,
+    run_id: str,
+    samples: ReferenceSamples,
+    plant: Plant,
+    properties: dict[str, Any],
+    connect: str | None = None,
+) -> Recorder:
+    """The run's recording (sim/recording) at `path`: the world the plant describes, its
+    declared channels and the experiment's, the reference samples, and `properties` (the
+    scenario, setup, gains and versions) shown as the recording's properties."""
+    from sim.channels import EXPERIMENT_CHANNELS
+    from sim.recording import Recorder
+
+    return Recorder(
+        path,
+        run_id,
+        properties=properties,
+        reference=samples,
+        n_trials=scenario.ilc.trials,
+        world=plant.world(),
+        connect=connect,
+        channels=(*plant.channels, *EXPERIMENT_CHANNELS),
+        world_every=scenario.recording.world_every,
+    )

@@ -27,7 +27,6 @@ from ilc.errors import JetracerError
 from ilc.trial import TrialData
 from ilc.update import LearningLaw
 from sim import build
-from sim.channels import EXPERIMENT_CHANNELS
 from sim.config import Scenario, scenario_file
 from sim.experiment import run_experiment
 from sim.feasibility import Feasibility, check_reference
@@ -229,23 +228,19 @@ def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict
 
     try:
         if recording:
-            from sim.recording import Recorder
-
-            recorder = Recorder(
+            recorder = build.recorder(
+                s,
                 out / "recording.rrd",
                 prep.run_id,
-                properties={
+                prep.samples,
+                prep.plant,
+                {
                     "scenario": s.to_dict(),
                     "setup": setup(prep),
                     "gains": prep.design,
                     "versions": versions(),
                 },
-                reference=prep.samples,
-                n_trials=s.ilc.trials,
-                world=prep.plant.world(),
-                connect=connect,
-                channels=(*prep.plant.channels, *EXPERIMENT_CHANNELS),
-                world_every=s.recording.world_every,
+                connect,
             )
         # a diverging run overflows on its way to a non-finite trial, which is reported
         # as failed in summary.json: numpy's warnings on the way are noise
