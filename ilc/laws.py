@@ -539,7 +539,19 @@ class PDOptions:
 
 
 @dataclass(frozen=True)
-class NOILCOptions:
+class _LagOptions:
+    """The keys of a law that learns on the lag model (ilc.model = "lag"): the model's
+    parameters, or identify it from trial 1 (`_lag_model`)."""
+
+    identify: bool | None = param(None, "", _IDENTIFY_DOC)
+    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
+    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
+    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
+    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
+
+
+@dataclass(frozen=True)
+class NOILCOptions(_LagOptions):
     """Options of law "noilc" (NormOptimalLaw)."""
 
     q: tuple[float, ...] = param(
@@ -555,11 +567,6 @@ class NOILCOptions:
     limits: bool = param(False, "", "constrain u_{k+1} to the vehicle limits (a QP)")
     solver: str = param("CLARABEL", "", "QP solver with limits: CLARABEL | OSQP")
 
-    identify: bool | None = param(None, "", _IDENTIFY_DOC)
-    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
-    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
-    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
-    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
 
     def __post_init__(self) -> None:
         for key, n in (("q", 3), ("r", 2), ("s", 2)):
@@ -576,7 +583,7 @@ class NOILCOptions:
 
 
 @dataclass(frozen=True)
-class NoilcBoxOptions:
+class NoilcBoxOptions(_LagOptions):
     """Options of law "noilc_box" (ilc.model_ilc.BoxNOILCLaw and its Safeguards). None: the
     default that follows from the car and the floor, stated per key."""
 
@@ -600,11 +607,6 @@ class NoilcBoxOptions:
     min_step: float | None = param(
         None, "", "smallest step fraction after repeated rejections (default 1/16)"
     )
-    identify: bool | None = param(None, "", _IDENTIFY_DOC)
-    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
-    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
-    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
-    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
 
     def __post_init__(self) -> None:
         for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
