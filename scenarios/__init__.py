@@ -1,1 +1,2 @@
-"""What a user runs: the `jetracer-ilc` command line and the built-in scenario scripts."""
+"""What a user runs: the `jetracer-ilc` command line, and the built-in scenarios as data (the
+*.toml files of this folder, read by sim/scenario_files.py; no module here defines one)."""

@@ -60,7 +60,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def main(args: argparse.Namespace, name: str | None = None) -> int:
+def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
     from sim import config
 
@@ -68,7 +68,7 @@ def main(args: argparse.Namespace, name: str | None = None) -> int:
         print(config.key_table_markdown())
         return 0
     check_connect_url(args.connect)
-    source = name or args.scenario
+    source = args.scenario
     if source is None:
         raise JetracerError("name a scenario: a built-in name or a .toml file")
     overrides = dict(config.parse_assignment(item) for item in args.set)
@@ -140,17 +140,3 @@ def check_connect_url(url: str | None) -> None:
             "(the viewer prints it; default rerun+http://127.0.0.1:9876/proxy)"
         )
     del port
-
-
-def script(name: str) -> int:
-    """Entry point of the scripts in scenarios/: `python -m scenarios.<name> [options]`."""
-    from scenarios.guard import Parser as _Parser
-
-    parser = _Parser(
-        prog=f"python -m scenarios.{name}", description=f"Run the built-in '{name}' scenario."
-    )
-    add_run_options(parser)
-    from scenarios.guard import Signals, run_guarded
-
-    with Signals():
-        return run_guarded(lambda: main(parser.parse_args(), name=name))

@@ -42,7 +42,8 @@ __all__ = [
 
 
 def builtin_scenarios() -> tuple[str, ...]:
-    """Names of the built-in scenarios (`load_scenario` takes them or a .toml path)."""
+    """Names of the built-in scenarios, the files scenarios/<name>.toml, sorted
+    (`load_scenario` takes them or a .toml path)."""
     from sim.config import BUILTINS
 
     return tuple(BUILTINS)

@@ -1,8 +1,9 @@
 """Scenario files: strict TOML schema, built-in scenarios, defaults resolved once.
 
-A scenario is a TOML file (or a built-in name) with the sections below. The sections that
-parameterise a plant, the car or a law ARE the runtime parameter dataclasses (their fields
-carry default, unit, meaning and range once): [plant] sim.params.PlantParams, [vehicle]
+A scenario is a TOML file (or a built-in name: a file of scenarios/, read with its `base` by
+sim/scenario_files.py) with the sections below. The sections that parameterise a plant, the
+car or a law ARE the runtime parameter dataclasses (their fields carry default, unit,
+meaning and range once): [plant] sim.params.PlantParams, [vehicle]
 sim.vehicle.VehicleParams, [tyre] sim.params.TyreParams, [payload] sim.params.Payload,
 [measurement] sim.params.MeasurementParams, [ilc.options] the chosen law's options
 (ilc.laws.LAW_OPTIONS; for dlrp ilc.options.LearningOptions, whose old spelling [learning]
@@ -17,7 +18,6 @@ result.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import re
@@ -30,7 +30,7 @@ from ilc.errors import JetracerError
 from ilc.fields import param as _f
 from ilc.laws import LAW_MODELS, LAW_NAMES, LAW_OPTIONS, law_options
 from ilc.options import LearningOptions
-from sim import bounds
+from sim import bounds, scenario_files
 from sim.params import FrictionPatch, MeasurementParams, Payload, PlantParams, TyreParams
 from sim.vehicle import VehicleParams
 
@@ -249,109 +249,9 @@ SECTIONS = {
 # Classes that appear as field types (arrays of tables).
 _TABLE_TYPES = {"FrictionPatch": FrictionPatch}
 
-BUILTINS: dict[str, dict[str, Any]] = {
-    # The paper's Sec. 5.1 case study.
-    "ellipse": {"name": "ellipse", "reference": {"kind": "ellipse"}},
-    # Sec. 5.2; the unicycle abstraction (the JetRacer cannot steer its loop tips).
-    "lissajous": {"name": "lissajous", "reference": {"kind": "lissajous"}},
-    # Sec. 6.2 at robot speed: peak 0.40 m/s over T = 20 s.
-    "u_shape": {"name": "u_shape", "reference": {"kind": "u_shape", "duration": 20.0}},
-    # The ellipse slowed to robot speed: peak 2 * 2pi/T = 0.45 m/s at T = 28 s.
-    "ellipse_slow": {
-        "name": "ellipse_slow",
-        "reference": {"kind": "ellipse", "duration": 28.0},
-    },
-    # The main job (issues 6, 13): ellipse_slow on the MuJoCo car from rest, 50 trials, the
-    # rig's designed gains with every default: the design on the car's lag model gives the
-    # one-period lead and the rectified start (docs/design_objective.md); below 1 cm by
-    # trial 20 and held to trial 50 (tests/test_mujoco_ilc.py). The paper's printed gains
-    # needed start_window = 0.5 and phase_lead = 0.06 set by hand (docs/mujoco_study.md).
-    "ellipse_robot": {
-        "name": "ellipse_robot",
-        "reference": {"kind": "ellipse", "duration": 28.0},
-        "plant": {"kind": "mujoco"},
-        "ilc": {"law": "dlrp", "trials": 50},
-    },
-}
-
-
-def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    """`base` with the tables of `over` merged in, key by key (nested tables too)."""
-    out = copy.deepcopy(base)
-    for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merged(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
-
-
-def _derived(base: str, name: str, **sections: dict[str, Any]) -> dict[str, Any]:
-    """A built-in made from another with some sections' keys replaced."""
-    return _merged(BUILTINS[base], {"name": name, **sections})
-
-
-# The ellipse's far tip, where it turns hardest (t = T/2, kappa = 2 1/m): a wet patch there.
-_TIP_PATCH = {"x_min": -2.4, "x_max": -1.3, "y_min": -1.4, "y_max": -0.3, "friction": 0.1}
-# Disturbance scenarios (issue 6): ellipse_robot's learning, one disturbance each. At robot
-# speed (T = 28 s, 0.2 m/s^2) a mu = 0.1 patch changes nothing, so the friction scenarios
-# drive the path in 12 s (peak 1.05 m/s, 0.8 m/s^2 at the tip).
-BUILTINS.update(
-    {
-        # Speed: the same path and learning at 12 s instead of 28 s (the sweep
-        # sweeps/ellipse_speeds.toml runs every duration up to the skid regime).
-        "ellipse_fast": _derived("ellipse_robot", "ellipse_fast", reference={"duration": 12.0}),
-        # A wet patch (mu = 0.1) on the far tip, in every trial.
-        "ellipse_wet": _derived(
-            "ellipse_robot",
-            "ellipse_wet",
-            reference={"duration": 12.0},
-            plant={"patches": [_TIP_PATCH]},
-        ),
-        # The wet patch moves: on the far tip in odd trials, on the near tip (where the
-        # path starts and ends) in even trials.
-        "ellipse_wet_moving": _derived(
-            "ellipse_robot",
-            "ellipse_wet_moving",
-            reference={"duration": 12.0},
-            plant={
-                "patches": [
-                    {**_TIP_PATCH, "trials": list(range(1, 51, 2))},
-                    {
-                        "x_min": 1.3,
-                        "x_max": 2.4,
-                        "y_min": 0.3,
-                        "y_max": 1.4,
-                        "friction": 0.1,
-                        "trials": list(range(2, 51, 2)),
-                    },
-                ]
-            },
-        ),
-        # Floor friction drawn per trial from U(0.3, 1.0), seeded by `seed`.
-        "ellipse_friction_random": _derived(
-            "ellipse_robot",
-            "ellipse_friction_random",
-            reference={"duration": 12.0},
-            plant={"friction_random": [0.3, 1.0]},
-        ),
-        # The pose as the robot gets it: an overhead camera every 60 ms, 60 ms late, 2 mm and
-        # 0.01 rad of noise; the design model takes the latency as a pose delay.
-        "ellipse_camera": _derived(
-            "ellipse_robot",
-            "ellipse_camera",
-            measurement={"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01},
-        ),
-        # A 0.5 kg payload (a 10 x 8 x 5 cm box on the deck) the gains were not designed for,
-        # with the Dugoff tyres so that slip below the friction limit is modelled.
-        "ellipse_payload": _derived(
-            "ellipse_robot",
-            "ellipse_payload",
-            payload={"mass": 0.5, "size_x": 0.10, "size_y": 0.08, "size_z": 0.05},
-            tyre={"model": "dugoff"},
-        ),
-    }
-)
+# The built-in scenarios are the TOML files of scenarios/ (scenarios/ellipse_robot.toml, ...),
+# read with their `base` by sim/scenario_files.py; their names, sorted.
+BUILTINS: tuple[str, ...] = scenario_files.builtin_names()
 
 
 def _public_fields(cls) -> list[dataclasses.Field]:
@@ -745,26 +645,10 @@ def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_
 
 
 def load(source: str, overrides: dict[str, Any] | None = None) -> Scenario:
-    """A built-in name or a TOML path, with optional dotted-key overrides applied to the raw
-    table before validation (e.g. {"plant.kind": "mujoco", "ilc.trials": 5})."""
-    path = Path(source)
-    if source in BUILTINS:
-        raw = _deep_copy(BUILTINS[source])
-        origin, base = f"built-in scenario '{source}'", "."
-    elif path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise JetracerError(f"scenario file {source} not found")
-        try:
-            raw = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise JetracerError(f"{source} is not valid TOML: {exc}") from None
-        except UnicodeDecodeError:
-            raise JetracerError(f"{source} is not a UTF-8 text file") from None
-        origin, base = str(path), str(path.resolve().parent)
-    else:
-        raise JetracerError(
-            f"'{source}' is neither a built-in scenario ({', '.join(BUILTINS)}) nor a .toml file"
-        )
+    """A built-in name or a TOML path (its `base` chain merged in: sim/scenario_files.py),
+    with optional dotted-key overrides applied to the raw table before validation (e.g.
+    {"plant.kind": "mujoco", "ilc.trials": 5})."""
+    raw, origin, base = scenario_files.read(source, PATH_KEYS)
     for key, value in (overrides or {}).items():
         if key.startswith("learning."):  # the old spelling of the dlrp law's options
             key = "ilc.options." + key.removeprefix("learning.")

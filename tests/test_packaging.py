@@ -19,8 +19,11 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 VERSION = PYPROJECT["project"]["version"]
-# What a wheel must carry beyond the modules: the car, the licence, the typing marker.
-DATA = ("sim/models/jetracer.xml", "ilc/py.typed", "sim/py.typed", "scenarios/py.typed")
+# What a wheel must carry beyond the modules: the car, the built-in scenarios, the licence,
+# the typing marker.
+BUILTIN_FILES = tuple(f"scenarios/{p.name}" for p in sorted((REPO / "scenarios").glob("*.toml")))
+DATA = ("sim/models/jetracer.xml", "ilc/py.typed", "sim/py.typed", "scenarios/py.typed",
+        *BUILTIN_FILES)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +102,22 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     for line in where.stdout.split():
         assert Path(line).is_relative_to(site), line  # the wheel's copy, not the source tree
     assert Path(where.stdout.split()[2]).is_file()
+    # The built-ins are read from the wheel's scenarios/*.toml: the same names, and one made
+    # from a base (ellipse_payload: base = "ellipse_robot") resolves as from the source tree.
+    from sim import config
+
+    builtins = run(
+        str(py),
+        "-c",
+        "import json; from sim import config, scenario_files as f; print(f.builtin_dir()); "
+        "print(json.dumps([config.BUILTINS, config.load('ellipse_payload').to_dict()]))",
+    )
+    assert builtins.returncode == 0, builtins.stderr
+    folder, listed = builtins.stdout.splitlines()
+    assert Path(folder).is_relative_to(site), folder
+    names, payload = json.loads(listed)
+    assert tuple(names) == config.BUILTINS and len(names) == len(BUILTIN_FILES) == 11
+    assert payload == json.loads(json.dumps(config.load("ellipse_payload").to_dict()))
 
     cli = str(venv / "bin" / "jetracer-ilc")
     version = run(cli, "--version")

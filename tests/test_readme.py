@@ -15,11 +15,15 @@ def test_every_scenario_key_is_in_the_scenarios_doc():
     assert config.key_table_markdown() in SCENARIOS_DOC
 
 
-def test_every_builtin_scenario_is_named_and_has_a_script():
-    root = Path(__file__).resolve().parent.parent
+def test_every_builtin_scenario_is_named_and_is_a_file_in_scenarios():
+    # Where a reader looks (issue 11 item 4): scenarios/<name>.toml, named in the README and
+    # in docs/scenarios.md; no launcher script beside it (`jetracer-ilc run NAME` runs it).
+    assert len(config.BUILTINS) == 11
     for name in config.BUILTINS:
         assert f"`{name}`" in README, name
-        assert (root / "scenarios" / f"{name}.py").is_file(), name
+        assert f"`{name}`" in SCENARIOS_DOC, name
+        assert (ROOT / "scenarios" / f"{name}.toml").is_file(), name
+        assert not (ROOT / "scenarios" / f"{name}.py").exists(), name
 
 
 def test_the_two_commands():

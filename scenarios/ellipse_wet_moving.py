@@ -1,6 +1,0 @@
-"""Built-in scenario 'ellipse_wet_moving' as a script; takes the options of jetracer-ilc run."""
-
-from scenarios.cmd_run import script
-
-if __name__ == "__main__":
-    raise SystemExit(script("ellipse_wet_moving"))
