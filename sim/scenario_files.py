@@ -66,8 +66,9 @@ def read(source: str, path_keys: Iterable[tuple[str, str]]) -> tuple[dict[str, A
     else:
         path = Path(source)
         if path.suffix != ".toml" and not path.exists():
+            listed = ", ".join(names) or f"none found in {builtin_dir()}: a broken install"
             raise JetracerError(
-                f"'{source}' is neither a built-in scenario ({', '.join(names)}) nor a .toml file"
+                f"'{source}' is neither a built-in scenario ({listed}) nor a .toml file"
             )
         if not path.is_file():
             raise JetracerError(f"scenario file {source} not found")

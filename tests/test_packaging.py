@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -29,10 +30,16 @@ DATA = ("sim/models/jetracer.xml", "ilc/py.typed", "sim/py.typed", "scenarios/py
 @pytest.fixture(scope="module")
 def dist(tmp_path_factory) -> Path:
     """sdist and wheel built from the source tree, as `python -m build` does (isolated
-    build environment with the build-system requirements of pyproject.toml)."""
+    build environment with the build-system requirements of pyproject.toml). Built from a
+    copy without the editable install's *.egg-info: setuptools takes that folder's
+    SOURCES.txt as the file list, so a stale one would carry files (the built-in scenarios,
+    the car) into the wheel that pyproject.toml's package data does not name."""
     out = tmp_path_factory.mktemp("dist")
+    src = tmp_path_factory.mktemp("src") / "jetracer-ilc"
+    junk = (".git", ".venv", "*.egg-info", "build", "dist", "runs", "__pycache__", ".*_cache")
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(*junk, ".hypothesis", "*.rrd"))
     proc = subprocess.run(
-        [sys.executable, "-m", "build", "--outdir", str(out), str(REPO)],
+        [sys.executable, "-m", "build", "--outdir", str(out), str(src)],
         capture_output=True,
         text=True,
         timeout=300,
