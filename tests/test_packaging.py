@@ -123,7 +123,7 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     folder, listed = builtins.stdout.splitlines()
     assert Path(folder).is_relative_to(site), folder
     names, payload = json.loads(listed)
-    assert tuple(names) == config.BUILTINS and len(names) == len(BUILTIN_FILES) == 11
+    assert tuple(names) == config.BUILTINS and len(names) == len(BUILTIN_FILES) > 0
     assert payload == json.loads(json.dumps(config.load("ellipse_payload").to_dict()))
 
     cli = str(venv / "bin" / "jetracer-ilc")

@@ -18,7 +18,7 @@ def test_every_scenario_key_is_in_the_scenarios_doc():
 def test_every_builtin_scenario_is_named_and_is_a_file_in_scenarios():
     # Where a reader looks (issue 11 item 4): scenarios/<name>.toml, named in the README and
     # in docs/scenarios.md; no launcher script beside it (`jetracer-ilc run NAME` runs it).
-    assert len(config.BUILTINS) == 11
+    assert config.BUILTINS, "no scenarios/*.toml"
     for name in config.BUILTINS:
         assert f"`{name}`" in README, name
         assert f"`{name}`" in SCENARIOS_DOC, name

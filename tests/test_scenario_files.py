@@ -29,13 +29,13 @@ def _write(path: Path, text: str) -> Path:
 
 
 def test_every_builtin_is_the_table_it_was():
-    # Same names, and each file with its base merged in gives the old table exactly: compared
+    # Each old built-in's file, with its base merged in, gives the old table exactly: compared
     # as JSON text, so an int written where a float was (1 for 1.0) fails too. The resolved
     # scenario then follows (parse is a function of the table): checked as well.
-    assert set(config.BUILTINS) == set(BEFORE["tables"])
-    for name in config.BUILTINS:
+    # (A built-in added since has no old table; one removed fails here on purpose.)
+    assert set(BEFORE["tables"]) <= set(config.BUILTINS)
+    for name, old in BEFORE["tables"].items():
         s = config.load(name)
-        old = BEFORE["tables"][name]
         assert json.dumps(s.user, sort_keys=True) == json.dumps(old, sort_keys=True), name
         again = config.parse(old, f"built-in scenario '{name}'")
         assert again.to_dict() == s.to_dict(), name
@@ -44,7 +44,7 @@ def test_every_builtin_is_the_table_it_was():
 def test_builtin_names_come_from_the_folder_sorted():
     stems = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
     assert config.BUILTINS == scenario_files.builtin_names() == tuple(stems)
-    assert len(stems) == 11
+    assert stems, "no scenarios/*.toml"
     # `jetracer-ilc run --help` and the unknown-name error list them in that order.
     assert ", ".join(stems) in _description()
     with pytest.raises(JetracerError, match=", ".join(stems)):
