@@ -7,16 +7,30 @@ scenario file (sim/config.py reads the types, defaults and `doc` of these fields
 key table `jetracer-ilc run --keys` is generated from them). `check_ranges` applies the
 declared ranges in `__post_init__`, so a value is checked in one place whichever way the
 object is made (a scenario file, the Python API, a test).
+
+A field may also carry a `Bound`: the physical range a scenario may ask for (wide; it exists
+so that a typo of a few orders of magnitude is an error, not hours of computing or an
+overflow in the middle of a run). The scenario reader applies it (`check_bound`) to every
+value a scenario file or `--set` gives; docs/reliability.md lists them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import Any
 
 from ilc.errors import JetracerError
+
+
+@dataclass(frozen=True)
+class Bound:
+    """lo <= value <= hi (the field's unit) for a value a scenario gives, and why that range."""
+
+    lo: float
+    hi: float
+    why: str
 
 
 def param(
@@ -28,12 +42,16 @@ def param(
     ge: float | None = None,
     lt: float | None = None,
     choices: tuple[str, ...] | None = None,
+    bound: Bound | None = None,
     internal: bool = False,
 ) -> Any:
     """A dataclass field with its unit ("" for none), meaning (with its source) and range:
-    gt / ge / lt bounds for numbers (None values are not checked), choices for strings.
+    gt / ge / lt bounds for numbers (None values are not checked), choices for strings,
+    `bound` the physical range a scenario may ask for (each entry of a list is checked).
     `internal`: not a scenario key (a setting of the Python API only)."""
     meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "lt": lt, "choices": choices}
+    if bound is not None:
+        meta["bound"] = bound
     if internal:
         meta["internal"] = True
     if isinstance(default, list | dict):
@@ -76,3 +94,25 @@ def check_ranges(obj: Any, section: str) -> None:
             if lo is not None:
                 raise JetracerError(f"{where} must lie in {lo}{lt:g}), got {value}")
             raise JetracerError(f"{where} must be < {lt:g}, got {value}")
+
+
+def bound_of(cls: type, name: str) -> Bound | None:
+    """The Bound declared on field `name` of dataclass `cls` (None if it has none)."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    return f.metadata.get("bound")
+
+
+def check_bound(where: str, value: Any, bound: Bound | None) -> None:
+    """Refuse a number (or each number of a list) outside `bound`: "<where> must lie in
+    [lo, hi] (why), got v" (where[i] for a list entry)."""
+    if bound is None or value is None or isinstance(value, bool):
+        return
+    values = value if isinstance(value, list | tuple) else (value,)
+    for i, v in enumerate(values):
+        if not isinstance(v, int | float) or isinstance(v, bool):
+            continue
+        if not bound.lo <= v <= bound.hi:
+            at = f"{where}[{i}]" if values is value else where
+            raise JetracerError(
+                f"{at} must lie in [{bound.lo:g}, {bound.hi:g}] ({bound.why}), got {v!r}"
+            )

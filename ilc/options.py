@@ -70,7 +70,7 @@ from typing import Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.fields import check_ranges, param
+from ilc.fields import Bound, check_ranges, param
 
 
 class VehicleLike(Protocol):
@@ -89,16 +89,30 @@ class LearningOptions:
     defaults switch every one off: the paper's law, bit for bit."""
 
     q_filter_cutoff_hz: float | None = param(
-        None, "Hz", "zero-phase Butterworth Q-filter on the learned input (absent = off)", gt=0.0
+        None,
+        "Hz",
+        "zero-phase Butterworth Q-filter on the learned input (absent = off)",
+        gt=0.0,
+        bound=Bound(1e-3, math.inf, "Hz: periods up to 1000 s"),
     )
-    q_filter_order: int = param(2, "", "Butterworth order n of the Q-filter (gain |H|^2)", ge=1)
-    gain_scale: float = param(1.0, "", "learning-gain scale g: K2 -> g K2", ge=0.0)
+    q_filter_order: int = param(
+        2,
+        "",
+        "Butterworth order n of the Q-filter (gain |H|^2)",
+        ge=1,
+        bound=Bound(1, 10, "a Butterworth of higher order is ill-conditioned"),
+    )
+    gain_scale: float = param(
+        1.0,
+        "",
+        "learning-gain scale g: K2 -> g K2",
+        ge=0.0,
+        bound=Bound(0.0, 100.0, "x the designed K2"),
+    )
     forgetting: float = param(
         0.0, "", "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1", ge=0.0, lt=1.0
     )
-    phase_lead: float = param(
-        0.0, "s", "phase lead tau: the update uses edot_k(t + tau)", ge=0.0
-    )
+    phase_lead: float = param(0.0, "s", "phase lead tau: the update uses edot_k(t + tau)", ge=0.0)
     project_inputs: bool = param(
         False, "", "project the learned feedforward onto the speed and steering limits"
     )

@@ -20,16 +20,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ilc.errors import JetracerError
+from ilc.fields import Bound, check_bound
 from ilc.fields import param as _f
 from ilc.laws import LAW_MODELS, LAW_NAMES, LAW_OPTIONS, law_options
 from ilc.options import LearningOptions
+from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR
 from sim import bounds, scenario_files
 from sim.params import FrictionPatch, MeasurementParams, Payload, PlantParams, TyreParams
 from sim.vehicle import VehicleParams
@@ -45,15 +46,26 @@ class ReferenceConfig:
         "s",
         "time to drive the path (default: 2 pi for ellipse and lissajous, "
         "20 for u_shape; waypoints: from the t column)",
+        bound=Bound(1e-3, 3600.0, "s: one trial lasts at most an hour"),
     )
     a: float | None = _f(
-        None, "m", "ellipse semi-axis (2.0) / lissajous x amplitude and frequency (1.0)"
+        None,
+        "m",
+        "ellipse semi-axis (2.0) / lissajous x amplitude and frequency (1.0)",
+        bound=Bound(1e-3, 1e3, "m"),
     )
     b: float | None = _f(
-        None, "m", "ellipse semi-axis (1.0) / lissajous y amplitude and frequency (2.0)"
+        None,
+        "m",
+        "ellipse semi-axis (1.0) / lissajous y amplitude and frequency (2.0)",
+        bound=Bound(1e-3, 1e3, "m"),
     )
-    alpha_deg: float | None = _f(None, "deg", "ellipse rotation (25.0)")
-    delta: float | None = _f(None, "rad", "lissajous phase (pi/2)")
+    alpha_deg: float | None = _f(
+        None, "deg", "ellipse rotation (25.0)", bound=Bound(-360.0, 360.0, "deg")
+    )
+    delta: float | None = _f(
+        None, "rad", "lissajous phase (pi/2)", bound=Bound(-2 * math.pi, 2 * math.pi, "rad")
+    )
     file: str | None = _f(
         None, "", "waypoints: CSV of x,y or t,x,y rows (relative to the scenario file)"
     )
@@ -80,9 +92,13 @@ class InitialInputConfig:
         "m/s",
         "speed of trial 1 (default: ellipse/lissajous 2 pi / T, "
         "as the paper's v = 1 at T = 2 pi; others the mean path speed)",
+        bound=Bound(-100.0, 100.0, "m/s: 40x the car's top speed"),
     )
     omega: float | None = _f(
-        None, "rad/s", "yaw rate of trial 1 (default: ellipse and lissajous 2 pi / T; others 0)"
+        None,
+        "rad/s",
+        "yaw rate of trial 1 (default: ellipse and lissajous 2 pi / T; others 0)",
+        bound=Bound(-1e3, 1e3, "rad/s"),
     )
     omega_flip_at: float | None = _f(
         None,
@@ -97,7 +113,7 @@ LawOptions = Any  # one of ilc.laws.LAW_OPTIONS' dataclasses, chosen by ilc.law
 
 @dataclass(frozen=True)
 class ILCConfig:
-    trials: int = _f(30, "", "number of trials")
+    trials: int = _f(30, "", "number of trials", bound=Bound(1, 10_000, "trials of one run"))
     law: str | None = _f(
         None,
         "",
@@ -122,16 +138,32 @@ class ILCConfig:
     gains: str = _f(
         "designed", "", "designed (LMI, this rig) | paper (the printed gains; sectors 1 or 4)"
     )
-    sectors: int = _f(4, "", "heading sectors N, each with its own K1, K2")
+    sectors: int = _f(
+        4,
+        "",
+        "heading sectors N, each with its own K1, K2",
+        bound=Bound(1, MAX_SECTORS, "one LMI design per sector (~0.1 s each)"),
+    )
     vertices_per_sector: int | None = _f(
-        None, "", "polytope vertices M per sector (default 4 for N = 1, the paper's, else 1)"
+        None,
+        "",
+        "polytope vertices M per sector (default 4 for N = 1, the paper's, else 1)",
+        bound=Bound(1, MAX_VERTICES_PER_SECTOR, "one LMI block per vertex"),
     )
     vertex_angles: tuple[float, ...] | None = _f(
-        None, "rad", "explicit vertex headings instead of vertices_per_sector"
+        None,
+        "rad",
+        "explicit vertex headings instead of vertices_per_sector",
+        bound=Bound(0.0, 2 * math.pi, "rad, in [0, 2pi)"),
     )
     lemma: int = _f(2, "", "LMI of the design: 2 (eq. 17) or 3 (slack variables)")
     schedule_on: str = _f("measured", "", "heading that selects the sector: measured | reference")
-    tolerance: float = _f(1e-2, "", "rms_error (m and rad, eq. 3 norm) counted as converged")
+    tolerance: float = _f(
+        1e-2,
+        "",
+        "rms_error (m and rad, eq. 3 norm) counted as converged",
+        bound=Bound(1e-12, 1e3, "m and rad"),
+    )
 
 
 @dataclass(frozen=True)
@@ -147,7 +179,12 @@ class ProtocolConfig:
 
 @dataclass(frozen=True)
 class RecordingConfig:
-    world_every: int = _f(10, "", "animate the car for trial 1, the last and every Nth")
+    world_every: int = _f(
+        10,
+        "",
+        "animate the car for trial 1, the last and every Nth",
+        bound=Bound(1, 100_000, "trials"),
+    )
 
 
 @dataclass(frozen=True)
@@ -167,21 +204,41 @@ class DesignConfig:
         "design model: kinematic (the paper's LPV model) | lag (with the car's actuator "
         "lags below) | auto (kinematic on the kinematic plant, lag on mujoco)",
     )
-    harmonics: int = _f(10, "", "learning band [w1, H w1], w1 = 2 pi / T: H harmonics")
+    harmonics: int = _f(
+        10,
+        "",
+        "learning band [w1, H w1], w1 = 2 pi / T: H harmonics",
+        bound=Bound(1, 1000, "harmonics of the learning band (a 48-point grid)"),
+    )
     decay_per_trial: float = _f(
-        1.0, "", "alpha T: the current-trial loop decays at alpha = this / T (sizes K1)"
+        1.0,
+        "",
+        "alpha T: the current-trial loop decays at alpha = this / T (sizes K1)",
+        bound=Bound(1e-3, 1e3, "e-folds of the current-trial loop per trial"),
     )
     tau_v: tuple[float, ...] | None = _f(
-        None, "s", "speed lag [lo, hi] (default mujoco: [0.21, 0.26], identified 0.234)"
+        None,
+        "s",
+        "speed lag [lo, hi] (default mujoco: [0.21, 0.26], identified 0.234)",
+        bound=Bound(0.0, 10.0, "s: the car's speed lag is about 0.23 s"),
     )
     delay_v: tuple[float, ...] | None = _f(
-        None, "s", "speed delay [lo, hi] (default mujoco: [0, 0.03], identified 0)"
+        None,
+        "s",
+        "speed delay [lo, hi] (default mujoco: [0, 0.03], identified 0)",
+        bound=Bound(0.0, 10.0, "s"),
     )
     tau_delta: tuple[float, ...] | None = _f(
-        None, "s", "steering lag [lo, hi] (default mujoco: [0.02, 0.04], identified 0.026-0.037)"
+        None,
+        "s",
+        "steering lag [lo, hi] (default mujoco: [0.02, 0.04], identified 0.026-0.037)",
+        bound=Bound(0.0, 10.0, "s: the servo's lag is about 0.03 s"),
     )
     yaw_gain: tuple[float, ...] | None = _f(
-        None, "", "yaw gain [lo, hi] (default mujoco: [0.95, 0.98], identified 0.950-0.977)"
+        None,
+        "",
+        "yaw gain [lo, hi] (default mujoco: [0.95, 0.98], identified 0.950-0.977)",
+        bound=Bound(1e-3, 10.0, "yaw rate over the kinematic one, about 1"),
     )
 
 
@@ -204,7 +261,12 @@ class Scenario:
     """A resolved scenario: every default filled in."""
 
     name: str = _f("scenario", "", "run name (used for the run directory)")
-    seed: int = _f(0, "", "seed of every random draw of the run")
+    seed: int = _f(
+        0,
+        "",
+        "seed of every random draw of the run",
+        bound=Bound(0, 2**63 - 1, "numpy's generators take seeds >= 0"),
+    )
     allow_infeasible: bool = _f(
         False,
         "",
@@ -337,7 +399,7 @@ def _build(cls, table: Any, where: str):
     for name, f in fields.items():
         if name in table:
             kwargs[name] = _coerce(table[name], str(f.type), f"{where}.{name}")
-            bounds.check_bound(re.sub(r"\[\d+\]", "", f"{where}.{name}"), kwargs[name])
+            check_bound(f"{where}.{name}", kwargs[name], f.metadata.get("bound"))
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise JetracerError(f"missing key '{where}.{name}'")
     return cls(**kwargs)
@@ -410,7 +472,7 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
             if key in raw:
                 f = next(f for f in dataclasses.fields(Scenario) if f.name == key)
                 kwargs[key] = _coerce(raw[key], str(f.type), key)
-                bounds.check_bound(key, kwargs[key])
+                check_bound(key, kwargs[key], f.metadata.get("bound"))
         for key, cls in SECTIONS.items():
             table = raw.get(key, {})
             if key == "ilc" and isinstance(table, dict):
@@ -761,6 +823,25 @@ def scenario_file(s: Scenario) -> str:
     tail = ["", "# ---- resolved for this run (comments, not read) ----"]
     tail += [f"# {line}" if line else "#" for line in resolved]
     return "\n".join(head) + to_toml(user) + "\n".join(tail) + "\n"
+
+
+def bounds_table() -> dict[str, Bound]:
+    """{dotted scenario key: its physical Bound} for every key that declares one (on its
+    field, ilc.fields.param); a [[plant.patches]] key is written plant.patches[].key."""
+    out: dict[str, Bound] = {}
+
+    def walk(prefix: str, cls) -> None:
+        for g in _public_fields(cls):
+            if "bound" in g.metadata:
+                out[f"{prefix}{g.name}"] = g.metadata["bound"]
+
+    walk("", Scenario)
+    for name, cls in SECTIONS.items():
+        walk(f"{name}.", cls)
+    walk("plant.patches[].", FrictionPatch)
+    for cls in dict.fromkeys(LAW_OPTIONS.values()):
+        walk("ilc.options.", cls)
+    return out
 
 
 def key_table() -> list[tuple[str, str, str, str]]:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.fields import check_ranges, param
+from ilc.fields import Bound, check_ranges, param
 
 # The car ships inside the package (sim/models/, package data), found through importlib.resources
 # so a wheel install runs it; an installed package is a directory, so this is a real file.
@@ -36,22 +36,26 @@ PLANT_KINDS = ("kinematic", "mujoco")
 # the robot's control loop (60 ms, the paper's Sec. 6), which the MuJoCo car reproduces.
 DEFAULT_CONTROL_PERIOD = {"kinematic": 0.02, "mujoco": 0.06}
 TYRE_MODELS = ("native", "dugoff")
+# Physical bounds shared by several keys (ilc.fields.Bound)
+_MU = Bound(1e-3, 10.0, "sliding friction: ice is about 0.05, rubber on grip tape about 1.5")
+_XY = Bound(-1e4, 1e4, "m: the MuJoCo floor is 20 m wide")
 
 
 @dataclass(frozen=True)
 class FrictionPatch:
     """An axis-aligned rectangle of the floor with its own sliding friction (a wet patch)."""
 
-    x_min: float = param(MISSING, "m", "patch rectangle, world frame")
-    x_max: float = param(MISSING, "m", "patch rectangle, world frame")
-    y_min: float = param(MISSING, "m", "patch rectangle, world frame")
-    y_max: float = param(MISSING, "m", "patch rectangle, world frame")
-    friction: float = param(MISSING, "", "sliding friction inside the patch", gt=0.0)
+    x_min: float = param(MISSING, "m", "patch rectangle, world frame", bound=_XY)
+    x_max: float = param(MISSING, "m", "patch rectangle, world frame", bound=_XY)
+    y_min: float = param(MISSING, "m", "patch rectangle, world frame", bound=_XY)
+    y_max: float = param(MISSING, "m", "patch rectangle, world frame", bound=_XY)
+    friction: float = param(MISSING, "", "sliding friction inside the patch", gt=0.0, bound=_MU)
     trials: tuple[int, ...] | None = param(
         None,
         "",
         "trials (1-based) in which the patch lies on the floor (default all): a patch that "
         "moves is several patches with different trials",
+        bound=Bound(1, 10_000, "trial numbers"),
     )
 
     def __post_init__(self) -> None:
@@ -117,6 +121,7 @@ class PlantParams:
         "s",
         "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop)",
         gt=0.0,
+        bound=Bound(1e-4, 1.0, "s: the robot's loop is 60 ms"),
     )
     integrator: str = param(
         "rk45",
@@ -132,16 +137,24 @@ class PlantParams:
         "unicycle). MuJoCo always has them",
     )
     friction: float = param(
-        1.0, "", "floor sliding friction mu (also the mu g lateral check)", gt=0.0
+        1.0,
+        "",
+        "floor sliding friction mu (also the mu g lateral check)",
+        gt=0.0,
+        bound=_MU,
     )
     friction_per_trial: tuple[float, ...] | None = param(
-        None, "", "mu of trial k = entry k (the last repeats); mujoco"
+        None,
+        "",
+        "mu of trial k = entry k (the last repeats); mujoco",
+        bound=_MU,
     )
     friction_random: tuple[float, ...] | None = param(
         None,
         "",
         "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by `seed` "
         "(friction that changes between trials); mujoco",
+        bound=_MU,
     )
     model: str | None = param(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
     start: str = param(
@@ -252,12 +265,14 @@ class TyreParams:
         "N/rad",
         "C_alpha per front tyre (F1TENTH C_S = 4.95 /rad x Fz 2.35 N, estimate)",
         gt=0.0,
+        bound=Bound(1e-3, 1e5, "N/rad"),
     )
     cornering_stiffness_rear: float = param(
         20.0,
         "N/rad",
         "C_alpha per rear tyre (F1TENTH C_S = 5.72 /rad x Fz 3.53 N, estimate)",
         gt=0.0,
+        bound=Bound(1e-3, 1e5, "N/rad"),
     )
     longitudinal_stiffness: float = param(
         30.0,
@@ -265,12 +280,14 @@ class TyreParams:
         "C_kappa per tyre, force per unit slip ratio (about 10 Fz, estimate; car tyres have "
         "C_kappa / C_alpha ~ 1.5-2, no RC-tyre data at hand)",
         gt=0.0,
+        bound=Bound(1e-3, 1e5, "N"),
     )
     low_speed: float = param(
         0.05,
         "m/s",
         "slip denominators max(|v_x|, low_speed): below it the tyre is a damper",
         gt=0.0,
+        bound=Bound(1e-4, 10.0, "m/s"),
     )
 
     def __post_init__(self) -> None:
@@ -292,17 +309,43 @@ class Payload:
     (z = 0.04 + 0.03 m). The box's axes are the chassis axes; size 0 is a point mass.
     """
 
-    mass: float = param(0.0, "kg", "added mass (0: none)", ge=0.0)
+    mass: float = param(
+        0.0,
+        "kg",
+        "added mass (0: none)",
+        ge=0.0,
+        bound=Bound(0.0, 50.0, "kg: the car weighs about 1 kg"),
+    )
     offset_x: float = param(
-        0.0, "m", "box centre ahead of mid-wheelbase (rear axle at -0.075)", gt=-math.inf
+        0.0,
+        "m",
+        "box centre ahead of mid-wheelbase (rear axle at -0.075)",
+        gt=-math.inf,
+        bound=Bound(-1.0, 1.0, "m from mid-wheelbase: on the car"),
     )
-    offset_y: float = param(0.0, "m", "box centre left of the centre line", gt=-math.inf)
+    offset_y: float = param(
+        0.0,
+        "m",
+        "box centre left of the centre line",
+        gt=-math.inf,
+        bound=Bound(-1.0, 1.0, "m: on the car"),
+    )
     offset_z: float = param(
-        0.07, "m", "box centre above the wheel centres (0.07: on the deck)", gt=-math.inf
+        0.07,
+        "m",
+        "box centre above the wheel centres (0.07: on the deck)",
+        gt=-math.inf,
+        bound=Bound(-1.0, 1.0, "m: on the car"),
     )
-    size_x: float = param(0.0, "m", "box length (uniform box; 0 0 0: a point mass)", ge=0.0)
-    size_y: float = param(0.0, "m", "box width", ge=0.0)
-    size_z: float = param(0.0, "m", "box height", ge=0.0)
+    size_x: float = param(
+        0.0,
+        "m",
+        "box length (uniform box; 0 0 0: a point mass)",
+        ge=0.0,
+        bound=Bound(0.0, 1.0, "m"),
+    )
+    size_y: float = param(0.0, "m", "box width", ge=0.0, bound=Bound(0.0, 1.0, "m"))
+    size_z: float = param(0.0, "m", "box height", ge=0.0, bound=Bound(0.0, 1.0, "m"))
 
     def __post_init__(self) -> None:
         check_ranges(self, "payload")
@@ -326,8 +369,20 @@ class MeasurementParams:
         "paper's 60 ms loop, Sec. 6)",
         gt=0.0,
     )
-    noise_xy: float = param(0.0, "m", "std of the Gaussian noise on x and on y, per frame", ge=0.0)
-    noise_theta: float = param(0.0, "rad", "std of the Gaussian noise on theta, per frame", ge=0.0)
+    noise_xy: float = param(
+        0.0,
+        "m",
+        "std of the Gaussian noise on x and on y, per frame",
+        ge=0.0,
+        bound=Bound(0.0, 10.0, "m"),
+    )
+    noise_theta: float = param(
+        0.0,
+        "rad",
+        "std of the Gaussian noise on theta, per frame",
+        ge=0.0,
+        bound=Bound(0.0, 2 * math.pi, "rad"),
+    )
     latency: float = param(0.0, "s", "time from a frame's capture to its arrival", ge=0.0)
 
     def __post_init__(self) -> None:

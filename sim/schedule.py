@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.fields import bound_of
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController
-from sim.bounds import BOUNDS
 from sim.experiment import run_trial
+from sim.params import PlantParams
 from sim.plant import Plant
 from sim.vehicle import ackermann_angles, omega_from_steering, steering_from_omega
 
@@ -38,7 +39,7 @@ class Schedule:
 
     def resample(self, period: float) -> Schedule:
         """Sample-and-hold at a new period (s): value at t is the sample at or before t."""
-        b = BOUNDS["plant.control_period"]
+        b = bound_of(PlantParams, "control_period")
         if not b.lo <= period <= b.hi:
             raise JetracerError(
                 f"--period must lie in [{b.lo:g}, {b.hi:g}] s (the robot loop: 0.06), got {period}"

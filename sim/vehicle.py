@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ilc.fields import check_ranges, param
+from ilc.fields import Bound, check_ranges, param
 
 G = 9.81  # m/s^2, standard gravity
 
@@ -22,14 +22,22 @@ class VehicleParams:
     use them: delta_max = steering_limit_deg in radians, v_max = speed_max, v_min = 0 (no
     reversing in the paper's experiments)."""
 
-    wheelbase: float = param(0.15, "m", "L, the paper", gt=0.0)
-    track: float = param(0.16, "m", "front track width D (JetRacer estimate)", gt=0.0)
+    wheelbase: float = param(0.15, "m", "L, the paper", gt=0.0, bound=Bound(1e-3, 10.0, "m"))
+    track: float = param(
+        0.16, "m", "front track width D (JetRacer estimate)", gt=0.0, bound=Bound(1e-3, 10.0, "m")
+    )
     steering_limit_deg: float = param(
         30.0, "deg", "bicycle steering limit delta_max", gt=0.0, lt=90.0
     )
-    speed_max: float = param(2.5, "m/s", "top speed (JetRacer estimate)", gt=0.0)
+    speed_max: float = param(
+        2.5, "m/s", "top speed (JetRacer estimate)", gt=0.0, bound=Bound(1e-3, 100.0, "m/s")
+    )
     wheel_radius: float = param(
-        0.033, "m", "tyre radius (JetRacer estimate; the exported wheel speed is v / r)", gt=0.0
+        0.033,
+        "m",
+        "tyre radius (JetRacer estimate; the exported wheel speed is v / r)",
+        gt=0.0,
+        bound=Bound(1e-3, 1.0, "m"),
     )
     delta_max: float = field(init=False, repr=False, compare=False, metadata={"internal": True})
     v_max: float = field(init=False, repr=False, compare=False, metadata={"internal": True})

@@ -53,11 +53,10 @@ def _one_line(exc: JetracerError) -> None:
 
 def _within_bounds(s: config.Scenario) -> None:
     d = s.to_dict()
-    for key in bounds.BOUNDS:
+    for key, b in config.bounds_table().items():
         section, _, name = key.partition(".")
         value = d.get(section, {}).get(name) if name else d.get(section)
         if isinstance(value, int | float) and not isinstance(value, bool):
-            b = bounds.BOUNDS[key]
             assert b.lo <= value <= b.hi, (key, value)
     bounds.check_name(s.name)
 

@@ -3,10 +3,14 @@ resources beyond their cap and keys a plant would ignore are refused before anyt
 allocated or written, with one line naming the rule; the contract of the README's
 reliability section (docs/reliability.md)."""
 
+import dataclasses
+import math
+import re
+
 import pytest
 
 from ilc.errors import JetracerError
-from sim import bounds, config
+from sim import config
 from sim.sweep import parse_sweep
 
 # (override, words the one-line message must hold)
@@ -72,10 +76,39 @@ def test_accepted_at_the_bound(override):
     config.load("ellipse", override)
 
 
-def test_every_bound_names_a_scenario_key():
-    keys = {k for k, *_ in config.key_table()}
-    for key in bounds.BOUNDS:
-        assert key in keys or key.replace("plant.patches.", "plant.patches[].") in keys, key
+def _beyond(bound, integer: bool):
+    """A value outside `bound`: ten times past its top, or a tenth of its bottom when the
+    top is open."""
+    if math.isinf(bound.hi):
+        return bound.lo / 10
+    bad = bound.hi * 10 + 1
+    return int(bad) if integer else float(bad)
+
+
+@pytest.mark.parametrize("key", sorted(config.bounds_table()))
+def test_every_declared_bound_is_applied(key):
+    # Each bound is declared once, on its field (ilc.fields.param); the scenario reader must
+    # apply every one of them, whichever section or list holds the key.
+    bound = config.bounds_table()[key]
+    section, _, name = key.rpartition(".")
+    cls = {
+        "": config.Scenario,
+        "plant.patches[]": config.FrictionPatch,
+        "ilc.options": config.LearningOptions,
+    }.get(section) or config.SECTIONS[section]
+    tp = str(next(f.type for f in dataclasses.fields(cls) if f.name == name))
+    bad = _beyond(bound, "int" in tp)
+    value = [bad] if "tuple" in tp else bad
+    where = key
+    if section == "plant.patches[]":
+        patch = {"x_min": 0.0, "x_max": 1.0, "y_min": 0.0, "y_max": 1.0, "friction": 0.5}
+        override = {"plant.kind": "mujoco", "plant.patches": [{**patch, name: value}]}
+        where = f"plant.patches[0].{name}"
+    else:
+        override = {key: value}
+    # a list's entry is named with its index: key[0]
+    with pytest.raises(JetracerError, match=re.escape(where) + r"(\[0\])? must lie in"):
+        config.load("ellipse", override)
 
 
 def test_mujoco_keys_still_accepted_on_mujoco():
