@@ -567,7 +567,6 @@ class NOILCOptions(_LagOptions):
     limits: bool = param(False, "", "constrain u_{k+1} to the vehicle limits (a QP)")
     solver: str = param("CLARABEL", "", "QP solver with limits: CLARABEL | OSQP")
 
-
     def __post_init__(self) -> None:
         for key, n in (("q", 3), ("r", 2), ("s", 2)):
             object.__setattr__(

@@ -222,9 +222,7 @@ class DLRPLaw(LawBase):
 
     def __post_init__(self) -> None:
         if self.options.start_window is None:  # no design asked for a rectified start
-            object.__setattr__(
-                self, "options", dataclasses.replace(self.options, start_window=0.0)
-            )
+            object.__setattr__(self, "options", dataclasses.replace(self.options, start_window=0.0))
         if self.options.project_inputs and self.vehicle is None:
             raise JetracerError(
                 "learning project_inputs needs the vehicle limits (DLRPLaw vehicle=); none given"

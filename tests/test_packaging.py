@@ -95,9 +95,7 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     work.mkdir()
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            args, cwd=work, env=env, capture_output=True, text=True, timeout=600
-        )
+        return subprocess.run(args, cwd=work, env=env, capture_output=True, text=True, timeout=600)
 
     where = run(
         str(py),

@@ -92,9 +92,7 @@ def test_base_chain_nearest_file_wins_and_paths_are_relative_to_each_file(tmp_pa
         'base = "ellipse_fast"\nname = "mid"\n[reference]\nkind = "waypoints"\n'
         'file = "path.csv"\nduration = 20.0\n[ilc]\ntrials = 4\n',
     )
-    top = _write(
-        tmp_path / "top.toml", 'base = "lib/mid.toml"\nname = "top"\n[ilc]\ntrials = 2\n'
-    )
+    top = _write(tmp_path / "top.toml", 'base = "lib/mid.toml"\nname = "top"\n[ilc]\ntrials = 2\n')
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
