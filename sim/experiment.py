@@ -50,7 +50,9 @@ def run_trial(
 ) -> TrialData:
     """One trial on the control grid `time`: sample j is measured, then u_j is held for one
     period. The RK45 kinematic plant instead integrates with the law inside the solver.
-    start: None (the car at rest on reference[0]) or the motion of a rolling start."""
+    start: None (the car at rest on reference[0]) or the motion of a rolling start.
+    The trial's StepResults are kept until it ends and stacked then: a plant returns fresh
+    arrays in each (as every plant here does) and does not change them afterwards."""
     if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
         state, cmd, applied, saturated = plant.simulate(controller, time, reference[0])
         failed = (
@@ -60,33 +62,40 @@ def run_trial(
         return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
 
     n = len(time)
-    state = np.full((n, 3), np.nan)
-    cmd = np.full((n, 2), np.nan)
-    applied = np.zeros((n, 2))
-    saturated = np.zeros(n)
-    extras: dict[str, np.ndarray] = {}
     res = (
         plant.reset(reference[0], trial=trial)
         if start is None
         else plant.reset(reference[0], trial=trial, motion=start)
     )
     failed = res.failed
-    j_done = 0
+    # The loop only collects each period's results; they are stacked once after it (the
+    # same values as per-row stores, without a numpy store per channel per period).
+    results = [res]
+    inputs: list[np.ndarray] = []
     times = time.tolist()  # the same floats as float(time[j]), without a numpy scalar each
+    step, append = plant.step, results.append
     for j in range(n):
-        state[j] = res.pose
-        _store_extras(extras, res.extras, j, n)
-        applied[j] = res.applied
-        saturated[j] = res.saturated
-        j_done = j
         if failed:
             break
         u = np.asarray(controller(times[j], res.pose), float)
-        cmd[j] = u
+        inputs.append(u)
         if j == n - 1:
             break
-        res = plant.step(u)
+        res = step(u)
+        append(res)
         failed = res.failed
+    done = len(results)  # samples measured: j_done + 1
+    j_done = done - 1
+    state = np.full((n, 3), np.nan)
+    cmd = np.full((n, 2), np.nan)
+    applied = np.zeros((n, 2))
+    saturated = np.zeros(n)
+    state[:done] = [r.pose for r in results]
+    if inputs:
+        cmd[: len(inputs)] = inputs
+    applied[:done] = [r.applied for r in results]
+    saturated[:done] = [r.saturated for r in results]
+    extras = _stack_extras([r.extras for r in results], n)
     # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
     applied = np.vstack([applied[1:], applied[-1:]])
     saturated = np.r_[saturated[1:], saturated[-1]]
@@ -97,9 +106,32 @@ def run_trial(
     return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
 
 
+def _stack_extras(rows: list[dict], n: int) -> dict[str, np.ndarray]:
+    """Channel -> (n, ...) float array of the per-period extras rows[j] (NaN where a row
+    lacks a channel or beyond the rows): each channel stacked at once when every row has
+    the same channels of the same shape (the plants' case), else row by row."""
+    store: dict[str, np.ndarray] = {}
+    if not rows:
+        return store
+    first = rows[0]
+    keys = first.keys()
+    if all(r.keys() == keys for r in rows):
+        for key in keys:
+            buf = store[key] = np.full((n, *np.shape(first[key])), np.nan)
+            try:
+                buf[: len(rows)] = [r[key] for r in rows]
+            except ValueError:  # rows of different shapes: row by row
+                del store[key]
+                break
+        else:
+            return store
+        store.clear()
+    for j, new in enumerate(rows):
+        _store_extras(store, new, j, n)
+    return store
+
+
 def _store_extras(store: dict[str, np.ndarray], new: dict, j: int, n: int) -> None:
-    # Runs every control period: a float or float array is stored as it is (what
-    # np.asarray(value, float) would give, without making the array).
     for key, value in new.items():
         buf = store.get(key)
         if buf is None:
