@@ -38,7 +38,16 @@ from sim.recording import (
     trial_path,
     wheel_motion,
 )
-from sim.recording.arrow import strip_arrow, tensor_arrow, text_arrow, tinted
+from sim.recording.arrow import (
+    depth_image_arrow,
+    depth_image_constant,
+    labelled_points_arrow,
+    points_constant,
+    strip_arrow,
+    tensor_arrow,
+    text_arrow,
+    tinted,
+)
 from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
@@ -331,6 +340,33 @@ def test_fast_strip_path_equals_sdk(dim):
     assert set(fast) <= set(sdk)
     for desc, arr in fast.items():
         assert arr.equals(sdk[desc]), desc
+
+
+def _sdk(archetype) -> dict:
+    return {b.component_descriptor(): b.as_arrow_array() for b in archetype.as_component_batches()}
+
+
+def test_fast_depth_image_path_equals_sdk():
+    # the error surface and its colour bar: the recorder's arrays are the SDK's DepthImage
+    values = (np.arange(12, dtype=np.float32).reshape(3, 4) - 5.0) / 3.0
+    want = _sdk(rr.DepthImage(values, meter=1.0, colormap="Viridis", depth_range=[-3.0, 0.5]))
+    constant = depth_image_constant(meter=1.0, colormap="Viridis")
+    got = depth_image_arrow(values, (-3.0, 0.5), constant)
+    assert got.keys() == want.keys()
+    for desc in want:
+        assert got[desc].equals(want[desc]), desc
+
+
+def test_fast_labelled_points_path_equals_sdk():
+    # the surface's tick labels: the recorder's arrays are the SDK's Points2D
+    pos = np.array([[0.1, 2.0], [3.0, 4.5], [-1.0, 0.25]])
+    labels = ["trial 1", "trial 5", "-2.5"]
+    style = {"radii": [0.02], "colors": [(220, 220, 220, 255)], "show_labels": True}
+    want = _sdk(rr.Points2D(pos, labels=labels, **style))
+    got = labelled_points_arrow(pos, labels, points_constant(**style))
+    assert got.keys() == want.keys()
+    for desc in want:
+        assert got[desc].equals(want[desc]), desc
 
 
 def test_tinted_shapes_equal_sdk_colours():

@@ -160,6 +160,81 @@ def tinted(components: dict, rgba: tuple[int, int, int, int]) -> dict:
     return out
 
 
+def _components(archetype: object) -> dict:
+    """Descriptor -> Arrow array of every component batch the SDK builds for an archetype."""
+    return {b.component_descriptor(): b.as_arrow_array() for b in archetype.as_component_batches()}
+
+
+_DEPTH = _components(
+    rr.DepthImage(np.zeros((1, 1), np.float32), meter=1.0, colormap="Viridis", depth_range=[0, 1])
+)
+_DEPTH_BUFFER, _DEPTH_FORMAT, _DEPTH_RANGE = (
+    rr.DepthImage.descriptor_buffer(),
+    rr.DepthImage.descriptor_format(),
+    rr.DepthImage.descriptor_depth_range(),
+)
+_FORMAT_FIELDS = list(_DEPTH[_DEPTH_FORMAT].type)
+_F32_CODE = _DEPTH[_DEPTH_FORMAT].field("channel_datatype")  # the SDK's code of float32
+
+
+def depth_image_arrow(values: np.ndarray, depth_range: tuple[float, float], constant: dict) -> dict:
+    """rr.DepthImage(values, depth_range=depth_range, **options) for a float32 image
+    (H, W): the buffer, format and range built directly, the other components (meter,
+    colormap) from `constant` = depth_image_constant(**options)."""
+    values = np.ascontiguousarray(values, np.float32)
+    h, w = values.shape
+    raw = np.frombuffer(values.tobytes(), np.uint8)
+    out = dict(constant)
+    out[_DEPTH_BUFFER] = pa.ListArray.from_arrays(
+        pa.array(np.array([0, raw.size], np.int32)), pa.array(raw), type=_DEPTH[_DEPTH_BUFFER].type
+    )
+    out[_DEPTH_FORMAT] = pa.StructArray.from_arrays(
+        [
+            pa.array([w], pa.uint32()),
+            pa.array([h], pa.uint32()),
+            pa.nulls(1, pa.uint8()),
+            pa.nulls(1, pa.uint8()),
+            _F32_CODE,
+        ],
+        fields=_FORMAT_FIELDS,
+    )
+    out[_DEPTH_RANGE] = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.asarray(depth_range, np.float64)), type=_DEPTH[_DEPTH_RANGE].type
+    )
+    return out
+
+
+def depth_image_constant(**options: object) -> dict:
+    """The components of rr.DepthImage(..., **options) other than buffer, format and range."""
+    parts = _components(rr.DepthImage(np.zeros((1, 1), np.float32), depth_range=[0, 1], **options))
+    return {d: a for d, a in parts.items() if d not in (_DEPTH_BUFFER, _DEPTH_FORMAT, _DEPTH_RANGE)}
+
+
+_POINTS_POSITIONS, _POINTS_LABELS = (
+    rr.Points2D.descriptor_positions(),
+    rr.Points2D.descriptor_labels(),
+)
+_POSITIONS_TYPE = _components(rr.Points2D([[0.0, 0.0]]))[_POINTS_POSITIONS].type
+
+
+def labelled_points_arrow(positions: np.ndarray, labels: Sequence[str], constant: dict) -> dict:
+    """rr.Points2D(positions, labels=labels, **options): positions (N, 2) and labels built
+    directly, the other components from `constant` = points_constant(**options)."""
+    pts = np.asarray(positions, np.float32).reshape(-1, 2)
+    out = dict(constant)
+    out[_POINTS_POSITIONS] = pa.FixedSizeListArray.from_arrays(
+        pa.array(pts.ravel()), type=_POSITIONS_TYPE
+    )
+    out[_POINTS_LABELS] = pa.array(list(labels), pa.string())
+    return out
+
+
+def points_constant(**options: object) -> dict:
+    """The components of rr.Points2D(..., **options) other than positions and labels."""
+    parts = _components(rr.Points2D([[0.0, 0.0]], labels=["x"], **options))
+    return {d: a for d, a in parts.items() if d not in (_POINTS_POSITIONS, _POINTS_LABELS)}
+
+
 def time_column(t: np.ndarray) -> rr.TimeColumn:
     """The `time` index (duration) for times t (S,) s, rounded to whole ns (the SDK
     truncates, so 0.29 s would become 289999999 ns)."""

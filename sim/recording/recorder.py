@@ -182,6 +182,7 @@ class Recorder:
         self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
         self._closed = False
         self._warned = False
+        self._time_index: tuple[np.ndarray, dict[str, pa.Array]] | None = None
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # send_properties=False: no wall-clock start time, so identical runs give identical data
@@ -352,6 +353,14 @@ class Recorder:
 
     # -- the direct path to the SDK's native calls (sim/recording/arrow.py says why) -------
 
+    def _times(self, t: np.ndarray) -> dict[str, pa.Array]:
+        """The `time` index column of samples t (S,) s: built once for the trial grid (the
+        same for every trial) and reused while the times are equal."""
+        cached = self._time_index
+        if cached is None or not np.array_equal(cached[0], t):
+            cached = self._time_index = (t.copy(), {"time": time_column(t).as_arrow_array()})
+        return cached[1]
+
     def _send(self, entity: str, timelines: dict[str, pa.Array], components: dict) -> None:
         send_chunk(self._native, entity, timelines, components)
 
@@ -374,8 +383,7 @@ class Recorder:
         rec = self.rec
         leaf = trial_path(k)
         color = self._color(k)
-        t = np.asarray(trial.time, float)
-        times = {"time": time_column(t).as_arrow_array()}
+        times = self._times(np.asarray(trial.time, float))
 
         logged: dict[str, list[str]] = {}
         for group, (names, values) in group_columns(trial).items():
@@ -484,8 +492,10 @@ class Recorder:
         # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
         lo = float(np.percentile(finite, 5)) if finite.size else 0.0
         hi = float(finite.max()) if finite.size else 1.0
-        for entity, parts in self._surface_layout.entities(values, lo, max(hi, lo + 1e-6)).items():
-            self.rec.log(entity, *parts, static=True)
+        for entity, components in self._surface_layout.entities(
+            values, lo, max(hi, lo + 1e-6)
+        ).items():
+            self._static(entity, components)
         self._surface_logged = n
 
     def _animate(self, k: int, trial: TrialData) -> None:
@@ -504,7 +514,7 @@ class Recorder:
             f"/world/paths/{trial_path(k)}",
             strip_arrow(np.column_stack([x, y, np.full_like(x, 0.003)]), self._color(k), 0.004),
         )
-        times = {"time": time_column(t).as_arrow_array()}
+        times = self._times(t)
         z = np.zeros_like(th)
         self._send(
             root,

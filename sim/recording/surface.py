@@ -15,6 +15,13 @@ import math
 import numpy as np
 import rerun as rr
 
+from sim.recording.arrow import (
+    depth_image_arrow,
+    depth_image_constant,
+    labelled_points_arrow,
+    points_constant,
+)
+
 COLORMAP = "Viridis"
 ASPECT = 0.5  # H / T of the drawn surface
 BAR_ROWS = 64  # resolution of the colour bar
@@ -44,6 +51,8 @@ class SurfaceLayout:
         self.row = self.height / self.n_trials
         self.bar_x = 1.06 * self.width  # left edge of the colour bar
         self.bar_w = 0.04 * self.width
+        self._depth: dict | None = None  # constant components, built on first use
+        self._ticks: dict = {}
 
     def bounds(self) -> tuple[float, float, float, float]:
         """x_min, x_max, y_min, y_max of the 2D view (labels included)."""
@@ -88,11 +97,19 @@ class SurfaceLayout:
             ],
         }
 
-    def entities(self, values: np.ndarray, lo: float, hi: float) -> dict[str, list]:
-        """Entity -> archetypes re-logged with the surface: the image of values (trial,
-        column) and the colour bar, both mapped over [lo, hi]; trial and colour ticks."""
+    def entities(self, values: np.ndarray, lo: float, hi: float) -> dict[str, dict]:
+        """Entity -> components (descriptor -> Arrow array, for a static log) re-logged with
+        the surface: the image of values (trial, column) and the colour bar, both mapped over
+        [lo, hi]; trial and colour ticks. What rr.DepthImage(values, meter=1,
+        colormap=COLORMAP, depth_range=[lo, hi]) and rr.Points2D(positions, labels=...,
+        radii=..., colors=[TICK_RGBA], show_labels=True) give, built directly
+        (sim/recording/arrow.py; the SDK's archetypes cost ~1 ms a summary)."""
+        if self._depth is None:
+            self._depth = depth_image_constant(meter=1.0, colormap=COLORMAP)
+            self._ticks = points_constant(
+                radii=[0.004 * self.width], colors=[TICK_RGBA], show_labels=True
+            )
         n = len(values)
-        depth = {"meter": 1.0, "colormap": COLORMAP, "depth_range": [lo, hi]}
         bar = np.linspace(hi, lo, BAR_ROWS, dtype=np.float32)[:, None]
         # trial 1, then whole round multiples (step >= 1) far enough below it to keep
         # the labels apart
@@ -108,24 +125,16 @@ class SurfaceLayout:
         cv = nice_ticks(lo, hi, most=6)
         cy = (hi - cv) / max(hi - lo, 1e-12) * self.height
         return {
-            "/error_surface/log10_norm": [rr.DepthImage(np.asarray(values, np.float32), **depth)],
-            "/error_surface/colorbar": [rr.DepthImage(bar, **depth)],
-            "/error_surface/trial_axis": [
-                rr.Points2D(
-                    np.column_stack([np.full(len(trials), -0.07 * self.width), ty]),
-                    labels=[f"trial {int(k)}" for k in trials],
-                    radii=[0.004 * self.width],
-                    colors=[TICK_RGBA],
-                    show_labels=True,
-                )
-            ],
-            "/error_surface/colorbar_axis": [
-                rr.Points2D(
-                    np.column_stack([np.full(len(cv), self.bar_x + 1.3 * self.bar_w), cy]),
-                    labels=[f"{v:g}" for v in cv],
-                    radii=[0.004 * self.width],
-                    colors=[TICK_RGBA],
-                    show_labels=True,
-                )
-            ],
+            "/error_surface/log10_norm": depth_image_arrow(values, (lo, hi), self._depth),
+            "/error_surface/colorbar": depth_image_arrow(bar, (lo, hi), self._depth),
+            "/error_surface/trial_axis": labelled_points_arrow(
+                np.column_stack([np.full(len(trials), -0.07 * self.width), ty]),
+                [f"trial {int(k)}" for k in trials],
+                self._ticks,
+            ),
+            "/error_surface/colorbar_axis": labelled_points_arrow(
+                np.column_stack([np.full(len(cv), self.bar_x + 1.3 * self.bar_w), cy]),
+                [f"{v:g}" for v in cv],
+                self._ticks,
+            ),
         }
