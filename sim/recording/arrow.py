@@ -95,12 +95,21 @@ def text_arrow(text: str) -> pa.Array:
 _SCALARS_TYPE = pa.list_(pa.float64())
 
 
+_OFFSETS: dict[tuple[int, int], pa.Array] = {}  # (rows, channels) -> list offsets
+
+
 def scalars_arrow(values: np.ndarray) -> pa.Array:
     """Scalars (rows, channels) as the Arrow column rr.Scalars.columns(scalars=values)
-    sends (a list of `channels` float64 per row), built directly."""
+    sends (a list of `channels` float64 per row), built directly; the offsets of a shape
+    are built once (every trial of a run has the same)."""
     values = np.asarray(values, float)
-    rows, channels = values.shape
-    offsets = pa.array(np.arange(0, rows * channels + 1, channels, dtype=np.int32))
+    shape = values.shape
+    offsets = _OFFSETS.get(shape)
+    if offsets is None:
+        rows, channels = shape
+        offsets = pa.array(np.arange(0, rows * channels + 1, channels, dtype=np.int32))
+        if len(_OFFSETS) < 64:
+            _OFFSETS[shape] = offsets
     return pa.ListArray.from_arrays(offsets, pa.array(values.ravel()), type=_SCALARS_TYPE)
 
 
@@ -132,19 +141,29 @@ _STRIPS = {  # dimension -> (archetype, strips type)
 }
 
 
+_STRIP_STYLE: dict[tuple, dict] = {}  # (dim, rgb, radius) -> radii and colour arrays
+
+
 def strip_arrow(points: np.ndarray, rgb: tuple[int, int, int], radius: float) -> dict:
     """One line strip through points (N, 2) or (N, 3), opaque colour rgb, radius: what
     rr.LineStrips2D / rr.LineStrips3D([points], colors=[rgb], radii=[radius]) logs."""
     points = np.asarray(points, np.float32)
-    arch, kind = _STRIPS[points.shape[1]]
+    dim = points.shape[1]
+    arch, kind = _STRIPS[dim]
     inner = pa.FixedSizeListArray.from_arrays(pa.array(points.ravel()), type=kind.value_type)
     offsets = pa.array(np.array([0, len(points)], np.int32))
-    r, g, b = rgb
-    return {
-        arch.descriptor_strips(): pa.ListArray.from_arrays(offsets, inner, type=kind),
-        arch.descriptor_radii(): pa.array([radius], pa.float32()),
-        arch.descriptor_colors(): pa.array([(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()),
-    }
+    style = _STRIP_STYLE.get((dim, rgb, radius))
+    if style is None:  # one per trial colour and radius: built once
+        r, g, b = rgb
+        style = {
+            arch.descriptor_radii(): pa.array([radius], pa.float32()),
+            arch.descriptor_colors(): pa.array(
+                [(r << 24) | (g << 16) | (b << 8) | 0xFF], pa.uint32()
+            ),
+        }
+        if len(_STRIP_STYLE) < 4096:
+            _STRIP_STYLE[(dim, rgb, radius)] = style
+    return {arch.descriptor_strips(): pa.ListArray.from_arrays(offsets, inner, type=kind), **style}
 
 
 def tinted(components: dict, rgba: tuple[int, int, int, int]) -> dict:
