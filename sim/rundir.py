@@ -74,6 +74,11 @@ LOCK_FILE = ".jetracer-ilc.lock"
 # zlib level of the consolidated .npz: level 1 packs these float arrays to within 2 % of
 # level 6 (np.savez_compressed) at about half the time.
 COMPRESSION = 1
+# An array whose first trial level 1 packs to more than this fraction of its bytes is
+# stored uncompressed: most MuJoCo channels are float noise (level 1 saves 4-8 % of their
+# bytes for about half the consolidation's time); piecewise-constant inputs, flags and
+# the kinematic plant's smooth channels pack to 2-70 % and stay compressed.
+STORE_ABOVE = 0.9
 
 
 # ---------------------------------------------------------------------------------------
@@ -413,14 +418,18 @@ def _write_stacked(zf: zipfile.ZipFile, folder: Path, key: str, slots: list[_Slo
         "fortran_order": False,
         "shape": (len(slots), *first.shape),
     }
-    with (
-        open(folder / f"{key}.bin", "rb") as src,
-        zf.open(key + ".npy", "w", force_zip64=True) as out,
-    ):
-        np.lib.format.write_array_header_1_0(out, header)
-        for slot in slots:
-            src.seek(slot.offset)
-            out.write(src.read(slot.nbytes))
+    with open(folder / f"{key}.bin", "rb") as src:
+        src.seek(first.offset)
+        probe = src.read(first.nbytes)
+        packs = len(zlib.compress(probe, COMPRESSION)) <= STORE_ABOVE * max(len(probe), 1)
+        # a member opened by name takes the archive's method and level
+        zf.compression = zipfile.ZIP_DEFLATED if packs else zipfile.ZIP_STORED
+        zf.compresslevel = COMPRESSION if packs else None
+        with zf.open(key + ".npy", "w", force_zip64=True) as out:
+            np.lib.format.write_array_header_1_0(out, header)
+            for slot in slots:
+                src.seek(slot.offset)
+                out.write(src.read(slot.nbytes))
 
 
 def _common_keys(committed: list[_Committed]) -> list[str]:
