@@ -608,13 +608,9 @@ class NoilcBoxOptions(_LagOptions):
     )
 
     def __post_init__(self) -> None:
-        for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
-            value = getattr(self, key)
-            number = isinstance(value, int | float) and not isinstance(value, bool)
-            if value is not None and not number:
-                raise JetracerError(
-                    f"[ilc] {key} for law 'noilc_box' must be a number, got {value!r}"
-                )
+        _check_optional_numbers(
+            self, "noilc_box", ("launch_time", "launch_accel", "reject_ratio", "min_step")
+        )
         for key in ("q_theta", "r_scale"):
             if getattr(self, key) is not None:
                 object.__setattr__(self, key, _number("noilc_box", key, getattr(self, key)))
@@ -693,13 +689,30 @@ DEFAULT_GAINS: dict[str, tuple[np.ndarray, np.ndarray]] = {
 GRAVITY = 9.81  # m/s^2
 
 
-def _check_lag_keys(opts: Any, name: str) -> None:
-    if opts.identify is not None and not isinstance(opts.identify, bool):
-        raise JetracerError(f"[ilc] identify for law '{name}' must be true or false")
-    for key in _LAG_KEYS:
+def _check_optional_numbers(opts: Any, name: str, keys: tuple[str, ...]) -> None:
+    """Each of `keys` of the options `opts` of law `name` is None (not given) or a number."""
+    for key in keys:
         value = getattr(opts, key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
             raise JetracerError(f"[ilc] {key} for law '{name}' must be a number, got {value!r}")
+
+
+def _check_lag_keys(opts: Any, name: str) -> None:
+    if opts.identify is not None and not isinstance(opts.identify, bool):
+        raise JetracerError(f"[ilc] identify for law '{name}' must be true or false")
+    _check_optional_numbers(opts, name, _LAG_KEYS)
+
+
+def law_model(name: str, model: str | None) -> str:
+    """The learning model of law `name` (LAW_MODELS): `model`, or the law's default when
+    None; a model the law cannot use raises JetracerError naming the ones it can."""
+    model = model or LAW_MODELS[name][0]
+    if model not in LAW_MODELS[name]:
+        raise JetracerError(
+            f"ilc.model '{model}' does not apply to law '{name}'; use "
+            + " or ".join(LAW_MODELS[name])
+        )
+    return model
 
 
 def _lag_model(name: str, model: str, opts: Any, wheelbase: float):
@@ -782,12 +795,7 @@ def make_law(
     Bad names, keys and values raise JetracerError naming them."""
     opts = law_options(name, options)
     _check_grid(reference, dt)
-    model = model or LAW_MODELS[name][0]
-    if model not in LAW_MODELS[name]:
-        raise JetracerError(
-            f"[ilc] model = {model!r} does not apply to law '{name}'; "
-            f"use one of {', '.join(LAW_MODELS[name])}"
-        )
+    model = law_model(name, model)
 
     if name == "dlrp":
         if schedule is None:

@@ -32,6 +32,7 @@ import numpy as np
 from ilc.errors import JetracerError
 from sim.channels import SIGNALS
 from sim.plant import Plant, StartMotion, StepResult, TrialIntegrator, World
+from sim.vehicle import steering_from_omega
 
 
 class PlantCheckError(AssertionError):
@@ -168,7 +169,7 @@ def check_plant(
         raise _fail(plant, "trial 1 after a trial 2 differs from trial 1 before it")
     # a rolling start at the first input's speed and yaw rate (bicycle steering, eq. 25)
     v0, w0 = float(u[0, 0]), float(u[0, 1])
-    motion = StartMotion(v=v0, omega=w0, delta=math.atan2(w0 * world.wheelbase, v0))
+    motion = StartMotion(v=v0, omega=w0, delta=steering_from_omega(v0, w0, world.wheelbase))
     rolling = _signature(_drive(plant, p0, 1, u, motion))
     if _signature(_drive(plant, p0, 1, u, motion)) != rolling:
         raise _fail(plant, "two rolling starts of trial 1 with the same inputs differ")

@@ -28,7 +28,7 @@ from typing import Any
 from ilc.errors import JetracerError
 from ilc.fields import Bound, check_bound
 from ilc.fields import param as _f
-from ilc.laws import LAW_MODELS, LAW_NAMES, LAW_OPTIONS, law_options
+from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_model, law_options
 from ilc.options import LearningOptions
 from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR
 from sim import bounds, scenario_files
@@ -528,13 +528,7 @@ def resolve(s: Scenario) -> Scenario:
     ilc = _default_law(ilc, s.plant, s.protocol)
     if ilc.law not in LAW_NAMES:
         raise JetracerError(f"ilc.law '{ilc.law}' is unknown; use one of {', '.join(LAW_NAMES)}")
-    if ilc.model is None:
-        ilc = rep(ilc, model=LAW_MODELS[ilc.law][0])
-    if ilc.model not in LAW_MODELS[ilc.law]:
-        raise JetracerError(
-            f"ilc.model '{ilc.model}' does not apply to law '{ilc.law}'; use "
-            + " or ".join(LAW_MODELS[ilc.law])
-        )
+    ilc = rep(ilc, model=law_model(ilc.law, ilc.model))
     ilc = rep(ilc, options=law_options(ilc.law, ilc.options))
     if not ilc.tolerance > 0:
         raise JetracerError(f"ilc.tolerance must be > 0, got {ilc.tolerance}")
