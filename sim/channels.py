@@ -10,7 +10,8 @@ tests read names, units and shapes from here.
 The names of the state and the input themselves are the theory's (ilc.trial.STATE_NAMES,
 INPUT_NAMES); this registry builds on them.
 
-Groups (recording entities /signals/<group>/trial_NNN, in registry order):
+Groups (the recording's views; every group but "other" side by side in one entity
+/signals/trial_NNN, "other" in /signals/other/trial_NNN; in registry order):
     error   e_x, e_y, e_theta
     input   the learned and the applied input, steering, wheel speeds, saturation
     sector  the active sector of the law

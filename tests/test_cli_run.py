@@ -160,18 +160,20 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*footer")  # a hard kill leaves none
         chunks = RrdReader(out / "recording.rrd").stream().to_chunks()
-        assert not [c for c in chunks if c.entity_path == f"/signals/error/trial_{k + 1:03d}"]
+        assert not [c for c in chunks if c.entity_path == f"/signals/trial_{k + 1:03d}"]
         for j in range(1, k + 1):
-            entity = f"/signals/error/trial_{j:03d}"
+            entity = f"/signals/trial_{j:03d}"  # every registered channel of trial j
             rows = [
-                c
+                c.to_record_batch()
                 for c in chunks
                 if c.entity_path == entity and "Scalars:scalars" in c.to_record_batch().schema.names
             ]
             if j == k and not rows:
                 continue  # killed between storing trial k and logging it (stored first)
             assert rows, entity
+            names = rows[0].column("SeriesLines:names").to_pylist()[0]  # on the first row
+            error = [names.index(n) for n in ("e_x", "e_y", "e_theta")]
             values = np.concatenate(
-                [np.array(c.to_record_batch().column("Scalars:scalars").to_pylist()) for c in rows]
+                [np.array(rb.column("Scalars:scalars").to_pylist())[:, error] for rb in rows]
             )
             np.testing.assert_array_equal(values, z["error"][j - 1])

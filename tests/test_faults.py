@@ -56,7 +56,7 @@ def _recorded_trials(path: Path) -> set[int]:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*footer")
         ents = {str(c.entity_path) for c in RrdReader(path).stream().to_chunks()}
-    return {k for k in range(1, 1000) if f"/signals/error/{trial_path(k)}" in ents}
+    return {k for k in range(1, 1000) if f"/signals/{trial_path(k)}" in ents}
 
 
 def test_sigterm_mid_run_closes_everything(tmp_path):

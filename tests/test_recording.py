@@ -13,10 +13,12 @@ import subprocess
 import sys
 import textwrap
 import time
+import uuid
 import warnings
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 import rerun as rr
 from conftest import paper_ellipse_experiment
@@ -29,6 +31,7 @@ from sim.colors import trial_rgb8
 from sim.mujoco_plant import DEFAULT_MODEL_PATH
 from sim.plant import World
 from sim.recording import (
+    CHANNEL_VIEWS,
     LOG10_FLOOR,
     METRIC_ORDER,
     SUMMARY_EVERY,
@@ -41,6 +44,7 @@ from sim.recording import (
 from sim.recording.arrow import (
     depth_image_arrow,
     depth_image_constant,
+    first_row_column,
     labelled_points_arrow,
     points_constant,
     strip_arrow,
@@ -54,6 +58,7 @@ REPO = Path(__file__).resolve().parent.parent
 DT = 0.05  # s, control period of the small experiment (126 samples per trial)
 N_TRIALS = 3
 RERUN = Path(sys.executable).with_name("rerun")
+ERROR = ("e_x", "e_y", "e_theta")  # the error's channels (sim/channels.py)
 VIRIDIS = rr.components.ColormapBatch("Viridis").as_arrow_array().to_pylist()
 
 
@@ -129,6 +134,26 @@ def _static(path: Path, entity: str, component: str):
     return values[-1]
 
 
+def _first_row(path: Path, entity: str, component: str):
+    """A style logged with a trial's first sample (the viewer keeps it for the whole line):
+    row 0's value; the other rows must hold none."""
+    rows = _column(path, entity, component)
+    assert rows and rows[0] is not None, f"{entity} has no {component} on its first row"
+    assert all(r is None for r in rows[1:]), f"{entity}: {component} beyond the first row"
+    return rows[0]
+
+
+def _signal_entity(k: int) -> str:
+    return f"/signals/{trial_path(k)}"
+
+
+def _signals(path: Path, k: int, names) -> np.ndarray:
+    """The channels `names` (S, len(names)) of trial k's signal entity, by channel name."""
+    entity = _signal_entity(k)
+    logged = _first_row(path, entity, "SeriesLines:names")
+    return _scalars(path, entity)[:, [logged.index(n) for n in names]]
+
+
 def _packed(rgb: tuple[int, int, int]) -> int:
     r, g, b = rgb
     return (r << 24) | (g << 16) | (b << 8) | 0xFF
@@ -151,17 +176,21 @@ def test_entities_present(run):
     for k in range(1, N_TRIALS + 1):
         leaf = trial_path(k)
         required |= {f"/trials/path/{leaf}", f"/world/paths/{leaf}", f"/world/car/{leaf}"}
-        required |= {f"/signals/{g}/{leaf}" for g in ("error", "input", "sector")}
-        required |= {f"/world/car/{leaf}/wheel_{w}" for w in WHEELS}
+        required |= {_signal_entity(k), *(f"/world/car/{leaf}/wheel_{w}" for w in WHEELS)}
     assert required <= ents, sorted(required - ents)
-    # the kinematic plant reports no slip or contact forces: no tyre entity
-    assert not any(e.startswith("/signals/slip") for e in ents)
+    # one signal entity per trial; the kinematic plant reports no slip or contact forces
+    # and nothing unregistered: no tyre channel, no /signals/other
+    assert {e for e in ents if e.startswith("/signals/")} == {
+        _signal_entity(k) for k in range(1, N_TRIALS + 1)
+    }
+    names = _first_row(path, _signal_entity(1), "SeriesLines:names")
+    assert not [n for n in names if "slip" in n or "normal_force" in n]
 
 
 def test_signals_one_row_per_sample_on_time(run):
     path, _, result = run
     for k, trial in enumerate(result.trials, start=1):
-        entity = f"/signals/error/{trial_path(k)}"
+        entity = _signal_entity(k)
         chunks = _chunks(path, entity, False)
         assert {tuple(c.timeline_names) for c in chunks} == {("time",)}
         t_ns = _times(path, entity, "time").astype("timedelta64[ns]").astype(np.int64)
@@ -173,22 +202,29 @@ def test_signals_one_row_per_sample_on_time(run):
 def test_signal_values_equal_trial_arrays(run):
     path, _, result = run
     for k, trial in enumerate(result.trials, start=1):
-        leaf = trial_path(k)
-        # float64 all the way: exact equality
-        np.testing.assert_array_equal(_scalars(path, f"/signals/error/{leaf}"), trial.error)
+        entity = _signal_entity(k)
+        # the groups side by side, in the registry's order (sim/channels.py): error, input
+        # (learned, applied, steering, saturation), sector
+        names = _first_row(path, entity, "SeriesLines:names")
+        assert names == [
+            "e_x",
+            "e_y",
+            "e_theta",
+            "v",
+            "omega",
+            "v_applied",
+            "omega_applied",
+            "delta",
+            "saturated",
+            "sector",
+        ]
         ex = trial.extras
-        expected_input = np.column_stack(
-            [trial.input, ex["applied_input"], ex["delta"], ex["saturated"]]
+        expected = np.column_stack(
+            [trial.error, trial.input, ex["applied_input"], ex["delta"], ex["saturated"]]
         )
-        np.testing.assert_array_equal(_scalars(path, f"/signals/input/{leaf}"), expected_input)
-        np.testing.assert_array_equal(
-            _scalars(path, f"/signals/sector/{leaf}")[:, 0], trial.extras["sector"]
-        )
-
-        names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
-        assert names == ["v", "omega", "v_applied", "omega_applied", "delta", "saturated"]
-        names = _static(path, f"/signals/error/{leaf}", "SeriesLines:names")
-        assert names == ["e_x", "e_y", "e_theta"]
+        # float64 all the way: exact equality
+        expected = np.column_stack([expected, ex["sector"]])
+        np.testing.assert_array_equal(_scalars(path, entity), expected)
 
 
 def test_trial_colours_consistent(run):
@@ -197,10 +233,9 @@ def test_trial_colours_consistent(run):
     for k in range(1, N_TRIALS + 1):
         leaf = trial_path(k)
         want = _packed(trial_rgb8(k, N_TRIALS))
-        for group in ("error", "input", "sector"):
-            colors = _static(path, f"/signals/{group}/{leaf}", "SeriesLines:colors")
-            # every channel in the trial's colour (applied inputs fainter: alpha only)
-            assert {c | 0xFF for c in colors} == {want}
+        colors = _first_row(path, _signal_entity(k), "SeriesLines:colors")
+        # every channel in the trial's colour (applied inputs fainter: alpha only)
+        assert {c | 0xFF for c in colors} == {want}
         assert _static(path, f"/trials/path/{leaf}", "LineStrips2D:colors") == [want]
         seen.add(want)
     assert len(seen) == N_TRIALS  # graded: every trial its own colour
@@ -299,12 +334,16 @@ def test_metrics_table_static_on_every_timeline(run):
 
 def test_learned_and_applied_inputs_drawn_apart(run):
     path, _, _ = run
-    leaf = trial_path(1)
-    names = _static(path, f"/signals/input/{leaf}", "SeriesLines:names")
-    widths = _static(path, f"/signals/input/{leaf}", "SeriesLines:widths")
-    colors = _static(path, f"/signals/input/{leaf}", "SeriesLines:colors")
-    widths, colors = dict(zip(names, widths, strict=True)), dict(zip(names, colors, strict=True))
-    for learned, applied in (("v", "v_applied"), ("omega", "omega_applied")):
+    entity = _signal_entity(1)
+    names = _first_row(path, entity, "SeriesLines:names")
+    colors = dict(zip(names, _first_row(path, entity, "SeriesLines:colors"), strict=True))
+    # the widths, the same for every trial, are the input views' defaults
+    views = {v["name"]: v for v in _views(path)}
+    for title, learned, applied in (
+        ("v (m/s): learned (line), applied (wide band)", "v", "v_applied"),
+        ("omega (rad/s): learned (line), applied (band)", "omega", "omega_applied"),
+    ):
+        widths = dict(zip(names, views[title]["defaults"]["SeriesLines:widths"], strict=True))
         # the applied input: a wider, fainter band in the same trial colour
         assert widths[applied] > 2 * widths[learned]
         assert colors[applied] >> 8 == colors[learned] >> 8  # same RGB
@@ -369,6 +408,24 @@ def test_fast_labelled_points_path_equals_sdk():
         assert got[desc].equals(want[desc]), desc
 
 
+def test_first_row_style_column_equals_sdk():
+    # a style on the first row of a data chunk: row 0 what rr.SeriesLines.columns sends for
+    # a batch partitioned as one row, of the same Arrow type; the other rows null
+    colors, names = [0xFF0000FF, 0x00FF00FF], ["a", "b"]
+    sdk = {
+        c.component_descriptor(): c.as_arrow_array()
+        for c in rr.SeriesLines.columns(colors=colors, names=names).partition([2])
+    }
+    ours = {
+        rr.SeriesLines.descriptor_colors(): first_row_column(pa.array(colors, pa.uint32()), 4),
+        rr.SeriesLines.descriptor_names(): first_row_column(pa.array(names), 4),
+    }
+    for desc, column in ours.items():
+        column.validate(full=True)
+        assert column.type == sdk[desc].type
+        assert column.to_pylist() == [*sdk[desc].to_pylist(), None, None, None]
+
+
 def test_tinted_shapes_equal_sdk_colours():
     box = rr.Boxes3D(half_sizes=[[1, 2, 3], [4, 5, 6]], colors=[(0, 0, 0, 255)] * 2)
     parts = {b.component_descriptor(): b.as_arrow_array() for b in box.as_component_batches()}
@@ -411,34 +468,86 @@ def test_properties(run):
     assert props["/__properties"]["RecordingInfo:name"] == ["test-run"]
 
 
+def _views(path: Path) -> list[dict]:
+    """The views of the layout the file opens with (the viewport of its newest blueprint:
+    a re-sent blueprint is a store of its own, and row ids grow with time), walked down its
+    containers: class, origin, name, the contents query and the view defaults (component
+    -> value)."""
+    reader = RrdReader(path)
+    newest, latest = None, {}  # (viewport row id, the store's entity -> component -> value)
+    for store in reader.blueprints():
+        comps_of: dict[str, dict] = {}  # entity -> component -> (row id, value)
+        for c in reader.stream(store=store).to_chunks():
+            rb = c.to_record_batch()
+            ids = rb.column("rerun.controls.RowId").to_pylist()
+            comps = comps_of.setdefault(str(c.entity_path).strip("/"), {})
+            for n in rb.schema.names:
+                if ":" in n:
+                    for rid, v in zip(ids, rb.column(n).to_pylist(), strict=True):
+                        if v is not None and (n not in comps or rid > comps[n][0]):
+                            comps[n] = (rid, v)
+        stamp = comps_of["viewport"]["ViewportBlueprint:root_container"][0]
+        if newest is None or stamp > newest:
+            newest, latest = stamp, comps_of
+
+    def value(entity: str, component: str):
+        got = latest.get(entity, {}).get(component)
+        return None if got is None else got[1]
+
+    root = uuid.UUID(bytes=bytes(value("viewport", "ViewportBlueprint:root_container")[0]))
+    views, todo = [], [f"container/{root}"]
+    while todo:
+        item = todo.pop(0)
+        if item.startswith("container/"):
+            todo += value(item, "ContainerBlueprint:contents")
+            continue
+        defaults = {n: v for n, (_, v) in latest.get(f"{item}/defaults", {}).items()}
+        views.append(
+            {
+                "class": value(item, "ViewBlueprint:class_identifier")[0],
+                "origin": value(item, "ViewBlueprint:space_origin")[0],
+                "name": value(item, "ViewBlueprint:display_name")[0],
+                "query": value(f"{item}/ViewContents", "ViewContents:query"),
+                "defaults": defaults,
+            }
+        )
+    return views
+
+
 def test_recording_id_and_blueprint(run):
     path, _, _ = run
     reader = RrdReader(path)
     (store,) = reader.recordings()
     assert store.recording_id == "test-run"
-    blueprints = reader.blueprints()
-    assert blueprints
-    views = set()
-    for c in reader.stream(store=blueprints[-1]).to_chunks():
-        rb = c.to_record_batch()
-        if "ViewBlueprint:class_identifier" in rb.schema.names:
-            views.add(
-                (
-                    rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0],
-                    rb.column("ViewBlueprint:space_origin").to_pylist()[0][0],
-                )
-            )
+    views = _views(path)
+    kinds = {(v["class"], v["origin"]) for v in views}
     for view in [
         ("3D", "/world"),
         ("2D", "/"),
-        ("TimeSeries", "/signals/error"),
-        ("TimeSeries", "/signals/input"),
-        ("TimeSeries", "/signals/sector"),
+        ("TimeSeries", "/signals"),
         ("BarChart", "/convergence/log10_rms_error"),
         ("2D", "/error_surface"),
         ("TextDocument", "/summary/metrics"),
     ]:
-        assert view in views, (view, sorted(views))
+        assert view in kinds, (view, sorted(kinds))
+    # each signal view shows exactly the channels its title names (CHANNEL_VIEWS) that the
+    # run logged, picked out of the trials' one signal entity; the sector as steps
+    names = _first_row(path, _signal_entity(1), "SeriesLines:names")
+    wanted = {title: shown for group in CHANNEL_VIEWS.values() for title, _, shown in group}
+    wanted["Active sector (Figs. 5, 9)"] = ("sector",)
+    signal_views = [v for v in views if v["origin"] == "/signals"]
+    assert {v["name"] for v in signal_views} == {
+        t for t, shown in wanted.items() if set(shown) & set(names)
+    }
+    for v in signal_views:
+        visible = v["defaults"]["SeriesLines:visible_series"]
+        assert [n for n, on in zip(names, visible, strict=True) if on] == [
+            n for n in names if n in wanted[v["name"]]
+        ], v["name"]
+        assert v["query"] == ["+ /signals/**", "- /signals/other/**"]
+    (sector,) = [v for v in signal_views if v["name"].startswith("Active sector")]
+    step = rr.components.InterpolationModeBatch("StepAfter").as_arrow_array().to_pylist()
+    assert sector["defaults"]["SeriesLines:interpolation_mode"] == step
 
 
 @pytest.fixture(scope="module")
@@ -523,11 +632,10 @@ def test_sigkill_after_log_trial_keeps_finished_trials(tmp_path):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*footer")
         for k, trial in enumerate(result.trials, start=1):
-            entity = f"/signals/error/{trial_path(k)}"
-            assert entity in ents
-            np.testing.assert_array_equal(_scalars(path, entity), trial.error)
+            assert _signal_entity(k) in ents
+            np.testing.assert_array_equal(_signals(path, k, ERROR), trial.error)
     assert f"/world/car/{trial_path(1)}" in ents  # trial 1 is always animated
-    assert f"/signals/error/{trial_path(N_TRIALS + 1)}" not in ents
+    assert _signal_entity(N_TRIALS + 1) not in ents
 
 
 # ---------------------------------------------------------------------------------------
@@ -571,27 +679,29 @@ def test_mujoco_extras_logged(tmp_path):
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1})
     rec.close()
     leaf = trial_path(1)
-    slip = _scalars(path, f"/signals/slip/{leaf}")
     tyres = ("slip_angle", "slip_ratio", "normal_force")
+    slip = ["sideslip", "sideslip_kinematic"] + [f"{c}_{w}" for c in tyres for w in WHEELS]
+    names = _first_row(path, _signal_entity(1), "SeriesLines:names")
+    assert names[-len(slip) :] == slip  # the slip group last (registry order)
     np.testing.assert_array_equal(
-        slip,
+        _signals(path, 1, slip),
         np.column_stack(
             [extras["sideslip"], extras["sideslip_kinematic"], *(extras[c] for c in tyres)]
         ),
     )
-    names = _static(path, f"/signals/slip/{leaf}", "SeriesLines:names")
-    assert names == ["sideslip", "sideslip_kinematic"] + [f"{c}_{w}" for c in tyres for w in WHEELS]
+    # what no group registers: its own entity, its own names (the "other" view's legend)
     other = f"/signals/other/{leaf}"
-    assert _static(path, other, "SeriesLines:names") == [
+    assert _first_row(path, other, "SeriesLines:names") == [
         *(f"new_per_wheel_{w}" for w in WHEELS),
         "new_scalar",
     ]
     np.testing.assert_array_equal(
         _scalars(path, other), np.column_stack([extras["new_per_wheel"], extras["new_scalar"]])
     )
-    inputs = _scalars(path, f"/signals/input/{leaf}")
-    assert inputs.shape == (n, 13)
-    np.testing.assert_array_equal(inputs[:, -4:], extras["wheel_speed"])
+    assert not {"new_scalar", "new_per_wheel_fl"} & set(names)
+    assert len(names) == 3 + 13 + 1 + len(slip)  # error, 13 input channels, sector, slip
+    wheels = [f"wheel_speed_{w}" for w in WHEELS]
+    np.testing.assert_array_equal(_signals(path, 1, wheels), extras["wheel_speed"])
     # the MJCF car: steered front knuckles follow delta_left / delta_right
     q = np.array(_column(path, f"/world/car/{leaf}/wheel_fl", "Transform3D:quaternion"))
     assert len(q) == n
@@ -614,9 +724,9 @@ def test_no_extras_logs_error_and_input_only(tmp_path):
     rec = Recorder(path, "bare", {}, _synthetic_reference(trial), 1, KINEMATIC)
     rec.log_trial(1, trial, {"trial": 1, "rms_error": 0.1, "failed": "text is not logged"})
     rec.close()
-    groups = {e.split("/")[2] for e in _entities(path) if e.startswith("/signals/")}
-    assert groups == {"error", "input"}
-    assert _static(path, f"/signals/input/{trial_path(1)}", "SeriesLines:names") == ["v", "omega"]
+    assert {e for e in _entities(path) if e.startswith("/signals/")} == {_signal_entity(1)}
+    names = _first_row(path, _signal_entity(1), "SeriesLines:names")
+    assert names == [*ERROR, "v", "omega"]
     assert _static(path, "/metrics/per_trial", "SeriesLines:names") == ["rms_error"]
 
 
@@ -629,7 +739,7 @@ def test_failed_trial_path_skips_nan_rows(tmp_path):
     rec.close()
     strip = _static(path, f"/trials/path/{trial_path(1)}", "LineStrips2D:strips")[0]
     assert len(strip) == 30
-    assert len(_scalars(path, f"/signals/error/{trial_path(1)}")) == len(trial.time)
+    assert len(_scalars(path, _signal_entity(1))) == len(trial.time)
 
 
 # ---------------------------------------------------------------------------------------
@@ -763,12 +873,12 @@ def test_connect_streams_and_still_writes_file(run, rerun_cli, tmp_path):
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=10)
-    last = f"/signals/error/{trial_path(N_TRIALS)}"
+    last = _signal_entity(N_TRIALS)
     assert last in _entities(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the server's file may lack a footer
         assert last in _entities(served)
-        np.testing.assert_array_equal(_scalars(served, last), result.trials[-1].error)
+        np.testing.assert_array_equal(_signals(served, N_TRIALS, ERROR), result.trials[-1].error)
 
 
 # ---------------------------------------------------------------------------------------

@@ -24,17 +24,24 @@ trials never overwrite each other and views filter with a trailing `/**`):
 
 - /reference/path, /reference/start        static LineStrips2D / Points2D, x-y (m)
 - /trials/path/trial_NNN                   static LineStrips2D, the trial's x-y path (m)
-- /signals/error/trial_NNN                 e_x (m), e_y (m), e_theta (rad) on `time`
-- /signals/input/trial_NNN                 v (m/s), omega (rad/s), v_applied, omega_applied,
-                                           delta, delta_cmd_left/right, delta_left/right (rad),
-                                           wheel_speed_fl..rr (rad/s), saturated (0/1):
-                                           those present; the applied input drawn as a wide
-                                           faint band under the thin learned line
-- /signals/sector/trial_NNN                active sector (controller) index, 0-based
-- /signals/slip/trial_NNN                  tyres: sideslip, sideslip_kinematic,
-                                           slip_angle_fl..rr (rad), slip_ratio_fl..rr (1),
-                                           normal_force_fl..rr (N)
+- /signals/trial_NNN                       every registered signal on `time`, one channel
+                                           each, the groups of sim/channels.py side by side
+                                           in registry order (those present):
+                                           error e_x (m), e_y (m), e_theta (rad);
+                                           input v (m/s), omega (rad/s), v_applied,
+                                           omega_applied, delta, delta_cmd_left/right,
+                                           delta_left/right (rad), wheel_speed_fl..rr
+                                           (rad/s), saturated (0/1); sector (the active
+                                           controller, 0-based); slip sideslip,
+                                           sideslip_kinematic, slip_angle_fl..rr (rad),
+                                           slip_ratio_fl..rr (1), normal_force_fl..rr (N).
+                                           SeriesLines names and colours (the trial's; the
+                                           applied input fainter) on the first row; the
+                                           views pick their channels (visible_series) and
+                                           hold the shared styles as view defaults (the
+                                           applied input's wide band, the sector's steps)
 - /signals/other/trial_NNN                 any other extra a plant reports, by its key
+                                           (names and colours on the first row)
 - /metrics/per_trial                       every numeric metric, one channel each: rms_error,
                                            max_error, rms_position_error, final_error,
                                            wall_time, then the others (saturated_fraction,

@@ -79,6 +79,7 @@ _BAR_COLOR = rr.components.ColorBatch([(120, 170, 230)]).described(rr.BarChart.d
 BAR_COLOR_DESC, BAR_COLOR_ARROW = _BAR_COLOR.component_descriptor(), _BAR_COLOR.as_arrow_array()
 SCALARS = rr.Scalars.descriptor_scalars()
 SERIES_WIDTHS = rr.SeriesLines.descriptor_widths()
+SERIES_NAMES = rr.SeriesLines.descriptor_names()
 TEXT = rr.TextDocument.descriptor_text()
 _TEXT_TYPE = rr.components.TextBatch._ARROW_DATATYPE
 _MARKDOWN = rr.components.MediaTypeBatch("text/markdown").described(
@@ -111,6 +112,35 @@ def scalars_arrow(values: np.ndarray) -> pa.Array:
         if len(_OFFSETS) < 64:
             _OFFSETS[shape] = offsets
     return pa.ListArray.from_arrays(offsets, pa.array(values.ravel()), type=_SCALARS_TYPE)
+
+
+_FIRST_ROW: dict[tuple[int, int], list] = {}  # (rows, n) -> validity and offset buffers
+
+
+def first_row_column(values: pa.Array, rows: int) -> pa.Array:
+    """A component column of `rows` rows holding the batch `values` on row 0 and nothing
+    (null: not logged) on the others -- a style logged once, with the first sample, in the
+    same chunk as the data it styles. Row 0 is what rr.send_columns sends for a component
+    column partitioned as [len(values)]; the null rows are how a chunk stores "no value at
+    this row" (an empty list would be a logged empty batch). Built from its buffers (the
+    validity bitmap and offsets of a shape once), not with `mask=`, which imports
+    pyarrow.compute (~40 ms) on first use."""
+    key = (rows, len(values))
+    buffers = _FIRST_ROW.get(key)
+    if buffers is None:
+        valid = np.zeros(rows, bool)
+        valid[:1] = True
+        offsets = np.full(rows + 1, len(values), np.int32)
+        offsets[0] = 0
+        buffers = [
+            pa.py_buffer(np.packbits(valid, bitorder="little").tobytes()),
+            pa.py_buffer(offsets.tobytes()),
+        ]
+        if len(_FIRST_ROW) < 256:
+            _FIRST_ROW[key] = buffers
+    return pa.Array.from_buffers(
+        pa.list_(values.type), rows, buffers, null_count=max(rows - 1, 0), children=[values]
+    )
 
 
 _TRANSFORM_COLUMNS = list(

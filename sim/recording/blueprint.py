@@ -2,6 +2,12 @@
 
 One function, `blueprint(layout, xy_bounds)`, from the channel names a run logs per signal
 group (sim/channels.layout) and the x-y extent of the reference.
+
+A trial's registered signals are one entity, /signals/trial_NNN, with the channels of every
+group side by side (`signal_names`); each time-series view shows some of them (a
+`visible_series` default), and the display-only styles that are the same for every trial
+(the applied input's wide band, the sector's steps) are view defaults too, so a trial sends
+one chunk of signals (its colours and channel names on the first row).
 """
 
 from __future__ import annotations
@@ -9,7 +15,14 @@ from __future__ import annotations
 import rerun as rr
 import rerun.blueprint as rrb
 
-from sim.channels import WHEELS
+from sim.channels import SIGNALS, WHEELS
+
+SIGNALS_ROOT = "/signals"  # /signals/trial_NNN: every registered group's channels
+OTHER_ROOT = "/signals/other"  # /signals/other/trial_NNN: what no group registers
+# the signal views show the trials' entities, not the unregistered channels below them
+SIGNAL_CONTENTS = [f"+ {SIGNALS_ROOT}/**", f"- {OTHER_ROOT}/**"]
+APPLIED = frozenset(SIGNALS["applied_input"].channels)  # drawn as a band under the learned
+LEARNED_WIDTH, APPLIED_WIDTH = 1.5, 6.0  # UI points, the input views' lines
 
 # Per-channel views: (view title, signal group, channels shown). A view shows the chosen
 # channels of every trial (the others hidden by a view default), so each trial keeps its one
@@ -37,21 +50,36 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
 }
 
 
-def _channel_views(group: str, layout: dict[str, list[str]]) -> list[rrb.TimeSeriesView]:
-    names = layout.get(group, [])
+def signal_names(layout: dict[str, list[str]]) -> list[str]:
+    """The channels of /signals/trial_NNN, in order: every group's but "other", group
+    after group as `layout` (and sim.channels.group_columns) orders them."""
+    return [n for group, names in layout.items() if group != "other" for n in names]
+
+
+def _signal_view(title: str, names: list[str], shown: tuple[str, ...], **style) -> rrb.View:
+    """A time-series view of the channels `shown` of every trial's signal entity."""
+    return rrb.TimeSeriesView(
+        origin=SIGNALS_ROOT,
+        contents=SIGNAL_CONTENTS,
+        name=title,
+        defaults=[rr.SeriesLines.from_fields(visible_series=[n in shown for n in names], **style)],
+        plot_legend=rrb.PlotLegend(visible=False),
+    )
+
+
+def _channel_views(group: str, layout: dict[str, list[str]]) -> list[rrb.View]:
+    names = signal_names(layout)
+    present = set(layout.get(group, []))
     views = []
     for title, grp, shown in CHANNEL_VIEWS[group]:
-        mask = [n in shown for n in names]
-        if not any(mask):
+        if not present.intersection(shown):
             continue
-        views.append(
-            rrb.TimeSeriesView(
-                origin=f"/signals/{grp}",
-                name=title,
-                defaults=[rr.SeriesLines.from_fields(visible_series=mask)],
-                plot_legend=rrb.PlotLegend(visible=False),
-            )
-        )
+        style = {}
+        if grp == "input":
+            # learned input: a thin line; applied: a wide band under it (drawn fainter, the
+            # recorder's colours), so the two differ where a limit clipped the input
+            style["widths"] = [APPLIED_WIDTH if n in APPLIED else LEARNED_WIDTH for n in names]
+        views.append(_signal_view(title, names, shown, **style))
     return views
 
 
@@ -91,15 +119,16 @@ def blueprint(
         rrb.Tabs(*_channel_views("input", layout)),
         row_shares=[1, 1, 1, 1.3],
     )
-    sector = rrb.TimeSeriesView(
-        origin="/signals/sector",
-        name="Active sector (Figs. 5, 9)",
-        plot_legend=rrb.PlotLegend(visible=False),
+    sector = _signal_view(
+        "Active sector (Figs. 5, 9)",
+        signal_names(layout),
+        SIGNALS["sector"].channels,
+        interpolation_mode="StepAfter",  # a piecewise-constant index
     )
     more: list[rrb.View] = list(_channel_views("slip", layout))
     other = [
         rrb.TimeSeriesView(
-            origin="/signals/other",
+            origin=OTHER_ROOT,
             name="other plant channels",
             plot_legend=rrb.PlotLegend("RightTop"),
         )

@@ -17,7 +17,7 @@ import rerun.blueprint as rrb
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
-from sim.channels import SIGNALS, group_columns, layout
+from sim.channels import group_columns, layout
 from sim.colors import REFERENCE_RGB, grade, to_rgb8, trial_grade, trial_rgb8
 from sim.plant import World
 from sim.recording.arrow import (
@@ -29,8 +29,9 @@ from sim.recording.arrow import (
     MEDIA_DESC,
     SCALARS,
     SERIES_COLORS,
-    SERIES_WIDTHS,
+    SERIES_NAMES,
     TEXT,
+    first_row_column,
     log_static,
     scalars_arrow,
     send_chunk,
@@ -41,7 +42,13 @@ from sim.recording.arrow import (
     tinted,
     transform_arrow,
 )
-from sim.recording.blueprint import blueprint
+from sim.recording.blueprint import (
+    APPLIED,
+    OTHER_ROOT,
+    SIGNALS_ROOT,
+    blueprint,
+    signal_names,
+)
 from sim.recording.car import car_geometry, shape_batches, wheel_motion
 from sim.recording.surface import SurfaceLayout
 from sim.references import ReferenceSamples
@@ -67,9 +74,7 @@ TABLE_COLUMNS = (
     ("wall_time", "wall (s)"),
 )
 TABLE_ROWS = 200  # the table shows the newest this many trials (all of them in most runs)
-APPLIED = frozenset(SIGNALS["applied_input"].channels)  # drawn as a band under the learned
-LEARNED_WIDTH, APPLIED_WIDTH = 1.5, 6.0  # UI points
-APPLIED_ALPHA = 0x60  # of 0xFF
+APPLIED_ALPHA = 0x60  # of 0xFF: the applied input's band (its width: blueprint.py)
 
 
 def trial_path(k: int) -> str:
@@ -174,7 +179,7 @@ class Recorder:
         self._animated: set[int] = set()
         self._last: tuple[int, TrialData] | None = None
         self._metric_names: list[str] = []  # channel names of /metrics/per_trial
-        self._series_parts: dict[tuple, list] = {}  # cached SeriesLines name batches
+        self._series_parts: dict[tuple, pa.Array] = {}  # the SeriesLines names columns
         self._applied: dict[tuple[str, ...], np.ndarray | None] = {}
         self._metric_rows: list[str] = []  # the metrics table, one markdown row per trial
         self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
@@ -308,41 +313,28 @@ class Recorder:
             static=True,
         )
 
-    def _series_style(self, entity: str, names: list[str], k: int, step: bool = False) -> None:
-        """Static SeriesLines of one trial's entity: channel names, the trial's colour on
-        every channel, step interpolation for piecewise-constant signals. The names batch
-        is built once per channel list (the SDK's archetype path costs several times more)."""
-        key = (tuple(names), step)
-        parts = self._series_parts.get(key)
-        if parts is None:
-            batches = [rr.components.NameBatch(names).described(rr.SeriesLines.descriptor_names())]
-            if step:
-                batches.append(
-                    rr.components.InterpolationModeBatch("StepAfter").described(
-                        rr.SeriesLines.descriptor_interpolation_mode()
-                    )
-                )
-            parts = [(b.component_descriptor(), b.as_arrow_array()) for b in batches]
-            self._series_parts[key] = parts
+    def _series_style(self, names: list[str], k: int, rows: int) -> dict:
+        """The SeriesLines of one trial's signal entity as columns of its data chunk, on the
+        first row only (a time series keeps a style logged with its first sample for the
+        whole line; a test in tests/test_recording.py reads it back there): the channel
+        names, and the trial's colour on every channel, the applied inputs fainter. One
+        chunk per entity and trial instead of a data chunk and a static style message; the
+        display styles shared by every trial (widths, step interpolation) are the views'
+        defaults (sim/recording/blueprint.py). The names column is built once."""
+        key = (tuple(names), rows)
+        name_column = self._series_parts.get(key)
+        if name_column is None:
+            name_column = first_row_column(pa.array(names, pa.string()), rows)
+            self._series_parts[key] = name_column
         r, g, b = self._color(k)
         rgb = (r << 24) | (g << 16) | (b << 8)
         applied = self._applied_mask(tuple(names))
         if applied is None:
             packed = np.full(len(names), rgb | 0xFF, np.uint32)
-            self._static(entity, {**dict(parts), SERIES_COLORS: pa.array(packed, pa.uint32())})
-            return
-        # learned input: a thin opaque line; applied: a wide faint band under it, so the two
-        # differ where a limit clipped the input (same trial colour, as everywhere)
-        packed = np.where(applied, rgb | APPLIED_ALPHA, rgb | 0xFF).astype(np.uint32)
-        widths = np.where(applied, APPLIED_WIDTH, LEARNED_WIDTH).astype(np.float32)
-        self._static(
-            entity,
-            {
-                **dict(parts),
-                SERIES_COLORS: pa.array(packed, pa.uint32()),
-                SERIES_WIDTHS: pa.array(widths, pa.float32()),
-            },
-        )
+        else:
+            packed = np.where(applied, rgb | APPLIED_ALPHA, rgb | 0xFF).astype(np.uint32)
+        colors = first_row_column(pa.array(packed, pa.uint32()), rows)
+        return {SERIES_NAMES: name_column, SERIES_COLORS: colors}
 
     def _applied_mask(self, names: tuple[str, ...]) -> np.ndarray | None:
         """Which channels are applied inputs, or None when the list has none."""
@@ -385,16 +377,21 @@ class Recorder:
         color = self._color(k)
         times = self._times(np.asarray(trial.time, float))
 
-        logged: dict[str, list[str]] = {}
-        for group, (names, values) in group_columns(trial).items():
-            logged[group] = names
-            entity = f"/signals/{group}/{leaf}"
-            self._send(entity, times, {SCALARS: scalars_arrow(values)})
-            self._series_style(entity, names, k, step=group == "sector")
-        if logged != self._layout:
-            # the channels differ from what the blueprint expected: re-send it
+        groups = group_columns(trial)
+        logged = {group: names for group, (names, _) in groups.items()}
+        if list(logged.items()) != list(self._layout.items()):
+            # the channels (or their order) differ from what the blueprint expected: re-send
             self._layout = logged
             rec.send_blueprint(self._blueprint(), make_active=True, make_default=True)
+        # every registered group side by side in one entity (the views pick channels)
+        main = [values for group, (_, values) in groups.items() if group != "other"]
+        values = main[0] if len(main) == 1 else np.hstack(main)
+        style = self._series_style(signal_names(logged), k, len(values))
+        self._send(f"{SIGNALS_ROOT}/{leaf}", times, {SCALARS: scalars_arrow(values), **style})
+        if "other" in groups:
+            names, values = groups["other"]
+            style = self._series_style(names, k, len(values))
+            self._send(f"{OTHER_ROOT}/{leaf}", times, {SCALARS: scalars_arrow(values), **style})
 
         finite = np.all(np.isfinite(trial.state[:, :2]), axis=1)
         xy = np.asarray(trial.state[finite, :2], float)
