@@ -55,11 +55,13 @@ from sim.references import ReferenceSamples
 
 APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
-# the summaries over trials (error surface, convergence chart, metrics table) are
-# re-logged after trial 1, every SUMMARY_EVERY-th, the last (and a failed one) and at
-# close(): re-sending them whole after every trial cost a chunk each per trial (the surface
-# alone was a tenth of the recorder's time); a killed run's summaries lack at most the
-# SUMMARY_EVERY - 1 trials before the kill (their signals and metrics are all in the file)
+# the summaries over trials (error surface, convergence chart, metrics table) and the
+# per-trial metric rows are sent after trial 1, every SUMMARY_EVERY-th, the last (and a
+# failed one) and at close(): re-sending the summaries whole after every trial cost a chunk
+# each per trial (the surface alone was a tenth of the recorder's time), and a chunk per
+# metric row was a fifth of a trial's chunks; a killed run's recording lacks the metrics
+# and summaries of at most the SUMMARY_EVERY - 1 trials before the kill (their signals and
+# paths are in the file; the run directory's store holds their metrics)
 SUMMARY_EVERY = 5
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
 METRICS = "/metrics/per_trial"  # every numeric metric, one row per trial on `trial`
@@ -180,8 +182,10 @@ class Recorder:
         self._last: tuple[int, TrialData] | None = None
         self._metric_names: list[str] = []  # channel names of /metrics/per_trial
         self._series_parts: dict[tuple, pa.Array] = {}  # the SeriesLines names columns
+        self._color_columns: dict[tuple, dict[int, pa.Array]] = {}  # names -> trial -> colours
         self._applied: dict[tuple[str, ...], np.ndarray | None] = {}
         self._metric_rows: list[str] = []  # the metrics table, one markdown row per trial
+        self._metric_pending: list[tuple[int, list[float]]] = []  # rows not yet sent
         self._wheel_shapes: list[tuple[str, dict]] | None = None  # cached wheel components
         self._body_shapes: dict | None = None  # cached body components (colour replaced)
         self._colors: dict[int, tuple[int, int, int]] = {}  # trial -> RGB 0..255
@@ -219,7 +223,7 @@ class Recorder:
                     "run without --connect"
                 ) from None
         else:
-            self.rec.flush()
+            self._flush()
 
     def _color(self, k: int) -> tuple[int, int, int]:
         """trial_rgb8(k, n_trials); those of trials 1..n_trials computed at once (the same
@@ -320,12 +324,28 @@ class Recorder:
         names, and the trial's colour on every channel, the applied inputs fainter. One
         chunk per entity and trial instead of a data chunk and a static style message; the
         display styles shared by every trial (widths, step interpolation) are the views'
-        defaults (sim/recording/blueprint.py). The names column is built once."""
+        defaults (sim/recording/blueprint.py). The names column is built once, the colour
+        columns of all trials at the first."""
         key = (tuple(names), rows)
         name_column = self._series_parts.get(key)
         if name_column is None:
             name_column = first_row_column(pa.array(names, pa.string()), rows)
             self._series_parts[key] = name_column
+        columns = self._color_columns.get(key)
+        if columns is None:
+            # every announced trial's colour column at once: the same arrays as one per
+            # trial, built in one loop instead of a little pyarrow work in each trial
+            first = range(1, min(self.n_trials, 10_000) + 1)  # as _color: bounded
+            columns = self._color_columns[key] = {
+                j: self._color_column(names, j, rows) for j in first
+            }
+        colors = columns.get(k)
+        if colors is None:  # a trial beyond the announced ones
+            colors = self._color_column(names, k, rows)
+        return {SERIES_NAMES: name_column, SERIES_COLORS: colors}
+
+    def _color_column(self, names: list[str], k: int, rows: int) -> pa.Array:
+        """Trial k's colour on every channel (the applied inputs fainter), first row only."""
         r, g, b = self._color(k)
         rgb = (r << 24) | (g << 16) | (b << 8)
         applied = self._applied_mask(tuple(names))
@@ -333,8 +353,7 @@ class Recorder:
             packed = np.full(len(names), rgb | 0xFF, np.uint32)
         else:
             packed = np.where(applied, rgb | APPLIED_ALPHA, rgb | 0xFF).astype(np.uint32)
-        colors = first_row_column(pa.array(packed, pa.uint32()), rows)
-        return {SERIES_NAMES: name_column, SERIES_COLORS: colors}
+        return first_row_column(pa.array(packed, pa.uint32()), rows)
 
     def _applied_mask(self, names: tuple[str, ...]) -> np.ndarray | None:
         """Which channels are applied inputs, or None when the list has none."""
@@ -403,15 +422,17 @@ class Recorder:
         if self.animated(k) or trial.failed:
             self._animate(k, trial)
         self._last = (k, trial)
+        # blocking: the trial is in the file before the next one runs (kill-safe)
         self._flush()
 
     def _log_metrics(self, k: int, metrics: dict) -> None:
         """Every numeric metric of trial k as one row of /metrics/per_trial on `trial`: the
         named ones (METRIC_ORDER) first, then those a plant or law adds (saturated_fraction,
-        slip peaks, ...) in first-seen order (NaN where a trial lacks one). One entity, one
-        chunk per trial (an entity per metric cost a chunk each to send and to flush). The
-        table row and the chart's bar are kept for _log_summaries."""
-        trials = {"trial": pa.array([k], pa.int64())}  # what rr.TimeColumn(sequence=[k]) sends
+        slip peaks, ...) in first-seen order (NaN where a trial lacks one). One entity; the
+        rows are kept and sent with the summaries (_send_metric_rows), a chunk for the
+        trials since the last one instead of a chunk per trial (the table and chart, which
+        show the same numbers, are re-logged then too). The table row and the chart's bar
+        are kept for _log_summaries."""
         numeric = {
             key: float(v)
             for key, v in metrics.items()
@@ -426,15 +447,27 @@ class Recorder:
         if new:
             self._metric_names += new
             self.rec.log(METRICS, rr.SeriesLines(names=self._metric_names), static=True)
-        row = np.array([numeric.get(key, math.nan) for key in self._metric_names])
-        self._send(METRICS, trials, {SCALARS: scalars_arrow(row[None])})
+        self._metric_pending.append((k, [numeric.get(key, math.nan) for key in self._metric_names]))
         self._add_table_row(k, numeric, metrics.get("failed"))
         self._trials.append(k)
         self._rms.append(numeric.get("rms_error", math.nan))
 
+    def _send_metric_rows(self) -> None:
+        """The metric rows kept since the last call, one chunk per run of rows of one
+        width (a row has the channels known at its trial)."""
+        rows, self._metric_pending = self._metric_pending, []
+        while rows:
+            width = len(rows[0][1])
+            n = next((i for i, (_, r) in enumerate(rows) if len(r) != width), len(rows))
+            part, rows = rows[:n], rows[n:]
+            # what rr.TimeColumn("trial", sequence=...) sends
+            trials = {"trial": pa.array([k for k, _ in part], pa.int64())}
+            self._send(METRICS, trials, {SCALARS: scalars_arrow(np.array([r for _, r in part]))})
+
     def _log_summaries(self) -> None:
-        """The error surface, the convergence chart and the metrics table of every trial
-        so far, each re-logged static."""
+        """The metric rows kept so far; the error surface, the convergence chart and the
+        metrics table of every trial so far, each re-logged static."""
+        self._send_metric_rows()
         self._log_surface()
         self._log_table()
         values = _log10(np.array(self._rms))
@@ -565,8 +598,8 @@ class Recorder:
             return
         if self._last is not None:
             self._animate(*self._last)
-        if self._surface_logged < len(self._surface):  # a run that stopped early
-            self._log_summaries()
+        if self._surface_logged < len(self._surface) or self._metric_pending:
+            self._log_summaries()  # a run that stopped early
         self._flush()
         self.rec.disconnect()
         self._closed = True
