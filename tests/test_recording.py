@@ -52,6 +52,7 @@ from sim.recording.arrow import (
     text_arrow,
     tinted,
 )
+from sim.recording.recorder import percentile_linear
 from sim.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
@@ -289,15 +290,25 @@ def test_convergence_chart_and_error_surface(run):
     # every trial starts on the reference: ||e(0)|| = 0 is drawn at the floor 1e-12
     expected = np.log10(np.maximum(norm, LOG10_FLOOR)).astype(np.float32)
     np.testing.assert_array_equal(got, expected)  # stored as float32
-    # the colour scale: a bar with the surface's colour map and value range, from its top
-    # (the range's high end) down to the low end
+    # the colour scale: a bar with the surface's colour map, from 1 at its top to 0 at its
+    # bottom over its own range [0, 1]; a tick label v sits at the bar's height where its
+    # normalised value is (v - lo) / (hi - lo), so the bar's colour there is the surface's
+    # colour for v (a colour map depends only on where a value lies in its range)
     lo, hi = _static(path, "/error_surface/log10_norm", "DepthImage:depth_range")[0]
-    assert _static(path, "/error_surface/colorbar", "DepthImage:depth_range")[0] == [lo, hi]
+    assert _static(path, "/error_surface/colorbar", "DepthImage:depth_range")[0] == [0.0, 1.0]
     for ent in ("/error_surface/log10_norm", "/error_surface/colorbar"):
         assert _static(path, ent, "DepthImage:colormap") == VIRIDIS
     bar = _static(path, "/error_surface/colorbar", "DepthImage:buffer")[0]
     bar = np.frombuffer(bytes(bar), np.float32)
-    np.testing.assert_allclose([bar[0], bar[-1]], [hi, lo], rtol=1e-6)
+    np.testing.assert_allclose(bar, np.linspace(1.0, 0.0, len(bar)), atol=1e-7)  # float32
+    (bar_scale,) = _static(path, "/error_surface/colorbar", "Transform3D:scale")
+    height = bar_scale[1] * len(bar)  # the bar's rows are BAR_ROWS of this height
+    labels = _static(path, "/error_surface/colorbar_axis", "Points2D:labels")
+    at = [p[1] for p in _static(path, "/error_surface/colorbar_axis", "Points2D:positions")]
+    v = np.array([float(x) for x in labels])  # round tick values, printed exactly by :g
+    assert len(v) >= 2 and lo <= v.min() and v.max() <= hi
+    # float32 positions: to 1e-6 of the bar's height
+    np.testing.assert_allclose(at, (hi - v) / (hi - lo) * height, rtol=0, atol=1e-6 * height)
     # time in seconds: the image's columns span [0, T] of the trial, and each time tick
     # label "X s" sits at x = X
     (scale,) = _static(path, "/error_surface/log10_norm", "Transform3D:scale")
@@ -406,6 +417,18 @@ def test_fast_labelled_points_path_equals_sdk():
     assert got.keys() == want.keys()
     for desc in want:
         assert got[desc].equals(want[desc]), desc
+
+
+def test_percentile_equals_numpy():
+    # the error surface's colour range starts at the 5th percentile: the recorder's
+    # partition-based one must give np.percentile's value bit for bit (float32 as the
+    # surface, float64; random sizes and quantiles, the ends included)
+    rng = np.random.default_rng(7)
+    for i in range(400):
+        x = rng.normal(size=int(rng.integers(1, 3000))) * 10 ** rng.uniform(-3, 3)
+        x = x.astype(np.float32 if i % 2 else np.float64)
+        q = (5.0, 0.0, 100.0, float(rng.uniform(0, 100)))[i % 4]
+        assert percentile_linear(x, q) == float(np.percentile(x, q)), (x.size, x.dtype, q)
 
 
 def test_first_row_style_column_equals_sdk():

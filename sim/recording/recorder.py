@@ -134,6 +134,24 @@ def _surface_columns(n_samples: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n_samples - 1, SURFACE_MAX_COLUMNS)).astype(int))
 
 
+def percentile_linear(x: np.ndarray, q: float) -> float:
+    """np.percentile(x, q) of a flat float array without NaN (its default, linear method):
+    the same arithmetic on the two order statistics it interpolates, found with
+    np.partition. np.percentile's Python layers cost ~0.5 ms a call after a trial's physics
+    (tests/test_recording.py checks the two agree bit for bit)."""
+    n = x.size
+    virtual = (n - 1) * (q / 100)
+    if virtual >= n - 1:
+        return float(x.max())
+    prev = int(math.floor(virtual))
+    part = np.partition(x, [prev, prev + 1])
+    a, b = part[prev], part[prev + 1]
+    t = virtual - prev
+    # numpy's _lerp: a + (b - a) t, or b - (b - a)(1 - t) for t >= 0.5, in x's dtype
+    diff = b - a
+    return float(b - diff * (1 - t) if t >= 0.5 else a + diff * t)
+
+
 def _log10(x: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         return np.log10(np.maximum(x, LOG10_FLOOR))
@@ -520,7 +538,7 @@ class Recorder:
         finite = values[np.isfinite(values)]
         # colour range: the 5th percentile up, so the exact zeros at t = 0 (every trial
         # starts on the reference; log10 -> LOG10_FLOOR) do not wash the map out
-        lo = float(np.percentile(finite, 5)) if finite.size else 0.0
+        lo = float(percentile_linear(finite, 5)) if finite.size else 0.0
         hi = float(finite.max()) if finite.size else 1.0
         for entity, components in self._surface_layout.entities(
             values, lo, max(hi, lo + 1e-6)

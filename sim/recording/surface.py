@@ -4,8 +4,10 @@ image in a 2D view, with time in seconds across, trials down, and a colour bar.
 A 2D view has no axes of its own, so the scales are drawn: the image is stretched to span
 x in [0, T] s (its C columns evenly over the trial) and y in [0, H] with one row of height
 H / n_trials per trial (trial 1 at the top); tick labels are points with text; the colour
-bar is a second depth image with the same colour map and value range, so a colour means
-the same log10 ||e|| in both.
+bar is a second depth image with the same colour map, its values running from 1 at the top
+to 0 over the range [0, 1], logged once: a colour map depends only on where a value lies in
+its range, so a colour of the bar at height y means the log10 ||e|| that its tick labels,
+placed by the surface's current range, give there.
 """
 
 from __future__ import annotations
@@ -70,7 +72,13 @@ class SurfaceLayout:
                 rr.Transform3D(
                     translation=[self.bar_x, 0.0, 0.0],
                     scale=[self.bar_w, self.height / BAR_ROWS, 1.0],
-                )
+                ),
+                rr.DepthImage(
+                    np.linspace(1.0, 0.0, BAR_ROWS, dtype=np.float32)[:, None],
+                    meter=1.0,
+                    colormap=COLORMAP,
+                    depth_range=[0.0, 1.0],
+                ),
             ],
             "/error_surface/time_axis": [
                 rr.Points2D(
@@ -99,8 +107,9 @@ class SurfaceLayout:
 
     def entities(self, values: np.ndarray, lo: float, hi: float) -> dict[str, dict]:
         """Entity -> components (descriptor -> Arrow array, for a static log) re-logged with
-        the surface: the image of values (trial, column) and the colour bar, both mapped over
-        [lo, hi]; trial and colour ticks. What rr.DepthImage(values, meter=1,
+        the surface: the image of values (trial, column) mapped over [lo, hi]; the trial
+        ticks and the colour bar's ticks (value v at the bar's height for (v - lo) / (hi -
+        lo)). What rr.DepthImage(values, meter=1,
         colormap=COLORMAP, depth_range=[lo, hi]) and rr.Points2D(positions, labels=...,
         radii=..., colors=[TICK_RGBA], show_labels=True) give, built directly
         (sim/recording/arrow.py; the SDK's archetypes cost ~1 ms a summary)."""
@@ -110,7 +119,6 @@ class SurfaceLayout:
                 radii=[0.004 * self.width], colors=[TICK_RGBA], show_labels=True
             )
         n = len(values)
-        bar = np.linspace(hi, lo, BAR_ROWS, dtype=np.float32)[:, None]
         # trial 1, then whole round multiples (step >= 1) far enough below it to keep
         # the labels apart
         # the label spacing follows the full height (n_trials rows), so labels stay apart
@@ -126,7 +134,6 @@ class SurfaceLayout:
         cy = (hi - cv) / max(hi - lo, 1e-12) * self.height
         return {
             "/error_surface/log10_norm": depth_image_arrow(values, (lo, hi), self._depth),
-            "/error_surface/colorbar": depth_image_arrow(bar, (lo, hi), self._depth),
             "/error_surface/trial_axis": labelled_points_arrow(
                 np.column_stack([np.full(len(trials), -0.07 * self.width), ty]),
                 [f"trial {int(k)}" for k in trials],
