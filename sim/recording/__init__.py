@@ -85,6 +85,7 @@ from sim.recording.car import (
     mjcf_car,
     shape_batches,
     wheel_motion,
+    wheels_motion,
 )
 from sim.recording.recorder import (
     APP_ID,
@@ -116,4 +117,5 @@ __all__ = [
     "shape_batches",
     "trial_path",
     "wheel_motion",
+    "wheels_motion",
 ]

@@ -150,9 +150,18 @@ _TRANSLATION, _QUATERNION = (c.component_descriptor() for c in _TRANSFORM_COLUMN
 _TRANSLATION_TYPE, _QUATERNION_TYPE = (c.as_arrow_array().type for c in _TRANSFORM_COLUMNS)
 
 
+_ROW_OFFSETS: dict[int, pa.Array] = {}  # rows -> offsets of one item per row
+
+
 def transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
     """Transform3D columns, one row per sample, of translations (S, 3) and quaternions
     (S, 4) x, y, z, w: what rr.Transform3D.columns(translation=, quaternion=) sends."""
+    rows = len(translation)
+    offsets = _ROW_OFFSETS.get(rows)
+    if offsets is None:  # the same for every trial of a run
+        offsets = pa.array(np.arange(rows + 1, dtype=np.int32))
+        if len(_ROW_OFFSETS) < 64:
+            _ROW_OFFSETS[rows] = offsets
     out = {}
     for desc, kind, values in (
         (_TRANSLATION, _TRANSLATION_TYPE, translation),
@@ -160,7 +169,6 @@ def transform_arrow(translation: np.ndarray, quaternion: np.ndarray) -> dict:
     ):
         values = np.asarray(values, np.float32)
         inner = pa.FixedSizeListArray.from_arrays(pa.array(values.ravel()), type=kind.value_type)
-        offsets = pa.array(np.arange(len(values) + 1, dtype=np.int32))
         out[desc] = pa.ListArray.from_arrays(offsets, inner, type=kind)
     return out
 

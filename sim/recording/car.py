@@ -272,10 +272,12 @@ def car_geometry(world: World) -> CarGeometry:
 
 
 def _quat_axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Quaternions x, y, z, w (N, 4) for rotations by angle (N,) rad about a unit axis."""
+    """Quaternions x, y, z, w (N, 4) for rotations by angle (N,) rad about a unit axis (3,)
+    or one axis per row (N, 3)."""
     half = 0.5 * np.asarray(angle, float)
     s = np.sin(half)[:, None]
-    return np.concatenate([s * np.asarray(axis, float)[None, :], np.cos(half)[:, None]], axis=1)
+    axis = np.asarray(axis, float)
+    return np.concatenate([s * np.atleast_2d(axis), np.cos(half)[:, None]], axis=1)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -294,10 +296,12 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vector v (3,) by each quaternion of q (N, 4): (N, 3)."""
+    """Rotate vector v (3,), or one vector per row (N, 3), by each quaternion of q (N, 4):
+    (N, 3)."""
     u, w = q[:, :3], q[:, 3:4]
+    v = np.atleast_2d(v)
     t = 2.0 * _cross(u, np.broadcast_to(v, u.shape))
-    return v[None, :] + w * t + _cross(u, t)
+    return v + w * t + _cross(u, t)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -310,7 +314,13 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray]:
     """Translation (S, 3) m and rotation (S, 4) x, y, z, w of a wheel part in the car frame
-    over a trial.
+    over a trial (wheels_motion of this one wheel)."""
+    return wheels_motion((wheel,), trial)[0]
+
+
+def wheels_motion(wheels: Sequence[Wheel], trial: TrialData) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per wheel, translation (S, 3) m and rotation (S, 4) x, y, z, w of the wheel part in
+    the car frame over a trial; the quaternion arithmetic of all wheels in one pass.
 
     Steer angle: the knuckle angle (delta_left / delta_right), else the Ackermann split
     (eq. 21) of the bicycle angle delta, else 0. Spin angle: the integrated wheel_speed
@@ -318,36 +328,42 @@ def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray
     R_steer about the pivot and then spins by R_spin about its hub, so a part point p maps
     to pivot + R_steer hub + R_steer R_spin (p - hub), hub = centre - pivot.
     """
-    n = len(trial.time)
+    n, w = len(trial.time), len(wheels)
     ex = trial.extras
     z_axis, y_axis = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
-    steer = np.zeros(n)
-    if wheel.steer_axis is not None:
-        left = wheel.name.endswith("l")
-        key = "delta_left" if left else "delta_right"
-        if key in ex:
-            steer = np.asarray(ex[key], float)
-        elif "delta" in ex:
-            pair = ackermann_angles(ex["delta"], wheel.pivot[0], 2.0 * abs(wheel.pivot[1]))
-            steer = np.asarray(pair[0] if left else pair[1], float)
-    q_steer = _quat_axis_angle(
-        wheel.steer_axis if wheel.steer_axis is not None else z_axis, np.nan_to_num(steer)
-    )
-    rate = np.zeros(n)
-    if wheel.spin_axis is not None:
-        idx = WHEELS.index(wheel.name) if wheel.name in WHEELS else -1
-        speed = ex.get("wheel_speed")
-        if speed is not None and 0 <= idx < np.shape(speed)[1]:
-            rate = np.asarray(speed, float)[:, idx]
-        elif "applied_input" in ex:
-            rate = np.asarray(ex["applied_input"], float)[:, 0] / wheel.radius
+    steer, rate = np.zeros((w, n)), np.zeros((w, n))
+    steer_axes, spin_axes = np.empty((w, 3)), np.empty((w, 3))
+    for i, wheel in enumerate(wheels):
+        steer_axes[i] = wheel.steer_axis if wheel.steer_axis is not None else z_axis
+        spin_axes[i] = wheel.spin_axis if wheel.spin_axis is not None else y_axis
+        if wheel.steer_axis is not None:
+            left = wheel.name.endswith("l")
+            key = "delta_left" if left else "delta_right"
+            if key in ex:
+                steer[i] = np.asarray(ex[key], float)
+            elif "delta" in ex:
+                pair = ackermann_angles(ex["delta"], wheel.pivot[0], 2.0 * abs(wheel.pivot[1]))
+                steer[i] = np.asarray(pair[0] if left else pair[1], float)
+        if wheel.spin_axis is not None:
+            idx = WHEELS.index(wheel.name) if wheel.name in WHEELS else -1
+            speed = ex.get("wheel_speed")
+            if speed is not None and 0 <= idx < np.shape(speed)[1]:
+                rate[i] = np.asarray(speed, float)[:, idx]
+            elif "applied_input" in ex:
+                rate[i] = np.asarray(ex["applied_input"], float)[:, 0] / wheel.radius
     rate = np.nan_to_num(rate)
-    phi = np.r_[0.0, np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(trial.time))]
-    q_spin = _quat_axis_angle(wheel.spin_axis if wheel.spin_axis is not None else y_axis, phi)
+    phi = np.zeros((w, n))
+    phi[:, 1:] = np.cumsum(0.5 * (rate[:, 1:] + rate[:, :-1]) * np.diff(trial.time), axis=1)
+    # every wheel's samples as rows: (w * n, ...)
+    q_steer = _quat_axis_angle(np.repeat(steer_axes, n, axis=0), np.nan_to_num(steer).ravel())
+    q_spin = _quat_axis_angle(np.repeat(spin_axes, n, axis=0), phi.ravel())
     quat = _quat_mul(q_steer, q_spin)
-    hub = wheel.center - wheel.pivot
-    translation = wheel.pivot[None, :] + _rotate(q_steer, hub) - _rotate(quat, hub)
-    return translation, quat
+    pivot = np.repeat(np.array([wh.pivot for wh in wheels], float).reshape(w, 3), n, axis=0)
+    hub = np.repeat(
+        np.array([wh.center - wh.pivot for wh in wheels], float).reshape(w, 3), n, axis=0
+    )
+    translation = pivot + _rotate(q_steer, hub) - _rotate(quat, hub)
+    return [(translation[i * n : (i + 1) * n], quat[i * n : (i + 1) * n]) for i in range(w)]
 
 
 def shape_batches(shapes: Sequence[Shape], rgba: Sequence[int] | None = None) -> list:

@@ -49,7 +49,7 @@ from sim.recording.blueprint import (
     blueprint,
     signal_names,
 )
-from sim.recording.car import car_geometry, shape_batches, wheel_motion
+from sim.recording.car import car_geometry, shape_batches, wheels_motion
 from sim.recording.surface import SurfaceLayout
 from sim.references import ReferenceSamples
 
@@ -582,9 +582,8 @@ class Recorder:
             alpha = car.body[0].rgba[3]
             self._static(root, tinted(self._body_shapes, (*self._color(k), alpha)))
         sub = trial if ok.all() else _subset(trial, ok)
-        for wheel in car.wheels:
-            entity = f"{root}/wheel_{wheel.name}"
-            self._send(entity, times, transform_arrow(*wheel_motion(wheel, sub)))
+        for wheel, motion in zip(car.wheels, wheels_motion(car.wheels, sub), strict=True):
+            self._send(f"{root}/wheel_{wheel.name}", times, transform_arrow(*motion))
         if self._wheel_shapes is None:  # the same for every animated trial: built once
             self._wheel_shapes = [
                 (
