@@ -274,7 +274,7 @@ def test_metrics_on_trial_timeline(run):
 def test_convergence_chart_and_error_surface(run):
     path, samples, result = run
     rms = np.array([m["rms_error"] for m in result.metrics])
-    # re-logged after trial 1 and the last (SUMMARY_EVERY = 5 > N_TRIALS = 3), the last
+    # re-logged after trial 1 and the last (SUMMARY_EVERY = 10 > N_TRIALS = 3), the last
     # version complete
     charts = _column(path, "/convergence/log10_rms_error", "BarChart:values", static=True)
     assert SUMMARY_EVERY > N_TRIALS

@@ -57,12 +57,14 @@ APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
 # the summaries over trials (error surface, convergence chart, metrics table) and the
 # per-trial metric rows are sent after trial 1, every SUMMARY_EVERY-th, the last (and a
-# failed one) and at close(): re-sending the summaries whole after every trial cost a chunk
-# each per trial (the surface alone was a tenth of the recorder's time), and a chunk per
-# metric row was a fifth of a trial's chunks; a killed run's recording lacks the metrics
-# and summaries of at most the SUMMARY_EVERY - 1 trials before the kill (their signals and
-# paths are in the file; the run directory's store holds their metrics)
-SUMMARY_EVERY = 5
+# failed one) and at close(): a summary re-sends its parts whole (the surface, the table
+# and the chart grow with the trials), about as much work as three trials' signals, and a
+# chunk per metric row was a fifth of a trial's chunks. Every 10th, as the car animation
+# by default (recording.world_every): a live viewer's summaries are at most 9 trials old,
+# and a killed run's recording lacks the metrics and summaries of at most the 9 trials
+# before the kill (their signals and paths are in the file, their metrics in the run
+# directory's store)
+SUMMARY_EVERY = 10
 LOG10_FLOOR = 1e-12  # ||e|| below this is drawn as this in the log10 views
 METRICS = "/metrics/per_trial"  # every numeric metric, one row per trial on `trial`
 METRIC_ORDER = ("rms_error", "max_error", "rms_position_error", "final_error", "wall_time")
@@ -327,6 +329,7 @@ class Recorder:
             )
         for entity, parts in self._surface_layout.static_entities().items():
             rec.log(entity, *parts, static=True)
+        self._static("/error_surface/colorbar", self._surface_layout.colorbar())
         rec.log(
             "/world/reference",
             rr.LineStrips3D(

@@ -55,6 +55,7 @@ class SurfaceLayout:
         self.bar_w = 0.04 * self.width
         self._depth: dict | None = None  # constant components, built on first use
         self._ticks: dict = {}
+        self._trial_labels: list[str] | None = None  # the trial ticks last returned
 
     def bounds(self) -> tuple[float, float, float, float]:
         """x_min, x_max, y_min, y_max of the 2D view (labels included)."""
@@ -72,12 +73,6 @@ class SurfaceLayout:
                 rr.Transform3D(
                     translation=[self.bar_x, 0.0, 0.0],
                     scale=[self.bar_w, self.height / BAR_ROWS, 1.0],
-                ),
-                rr.DepthImage(
-                    np.linspace(1.0, 0.0, BAR_ROWS, dtype=np.float32)[:, None],
-                    meter=1.0,
-                    colormap=COLORMAP,
-                    depth_range=[0.0, 1.0],
                 ),
             ],
             "/error_surface/time_axis": [
@@ -105,16 +100,28 @@ class SurfaceLayout:
             ],
         }
 
+    def colorbar(self) -> dict:
+        """The colour bar's image, logged once: rr.DepthImage(values 1 at the top to 0 at
+        the bottom (BAR_ROWS, 1), meter=1, colormap=COLORMAP, depth_range=[0, 1]) as Arrow
+        arrays (descriptor -> array, for a static log)."""
+        bar = np.linspace(1.0, 0.0, BAR_ROWS, dtype=np.float32)[:, None]
+        return depth_image_arrow(bar, (0.0, 1.0), self._depth_constant())
+
+    def _depth_constant(self) -> dict:
+        if self._depth is None:
+            self._depth = depth_image_constant(meter=1.0, colormap=COLORMAP)
+        return self._depth
+
     def entities(self, values: np.ndarray, lo: float, hi: float) -> dict[str, dict]:
         """Entity -> components (descriptor -> Arrow array, for a static log) re-logged with
         the surface: the image of values (trial, column) mapped over [lo, hi]; the trial
         ticks and the colour bar's ticks (value v at the bar's height for (v - lo) / (hi -
-        lo)). What rr.DepthImage(values, meter=1,
-        colormap=COLORMAP, depth_range=[lo, hi]) and rr.Points2D(positions, labels=...,
-        radii=..., colors=[TICK_RGBA], show_labels=True) give, built directly
-        (sim/recording/arrow.py; the SDK's archetypes cost ~1 ms a summary)."""
-        if self._depth is None:
-            self._depth = depth_image_constant(meter=1.0, colormap=COLORMAP)
+        lo)). What rr.DepthImage(values, meter=1, colormap=COLORMAP, depth_range=[lo, hi])
+        and rr.Points2D(positions, labels=..., radii=..., colors=[TICK_RGBA],
+        show_labels=True) give, built directly (sim/recording/arrow.py; the SDK's
+        archetypes cost ~1 ms a summary). The trial ticks only when they differ from the
+        last returned (a static entity keeps its last value)."""
+        if not self._ticks:
             self._ticks = points_constant(
                 radii=[0.004 * self.width], colors=[TICK_RGBA], show_labels=True
             )
@@ -132,13 +139,18 @@ class SurfaceLayout:
         ty = (trials - 0.5) * self.row
         cv = nice_ticks(lo, hi, most=6)
         cy = (hi - cv) / max(hi - lo, 1e-12) * self.height
-        return {
-            "/error_surface/log10_norm": depth_image_arrow(values, (lo, hi), self._depth),
-            "/error_surface/trial_axis": labelled_points_arrow(
+        depth = self._depth_constant()
+        out = {"/error_surface/log10_norm": depth_image_arrow(values, (lo, hi), depth)}
+        labels = [f"trial {int(k)}" for k in trials]
+        if labels != self._trial_labels:  # they change only when a tick's row fills in
+            self._trial_labels = labels
+            out["/error_surface/trial_axis"] = labelled_points_arrow(
                 np.column_stack([np.full(len(trials), -0.07 * self.width), ty]),
-                [f"trial {int(k)}" for k in trials],
+                labels,
                 self._ticks,
-            ),
+            )
+        return {
+            **out,
             "/error_surface/colorbar_axis": labelled_points_arrow(
                 np.column_stack([np.full(len(cv), self.bar_x + 1.3 * self.bar_w), cy]),
                 [f"{v:g}" for v in cv],
