@@ -11,10 +11,17 @@ and per trial, the CPU time of both runs (all threads: rerun encodes and writes 
 own), and bytes per trial of the .rrd.
 Target: the recorder's own time at most 5 percent of the recorded run's wall time.
 
-Then, in the same process, the cost of sending one trial's signal groups through rerun's
-public columnar API (rr.send_columns with rr.Scalars.columns) against the recorder's Arrow
-fast path (sim/recording/arrow.py), the two alternated call by call: the reason the fast
-path stays (it is kept only while it is the cheaper one). No assertions.
+The recorder's own time is what a run waits for it: its calls, each log_trial's blocking
+flush (rerun's threads encode and write the trial before the next one runs) and close's
+footer. The extra wall time of the recorded run over the bare one is printed beside it: it
+also holds what rerun's threads and the recorder's memory traffic cost the physics.
+
+Then, in the same process, the cost of sending one trial's signal chunk (the Scalars of
+every channel and the channel names and colours on the first row) through rerun's public
+columnar API (rr.send_columns with rr.Scalars.columns and rr.SeriesLines.columns
+partitioned onto the first row) against the recorder's Arrow fast path
+(sim/recording/arrow.py), the two alternated call by call: the reason the fast path stays
+(it is kept only while it is the cheaper one). No assertions.
 
     python bench/bench_recording.py [--trials 30] [--reps 3] [--plant auto|mujoco|kinematic]
                                     [--dt 0.06]
@@ -36,7 +43,15 @@ from sim.channels import EXPERIMENT_CHANNELS, group_columns
 from sim.experiment import run_experiment
 from sim.params import PlantParams
 from sim.recording import Recorder
-from sim.recording.arrow import SCALARS, scalars_arrow, send_chunk, time_column
+from sim.recording.arrow import (
+    SCALARS,
+    SERIES_COLORS,
+    SERIES_NAMES,
+    first_row_column,
+    scalars_arrow,
+    send_chunk,
+    time_column,
+)
 from sim.references import ellipse, time_grid
 from sim.vehicle import VehicleParams
 
@@ -151,7 +166,10 @@ def main() -> None:
 
     b, r = statistics.median(bare), statistics.median(recorded)
     size = statistics.median(sizes)
-    print(f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, ratio {r / b:.3f}")
+    print(
+        f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, ratio {r / b:.3f} "
+        f"(the difference is {100 * (r - b) / r:.1f} % of the recorded run)"
+    )
     print(
         f"recorder's own time: {100 * statistics.median(share):.1f} % of the recorded run "
         f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial; "
@@ -177,43 +195,55 @@ def main() -> None:
     )
     pub, fast = columns_api_ratio(result.trials[-1])
     print(
-        f"one signal group, per call: rr.send_columns {1e6 * pub:.1f} us, fast path "
+        f"one trial's signal chunk, per call: rr.send_columns {1e6 * pub:.1f} us, fast path "
         f"{1e6 * fast:.1f} us, ratio {pub / fast:.2f}"
     )
 
 
 def columns_api_ratio(trial, reps: int = 200) -> tuple[float, float]:
-    """Median seconds per call of sending the trial's signal groups (one entity each)
-    through rr.send_columns and through the recorder's fast path, alternated call by call
-    into one scratch file."""
+    """Median seconds per call of sending the trial's signal chunk (every channel's
+    Scalars; names and colours on the first row) through rr.send_columns and through the
+    recorder's fast path, alternated call by call into one scratch file."""
+    import pyarrow as pa
     import rerun as rr
 
-    groups = list(group_columns(trial).items())
+    groups = group_columns(trial)
+    names = [n for g, (ns, _) in groups.items() if g != "other" for n in ns]
+    values = np.hstack([v for g, (_, v) in groups.items() if g != "other"])
+    colors = np.full(len(names), 0x3050A0FF, np.uint32)
     t = np.asarray(trial.time, float)
+    rows = [len(names)] + [0] * (len(t) - 1)  # the style on the first row only
     public, fast = [], []
     with tempfile.TemporaryDirectory() as tmp:
         rec = rr.RecordingStream("bench", recording_id="columns", send_properties=False)
         rec.set_sinks(rr.FileSink(str(Path(tmp) / "columns.rrd")))
         native = rec.to_native()
         for i in range(reps):
-            for group, (_, values) in groups:
-                t0 = time.perf_counter()
-                rec.send_columns(
-                    f"/public/{group}/{i}",
-                    indexes=[time_column(t)],
-                    columns=rr.Scalars.columns(scalars=values),
-                )
-                t1 = time.perf_counter()
-                send_chunk(
-                    native,
-                    f"/fast/{group}/{i}",
-                    {"time": time_column(t).as_arrow_array()},
-                    {SCALARS: scalars_arrow(values)},
-                )
-                t2 = time.perf_counter()
-                public.append(t1 - t0)
-                fast.append(t2 - t1)
-            rec.flush()
+            t0 = time.perf_counter()
+            rec.send_columns(
+                f"/public/{i}",
+                indexes=[time_column(t)],
+                columns=[
+                    *rr.Scalars.columns(scalars=values),
+                    *rr.SeriesLines.columns(names=names, colors=colors).partition(rows),
+                ],
+            )
+            t1 = time.perf_counter()
+            send_chunk(
+                native,
+                f"/fast/{i}",
+                {"time": time_column(t).as_arrow_array()},
+                {
+                    SCALARS: scalars_arrow(values),
+                    SERIES_NAMES: first_row_column(pa.array(names), len(t)),
+                    SERIES_COLORS: first_row_column(pa.array(colors), len(t)),
+                },
+            )
+            t2 = time.perf_counter()
+            public.append(t1 - t0)
+            fast.append(t2 - t1)
+            if i % 20 == 19:
+                rec.flush()
         rec.disconnect()
     return statistics.median(public), statistics.median(fast)
 

@@ -242,8 +242,8 @@ class Recorder:
                     "one with `rerun` (it listens on rerun+http://127.0.0.1:9876/proxy) or "
                     "run without --connect"
                 ) from None
-        else:
-            self._flush()
+        # file only: no flush here, the first log_trial's writes these with trial 1 (a run
+        # stopped before that closes the stream, which flushes them)
 
     def _color(self, k: int) -> tuple[int, int, int]:
         """trial_rgb8(k, n_trials); those of trials 1..n_trials computed at once (the same
