@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -67,6 +67,18 @@ class TrialController(Protocol):
     """The input of one trial as a function of time (s) and measured state [x, y, theta]."""
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class OpenLoop(Protocol):
+    """A trial controller whose input ignores the measured state (feedforward): its inputs
+    on the trial grid are known before the trial starts, so a plant may play them in one
+    call (sim.plant.SchedulePlayer) instead of being asked period by period."""
+
+    def open_loop_inputs(self, time: np.ndarray) -> np.ndarray:
+        """(S, 2) the inputs it gives at the times `time` (S,), the same bits as calling it
+        at each time."""
+        ...
 
 
 class LearningLaw(Protocol):
@@ -126,6 +138,27 @@ class _UniformTable:
             return i + 1, 0.0
         return i, frac
 
+    def rows(self, times: np.ndarray) -> np.ndarray:
+        """at(*index(t)) for every t of times (T,), at once: the same arithmetic elementwise
+        (IEEE, as in the scalar code), so the same bits. Shape (T, ...) of the rows."""
+        f = np.asarray(times, float) / self.dt
+        i = np.trunc(f)  # int(f): toward zero
+        frac = f - i
+        i = i.astype(np.intp)
+        last = i >= self.last
+        neg = i < 0
+        lo = frac < 1e-9
+        hi = frac > 1.0 - 1e-9
+        i = np.where(last, self.last, np.where(neg, 0, np.where(hi & ~lo, i + 1, i)))
+        frac = np.where(last | neg | lo | hi, 0.0, frac)
+        v = np.moveaxis(self.values, -2, 0)  # (S, ...) rows first
+        out = v[i].copy()
+        mix = frac != 0.0
+        if mix.any():
+            j, w = i[mix], frac[mix].reshape(-1, *([1] * (v.ndim - 1)))
+            out[mix] = v[j] * (1.0 - w) + v[j + 1] * w
+        return out
+
     def at(self, i: int, frac: float, table: np.ndarray | None = None) -> np.ndarray:
         v = self.values if table is None else table
         if frac == 0.0:
@@ -141,6 +174,10 @@ class FeedforwardController:
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         return self._table.at(*self._table.index(t))
+
+    def open_loop_inputs(self, time: np.ndarray) -> np.ndarray:
+        """(S, 2) u at each of the times `time` (the OpenLoop protocol), as __call__ gives it."""
+        return self._table.rows(time)
 
 
 class LawBase:

@@ -19,7 +19,10 @@ Checked, in order:
   step, never in a pose that looks valid;
 - plants that integrate a trial themselves (sim.plant.TrialIntegrator with
   integrates_trial): `simulate` returns state (S, 3), commanded and applied input (S, 2),
-  saturated (S,), finite, and the same bits when run twice.
+  saturated (S,), finite, and the same bits when run twice;
+- plants that play a schedule in one call (sim.plant.SchedulePlayer with plays_schedule):
+  `play` gives the bits of reset + step (pose, applied, saturated, every extra, the
+  failure), from rest, rolling, and with a non-finite input midway.
 """
 
 from __future__ import annotations
@@ -31,7 +34,15 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from sim.channels import SIGNALS
-from sim.plant import Plant, StartMotion, StepResult, TrialIntegrator, World
+from sim.plant import (
+    Plant,
+    PlayedTrial,
+    SchedulePlayer,
+    StartMotion,
+    StepResult,
+    TrialIntegrator,
+    World,
+)
 from sim.vehicle import steering_from_omega
 
 
@@ -185,6 +196,63 @@ def check_plant(
 
     if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
         _check_simulate(plant, p0, u)
+    if isinstance(plant, SchedulePlayer) and plant.plays_schedule:
+        _check_play(plant, p0, u, motion)
+
+
+def _stepped(
+    plant: Plant, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion | None
+) -> list[StepResult]:
+    """reset + step(inputs[j]) until a step fails (what `play` must equal), unchecked."""
+    res = plant.reset(pose0, 1) if motion is None else plant.reset(pose0, 1, motion)
+    out = [res]
+    for u in inputs:
+        if res.failed is not None:
+            break
+        res = plant.step(u)
+        out.append(res)
+    return out
+
+
+def _check_play(
+    plant: SchedulePlayer, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion
+) -> None:
+    """`play` gives the bits of reset + step: from rest and rolling, and with a non-finite
+    input midway (the trial fails there, as a stepped one does)."""
+    broken = inputs.copy()
+    broken[len(inputs) // 2] = np.nan
+    for u, start, what in (
+        (inputs, None, "from rest"),
+        (inputs, motion, "rolling"),
+        (broken, None, "with a non-finite input"),
+    ):
+        steps = _stepped(plant, pose0, u, start)
+        played = plant.play(u, pose0, 1) if start is None else plant.play(u, pose0, 1, start)
+        if not isinstance(played, PlayedTrial):
+            raise _fail(plant, f"play returned {type(played).__name__}, not a PlayedTrial")
+        want = {
+            "pose": np.array([r.pose for r in steps], float),
+            "applied": np.array([r.applied for r in steps], float),
+            "saturated": np.array([r.saturated for r in steps], float),
+        }
+        for key in plant.channels:
+            want[f"extra {key}"] = np.array([np.asarray(r.extras[key], float) for r in steps])
+        got = {
+            "pose": np.asarray(played.pose, float),
+            "applied": np.asarray(played.applied, float),
+            "saturated": np.asarray(played.saturated, float),
+        }
+        for key in plant.channels:
+            got[f"extra {key}"] = np.asarray(played.extras.get(key, np.zeros(0)), float)
+        for key, a in want.items():
+            b = got[key]
+            if a.shape != b.shape or a.tobytes() != b.tobytes():
+                raise _fail(plant, f"play {what}: {key} differs from reset + step")
+        if played.failed != steps[-1].failed:
+            raise _fail(
+                plant,
+                f"play {what}: failed {played.failed!r}, reset + step {steps[-1].failed!r}",
+            )
 
 
 def _check_simulate(plant: TrialIntegrator, pose0: np.ndarray, inputs: np.ndarray) -> None:

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc.trial import TrialData, tracking_error, trial_metrics
-from ilc.update import LearningLaw, TrialController
+from ilc.update import LearningLaw, OpenLoop, TrialController
 from sim.metrics import mismatch_metrics
-from sim.plant import Plant, StartMotion, TrialIntegrator
+from sim.plant import Plant, SchedulePlayer, StartMotion, TrialIntegrator, conforms
 
 TrialCallback = Callable[[int, TrialData, dict], None]
 _F64 = np.dtype(np.float64)
@@ -53,7 +53,7 @@ def run_trial(
     start: None (the car at rest on reference[0]) or the motion of a rolling start.
     The trial's StepResults are kept until it ends and stacked then: a plant returns fresh
     arrays in each (as every plant here does) and does not change them afterwards."""
-    if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
+    if conforms(plant, TrialIntegrator) and plant.integrates_trial:
         state, cmd, applied, saturated = plant.simulate(controller, time, reference[0])
         failed = (
             None if np.all(np.isfinite(state)) else "RK45 integration failed (non-finite state)"
@@ -61,6 +61,52 @@ def run_trial(
         extras = {"applied_input": applied, "saturated": saturated.astype(float)}
         return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
 
+    n = len(time)
+    if (
+        conforms(controller, OpenLoop) and conforms(plant, SchedulePlayer) and plant.plays_schedule
+    ):  # the inputs are known before the trial: the plant plays them in one call
+        inputs = np.asarray(controller.open_loop_inputs(time), float)
+        played = plant.play(inputs[:-1], reference[0], trial, start)
+        done = len(played.pose)
+        failed = played.failed
+        state = np.full((n, 3), np.nan)
+        cmd = np.full((n, 2), np.nan)
+        applied = np.zeros((n, 2))
+        saturated = np.zeros(n)
+        state[:done] = played.pose
+        given = done - 1 if failed else n  # inputs given: the stepped loop's count
+        cmd[:given] = inputs[:given]
+        applied[:done] = played.applied
+        saturated[:done] = played.saturated
+        extras = {}
+        for key, rows in played.extras.items():
+            extras[key] = np.full((n, *rows.shape[1:]), np.nan)
+            extras[key][:done] = rows
+    else:
+        state, cmd, applied, saturated, extras, done, failed = _step_trial(
+            plant, controller, time, reference, trial, start
+        )
+    j_done = done - 1
+    # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
+    applied = np.vstack([applied[1:], applied[-1:]])
+    saturated = np.r_[saturated[1:], saturated[-1]]
+    extras["applied_input"] = applied
+    extras["saturated"] = saturated
+    if failed:
+        failed = f"{failed} at t = {time[j_done]:.3f} s"
+    return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
+
+
+def _step_trial(
+    plant: Plant,
+    controller: TrialController,
+    time: np.ndarray,
+    reference: np.ndarray,
+    trial: int,
+    start: StartMotion | None,
+) -> tuple:
+    """run_trial's arrays (state, cmd, applied, saturated, extras, done, failed), stepping
+    the plant period by period with the controller given the measured pose."""
     n = len(time)
     res = (
         plant.reset(reference[0], trial=trial)
@@ -84,8 +130,7 @@ def run_trial(
         res = step(u)
         append(res)
         failed = res.failed
-    done = len(results)  # samples measured: j_done + 1
-    j_done = done - 1
+    done = len(results)  # samples measured
     state = np.full((n, 3), np.nan)
     cmd = np.full((n, 2), np.nan)
     applied = np.zeros((n, 2))
@@ -96,14 +141,7 @@ def run_trial(
     applied[:done] = [r.applied for r in results]
     saturated[:done] = [r.saturated for r in results]
     extras = _stack_extras([r.extras for r in results], n)
-    # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
-    applied = np.vstack([applied[1:], applied[-1:]])
-    saturated = np.r_[saturated[1:], saturated[-1]]
-    extras["applied_input"] = applied
-    extras["saturated"] = saturated
-    if failed:
-        failed = f"{failed} at t = {time[j_done]:.3f} s"
-    return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
+    return state, cmd, applied, saturated, extras, done, failed
 
 
 def _stack_extras(rows: list[dict], n: int) -> dict[str, np.ndarray]:

@@ -60,8 +60,9 @@ class MeasuredPlant:
 
     def __getattr__(self, name: str):
         # Descriptive attributes of the wrapped plant (model_path, vehicle, ...) stay visible.
-        # `simulate` does not: the RK45 path would bypass the camera.
-        if name in ("simulate", "plant") or name.startswith("_"):
+        # `simulate` and `play` do not: the RK45 path and a played schedule would bypass
+        # the camera.
+        if name in ("simulate", "play", "plays_schedule", "plant") or name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.plant, name)
 

@@ -29,7 +29,7 @@ import numpy as np
 from ilc.errors import JetracerError
 from sim.channels import extras_template
 from sim.params import DEFAULT_MODEL_PATH, FrictionPatch, Payload, PlantParams, TyreParams
-from sim.plant import StartMotion, StepResult, World
+from sim.plant import PlayedTrial, StartMotion, StepResult, World
 from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
 
@@ -504,19 +504,7 @@ class MujocoPlant:
             return self._failed_result(self._failed)
         if not (math.isfinite(v_in) and math.isfinite(w_in)):
             return self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
-        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
-        w_lim = abs(v_in) * tan_delta_max / limit_wheelbase
-        if v_min <= v_in <= v_max and -w_lim <= w_in <= w_lim:
-            # within the limits apply_limits returns its (float) inputs, unsaturated, and
-            # the vehicle functions take their float fast paths
-            v, w, saturated = v_in, w_in, False
-            delta = steering_from_omega(v, w, self.wheelbase)
-            left, right = ackermann_angles(delta, self.wheelbase, self.track)
-        else:  # a limit clips: the general path (apply_limits returns numpy scalars)
-            v, w, saturated = apply_limits(v_in, w_in, self.vehicle)
-            delta = float(steering_from_omega(v, w, self.wheelbase))
-            left, right = ackermann_angles(delta, self.wheelbase, self.track)
-            left, right = float(left), float(right)
+        v, w, saturated, delta, left, right = self._command(v_in, w_in)
         ctrl, act = self._ctrl, self._act
         ctrl[act[0]] = left
         ctrl[act[1]] = right
@@ -531,6 +519,199 @@ class MujocoPlant:
         return StepResult(
             pose, np.array((v, w)), saturated, self._extras(delta, left, right), failed
         )
+
+    def _command(self, v_in: float, w_in: float) -> tuple[float, float, bool, float, float, float]:
+        """(v, omega, saturated, delta, left, right) for the finite input (v_in, w_in): the
+        vehicle limits, the bicycle angle (eq. 25) and the Ackermann split (eq. 21)."""
+        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
+        w_lim = abs(v_in) * tan_delta_max / limit_wheelbase
+        if v_min <= v_in <= v_max and -w_lim <= w_in <= w_lim:
+            # within the limits apply_limits returns its (float) inputs, unsaturated, and
+            # the vehicle functions take their float fast paths
+            delta = steering_from_omega(v_in, w_in, self.wheelbase)
+            left, right = ackermann_angles(delta, self.wheelbase, self.track)
+            return v_in, w_in, False, delta, left, right
+        # a limit clips: the general path (apply_limits returns numpy scalars)
+        v, w, saturated = apply_limits(v_in, w_in, self.vehicle)
+        delta = float(steering_from_omega(v, w, self.wheelbase))
+        left, right = ackermann_angles(delta, self.wheelbase, self.track)
+        return v, w, saturated, delta, float(left), float(right)
+
+    # -- a whole schedule --------------------------------------------------------------
+
+    @property
+    def plays_schedule(self) -> bool:
+        """Whether `play` may be used (sim.plant.SchedulePlayer): the plain model, where a
+        period is one mj_step call (no physics hooks, friction patches or tyre model)."""
+        return not (self._hooks or self.params.patches or self.tyre is not None)
+
+    def play(
+        self,
+        inputs: np.ndarray,
+        pose0: np.ndarray,
+        trial: int,
+        motion: StartMotion | None = None,
+    ) -> PlayedTrial:
+        """reset(pose0, trial, motion), then step(inputs[j]) for each row of inputs (P, 2),
+        stopping after the first failed step: the same bits as those calls. The commands
+        are computed before the physics and the poses, failure checks and channels after
+        it from stored rows (the chassis qpos and the sensordata of every period), so the
+        Python between two mj_step calls is two row copies and MuJoCo's warning check; a
+        period that raises a warning ends the physics as it ends a stepped trial. The
+        physics may run on past a period the checks fail (a flipped car): those samples
+        are dropped, and the next trial resets the plant."""
+        if not self.plays_schedule:
+            raise ValueError("play needs the plain model: no physics hooks, patches or tyres")
+        inputs = np.asarray(inputs, float)
+        if inputs.ndim != 2 or inputs.shape[1] != 2:
+            raise ValueError(f"inputs must have shape (P, 2) [v, omega], got {inputs.shape}")
+        first = self.reset(pose0, trial, motion)
+        if first.failed is not None:
+            return PlayedTrial(
+                first.pose[None],
+                np.zeros((1, 2)),
+                np.zeros(1),
+                {k: np.asarray(v, float)[None] for k, v in first.extras.items()},
+                first.failed,
+            )
+        rows = inputs.tolist()
+        bad = next(
+            (j for j, (v, w) in enumerate(rows) if not (math.isfinite(v) and math.isfinite(w))),
+            None,
+        )
+        cmds = [self._command(v, w) for v, w in rows[:bad]]
+        n = len(cmds)
+        v, w, sat, delta, left, right = np.array(cmds, float).reshape(n, 6).T
+        ctrl, act = self._ctrl, self._act
+        table = np.tile(ctrl, (n, 1))
+        table[:, act[0]] = left
+        table[:, act[1]] = right
+        table[:, act[2]] = table[:, act[3]] = v / self.wheel_radius
+        root, sd = self._root_qpos, self._sd
+        qrows = np.empty((n + 1, 7))
+        sdrows = np.empty((n + 1, len(sd)))
+        sdrows[0] = sd
+        warn, none = self._warnings, self._no_warnings
+        m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
+        ran = n
+        for j in range(n):  # the physics: nothing else between two mj_step calls
+            ctrl[:] = table[j]
+            mj_step(m, d, nstep=nstep)
+            qrows[j + 1] = root
+            sdrows[j + 1] = sd
+            if warn.tobytes() != none:
+                ran = j + 1
+                break
+        poses, failed = self._poses(first.pose, qrows[1 : ran + 1], warn.tobytes() != none)
+        got = len(poses)  # samples measured
+        zero = np.zeros(1)
+        applied = np.c_[np.r_[zero, v[: got - 1]], np.r_[zero, w[: got - 1]]]
+        saturated = np.r_[zero, sat[: got - 1]]
+        extras = self._extras_rows(
+            sdrows[:got],
+            np.r_[zero, delta[: got - 1]],
+            np.r_[zero, left[: got - 1]],
+            np.r_[zero, right[: got - 1]],
+        )
+        self._failed = failed
+        if failed is None and bad is not None:  # the step that got the non-finite input
+            v_in, w_in = rows[bad]
+            last = self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
+            poses = np.r_[poses, last.pose[None]]
+            applied = np.r_[applied, np.zeros((1, 2))]
+            saturated = np.r_[saturated, 0.0]
+            extras = {
+                k: np.r_[a, np.asarray(last.extras[k], float)[None]] for k, a in extras.items()
+            }
+            failed = last.failed
+        return PlayedTrial(poses, applied, saturated, extras, failed)
+
+    def _poses(
+        self, pose0: np.ndarray, q: np.ndarray, warned: bool
+    ) -> tuple[np.ndarray, str | None]:
+        """`_measure` of the chassis qpos rows q (R, 7) stored after R periods, in order,
+        up to and including the first row that fails (warned: MuJoCo's warnings were
+        raised in the last period, zero before it): the poses (1 + rows, 3) from the
+        reset's pose0 and the failure. The same bits: the arithmetic over all rows at once
+        (elementwise IEEE, in `_measure`'s order), the headings through math.atan2 and
+        unwrapped one by one as there; the failing row itself goes through `_measure`."""
+        poses = np.empty((len(q) + 1, 3))
+        poses[0] = pose0
+        self._last_pose = pose0
+        if not len(q):
+            return poses, None
+        px, py, pz, qw, qx, qy, qz = q.T
+        r0 = 1 - 2 * (qy * qy + qz * qz)
+        r3 = 2 * (qx * qy + qw * qz)
+        r8 = 1 - 2 * (qx * qx + qy * qy)
+        sx, sy, sz = self._axle_offset
+        x = poses[1:, 0]
+        y = poses[1:, 1]
+        np.add(px + r0 * sx + 2 * (qx * qy - qw * qz) * sy, 2 * (qx * qz + qw * qy) * sz, out=x)
+        r4 = 1 - 2 * (qx * qx + qz * qz)
+        np.add(py + r3 * sx + r4 * sy, 2 * (qy * qz - qw * qx) * sz, out=y)
+        atan2, pi, tau = math.atan2, math.pi, 2 * math.pi
+        yaws = [atan2(a, b) for a, b in zip(r3.tolist(), r0.tolist(), strict=True)]
+        theta: list[float] = []
+        th, prev = self._theta, self._yaw
+        for now in yaws:
+            th += (now - prev + pi) % tau - pi
+            theta.append(th)
+            prev = now
+        poses[1:, 2] = theta
+        hx, hy = self._floor_half
+        bad = ~(np.isfinite(x) & np.isfinite(y) & np.isfinite(np.array(yaws) + pz))
+        bad |= (r8 < FLIP_UP_Z) | ~((pz >= Z_MIN) & (pz <= Z_MAX))
+        if hx > 0 and hy > 0:
+            bad |= (np.abs(x) > hx) | (np.abs(y) > hy)
+        bad[-1] |= warned
+        cut = int(np.argmax(bad)) if bad.any() else len(q)
+        if cut:  # the state _measure leaves after row cut - 1
+            self._theta, self._yaw, self._last_pose = theta[cut - 1], yaws[cut - 1], poses[cut]
+        if cut == len(q):
+            return poses, None
+        pose, failed = self._measure(q=q[cut].tolist(), warnings=warned and cut == len(q) - 1)
+        poses[cut + 1] = pose
+        return poses[: cut + 2], failed
+
+    def _extras_rows(
+        self, sdrows: np.ndarray, delta: np.ndarray, left: np.ndarray, right: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """`_extras` of R stored sensordata rows (R, nsensordata) at once, channel -> (R, ...):
+        the same bits (arithmetic is elementwise IEEE in numpy as in Python; the angles go
+        through math.atan2 / atan / tan per value, as numpy's SIMD arctan2 and tan may
+        differ from them in the last bit)."""
+        g = sdrows[:, self._gather]
+        cx, cy = g[:, 0], g[:, 1]
+        hx, hy = g[:, 2:10:2], g[:, 3:10:2]  # (R, 4) hub velocity, wheel frame
+        spin = g[:, 10:14]
+        eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
+        atan2, atan, tan = math.atan2, math.atan, math.tan
+
+        def angle(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+            moving = (x * x + y * y > eps2).ravel().tolist()
+            out = [
+                atan2(b, a) if keep else 0.0
+                for b, a, keep in zip(y.ravel().tolist(), x.ravel().tolist(), moving, strict=True)
+            ]
+            return np.array(out, float).reshape(x.shape)
+
+        cog, wheelbase = self.cog_distance, self.wheelbase
+        return {
+            "delta": delta,
+            "delta_cmd_left": left,
+            "delta_cmd_right": right,
+            "delta_left": g[:, 14].copy(),
+            "delta_right": g[:, 15].copy(),
+            "wheel_speed": sdrows[:, self._gather_spin],
+            "sideslip": angle(cy, cx),
+            "sideslip_kinematic": np.array(
+                [atan(cog * tan(d) / wheelbase) for d in delta.tolist()], float
+            ),
+            "slip_angle": angle(hy, hx),
+            "slip_ratio": (spin * r - hx) / np.maximum(np.abs(hx), eps),
+            "normal_force": sdrows[:, self._gather_normal],
+        }
 
     # -- stepping ----------------------------------------------------------------------
 
@@ -594,11 +775,15 @@ class MujocoPlant:
 
     # -- measurement -------------------------------------------------------------------
 
-    def _measure(self, first: bool = False) -> tuple[np.ndarray, str | None]:
+    def _measure(
+        self, first: bool = False, q: list[float] | None = None, warnings: bool = True
+    ) -> tuple[np.ndarray, str | None]:
         """Rear-axle [x, y, theta] at the current qpos (theta unwrapped over the trial) and
         why the trial cannot go on, if so: non-finite state, a MuJoCo warning (MuJoCo checks
-        qpos, qvel and qacc every step and resets on a bad value), flipped, off the floor."""
-        px, py, pz, qw, qx, qy, qz = self._root_qpos.tolist()
+        qpos, qvel and qacc every step and resets on a bad value), flipped, off the floor.
+        q: the chassis' 7 qpos values stored after a period (`play`) instead of the current
+        ones; warnings=False: MuJoCo's warning counts are known to have been zero then."""
+        px, py, pz, qw, qx, qy, qz = self._root_qpos.tolist() if q is None else q
         # the entries of _mat_from_quat used here (r0..r5 and r8), its expressions inlined
         r0 = 1 - 2 * (qy * qy + qz * qz)
         r1 = 2 * (qx * qy - qw * qz)
@@ -620,7 +805,7 @@ class MujocoPlant:
         self._last_pose = pose
         failed = None
         hx, hy = self._floor_half
-        if self._warnings.tobytes() != self._no_warnings:
+        if warnings and self._warnings.tobytes() != self._no_warnings:
             which = [
                 f"{_WARNING_NAMES[i]} x{n}" for i, n in enumerate(self._warnings.tolist()) if n
             ]

@@ -33,6 +33,23 @@ class StepResult:
 
 
 @dataclass(frozen=True)
+class PlayedTrial:
+    """What a plant that plays a whole open-loop schedule reports (SchedulePlayer.play):
+    the samples of reset + step(inputs[j]) up to and including the first failed one, as
+    arrays, row j what the j-th StepResult holds (row 0 the reset's).
+
+    pose (R, 3), applied (R, 2) (row 0 zero), saturated (R,) 0/1, extras channel ->
+    (R, ...), failed: the failure of the last row or None; R samples measured.
+    """
+
+    pose: np.ndarray
+    applied: np.ndarray
+    saturated: np.ndarray
+    extras: dict[str, np.ndarray]
+    failed: str | None = None
+
+
+@dataclass(frozen=True)
 class World:
     """What a plant's world looks like, for drawing it (sim/recording): the car and the floor.
 
@@ -86,6 +103,28 @@ class Plant(Protocol):
 
 
 @runtime_checkable
+class SchedulePlayer(Plant, Protocol):
+    """Optional: a plant that plays a trial's whole open-loop schedule in one call. The
+    experiment uses `play` when `plays_schedule` is true and the trial's controller is open
+    loop (ilc.update.OpenLoop: its inputs do not depend on the measured pose). What it
+    returns must be the same bits as reset + step, period by period, stopping after the
+    first failed step (sim.check.check_plant compares them); what it saves is the work
+    around each period, done once over the trial's arrays."""
+
+    plays_schedule: bool
+
+    def play(
+        self,
+        inputs: np.ndarray,
+        pose0: np.ndarray,
+        trial: int,
+        motion: StartMotion | None = None,
+    ) -> PlayedTrial:
+        """reset(pose0, trial, motion), then each of inputs (P, 2) held for one period."""
+        ...
+
+
+@runtime_checkable
 class TrialIntegrator(Plant, Protocol):
     """Optional: a plant that can integrate a whole trial with the controller evaluated
     inside its ODE solver (the paper's ode45 run: current-trial feedback on the exact
@@ -100,3 +139,18 @@ class TrialIntegrator(Plant, Protocol):
         """(state (S, 3), commanded input (S, 2), applied input (S, 2), saturated (S,)) of
         one trial on the grid `time` from pose0."""
         ...
+
+
+_CONFORMS: dict[tuple[type, type], bool] = {}
+
+
+def conforms(obj: object, protocol: type) -> bool:
+    """isinstance(obj, protocol) for a runtime-checkable protocol, decided once per class:
+    the check walks the protocol's members (~20-30 us on Python 3.11), which the trial loop
+    would pay every trial. Every plant and controller here declares its protocol members
+    on the class or sets them in __init__, so the answer is the class's."""
+    key = (type(obj), protocol)
+    hit = _CONFORMS.get(key)
+    if hit is None:
+        hit = _CONFORMS[key] = isinstance(obj, protocol)
+    return hit

@@ -11,7 +11,7 @@ from sim import build, config
 from sim.check import PlantCheckError, check_plant
 from sim.kinematic import KinematicPlant
 from sim.params import PlantParams
-from sim.plant import StepResult
+from sim.plant import PlayedTrial, StepResult
 
 _CAMERA = {"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01}
 _PATCH = {"x_min": 0.4, "x_max": 2.0, "y_min": -1.0, "y_max": 1.0, "friction": 0.3}
@@ -49,6 +49,20 @@ class _Wrapped:
         self.name, self.control_period = "kinematic", self.inner.control_period
         self.channels = ("delta",) if fault != "unregistered" else ("delta", "wobble")
         self._rng = np.random.default_rng(0)
+        self.plays_schedule = fault == "play"
+
+    def play(self, inputs, pose0, trial, motion=None):
+        """reset + step stacked, the last heading off by 1e-12 rad: a play that is not
+        the stepped trial."""
+        rows = [self.reset(pose0, trial, motion)] + [self.step(u) for u in inputs]
+        pose = np.array([r.pose for r in rows])
+        pose[-1, 2] += 1e-12
+        return PlayedTrial(
+            pose,
+            np.array([r.applied for r in rows]),
+            np.array([float(r.saturated) for r in rows]),
+            {k: np.array([r.extras[k] for r in rows]) for k in self.channels},
+        )
 
     def world(self):
         return self.inner.world()
@@ -76,6 +90,7 @@ class _Wrapped:
         ("noisy", "not replayable"),
         ("shape", "extra 'delta' has shape \\(2,\\), registered \\(\\)"),
         ("unregistered", r"channels \['wobble'\] are not registered"),
+        ("play", "play from rest: pose differs from reset \\+ step"),
     ],
 )
 def test_the_check_names_what_a_plant_breaks(fault, message):

@@ -448,3 +448,45 @@ def test_servo_bandwidth_is_as_stated():
         else:
             assert rate == pytest.approx(8.75, rel=1e-2)
         assert angle.max() <= amp * 1.001  # overdamped: no overshoot
+
+
+def test_a_played_trial_is_the_stepped_trial_bit_for_bit():
+    """sim.plant.SchedulePlayer: the trial loop plays an open-loop trial in one call
+    (`play`); the TrialData must be the one stepping the plant period by period gives
+    (the reference implementation), bit for bit: poses, inputs, every channel, the
+    failure. Checked with the default law's first schedule on the car, one that saturates
+    (the limits' general path) and one with a non-finite input midway."""
+    from ilc.update import FeedforwardController, OpenLoop
+    from sim import config
+    from sim.experiment import run_trial
+    from sim.runner import prepare
+
+    prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 2}))
+    t, ref = prep.samples.time, prep.samples.state
+    first = prep.law.first_controller(t, prep.first_input, ref)
+    assert isinstance(first, OpenLoop) and prep.plant.plays_schedule
+
+    class Stepped:  # the same inputs, not declared open loop: the loop steps the plant
+        def __init__(self, c):
+            self.c = c
+
+        def __call__(self, tt, x):
+            return self.c(tt, x)
+
+    u = first.open_loop_inputs(t)
+    fast = u.copy()
+    fast[20:40] = [4.0, 9.0]  # beyond v_max and the steering limit
+    broken = u.copy()
+    broken[30] = np.nan
+    for inputs in (u, fast, broken):
+        c = FeedforwardController(t, inputs)
+        a = run_trial(prep.plant, c, t, ref)
+        b = run_trial(prep.plant, Stepped(c), t, ref)
+        assert a.failed == b.failed
+        for key in ("state", "input", "error"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        assert a.extras.keys() == b.extras.keys()
+        for key in a.extras:
+            np.testing.assert_array_equal(a.extras[key], b.extras[key], err_msg=key)
+    # u_30 is held over [t_30, t_31): the step that takes it reports sample 31, 31 x 60 ms
+    assert b.failed == "non-finite input u = [nan, nan] at t = 1.860 s", b.failed
