@@ -48,7 +48,7 @@ import scipy.linalg as sla
 
 from ilc.errors import JetracerError
 from ilc.lag import LagModel, discrete_model, trajectory_from_path
-from ilc.noilc import box_minimiser
+from ilc.noilc import box_minimiser, cho_solve
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController, GainSchedule, LawBase
 
@@ -120,6 +120,7 @@ class _State:
 
     G: np.ndarray | None = None
     factor: tuple | None = None
+    box_cache: dict = field(default_factory=dict)  # box_minimiser's, for this factor
     bounds: tuple[np.ndarray, np.ndarray] | None = None  # the box, fixed for a law
     model: LagModel | None = None
     best_rms: float = math.inf
@@ -232,6 +233,7 @@ class BoxNOILCLaw(LawBase):
         H[np.diag_indices_from(H)] += r
         s.G, s.model = G, model
         s.factor = (sla.cho_factor(H, check_finite=False), q, r, np.diag(H).copy())
+        s.box_cache = {}
 
     # -- the update -------------------------------------------------------------------
 
@@ -241,14 +243,14 @@ class BoxNOILCLaw(LawBase):
         (cho, q, r, diag) = s.factor
         e = np.ravel(prev.error[1:])
         rhs = s.G.T @ (q * e)
-        dc = sla.cho_solve(cho, rhs, check_finite=False)
+        dc = cho_solve(cho, rhs)
         lo, hi = self.bounds()
         c = commands[:-1].ravel()
         lo_d, hi_d = lo[:-1].ravel() - c, hi[:-1].ravel() - c
         if np.all(dc >= lo_d - 1e-12) and np.all(dc <= hi_d + 1e-12):
             return dc.reshape(-1, 2)
         lo_d, hi_d = np.minimum(lo_d, 0.0), np.maximum(hi_d, 0.0)  # dc = 0 stays feasible
-        boxed = box_minimiser(cho, dc, diag, lo_d, hi_d)
+        boxed = box_minimiser(cho, dc, diag, lo_d, hi_d, cache=s.box_cache)
         if boxed is not None:
             return boxed.reshape(-1, 2)
         from scipy.optimize import lsq_linear  # the active set did not settle: BVLS

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+from scipy.linalg.lapack import dpotrs as _dpotrs
 from threadpoolctl import ThreadpoolController
 
 from ilc.errors import JetracerError
@@ -58,6 +59,20 @@ def one_blas_thread():
     if not _POOLS:
         _POOLS.append(ThreadpoolController())
     return _POOLS[0].limit(limits=1, user_api="blas")
+
+
+def cho_solve(factor: tuple, b: np.ndarray) -> np.ndarray:
+    """scipy.linalg.cho_solve(factor, b, check_finite=False) for float64 arrays, without
+    its per-call checks and batch wrapper (~15 us a call, more than the solve at this
+    size): the same LAPACK potrs call on the same arrays, so the same bits."""
+    c, lower = factor
+    b = np.asarray(b)
+    if c.dtype != np.float64 or b.dtype != np.float64 or b.ndim not in (1, 2) or not b.size:
+        return sla.cho_solve(factor, b, check_finite=False)
+    x, info = _dpotrs(c, b, lower=lower)
+    if info != 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK potrs")
+    return x
 
 
 def noilc_hessian(
@@ -103,7 +118,7 @@ class NOILCStep:
         rhs = self.G.T @ (self.q * np.ravel(e))
         if np.any(self.s):
             rhs -= self.s * np.ravel(u)
-        return sla.cho_solve(self._factor, rhs, check_finite=False)
+        return cho_solve(self._factor, rhs)
 
 
 def noilc_update(
@@ -118,6 +133,9 @@ def noilc_update(
     return NOILCStep(G, q, r, s)(e, u)
 
 
+BOX_CACHE = 64  # active sets whose H^-1 E box_minimiser keeps (n x |A| floats each)
+
+
 def box_minimiser(
     factor: tuple,
     x0: np.ndarray,
@@ -125,6 +143,7 @@ def box_minimiser(
     lo: np.ndarray,
     hi: np.ndarray,
     max_iter: int = 50,
+    cache: dict | None = None,
 ) -> np.ndarray | None:
     """argmin 0.5 x'Hx - g'x subject to lo <= x <= hi, for H positive definite given by its
     Cholesky factor `factor` (scipy.linalg.cho_factor), x0 = H^-1 g the unconstrained
@@ -142,12 +161,17 @@ def box_minimiser(
     costs |A| triangular solves and a |A| x |A| solve, no refactorisation. It runs on one
     BLAS thread (`one_blas_thread`): bit-identical on any machine, and two threads only wait
     on each other at this size.
+
+    cache: a dict the caller keeps for this factor (and empties when the factor changes):
+    W = H^-1 E of each active set met is kept there, computed the same way, so a set met
+    again (the launch cap and the steering limit bind at the same samples trial after
+    trial: a 20-trial run on the car meets 4 sets in 37 steps) costs no solve.
     """
     with one_blas_thread():
-        return _box_active_set(factor, x0, diag, lo, hi, max_iter)
+        return _box_active_set(factor, x0, diag, lo, hi, max_iter, cache)
 
 
-def _box_active_set(factor, x0, diag, lo, hi, max_iter):
+def _box_active_set(factor, x0, diag, lo, hi, max_iter, cache=None):
     n = x0.size
     up = x0 > hi
     low = x0 < lo
@@ -157,9 +181,14 @@ def _box_active_set(factor, x0, diag, lo, hi, max_iter):
         mu = np.zeros(n)
         if act.size:
             bound = np.where(up[act], hi[act], lo[act])
-            E = np.zeros((n, act.size))
-            E[act, np.arange(act.size)] = 1.0
-            W = sla.cho_solve(factor, E, check_finite=False)
+            key = act.tobytes()
+            W = None if cache is None else cache.get(key)
+            if W is None:
+                E = np.zeros((n, act.size))
+                E[act, np.arange(act.size)] = 1.0
+                W = cho_solve(factor, E)
+                if cache is not None and len(cache) < BOX_CACHE:
+                    cache[key] = W
             m = np.linalg.solve(W[act], x0[act] - bound)
             x -= W @ m
             x[act] = bound

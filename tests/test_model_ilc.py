@@ -146,6 +146,14 @@ def test_box_minimiser_is_the_box_qp_minimiser_bvls_finds():
         hi = np.abs(x0) * rng.uniform(0.3, 1.5, n)
         x = box_minimiser(cho, x0, np.diag(H).copy(), lo, hi)
         assert x is not None
+        # the law keeps H^-1 E of each active set met: a second solve served from that
+        # cache, and the one that filled it, are the uncached solve, bit for bit
+        cache: dict = {}
+        for _ in range(2):
+            np.testing.assert_array_equal(
+                box_minimiser(cho, x0, np.diag(H).copy(), lo, hi, cache=cache), x
+            )
+        assert cache
         assert np.any(x == lo) and np.any(x == hi)  # the box is active on both sides
         assert _kkt_violation(H, g, lo, hi, x) < 1e-10
         A = sla.cholesky(H)  # upper: A'A = H
