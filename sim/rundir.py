@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import math
 import os
 import re
 import shutil
@@ -79,6 +80,7 @@ COMPRESSION = 1
 # bytes for about half the consolidation's time); piecewise-constant inputs, flags and
 # the kinematic plant's smooth channels pack to 2-70 % and stay compressed.
 STORE_ABOVE = 0.9
+COPY_CHUNK = 8 << 20  # bytes, the most the consolidation holds in memory at once
 
 
 # ---------------------------------------------------------------------------------------
@@ -87,6 +89,11 @@ STORE_ABOVE = 0.9
 
 def json_ready(obj: Any) -> Any:
     """JSON-ready: numpy to Python, NaN to None."""
+    kind = type(obj)
+    if kind is float:  # the common case first (a trial's metrics are mostly floats)
+        return obj if math.isfinite(obj) else None
+    if kind is str or kind is int or kind is bool or obj is None:
+        return obj
     if isinstance(obj, dict):
         return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -303,7 +310,7 @@ class _Slot:
 
     @property
     def nbytes(self) -> int:
-        return int(np.prod(self.shape, dtype=np.int64)) * np.dtype(self.dtype).itemsize
+        return math.prod(self.shape) * np.dtype(self.dtype).itemsize
 
 
 @dataclass(frozen=True)
@@ -348,22 +355,24 @@ class TrialStore:
         """Append trial k (1-based) with its metrics row: its arrays first, then its index
         line, which commits it. Cost is one write per array, whatever k is."""
         slots: dict[str, _Slot] = {}
+        arrays: dict[str, dict] = {}
+        files, size = self._files, self._size
         for key, value in _trial_arrays(trial).items():
-            if not _KEY.fullmatch(key):
-                raise ValueError(f"array name {key!r} is not a plain identifier")
+            fh = files.get(key)
+            if fh is None:  # a key's first trial: checked and its file opened once
+                if not _KEY.fullmatch(key):
+                    raise ValueError(f"array name {key!r} is not a plain identifier")
+                fh = files[key] = open(self.folder / f"{key}.bin", "ab", buffering=0)  # noqa: SIM115
+                size[key] = 0
             a = np.ascontiguousarray(value)
-            fh = self._files.get(key)
-            if fh is None:
-                fh = self._files[key] = open(self.folder / f"{key}.bin", "ab", buffering=0)  # noqa: SIM115
-                self._size[key] = 0
             data = memoryview(a).cast("B")
-            _write_all(fh, data)
-            slots[key] = _Slot(self._size[key], a.shape, a.dtype.str, zlib.crc32(data))
-            self._size[key] += data.nbytes
-        arrays = {
-            key: {"offset": v.offset, "shape": list(v.shape), "dtype": v.dtype, "crc32": v.crc32}
-            for key, v in slots.items()
-        }
+            written = fh.write(data)
+            if written != data.nbytes:  # a raw file may take fewer bytes than asked
+                _write_all(fh, data[written:])
+            crc, offset, dtype = zlib.crc32(data), size[key], a.dtype.str
+            slots[key] = _Slot(offset, a.shape, dtype, crc)
+            arrays[key] = {"offset": offset, "shape": list(a.shape), "dtype": dtype, "crc32": crc}
+            size[key] = offset + data.nbytes
         line = json.dumps({"trial": k, "arrays": arrays, "metrics": json_ready(metrics)})
         _write_all(self._index, (line + "\n").encode())
         self._written.append(_Committed(k, slots, {}))
@@ -427,9 +436,18 @@ def _write_stacked(zf: zipfile.ZipFile, folder: Path, key: str, slots: list[_Slo
         zf.compresslevel = COMPRESSION if packs else None
         with zf.open(key + ".npy", "w", force_zip64=True) as out:
             np.lib.format.write_array_header_1_0(out, header)
+            # the writer appends a key's trials one after the other: contiguous slots are
+            # copied in one read and one write, up to COPY_CHUNK bytes at a time
+            start, size = first.offset, 0
             for slot in slots:
-                src.seek(slot.offset)
-                out.write(src.read(slot.nbytes))
+                n = slot.nbytes
+                if slot.offset != start + size or size + n > COPY_CHUNK:
+                    src.seek(start)
+                    out.write(src.read(size))
+                    start, size = slot.offset, 0
+                size += n
+            src.seek(start)
+            out.write(src.read(size))
 
 
 def _common_keys(committed: list[_Committed]) -> list[str]:
