@@ -69,32 +69,42 @@ def run_trial(
         played = plant.play(inputs[:-1], reference[0], trial, start)
         done = len(played.pose)
         failed = played.failed
-        state = np.full((n, 3), np.nan)
-        cmd = np.full((n, 2), np.nan)
-        applied = np.zeros((n, 2))
-        saturated = np.zeros(n)
-        state[:done] = played.pose
-        given = done - 1 if failed else n  # inputs given: the stepped loop's count
-        cmd[:given] = inputs[:given]
-        applied[:done] = played.applied
-        saturated[:done] = played.saturated
-        extras = {}
-        for key, rows in played.extras.items():
-            extras[key] = np.full((n, *rows.shape[1:]), np.nan)
-            extras[key][:done] = rows
+        if done == n and failed is None:  # all measured: the played arrays are the trial's
+            state, cmd, extras = played.pose, inputs, dict(played.extras)
+            applied, saturated = played.applied, played.saturated
+        else:  # NaN (zeros for applied, saturated) past the last sample measured
+            state = np.full((n, 3), np.nan)
+            cmd = np.full((n, 2), np.nan)
+            applied = np.zeros((n, 2))
+            saturated = np.zeros(n)
+            state[:done] = played.pose
+            given = done - 1 if failed else n  # inputs given: the stepped loop's count
+            cmd[:given] = inputs[:given]
+            applied[:done] = played.applied
+            saturated[:done] = played.saturated
+            extras = {}
+            for key, rows in played.extras.items():
+                extras[key] = np.full((n, *rows.shape[1:]), np.nan)
+                extras[key][:done] = rows
     else:
         state, cmd, applied, saturated, extras, done, failed = _step_trial(
             plant, controller, time, reference, trial, start
         )
     j_done = done - 1
     # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
-    applied = np.vstack([applied[1:], applied[-1:]])
-    saturated = np.r_[saturated[1:], saturated[-1]]
-    extras["applied_input"] = applied
-    extras["saturated"] = saturated
+    extras["applied_input"] = _shift_back(applied)
+    extras["saturated"] = _shift_back(saturated)
     if failed:
         failed = f"{failed} at t = {time[j_done]:.3f} s"
     return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
+
+
+def _shift_back(a: np.ndarray) -> np.ndarray:
+    """a[j + 1] at j, the last row repeated."""
+    out = np.empty_like(a)
+    out[:-1] = a[1:]
+    out[-1] = a[-1]
+    return out
 
 
 def _step_trial(
@@ -234,8 +244,10 @@ def run_experiment(
         if true is not None:  # a camera-measured plant: the position error it does not see
             pos = np.linalg.norm(reference[:, :2] - true[:, :2], axis=1)
             m["rms_position_error_true"] = float(np.sqrt(np.nanmean(pos**2)))
-        if "saturated" in trial.extras:
-            m["saturated_fraction"] = float(np.nanmean(trial.extras["saturated"]))
+        if "saturated" in trial.extras:  # a 0/1 flag: the mean of the samples measured
+            sat = trial.extras["saturated"]
+            seen = sat[~np.isnan(sat)]
+            m["saturated_fraction"] = float(seen.mean()) if seen.size else float("nan")
         if trial.failed:
             m["failed"] = trial.failed
         if keep_trials:

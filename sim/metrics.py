@@ -25,13 +25,17 @@ def kinematic_residual(trial: TrialData) -> np.ndarray:
     return np.linalg.norm(x[1:] - pred, axis=1) / dt
 
 
-def _rms(a: np.ndarray) -> float:
-    a = a[np.isfinite(a)]
+def _finite(a: np.ndarray) -> np.ndarray:
+    return a[np.isfinite(a)]
+
+
+def _rms(a: np.ndarray, finite: bool = False) -> float:
+    a = a if finite else _finite(a)
     return float(np.sqrt(np.mean(a**2))) if a.size else float("nan")
 
 
-def _peak(a: np.ndarray) -> float:
-    a = np.abs(a[np.isfinite(a)])
+def _peak(a: np.ndarray, finite: bool = False) -> float:
+    a = np.abs(a if finite else _finite(a))
     return float(a.max()) if a.size else float("nan")
 
 
@@ -39,21 +43,24 @@ def mismatch_metrics(trial: TrialData) -> dict[str, float]:
     """Per-trial slip and mismatch figures (rad, m/s^2, 1), for summary.json and recording:
     sideslip RMS / peak and its excess over the kinematic sideslip, peak |slip angle| and
     |slip ratio| over the four wheels,
-    kinematic residual RMS, peak lateral acceleration v * thetadot of the measured path."""
+    kinematic residual RMS, peak lateral acceleration v * thetadot of the measured path.
+    (Each channel's finite samples are taken once for its RMS and its peak.)"""
     ex = trial.extras
     out: dict[str, float] = {}
     if "sideslip" in ex:
-        out["sideslip_rms"] = _rms(ex["sideslip"])
-        out["sideslip_peak"] = _peak(ex["sideslip"])
+        beta = _finite(ex["sideslip"])
+        out["sideslip_rms"] = _rms(beta, finite=True)
+        out["sideslip_peak"] = _peak(beta, finite=True)
     if "sideslip" in ex and "sideslip_kinematic" in ex:
         # The CoG of a kinematic bicycle has sideslip atan(l_r tan(delta) / L) without any
         # slip; what the tyres add is the excess.
-        excess = ex["sideslip"] - ex["sideslip_kinematic"]
-        out["sideslip_excess_rms"] = _rms(excess)
-        out["sideslip_excess_peak"] = _peak(excess)
+        excess = _finite(ex["sideslip"] - ex["sideslip_kinematic"])
+        out["sideslip_excess_rms"] = _rms(excess, finite=True)
+        out["sideslip_excess_peak"] = _peak(excess, finite=True)
     if "slip_angle" in ex:
-        out["slip_angle_peak"] = _peak(ex["slip_angle"])
-        out["slip_angle_rms"] = _rms(ex["slip_angle"])
+        alpha = _finite(ex["slip_angle"])
+        out["slip_angle_peak"] = _peak(alpha, finite=True)
+        out["slip_angle_rms"] = _rms(alpha, finite=True)
     if "slip_ratio" in ex:
         out["slip_ratio_peak"] = _peak(ex["slip_ratio"])
     res = kinematic_residual(trial)

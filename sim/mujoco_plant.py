@@ -429,6 +429,14 @@ class MujocoPlant:
         """Place the settled car with its rear axle at pose0 = [x, y, theta] (m, m, rad), at
         rest or rolling with `motion` (`_set_rolling`), with trial `trial`'s friction
         (1-based); returns the first sample."""
+        pose, failed = self._reset(pose0, trial, motion)
+        return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
+
+    def _reset(
+        self, pose0: np.ndarray, trial: int, motion: StartMotion | None
+    ) -> tuple[np.ndarray, str | None]:
+        """`reset` up to its first pose and failure (mj_kinematics only where friction
+        patches need the tyres' positions: mj_forward computes them again anyway)."""
         pose0 = np.asarray(pose0, float)
         if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
             raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
@@ -462,14 +470,15 @@ class MujocoPlant:
         self._trial_mu = self.params.friction_for_trial(int(trial))
         self._patches = tuple(p for p in self.params.patches if p.active(int(trial)))
         self._wheel_mu = [math.nan] * 4
-        mujoco.mj_kinematics(m, d)
+        if self._patches:  # the tyres' positions, to find the surface under each
+            mujoco.mj_kinematics(m, d)
         self._update_patch_friction()
         mujoco.mj_forward(m, d)
         self._yaw = 0.0
         self._theta = float(pose0[2])
         pose, failed = self._measure(first=True)
         self._failed = failed
-        return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
+        return pose, failed
 
     def _set_rolling(self, motion: StartMotion, theta: float, origin: tuple[float, float]) -> None:
         """Velocities of a car already driving with `motion`: the rear axle at speed v along
@@ -556,24 +565,18 @@ class MujocoPlant:
         stopping after the first failed step: the same bits as those calls. The commands
         are computed before the physics and the poses, failure checks and channels after
         it from stored rows (the chassis qpos and the sensordata of every period), so the
-        Python between two mj_step calls is two row copies and MuJoCo's warning check; a
-        period that raises a warning ends the physics as it ends a stepped trial. The
-        physics may run on past a period the checks fail (a flipped car): those samples
-        are dropped, and the next trial resets the plant."""
+        Python between two mj_step calls is two row copies. The physics may run on past a
+        period the checks fail (a flipped car): those samples are dropped, and the next
+        trial resets the plant. A trial in which MuJoCo warned (a diverging simulation),
+        or whose start fails, is played again by reset + step (`_play_stepped`)."""
         if not self.plays_schedule:
             raise ValueError("play needs the plain model: no physics hooks, patches or tyres")
         inputs = np.asarray(inputs, float)
         if inputs.ndim != 2 or inputs.shape[1] != 2:
             raise ValueError(f"inputs must have shape (P, 2) [v, omega], got {inputs.shape}")
-        first = self.reset(pose0, trial, motion)
-        if first.failed is not None:
-            return PlayedTrial(
-                first.pose[None],
-                np.zeros((1, 2)),
-                np.zeros(1),
-                {k: np.asarray(v, float)[None] for k, v in first.extras.items()},
-                first.failed,
-            )
+        pose, failed = self._reset(pose0, trial, motion)
+        if failed is not None:
+            return self._play_stepped(inputs, pose0, trial, motion)
         rows = inputs.tolist()
         bad = next(
             (j for j, (v, w) in enumerate(rows) if not (math.isfinite(v) and math.isfinite(w))),
@@ -581,7 +584,12 @@ class MujocoPlant:
         )
         cmds = [self._command(v, w) for v, w in rows[:bad]]
         n = len(cmds)
-        v, w, sat, delta, left, right = np.array(cmds, float).reshape(n, 6).T
+        # per sample: (v, omega, saturated, delta, left, right) of the input that led to it;
+        # row 0 the reset's (zeros), and a zero row for a step a non-finite input fails
+        cols = np.zeros((n + 2, 6))
+        if n:
+            cols[1 : n + 1] = cmds
+        v, left, right = cols[1 : n + 1, 0], cols[1 : n + 1, 4], cols[1 : n + 1, 5]
         ctrl, act = self._ctrl, self._act
         table = np.tile(ctrl, (n, 1))
         table[:, act[0]] = left
@@ -591,50 +599,61 @@ class MujocoPlant:
         qrows = np.empty((n + 1, 7))
         sdrows = np.empty((n + 1, len(sd)))
         sdrows[0] = sd
-        warn, none = self._warnings, self._no_warnings
         m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
-        ran = n
         for j in range(n):  # the physics: nothing else between two mj_step calls
             ctrl[:] = table[j]
             mj_step(m, d, nstep=nstep)
             qrows[j + 1] = root
             sdrows[j + 1] = sd
-            if warn.tobytes() != none:
-                ran = j + 1
-                break
-        poses, failed = self._poses(first.pose, qrows[1 : ran + 1], warn.tobytes() != none)
+        if self._warnings.tobytes() != self._no_warnings:
+            # MuJoCo warned in some period (a diverging simulation, rare): which one is
+            # not known here, so the trial is played again period by period
+            return self._play_stepped(inputs, pose0, trial, motion)
+        poses, failed = self._poses(pose, qrows[1:])
         got = len(poses)  # samples measured
-        zero = np.zeros(1)
-        applied = np.c_[np.r_[zero, v[: got - 1]], np.r_[zero, w[: got - 1]]]
-        saturated = np.r_[zero, sat[: got - 1]]
-        extras = self._extras_rows(
-            sdrows[:got],
-            np.r_[zero, delta[: got - 1]],
-            np.r_[zero, left[: got - 1]],
-            np.r_[zero, right[: got - 1]],
-        )
+        extras = self._extras_rows(sdrows[:got], cols[:got, 3], cols[:got, 4], cols[:got, 5])
         self._failed = failed
         if failed is None and bad is not None:  # the step that got the non-finite input
             v_in, w_in = rows[bad]
             last = self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
-            poses = np.r_[poses, last.pose[None]]
-            applied = np.r_[applied, np.zeros((1, 2))]
-            saturated = np.r_[saturated, 0.0]
+            poses = np.concatenate((poses, last.pose[None]))
             extras = {
-                k: np.r_[a, np.asarray(last.extras[k], float)[None]] for k, a in extras.items()
+                k: np.concatenate((a, np.asarray(last.extras[k], float)[None]))
+                for k, a in extras.items()
             }
-            failed = last.failed
-        return PlayedTrial(poses, applied, saturated, extras, failed)
+            failed, got = last.failed, got + 1
+        return PlayedTrial(poses, cols[:got, :2], cols[:got, 2], extras, failed)
 
-    def _poses(
-        self, pose0: np.ndarray, q: np.ndarray, warned: bool
-    ) -> tuple[np.ndarray, str | None]:
-        """`_measure` of the chassis qpos rows q (R, 7) stored after R periods, in order,
-        up to and including the first row that fails (warned: MuJoCo's warnings were
-        raised in the last period, zero before it): the poses (1 + rows, 3) from the
-        reset's pose0 and the failure. The same bits: the arithmetic over all rows at once
-        (elementwise IEEE, in `_measure`'s order), the headings through math.atan2 and
-        unwrapped one by one as there; the failing row itself goes through `_measure`."""
+    def _play_stepped(
+        self,
+        inputs: np.ndarray,
+        pose0: np.ndarray,
+        trial: int,
+        motion: StartMotion | None,
+    ) -> PlayedTrial:
+        """`play` by reset + step, period by period (the definition it must equal)."""
+        res = self.reset(pose0, trial, motion)
+        out = [res]
+        for u in inputs:
+            if res.failed is not None:
+                break
+            res = self.step(u)
+            out.append(res)
+        return PlayedTrial(
+            np.array([r.pose for r in out]),
+            np.array([r.applied for r in out], float),
+            np.array([r.saturated for r in out], float),
+            {k: np.array([r.extras[k] for r in out], float) for k in self.channels},
+            res.failed,
+        )
+
+    def _poses(self, pose0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, str | None]:
+        """`_measure` of the chassis qpos rows q (R, 7) stored after R periods without a
+        MuJoCo warning, in order, up to and including the first row that fails: the poses
+        (1 + rows, 3) from the reset's pose0 and the failure. The same bits: the
+        arithmetic over all rows at once (elementwise IEEE, in `_measure`'s order), the
+        headings through math.atan2 and unwrapped one by one as there; the failing row
+        itself goes through `_measure`."""
         poses = np.empty((len(q) + 1, 3))
         poses[0] = pose0
         self._last_pose = pose0
@@ -664,13 +683,12 @@ class MujocoPlant:
         bad |= (r8 < FLIP_UP_Z) | ~((pz >= Z_MIN) & (pz <= Z_MAX))
         if hx > 0 and hy > 0:
             bad |= (np.abs(x) > hx) | (np.abs(y) > hy)
-        bad[-1] |= warned
         cut = int(np.argmax(bad)) if bad.any() else len(q)
         if cut:  # the state _measure leaves after row cut - 1
             self._theta, self._yaw, self._last_pose = theta[cut - 1], yaws[cut - 1], poses[cut]
         if cut == len(q):
             return poses, None
-        pose, failed = self._measure(q=q[cut].tolist(), warnings=warned and cut == len(q) - 1)
+        pose, failed = self._measure(q=q[cut].tolist(), warnings=False)
         poses[cut + 1] = pose
         return poses[: cut + 2], failed
 
