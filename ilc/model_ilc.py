@@ -190,11 +190,15 @@ class BoxNOILCLaw(LawBase):
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """lo, hi (S, 2) of the box with the launch cap (computed once per law: they depend
         only on its frozen fields; copies, so a caller cannot change the cached box)."""
+        lo, hi = self._bounds()
+        return lo.copy(), hi.copy()
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cached box itself, for the law's own reads (never written to)."""
         s = self._s
         if s.bounds is None:
             s.bounds = self._box()
-        lo, hi = s.bounds
-        return lo.copy(), hi.copy()
+        return s.bounds
 
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
         S = len(self.reference_time)
@@ -211,7 +215,7 @@ class BoxNOILCLaw(LawBase):
         return lo, hi
 
     def clip(self, c: np.ndarray) -> np.ndarray:
-        lo, hi = self.bounds()
+        lo, hi = self._bounds()
         return np.clip(c, lo, hi)
 
     def _build(self, model: LagModel) -> None:
@@ -244,7 +248,7 @@ class BoxNOILCLaw(LawBase):
         e = np.ravel(prev.error[1:])
         rhs = s.G.T @ (q * e)
         dc = cho_solve(cho, rhs)
-        lo, hi = self.bounds()
+        lo, hi = self._bounds()
         c = commands[:-1].ravel()
         lo_d, hi_d = lo[:-1].ravel() - c, hi[:-1].ravel() - c
         if np.all(dc >= lo_d - 1e-12) and np.all(dc <= hi_d + 1e-12):

@@ -48,17 +48,41 @@ def _weights(w: np.ndarray | float | None, size: int, name: str) -> np.ndarray:
     return np.tile(arr, size // arr.size)
 
 
-_POOLS: list[ThreadpoolController] = []
+class _OneBlasThread:
+    """The BLAS libraries threadpoolctl found (numpy's and scipy's OpenBLAS), held at one
+    thread inside the context and given back their thread counts after it: what
+    `ThreadpoolController.limit(limits=1, user_api="blas")` does, with the libraries looked
+    up once instead of on every entry (~4 us a use instead of ~11)."""
+
+    def __init__(self) -> None:
+        self._libs = [c for c in ThreadpoolController().lib_controllers if c.user_api == "blas"]
+        self._was: list[list[int]] = []
+
+    def __enter__(self) -> None:
+        was = [c.get_num_threads() for c in self._libs]
+        self._was.append(was)
+        for c, n in zip(self._libs, was, strict=True):
+            if n != 1:
+                c.set_num_threads(1)
+
+    def __exit__(self, *exc: object) -> None:
+        for c, n in zip(self._libs, self._was.pop(), strict=True):
+            if n != 1:
+                c.set_num_threads(n)
 
 
-def one_blas_thread():
+_POOLS: list[_OneBlasThread] = []
+
+
+def one_blas_thread() -> _OneBlasThread:
     """Context in which BLAS/LAPACK run on one thread: a threaded GEMM or Cholesky sums in
     an order that depends on the thread count (results moved by ~1e-11 between 1 and 2
     threads), so the NOILC update is computed single-threaded and a run is bit-identical
-    on any machine. Its matrices are small (a few hundred rows): the cost is negligible."""
+    on any machine. Its matrices are small (a few hundred rows): the cost is negligible.
+    (The libraries are those loaded at its first use, after numpy and scipy.)"""
     if not _POOLS:
-        _POOLS.append(ThreadpoolController())
-    return _POOLS[0].limit(limits=1, user_api="blas")
+        _POOLS.append(_OneBlasThread())
+    return _POOLS[0]
 
 
 def cho_solve(factor: tuple, b: np.ndarray) -> np.ndarray:
@@ -195,7 +219,7 @@ def _box_active_set(factor, x0, diag, lo, hi, max_iter, cache=None):
             mu[act] = m
         new_up = mu + diag * (x - hi) > 0
         new_low = mu + diag * (x - lo) < 0
-        if np.array_equal(new_up, up) and np.array_equal(new_low, low):
+        if new_up.tobytes() == up.tobytes() and new_low.tobytes() == low.tobytes():
             return x
         up, low = new_up, new_low
     return None

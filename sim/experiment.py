@@ -237,7 +237,12 @@ def run_experiment(
             lm = _safe_metrics(learned)
             m["learning_rms_error"] = lm["rms_error"]
             m["learning_rms_position_error"] = lm["rms_position_error"]
-        m["rms_position_error_path"] = _path_error(trial, reference, time >= path_from - 1e-9)
+        on_path = time >= path_from - 1e-9
+        if on_path.all() and trial.failed is None and np.isfinite(trial.error).all():
+            # no run-up: the path is the whole trial (the same norms, the same mean)
+            m["rms_position_error_path"] = m["rms_position_error"]
+        else:
+            m["rms_position_error_path"] = _path_error(trial, reference, on_path)
         m["wall_time"] = _time.perf_counter() - t0
         m.update(mismatch_metrics(trial))
         true = trial.extras.get("true_pose")

@@ -51,7 +51,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -298,10 +298,9 @@ def _trial_arrays(trial: TrialData) -> dict[str, np.ndarray]:
 _KEY = re.compile(r"[A-Za-z0-9_]+")
 
 
-@dataclass(frozen=True)
-class _Slot:
+class _Slot(NamedTuple):
     """Where one array of one trial lies in `<key>.bin`: byte offset, shape, numpy dtype
-    string, CRC-32 of its bytes."""
+    string, CRC-32 of its bytes. (A named tuple: a trial makes one per array.)"""
 
     offset: int
     shape: tuple[int, ...]
