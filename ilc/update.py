@@ -73,7 +73,7 @@ class TrialController(Protocol):
 class OpenLoop(Protocol):
     """A trial controller whose input ignores the measured state (feedforward): its inputs
     on the trial grid are known before the trial starts, so a plant may play them in one
-    call (sim.plant.SchedulePlayer) instead of being asked period by period."""
+    call (sim.plant.TrialPlayer) instead of being asked period by period."""
 
     def open_loop_inputs(self, time: np.ndarray) -> np.ndarray:
         """(S, 2) the inputs it gives at the times `time` (S,), the same bits as calling it

@@ -20,9 +20,10 @@ Checked, in order:
 - plants that integrate a trial themselves (sim.plant.TrialIntegrator with
   integrates_trial): `simulate` returns state (S, 3), commanded and applied input (S, 2),
   saturated (S,), finite, and the same bits when run twice;
-- plants that play a schedule in one call (sim.plant.SchedulePlayer with plays_schedule):
-  `play` gives the bits of reset + step (pose, applied, saturated, every extra, the
-  failure), from rest, rolling, and with a non-finite input midway.
+- plants that run a trial in one call (sim.plant.TrialPlayer with plays_trials): `play`
+  gives the bits of the stepped trial (pose, applied, saturated, every extra, the inputs
+  given, the failure) for an open-loop controller from rest and rolling, one with a
+  non-finite input midway, and a controller with feedback.
 """
 
 from __future__ import annotations
@@ -37,10 +38,10 @@ from sim.channels import SIGNALS
 from sim.plant import (
     Plant,
     PlayedTrial,
-    SchedulePlayer,
     StartMotion,
     StepResult,
     TrialIntegrator,
+    TrialPlayer,
     World,
 )
 from sim.vehicle import steering_from_omega
@@ -196,62 +197,84 @@ def check_plant(
 
     if isinstance(plant, TrialIntegrator) and plant.integrates_trial:
         _check_simulate(plant, p0, u)
-    if isinstance(plant, SchedulePlayer) and plant.plays_schedule:
+    if isinstance(plant, TrialPlayer) and plant.plays_trials:
         _check_play(plant, p0, u, motion)
 
 
 def _stepped(
-    plant: Plant, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion | None
-) -> list[StepResult]:
-    """reset + step(inputs[j]) until a step fails (what `play` must equal), unchecked."""
+    plant: Plant, controller, time: np.ndarray, pose0: np.ndarray, motion: StartMotion | None
+) -> tuple[list[StepResult], list[np.ndarray]]:
+    """The stepped trial `play` must equal (sim.experiment's loop): reset, then at each
+    sample u = controller(t_j, pose_j) and step(u), until a step fails or the grid ends."""
     res = plant.reset(pose0, 1) if motion is None else plant.reset(pose0, 1, motion)
-    out = [res]
-    for u in inputs:
+    out, given = [res], []
+    for j, t in enumerate(time.tolist()):
         if res.failed is not None:
+            break
+        u = np.asarray(controller(t, res.pose), float)
+        given.append(u)
+        if j == len(time) - 1:
             break
         res = plant.step(u)
         out.append(res)
-    return out
+    return out, given
 
 
 def _check_play(
-    plant: SchedulePlayer, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion
+    plant: TrialPlayer, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion
 ) -> None:
-    """`play` gives the bits of reset + step: from rest and rolling, and with a non-finite
-    input midway (the trial fails there, as a stepped one does)."""
-    broken = inputs.copy()
+    """`play` gives the bits of the stepped trial: an open-loop controller from rest and
+    rolling, one with a non-finite input midway (the trial fails there), and a controller
+    that feeds the measured heading back."""
+    from ilc.update import FeedforwardController
+
+    time = plant.control_period * np.arange(len(inputs) + 1)
+    table = np.vstack([inputs, inputs[-1:]])
+    broken = table.copy()
     broken[len(inputs) // 2] = np.nan
-    for u, start, what in (
-        (inputs, None, "from rest"),
-        (inputs, motion, "rolling"),
-        (broken, None, "with a non-finite input"),
+    open_loop = FeedforwardController(time, table)
+
+    def feedback(t: float, x: np.ndarray) -> np.ndarray:  # u_j + a heading correction
+        u = open_loop(t, x)
+        return np.array([u[0], u[1] - 0.5 * (x[2] - pose0[2])])
+
+    for controller, start, what in (
+        (open_loop, None, "open loop from rest"),
+        (open_loop, motion, "open loop rolling"),
+        (FeedforwardController(time, broken), None, "with a non-finite input"),
+        (feedback, None, "with feedback"),
     ):
-        steps = _stepped(plant, pose0, u, start)
-        played = plant.play(u, pose0, 1) if start is None else plant.play(u, pose0, 1, start)
+        steps, given = _stepped(plant, controller, time, pose0, start)
+        played = (
+            plant.play(controller, time, pose0, 1)
+            if start is None
+            else plant.play(controller, time, pose0, 1, start)
+        )
         if not isinstance(played, PlayedTrial):
             raise _fail(plant, f"play returned {type(played).__name__}, not a PlayedTrial")
         want = {
             "pose": np.array([r.pose for r in steps], float),
             "applied": np.array([r.applied for r in steps], float),
             "saturated": np.array([r.saturated for r in steps], float),
+            "command": np.array(given, float).reshape(len(given), 2),
         }
-        for key in plant.channels:
-            want[f"extra {key}"] = np.array([np.asarray(r.extras[key], float) for r in steps])
         got = {
             "pose": np.asarray(played.pose, float),
             "applied": np.asarray(played.applied, float),
             "saturated": np.asarray(played.saturated, float),
+            "command": np.asarray(played.command, float),
         }
         for key in plant.channels:
+            want[f"extra {key}"] = np.array([np.asarray(r.extras[key], float) for r in steps])
             got[f"extra {key}"] = np.asarray(played.extras.get(key, np.zeros(0)), float)
         for key, a in want.items():
             b = got[key]
             if a.shape != b.shape or a.tobytes() != b.tobytes():
-                raise _fail(plant, f"play {what}: {key} differs from reset + step")
+                raise _fail(plant, f"play {what}: {key} differs from the stepped trial")
         if played.failed != steps[-1].failed:
             raise _fail(
                 plant,
-                f"play {what}: failed {played.failed!r}, reset + step {steps[-1].failed!r}",
+                f"play {what}: failed {played.failed!r}, stepped {steps[-1].failed!r}",
             )
 
 

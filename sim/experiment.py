@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc.trial import TrialData, tracking_error, trial_metrics
-from ilc.update import LearningLaw, OpenLoop, TrialController
+from ilc.update import LearningLaw, TrialController
 from sim.metrics import mismatch_metrics
-from sim.plant import Plant, SchedulePlayer, StartMotion, TrialIntegrator, conforms
+from sim.plant import Plant, StartMotion, TrialIntegrator, TrialPlayer, conforms
 
 TrialCallback = Callable[[int, TrialData, dict], None]
 _F64 = np.dtype(np.float64)
@@ -62,15 +62,13 @@ def run_trial(
         return TrialData(time, state, cmd, tracking_error(reference, state), extras, failed)
 
     n = len(time)
-    if (
-        conforms(controller, OpenLoop) and conforms(plant, SchedulePlayer) and plant.plays_schedule
-    ):  # the inputs are known before the trial: the plant plays them in one call
-        inputs = np.asarray(controller.open_loop_inputs(time), float)
-        played = plant.play(inputs[:-1], reference[0], trial, start)
+    if conforms(plant, TrialPlayer) and plant.plays_trials:
+        # the plant runs the trial itself (sim.plant.TrialPlayer): the same bits
+        played = plant.play(controller, time, reference[0], trial, start)
         done = len(played.pose)
         failed = played.failed
         if done == n and failed is None:  # all measured: the played arrays are the trial's
-            state, cmd, extras = played.pose, inputs, dict(played.extras)
+            state, cmd, extras = played.pose, played.command, dict(played.extras)
             applied, saturated = played.applied, played.saturated
         else:  # NaN (zeros for applied, saturated) past the last sample measured
             state = np.full((n, 3), np.nan)
@@ -78,8 +76,7 @@ def run_trial(
             applied = np.zeros((n, 2))
             saturated = np.zeros(n)
             state[:done] = played.pose
-            given = done - 1 if failed else n  # inputs given: the stepped loop's count
-            cmd[:given] = inputs[:given]
+            cmd[: len(played.command)] = played.command
             applied[:done] = played.applied
             saturated[:done] = played.saturated
             extras = {}

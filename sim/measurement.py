@@ -62,7 +62,7 @@ class MeasuredPlant:
         # Descriptive attributes of the wrapped plant (model_path, vehicle, ...) stay visible.
         # `simulate` and `play` do not: the RK45 path and a played schedule would bypass
         # the camera.
-        if name in ("simulate", "play", "plays_schedule", "plant") or name.startswith("_"):
+        if name in ("simulate", "play", "plays_trials", "plant") or name.startswith("_"):
             raise AttributeError(name)
         return getattr(self.plant, name)
 

@@ -27,9 +27,10 @@ import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.update import OpenLoop, TrialController
 from sim.channels import extras_template
 from sim.params import DEFAULT_MODEL_PATH, FrictionPatch, Payload, PlantParams, TyreParams
-from sim.plant import PlayedTrial, StartMotion, StepResult, World
+from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
 from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
 
@@ -546,50 +547,137 @@ class MujocoPlant:
         left, right = ackermann_angles(delta, self.wheelbase, self.track)
         return v, w, saturated, delta, float(left), float(right)
 
-    # -- a whole schedule --------------------------------------------------------------
+    # -- a whole trial -----------------------------------------------------------------
 
-    @property
-    def plays_schedule(self) -> bool:
-        """Whether `play` may be used (sim.plant.SchedulePlayer): the plain model, where a
-        period is one mj_step call (no physics hooks, friction patches or tyre model)."""
-        return not (self._hooks or self.params.patches or self.tyre is not None)
+    plays_trials = True  # sim.plant.TrialPlayer
 
     def play(
         self,
-        inputs: np.ndarray,
+        controller: TrialController,
+        time: np.ndarray,
         pose0: np.ndarray,
         trial: int,
         motion: StartMotion | None = None,
     ) -> PlayedTrial:
-        """reset(pose0, trial, motion), then step(inputs[j]) for each row of inputs (P, 2),
-        stopping after the first failed step: the same bits as those calls. The commands
-        are computed before the physics and the poses, failure checks and channels after
-        it from stored rows (the chassis qpos and the sensordata of every period), so the
-        Python between two mj_step calls is two row copies. The physics may run on past a
-        period the checks fail (a flipped car): those samples are dropped, and the next
-        trial resets the plant. A trial in which MuJoCo warned (a diverging simulation),
-        or whose start fails, is played again by reset + step (`_play_stepped`)."""
-        if not self.plays_schedule:
-            raise ValueError("play needs the plain model: no physics hooks, patches or tyres")
-        inputs = np.asarray(inputs, float)
-        if inputs.ndim != 2 or inputs.shape[1] != 2:
-            raise ValueError(f"inputs must have shape (P, 2) [v, omega], got {inputs.shape}")
+        """One trial on the grid `time` (sim.plant.TrialPlayer): reset(pose0, trial,
+        motion), then u_j = controller(t_j, pose_j) held for each period, stopping after the
+        first failed step; the same bits as reset + step. No StepResult or channel dict is
+        built per period: the sensordata of every period is stored and the channels are
+        derived once after the trial (`_extras_rows`). An open-loop controller on the plain
+        model (no physics hooks, patches or tyre model) takes the faster `_play_open`."""
+        time = np.asarray(time, float)
+        if conforms(controller, OpenLoop) and not (
+            self._hooks or self.params.patches or self.tyre is not None
+        ):
+            inputs = np.asarray(controller.open_loop_inputs(time), float)
+            played = self._play_open(inputs, pose0, trial, motion)
+            if played is not None:
+                return played
+        return self._play_closed(controller, time, pose0, trial, motion)
+
+    def _play_closed(
+        self,
+        controller: TrialController,
+        time: np.ndarray,
+        pose0: np.ndarray,
+        trial: int,
+        motion: StartMotion | None,
+    ) -> PlayedTrial:
+        """`play` period by period: `step` without its StepResult and channels."""
+        n = len(time)
+        pose, failed = self._reset(pose0, trial, motion)
+        sd = self._sd
+        sdrows = np.empty((n, len(sd)))
+        sdrows[0] = sd
+        poses = [pose]
+        given: list[np.ndarray] = []
+        cols = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # v, omega, saturated, delta, left, right
+        ctrl, act, r = self._ctrl, self._act, self.wheel_radius
+        plain = not (self._hooks or self._patches or self.tyre is not None)
+        m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
+        times = time.tolist()
+        bad = None
+        for j in range(n):
+            if failed is not None:
+                break
+            u = np.asarray(controller(times[j], pose), float)
+            given.append(u)
+            if j == n - 1:
+                break
+            if u.shape != (2,):
+                raise ValueError(f"input u must have shape (2,) [v, omega], got {u.shape}")
+            v_in, w_in = u.tolist()
+            if not (math.isfinite(v_in) and math.isfinite(w_in)):
+                bad = (v_in, w_in)
+                break
+            c = self._command(v_in, w_in)
+            cols.append(c)
+            ctrl[act[0]] = c[4]
+            ctrl[act[1]] = c[5]
+            ctrl[act[2]] = ctrl[act[3]] = c[0] / r
+            if plain:
+                mj_step(m, d, nstep=nstep)
+            else:
+                self._advance()
+            pose, failed = self._measure()
+            poses.append(pose)
+            sdrows[len(poses) - 1] = sd
+        got = len(poses)
+        table = np.array(cols, float)
+        extras = self._extras_rows(sdrows[:got], table[:, 3], table[:, 4], table[:, 5])
+        applied, saturated = table[:, :2], table[:, 2]
+        self._failed = failed
+        pose_rows = np.array(poses)
+        if bad is not None:  # the step that got the non-finite input
+            pose_rows, applied, saturated, extras, failed = self._non_finite(
+                pose_rows, applied, saturated, extras, bad
+            )
+        command = np.array(given, float).reshape(len(given), 2)
+        return PlayedTrial(pose_rows, applied, saturated, extras, command, failed)
+
+    def _non_finite(self, poses, applied, saturated, extras, u):
+        """The rows of a trial with the failed step of the non-finite input u appended, as
+        `step` reports it (the last pose, no input applied, every channel NaN)."""
+        last = self._failed_result(f"non-finite input u = [{u[0]}, {u[1]}]")
+        return (
+            np.concatenate((poses, last.pose[None])),
+            np.concatenate((applied, np.zeros((1, 2)))),
+            np.concatenate((saturated, np.zeros(1))),
+            {
+                k: np.concatenate((a, np.asarray(last.extras[k], float)[None]))
+                for k, a in extras.items()
+            },
+            last.failed,
+        )
+
+    def _play_open(
+        self,
+        inputs: np.ndarray,
+        pose0: np.ndarray,
+        trial: int,
+        motion: StartMotion | None,
+    ) -> PlayedTrial | None:
+        """`play` of the open-loop inputs (S, 2) on the plain model: the commands computed
+        before the physics, the poses and failure checks after it from the stored chassis
+        qpos rows (`_poses`), so the Python between two mj_step calls is two row copies.
+        The physics may run on past a period the checks fail (a flipped car): those samples
+        are dropped, and the next trial resets the plant. None (play it period by period)
+        when the start fails or MuJoCo warned in some period (a diverging simulation: which
+        period is not known here)."""
         pose, failed = self._reset(pose0, trial, motion)
         if failed is not None:
-            return self._play_stepped(inputs, pose0, trial, motion)
-        rows = inputs.tolist()
+            return None
+        rows = inputs[:-1].tolist()  # the last sample's input is given, never applied
         bad = next(
             (j for j, (v, w) in enumerate(rows) if not (math.isfinite(v) and math.isfinite(w))),
             None,
         )
         cmds = [self._command(v, w) for v, w in rows[:bad]]
         n = len(cmds)
-        # per sample: (v, omega, saturated, delta, left, right) of the input that led to it;
-        # row 0 the reset's (zeros), and a zero row for a step a non-finite input fails
-        cols = np.zeros((n + 2, 6))
+        cols = np.zeros((n + 1, 6))  # v, omega, saturated, delta, left, right; row 0 reset
         if n:
-            cols[1 : n + 1] = cmds
-        v, left, right = cols[1 : n + 1, 0], cols[1 : n + 1, 4], cols[1 : n + 1, 5]
+            cols[1:] = cmds
+        v, left, right = cols[1:, 0], cols[1:, 4], cols[1:, 5]
         ctrl, act = self._ctrl, self._act
         table = np.tile(ctrl, (n, 1))
         table[:, act[0]] = left
@@ -606,46 +694,18 @@ class MujocoPlant:
             qrows[j + 1] = root
             sdrows[j + 1] = sd
         if self._warnings.tobytes() != self._no_warnings:
-            # MuJoCo warned in some period (a diverging simulation, rare): which one is
-            # not known here, so the trial is played again period by period
-            return self._play_stepped(inputs, pose0, trial, motion)
+            return None
         poses, failed = self._poses(pose, qrows[1:])
         got = len(poses)  # samples measured
         extras = self._extras_rows(sdrows[:got], cols[:got, 3], cols[:got, 4], cols[:got, 5])
+        applied, saturated = cols[:got, :2], cols[:got, 2]
         self._failed = failed
-        if failed is None and bad is not None:  # the step that got the non-finite input
-            v_in, w_in = rows[bad]
-            last = self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
-            poses = np.concatenate((poses, last.pose[None]))
-            extras = {
-                k: np.concatenate((a, np.asarray(last.extras[k], float)[None]))
-                for k, a in extras.items()
-            }
-            failed, got = last.failed, got + 1
-        return PlayedTrial(poses, cols[:got, :2], cols[:got, 2], extras, failed)
-
-    def _play_stepped(
-        self,
-        inputs: np.ndarray,
-        pose0: np.ndarray,
-        trial: int,
-        motion: StartMotion | None,
-    ) -> PlayedTrial:
-        """`play` by reset + step, period by period (the definition it must equal)."""
-        res = self.reset(pose0, trial, motion)
-        out = [res]
-        for u in inputs:
-            if res.failed is not None:
-                break
-            res = self.step(u)
-            out.append(res)
-        return PlayedTrial(
-            np.array([r.pose for r in out]),
-            np.array([r.applied for r in out], float),
-            np.array([r.saturated for r in out], float),
-            {k: np.array([r.extras[k] for r in out], float) for k in self.channels},
-            res.failed,
-        )
+        if failed is None and bad is not None:
+            poses, applied, saturated, extras, failed = self._non_finite(
+                poses, applied, saturated, extras, rows[bad]
+            )
+        given = len(inputs) if failed is None else len(poses) - 1
+        return PlayedTrial(poses, applied, saturated, extras, inputs[:given].copy(), failed)
 
     def _poses(self, pose0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, str | None]:
         """`_measure` of the chassis qpos rows q (R, 7) stored after R periods without a

@@ -34,18 +34,21 @@ class StepResult:
 
 @dataclass(frozen=True)
 class PlayedTrial:
-    """What a plant that plays a whole open-loop schedule reports (SchedulePlayer.play):
-    the samples of reset + step(inputs[j]) up to and including the first failed one, as
-    arrays, row j what the j-th StepResult holds (row 0 the reset's).
+    """What a plant that plays a whole trial reports (TrialPlayer.play): the samples of
+    reset + step up to and including the first failed one, as arrays, row j what the j-th
+    StepResult holds (row 0 the reset's), and the inputs the controller gave.
 
     pose (R, 3), applied (R, 2) (row 0 zero), saturated (R,) 0/1, extras channel ->
-    (R, ...), failed: the failure of the last row or None; R samples measured.
+    (R, ...), command (C, 2): the controller's input at each sample it was asked at (every
+    sample of a finished trial, the last one included; R - 1 of a failed one), failed:
+    the failure of the last row or None; R samples measured.
     """
 
     pose: np.ndarray
     applied: np.ndarray
     saturated: np.ndarray
     extras: dict[str, np.ndarray]
+    command: np.ndarray
     failed: str | None = None
 
 
@@ -103,24 +106,27 @@ class Plant(Protocol):
 
 
 @runtime_checkable
-class SchedulePlayer(Plant, Protocol):
-    """Optional: a plant that plays a trial's whole open-loop schedule in one call. The
-    experiment uses `play` when `plays_schedule` is true and the trial's controller is open
-    loop (ilc.update.OpenLoop: its inputs do not depend on the measured pose). What it
-    returns must be the same bits as reset + step, period by period, stopping after the
-    first failed step (sim.check.check_plant compares them); what it saves is the work
-    around each period, done once over the trial's arrays."""
+class TrialPlayer(Plant, Protocol):
+    """Optional: a plant that runs a whole trial in one call, the controller in its loop.
+    The experiment uses `play` when `plays_trials` is true. What it returns must be the
+    same bits as the stepped trial (sim.experiment: reset, then at each sample u =
+    controller(t_j, pose_j), step(u), until a step fails or the grid ends; check_plant
+    compares them); what it saves is the work around each period: no StepResult or
+    channel dict per period, the channels derived once over the trial's stored rows, and
+    for an open-loop controller (ilc.update.OpenLoop) the inputs taken before the trial."""
 
-    plays_schedule: bool
+    plays_trials: bool
 
     def play(
         self,
-        inputs: np.ndarray,
+        controller,
+        time: np.ndarray,
         pose0: np.ndarray,
         trial: int,
         motion: StartMotion | None = None,
     ) -> PlayedTrial:
-        """reset(pose0, trial, motion), then each of inputs (P, 2) held for one period."""
+        """reset(pose0, trial, motion), then the controller's input held for each period of
+        the grid `time` (S,)."""
         ...
 
 

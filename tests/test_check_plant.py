@@ -49,12 +49,16 @@ class _Wrapped:
         self.name, self.control_period = "kinematic", self.inner.control_period
         self.channels = ("delta",) if fault != "unregistered" else ("delta", "wobble")
         self._rng = np.random.default_rng(0)
-        self.plays_schedule = fault == "play"
+        self.plays_trials = fault == "play"
 
-    def play(self, inputs, pose0, trial, motion=None):
-        """reset + step stacked, the last heading off by 1e-12 rad: a play that is not
-        the stepped trial."""
-        rows = [self.reset(pose0, trial, motion)] + [self.step(u) for u in inputs]
+    def play(self, controller, time, pose0, trial, motion=None):
+        """The stepped trial stacked, the last heading off by 1e-12 rad: a play that is
+        not the stepped trial."""
+        rows, given = [self.reset(pose0, trial, motion)], []
+        for j, t in enumerate(time.tolist()):
+            given.append(np.asarray(controller(t, rows[-1].pose), float))
+            if j < len(time) - 1:
+                rows.append(self.step(given[-1]))
         pose = np.array([r.pose for r in rows])
         pose[-1, 2] += 1e-12
         return PlayedTrial(
@@ -62,6 +66,7 @@ class _Wrapped:
             np.array([r.applied for r in rows]),
             np.array([float(r.saturated) for r in rows]),
             {k: np.array([r.extras[k] for r in rows]) for k in self.channels},
+            np.array(given),
         )
 
     def world(self):
@@ -90,7 +95,7 @@ class _Wrapped:
         ("noisy", "not replayable"),
         ("shape", "extra 'delta' has shape \\(2,\\), registered \\(\\)"),
         ("unregistered", r"channels \['wobble'\] are not registered"),
-        ("play", "play from rest: pose differs from reset \\+ step"),
+        ("play", "play open loop from rest: pose differs from the stepped trial"),
     ],
 )
 def test_the_check_names_what_a_plant_breaks(fault, message):

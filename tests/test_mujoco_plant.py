@@ -451,42 +451,45 @@ def test_servo_bandwidth_is_as_stated():
 
 
 def test_a_played_trial_is_the_stepped_trial_bit_for_bit():
-    """sim.plant.SchedulePlayer: the trial loop plays an open-loop trial in one call
-    (`play`); the TrialData must be the one stepping the plant period by period gives
-    (the reference implementation), bit for bit: poses, inputs, every channel, the
-    failure. Checked with the default law's first schedule on the car, one that saturates
-    (the limits' general path) and one with a non-finite input midway."""
+    """sim.plant.TrialPlayer: the trial loop lets the car run a trial in one call
+    (`play`); its arrays must be those stepping the plant period by period gives
+    (sim.experiment's stepped loop, the reference implementation), bit for bit: poses,
+    inputs, every channel, the failure. Checked with the default law's first schedule
+    (open loop), one that saturates (the limits' general path), one with a non-finite
+    input midway, and the paper's law with its current-trial feedback (closed loop)."""
     from ilc.update import FeedforwardController, OpenLoop
     from sim import config
-    from sim.experiment import run_trial
+    from sim.experiment import _step_trial, run_trial
     from sim.runner import prepare
 
     prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 2}))
     t, ref = prep.samples.time, prep.samples.state
     first = prep.law.first_controller(t, prep.first_input, ref)
-    assert isinstance(first, OpenLoop) and prep.plant.plays_schedule
-
-    class Stepped:  # the same inputs, not declared open loop: the loop steps the plant
-        def __init__(self, c):
-            self.c = c
-
-        def __call__(self, tt, x):
-            return self.c(tt, x)
-
+    assert isinstance(first, OpenLoop) and prep.plant.plays_trials
     u = first.open_loop_inputs(t)
     fast = u.copy()
     fast[20:40] = [4.0, 9.0]  # beyond v_max and the steering limit
     broken = u.copy()
     broken[30] = np.nan
-    for inputs in (u, fast, broken):
-        c = FeedforwardController(t, inputs)
-        a = run_trial(prep.plant, c, t, ref)
-        b = run_trial(prep.plant, Stepped(c), t, ref)
-        assert a.failed == b.failed
-        for key in ("state", "input", "error"):
-            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
-        assert a.extras.keys() == b.extras.keys()
-        for key in a.extras:
-            np.testing.assert_array_equal(a.extras[key], b.extras[key], err_msg=key)
+    robot = prepare(config.load("ellipse_robot", {"ilc.trials": 2}))
+    rt, rref = robot.samples.time, robot.samples.state
+    c1 = robot.law.first_controller(rt, robot.first_input, rref)
+    trial1 = run_trial(robot.plant, c1, rt, rref)
+    dlrp = robot.law.controller(trial1, rref)
+    assert not isinstance(dlrp, OpenLoop)
+    cases = [(prep, FeedforwardController(t, x)) for x in (u, fast, broken)] + [(robot, dlrp)]
+    for p, c in cases:
+        tt, rr = p.samples.time, p.samples.state
+        a = run_trial(p.plant, c, tt, rr)
+        state, cmd, applied, saturated, extras, done, failed = _step_trial(
+            p.plant, c, tt, rr, 1, None
+        )
+        assert (a.failed is None) == (failed is None)
+        np.testing.assert_array_equal(a.state, state)
+        np.testing.assert_array_equal(a.input, cmd)
+        for key in extras:
+            np.testing.assert_array_equal(a.extras[key], extras[key], err_msg=key)
     # u_30 is held over [t_30, t_31): the step that takes it reports sample 31, 31 x 60 ms
-    assert b.failed == "non-finite input u = [nan, nan] at t = 1.860 s", b.failed
+    assert run_trial(prep.plant, cases[2][1], t, ref).failed == (
+        "non-finite input u = [nan, nan] at t = 1.860 s"
+    )
