@@ -32,7 +32,13 @@ from sim.channels import extras_template
 from sim.params import DEFAULT_MODEL_PATH, FrictionPatch, Payload, PlantParams, TyreParams
 from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
 from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
-from sim.vehicle import VehicleParams, ackermann_angles, apply_limits, steering_from_omega
+from sim.vehicle import (
+    V_EPS,
+    VehicleParams,
+    ackermann_angles,
+    apply_limits,
+    steering_from_omega,
+)
 
 # the extras every step reports (units, shapes and meaning: sim/channels.py)
 MUJOCO_CHANNELS = (
@@ -672,11 +678,10 @@ class MujocoPlant:
             (j for j, (v, w) in enumerate(rows) if not (math.isfinite(v) and math.isfinite(w))),
             None,
         )
-        cmds = [self._command(v, w) for v, w in rows[:bad]]
-        n = len(cmds)
+        n = len(rows) if bad is None else bad
         cols = np.zeros((n + 1, 6))  # v, omega, saturated, delta, left, right; row 0 reset
         if n:
-            cols[1:] = cmds
+            self._commands(inputs[:n], cols[1:])
         v, left, right = cols[1:, 0], cols[1:, 4], cols[1:, 5]
         ctrl, act = self._ctrl, self._act
         table = np.tile(ctrl, (n, 1))
@@ -790,6 +795,33 @@ class MujocoPlant:
             "slip_ratio": (spin * r - hx) / np.maximum(np.abs(hx), eps),
             "normal_force": sdrows[:, self._gather_normal],
         }
+
+    def _commands(self, u: np.ndarray, out: np.ndarray) -> None:
+        """`_command` of every row of the finite inputs u (P, 2) into out (P, 6), the same
+        bits: the rows within the limits take `_command`'s first branch with its
+        arithmetic elementwise (IEEE, the same order) and its angles through math.atan,
+        math.tan and math.atan2 value by value; the others go through `_command` itself."""
+        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
+        v, w = u[:, 0], u[:, 1]
+        w_lim = np.abs(v) * tan_delta_max / limit_wheelbase
+        inside = (v_min <= v) & (v <= v_max) & (-w_lim <= w) & (w <= w_lim)
+        L, half = self.wheelbase, 0.5 * self.track
+        atan, tan, atan2 = math.atan, math.tan, math.atan2
+        idx = np.flatnonzero(inside)
+        vi, wi = v[idx], w[idx]
+        with np.errstate(divide="ignore", invalid="ignore"):  # v ~ 0 rows take delta = 0
+            ratio = (wi * L / vi).tolist()
+        moving = (np.abs(vi) >= V_EPS).tolist()
+        delta = [atan(r) if go else 0.0 for r, go in zip(ratio, moving, strict=True)]
+        t = np.array([tan(d) for d in delta])
+        lt, ht = (L * t).tolist(), half * t
+        rows = out[idx]
+        rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3] = vi, wi, 0.0, delta
+        rows[:, 4] = [atan2(a, b) for a, b in zip(lt, (L - ht).tolist(), strict=True)]
+        rows[:, 5] = [atan2(a, b) for a, b in zip(lt, (L + ht).tolist(), strict=True)]
+        out[idx] = rows
+        for j in np.flatnonzero(~inside).tolist():
+            out[j] = self._command(float(v[j]), float(w[j]))
 
     # -- stepping ----------------------------------------------------------------------
 
