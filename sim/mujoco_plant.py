@@ -765,34 +765,33 @@ class MujocoPlant:
         through math.atan2 / atan / tan per value, as numpy's SIMD arctan2 and tan may
         differ from them in the last bit)."""
         g = sdrows[:, self._gather]
-        cx, cy = g[:, 0], g[:, 1]
-        hx, hy = g[:, 2:10:2], g[:, 3:10:2]  # (R, 4) hub velocity, wheel frame
-        spin = g[:, 10:14]
+        hx = g[:, 2:10:2]  # (R, 4) hub velocity, wheel frame
         eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
         atan2, atan, tan = math.atan2, math.atan, math.tan
-
-        def angle(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-            moving = (x * x + y * y > eps2).ravel().tolist()
-            out = [
+        # the CoG's and the four hubs' velocity angles in one pass: (R, 5) y and x
+        y, x = g[:, 1:10:2], g[:, 0:10:2]
+        moving = (x * x + y * y > eps2).ravel().tolist()
+        angles = np.array(
+            [
                 atan2(b, a) if keep else 0.0
                 for b, a, keep in zip(y.ravel().tolist(), x.ravel().tolist(), moving, strict=True)
-            ]
-            return np.array(out, float).reshape(x.shape)
-
+            ],
+            float,
+        ).reshape(x.shape)
         cog, wheelbase = self.cog_distance, self.wheelbase
         return {
             "delta": delta,
             "delta_cmd_left": left,
             "delta_cmd_right": right,
-            "delta_left": g[:, 14].copy(),
-            "delta_right": g[:, 15].copy(),
-            "wheel_speed": sdrows[:, self._gather_spin],
-            "sideslip": angle(cy, cx),
+            "delta_left": g[:, 14],
+            "delta_right": g[:, 15],
+            "wheel_speed": g[:, 10:14],
+            "sideslip": angles[:, 0],
             "sideslip_kinematic": np.array(
                 [atan(cog * tan(d) / wheelbase) for d in delta.tolist()], float
             ),
-            "slip_angle": angle(hy, hx),
-            "slip_ratio": (spin * r - hx) / np.maximum(np.abs(hx), eps),
+            "slip_angle": angles[:, 1:],
+            "slip_ratio": (g[:, 10:14] * r - hx) / np.maximum(np.abs(hx), eps),
             "normal_force": sdrows[:, self._gather_normal],
         }
 
