@@ -158,6 +158,7 @@ def noilc_update(
 
 
 BOX_CACHE = 64  # active sets whose H^-1 E box_minimiser keeps (n x |A| floats each)
+_LAST_SETS = "last"  # cache key of the sets the last solve ended on (its first guess next)
 
 
 def box_minimiser(
@@ -189,7 +190,10 @@ def box_minimiser(
     cache: a dict the caller keeps for this factor (and empties when the factor changes):
     W = H^-1 E of each active set met is kept there, computed the same way, so a set met
     again (the launch cap and the steering limit bind at the same samples trial after
-    trial: a 20-trial run on the car meets 4 sets in 37 steps) costs no solve.
+    trial: a 20-trial run on the car meets 4 sets in 37 steps) costs no solve; and the
+    sets the last solve ended on are the next solve's first guess instead of the bounds
+    x0 violates. Any first guess ends on the KKT sets, and x is computed from them the
+    same way, so the guess changes how many steps it takes, not the result.
     """
     with one_blas_thread():
         return _box_active_set(factor, x0, diag, lo, hi, max_iter, cache)
@@ -199,6 +203,9 @@ def _box_active_set(factor, x0, diag, lo, hi, max_iter, cache=None):
     n = x0.size
     up = x0 > hi
     low = x0 < lo
+    last = None if cache is None else cache.get(_LAST_SETS)
+    if last is not None and last[0].shape == up.shape:
+        up, low = last  # the sets the previous solve ended on (replaced, never written)
     for _ in range(max_iter):
         act = np.flatnonzero(up | low)
         x = x0.copy()
@@ -220,6 +227,8 @@ def _box_active_set(factor, x0, diag, lo, hi, max_iter, cache=None):
         new_up = mu + diag * (x - hi) > 0
         new_low = mu + diag * (x - lo) < 0
         if new_up.tobytes() == up.tobytes() and new_low.tobytes() == low.tobytes():
+            if cache is not None:
+                cache[_LAST_SETS] = (up, low)
             return x
         up, low = new_up, new_low
     return None

@@ -154,6 +154,16 @@ def test_box_minimiser_is_the_box_qp_minimiser_bvls_finds():
                 box_minimiser(cho, x0, np.diag(H).copy(), lo, hi, cache=cache), x
             )
         assert cache
+        # the cache's last sets are the next solve's first guess: a solve for another
+        # right-hand side and box on the same H, started from this one's sets, is the
+        # uncached solve of that problem, bit for bit (the guess sets the step count only)
+        g2 = rng.standard_normal(n) * 10
+        x2 = sla.cho_solve(cho, g2)
+        lo2, hi2 = -np.abs(x2) * rng.uniform(0.3, 1.5, n), np.abs(x2) * rng.uniform(0.3, 1.5, n)
+        np.testing.assert_array_equal(
+            box_minimiser(cho, x2, np.diag(H).copy(), lo2, hi2, cache=cache),
+            box_minimiser(cho, x2, np.diag(H).copy(), lo2, hi2),
+        )
         assert np.any(x == lo) and np.any(x == hi)  # the box is active on both sides
         assert _kkt_violation(H, g, lo, hi, x) < 1e-10
         A = sla.cholesky(H)  # upper: A'A = H
