@@ -45,7 +45,9 @@ trials never overwrite each other and views filter with a trailing `/**`):
 - /metrics/per_trial                       every numeric metric, one channel each: rms_error,
                                            max_error, rms_position_error, final_error,
                                            wall_time, then the others (saturated_fraction,
-                                           plant metrics); one row per trial on `trial`
+                                           plant metrics); one row per trial on `trial`,
+                                           sent with the summaries (after trial 1, every
+                                           SUMMARY_EVERY-th, the last, and at close())
 - /convergence/log10_rms_error             static BarChart of log10 rms_error over trials
                                            (Figs. 7, 11: a log scale; re-logged with the
                                            surface)
