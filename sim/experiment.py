@@ -49,10 +49,12 @@ def run_trial(
     start: StartMotion | None = None,
 ) -> TrialData:
     """One trial on the control grid `time`: sample j is measured, then u_j is held for one
-    period. The RK45 kinematic plant instead integrates with the law inside the solver.
+    period. The RK45 kinematic plant instead integrates with the law inside the solver; a
+    plant that plays whole trials (sim.plant.TrialPlayer: the MuJoCo car) runs the same
+    loop itself and returns its arrays, the same bits as stepping it here.
     start: None (the car at rest on reference[0]) or the motion of a rolling start.
-    The trial's StepResults are kept until it ends and stacked then: a plant returns fresh
-    arrays in each (as every plant here does) and does not change them afterwards."""
+    Stepped, the trial's StepResults are kept until it ends and stacked then: a plant
+    returns fresh arrays in each (as every plant here does) and does not change them."""
     if conforms(plant, TrialIntegrator) and plant.integrates_trial:
         state, cmd, applied, saturated = plant.simulate(controller, time, reference[0])
         failed = (
