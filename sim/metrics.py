@@ -25,6 +25,47 @@ def kinematic_residual(trial: TrialData) -> np.ndarray:
     return np.linalg.norm(x[1:] - pred, axis=1) / dt
 
 
+_WEIGHTS: dict[bytes, tuple] = {}  # the last grid's difference weights (time_derivative)
+
+
+def time_derivative(f: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """numpy.gradient(f, t, axis=0) for f (n, ...) sampled at t (n,), n >= 2, the same
+    bits: numpy's formulas (second-order central differences inside, first-order at the
+    ends; its uniform-spacing test on the differences of t), with the grid's weights
+    computed once per grid instead of on every call (numpy.gradient re-derives them and
+    costs ~25 us a call on this machine, mostly its own Python)."""
+    key = t.tobytes()
+    w = _WEIGHTS.get(key)
+    if w is None:
+        dx = np.diff(t)
+        if (dx == dx[0]).all():
+            w = (dx[0],)
+        else:
+            dx1, dx2 = dx[0:-1], dx[1:]
+            shape = (-1,) + (1,) * (f.ndim - 1)
+            a = (-(dx2) / (dx1 * (dx1 + dx2))).reshape(shape)
+            b = ((dx2 - dx1) / (dx1 * dx2)).reshape(shape)
+            c = (dx1 / (dx2 * (dx1 + dx2))).reshape(shape)
+            w = (a, b, c, dx[0], dx[-1])
+        _WEIGHTS.clear()
+        _WEIGHTS[key] = w
+    out = np.empty_like(f)
+    if len(w) == 1:
+        h = w[0]
+        out[1:-1] = (f[2:] - f[:-2]) / (2.0 * h)
+        out[0] = (f[1] - f[0]) / h
+        out[-1] = (f[-1] - f[-2]) / h
+    else:
+        a, b, c, h0, hn = w
+        if a.ndim != f.ndim:  # another rank of f on the same grid
+            _WEIGHTS.clear()
+            return time_derivative(f, t)
+        out[1:-1] = a * f[:-2] + b * f[1:-1] + c * f[2:]
+        out[0] = (f[1] - f[0]) / h0
+        out[-1] = (f[-1] - f[-2]) / hn
+    return out
+
+
 def _finite(a: np.ndarray) -> np.ndarray:
     return a[np.isfinite(a)]
 
@@ -70,7 +111,7 @@ def mismatch_metrics(trial: TrialData) -> dict[str, float]:
     finite = np.all(np.isfinite(x), axis=1)
     if finite.sum() > 2:
         t, xf = trial.time[finite], x[finite]
-        vel = np.gradient(xf, t, axis=0)
+        vel = time_derivative(xf, t)
         speed = np.hypot(vel[:, 0], vel[:, 1])
         out["lateral_accel_peak"] = _peak(speed * vel[:, 2])
     return out

@@ -264,6 +264,8 @@ class MujocoPlant:
         self._limits = (vehicle.v_min, vehicle.v_max, tan_delta_max, vehicle.wheelbase)
         self._hooks: list[PhysicsHook] = []
         self._settled_qpos = self._settle()
+        # pose0 bytes -> (qpos placed there, chassis origin from the axle): `_place`
+        self._placed: dict[bytes, tuple[np.ndarray, tuple[float, float]]] = {}
         # the tyre model starts after the settle: the car rests on the same normal forces
         self.tyre: TyreForces | None = None
         if tyre.enabled:
@@ -453,26 +455,15 @@ class MujocoPlant:
         mujoco.mj_resetData(m, d)
         if self.tyre is not None:
             self.tyre.reset(m)
-        qs = self._settled_qpos
-        d.qpos[:] = qs
-        q = self._qadr_root
-        # planar rigid motion mapping the settled rear axle (a, yaw_s) onto pose0
-        r = _mat_from_quat(qs[q + 3 : q + 7])
-        sx, sy, sz = self._axle_offset
-        ax = qs[q] + r[0] * sx + r[1] * sy + r[2] * sz
-        ay = qs[q + 1] + r[3] * sx + r[4] * sy + r[5] * sz
-        dpsi = float(pose0[2]) - math.atan2(r[3], r[0])
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        bx, by = qs[q] - ax, qs[q + 1] - ay
-        d.qpos[q] = pose0[0] + c * bx - s * by
-        d.qpos[q + 1] = pose0[1] + s * bx + c * by
-        qz = np.array([math.cos(0.5 * dpsi), 0.0, 0.0, math.sin(0.5 * dpsi)])
-        quat = np.empty(4)
-        mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
-        d.qpos[q + 3 : q + 7] = quat
+        key = pose0.tobytes()
+        placed = self._placed.get(key)
+        if placed is None:  # every trial starts on the same pose: computed once
+            placed = self._placed[key] = self._place(pose0)
+        qpos, origin = placed
+        d.qpos[:] = qpos
         d.qvel[:] = 0.0
         if motion is not None:
-            self._set_rolling(motion, float(pose0[2]), (c * bx - s * by, s * bx + c * by))
+            self._set_rolling(motion, float(pose0[2]), origin)
 
         self._trial_mu = self.params.friction_for_trial(int(trial))
         self._patches = tuple(p for p in self.params.patches if p.active(int(trial)))
@@ -486,6 +477,30 @@ class MujocoPlant:
         pose, failed = self._measure(first=True)
         self._failed = failed
         return pose, failed
+
+    def _place(self, pose0: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+        """qpos of the settled car moved so its rear axle is at pose0, and where the
+        chassis origin then lies from the axle (world frame, m): the planar rigid motion
+        mapping the settled rear axle (a, yaw_s) onto pose0."""
+        qs = self._settled_qpos
+        qpos = qs.copy()
+        q = self._qadr_root
+        r = _mat_from_quat(qs[q + 3 : q + 7])
+        sx, sy, sz = self._axle_offset
+        ax = qs[q] + r[0] * sx + r[1] * sy + r[2] * sz
+        ay = qs[q + 1] + r[3] * sx + r[4] * sy + r[5] * sz
+        dpsi = float(pose0[2]) - math.atan2(r[3], r[0])
+        c, s = math.cos(dpsi), math.sin(dpsi)
+        bx, by = qs[q] - ax, qs[q + 1] - ay
+        qpos[q] = pose0[0] + c * bx - s * by
+        qpos[q + 1] = pose0[1] + s * bx + c * by
+        qz = np.array([math.cos(0.5 * dpsi), 0.0, 0.0, math.sin(0.5 * dpsi)])
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
+        qpos[q + 3 : q + 7] = quat
+        if len(self._placed) >= 16:  # a few start poses per run; keep the memory bounded
+            self._placed.clear()
+        return qpos, (c * bx - s * by, s * bx + c * by)
 
     def _set_rolling(self, motion: StartMotion, theta: float, origin: tuple[float, float]) -> None:
         """Velocities of a car already driving with `motion`: the rear axle at speed v along
@@ -673,12 +688,10 @@ class MujocoPlant:
         pose, failed = self._reset(pose0, trial, motion)
         if failed is not None:
             return None
-        rows = inputs[:-1].tolist()  # the last sample's input is given, never applied
-        bad = next(
-            (j for j, (v, w) in enumerate(rows) if not (math.isfinite(v) and math.isfinite(w))),
-            None,
-        )
-        n = len(rows) if bad is None else bad
+        held = inputs[:-1]  # the last sample's input is given, never applied
+        finite = np.isfinite(held).all(axis=1)
+        bad = None if finite.all() else int(np.argmin(finite))  # the first non-finite row
+        n = len(held) if bad is None else bad
         cols = np.zeros((n + 1, 6))  # v, omega, saturated, delta, left, right; row 0 reset
         if n:
             self._commands(inputs[:n], cols[1:])
@@ -707,7 +720,7 @@ class MujocoPlant:
         self._failed = failed
         if failed is None and bad is not None:
             poses, applied, saturated, extras, failed = self._non_finite(
-                poses, applied, saturated, extras, rows[bad]
+                poses, applied, saturated, extras, held[bad].tolist()
             )
         given = len(inputs) if failed is None else len(poses) - 1
         return PlayedTrial(poses, applied, saturated, extras, inputs[:given].copy(), failed)

@@ -48,3 +48,20 @@ def test_sideslip_excess_subtracts_the_kinematic_sideslip():
     trial = TrialData(np.arange(n) * 0.1, np.zeros((n, 3)), np.zeros((n, 2)), np.zeros((n, 3)), ex)
     m = mismatch_metrics(trial)
     np.testing.assert_allclose([m["sideslip_peak"], m["sideslip_excess_peak"]], [0.12, 0.02])
+
+
+def test_time_derivative_is_numpy_gradient_bit_for_bit():
+    """sim.metrics.time_derivative keeps numpy.gradient's formulas (second-order central
+    differences inside, first order at the ends, its uniform-spacing test) with the grid's
+    weights cached: the same bits as numpy.gradient(f, t, axis=0), the reference, on the
+    rig's control grid (not exactly uniform in floating point), an exactly uniform one and
+    a random one, for channels (n, 3) and (n,), twice each (the second from the cache)."""
+    from sim.metrics import time_derivative
+
+    rng = np.random.default_rng(6)
+    grids = (np.arange(105) * 0.06, np.linspace(0.0, 6.0, 7), np.cumsum(rng.uniform(0.01, 0.1, 50)))
+    for t in grids:
+        for f in (rng.normal(size=(len(t), 3)), rng.normal(size=len(t))):
+            want = np.gradient(f, t, axis=0)
+            for _ in range(2):
+                np.testing.assert_array_equal(time_derivative(f, t), want)
