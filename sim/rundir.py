@@ -75,11 +75,13 @@ LOCK_FILE = ".jetracer-ilc.lock"
 # zlib level of the consolidated .npz: level 1 packs these float arrays to within 2 % of
 # level 6 (np.savez_compressed) at about half the time.
 COMPRESSION = 1
-# An array whose first trial level 1 packs to more than this fraction of its bytes is
-# stored uncompressed: most MuJoCo channels are float noise (level 1 saves 4-8 % of their
-# bytes for about half the consolidation's time); piecewise-constant inputs, flags and
-# the kinematic plant's smooth channels pack to 2-70 % and stay compressed.
-STORE_ABOVE = 0.9
+# An array whose last trial level 1 packs to more than this fraction of its bytes is
+# stored uncompressed: MuJoCo channels are float noise (level 1 saves 4-17 % of their
+# bytes for most of the consolidation's time: ~2 ms a trial of a 466-sample car run);
+# flags and sectors pack to 1-2 %, the kinematic plant's smooth error to ~72 %, and stay
+# compressed. The last trial, not the first: trial 1 often plays a constant input that
+# packs to almost nothing while every learned trial after it does not.
+STORE_ABOVE = 0.8
 COPY_CHUNK = 8 << 20  # bytes, the most the consolidation holds in memory at once
 
 
@@ -427,8 +429,8 @@ def _write_stacked(zf: zipfile.ZipFile, folder: Path, key: str, slots: list[_Slo
         "shape": (len(slots), *first.shape),
     }
     with open(folder / f"{key}.bin", "rb") as src:
-        src.seek(first.offset)
-        probe = src.read(first.nbytes)
+        src.seek(slots[-1].offset)
+        probe = src.read(slots[-1].nbytes)
         packs = len(zlib.compress(probe, COMPRESSION)) <= STORE_ABOVE * max(len(probe), 1)
         # a member opened by name takes the archive's method and level
         zf.compression = zipfile.ZIP_DEFLATED if packs else zipfile.ZIP_STORED
