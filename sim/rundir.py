@@ -82,7 +82,9 @@ COMPRESSION = 1
 # compressed. The last trial, not the first: trial 1 often plays a constant input that
 # packs to almost nothing while every learned trial after it does not.
 STORE_ABOVE = 0.8
-COPY_CHUNK = 8 << 20  # bytes, the most the consolidation holds in memory at once
+# bytes, the most the consolidation copies at once (8 MiB raised the peak memory of a
+# 1000-trial kinematic run by 11 %; 1 MiB still takes a 20-trial car run's key in one go)
+COPY_CHUNK = 1 << 20
 
 
 # ---------------------------------------------------------------------------------------
