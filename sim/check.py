@@ -201,32 +201,14 @@ def check_plant(
         _check_play(plant, p0, u, motion)
 
 
-def _stepped(
-    plant: Plant, controller, time: np.ndarray, pose0: np.ndarray, motion: StartMotion | None
-) -> tuple[list[StepResult], list[np.ndarray]]:
-    """The stepped trial `play` must equal (sim.experiment's loop): reset, then at each
-    sample u = controller(t_j, pose_j) and step(u), until a step fails or the grid ends."""
-    res = plant.reset(pose0, 1) if motion is None else plant.reset(pose0, 1, motion)
-    out, given = [res], []
-    for j, t in enumerate(time.tolist()):
-        if res.failed is not None:
-            break
-        u = np.asarray(controller(t, res.pose), float)
-        given.append(u)
-        if j == len(time) - 1:
-            break
-        res = plant.step(u)
-        out.append(res)
-    return out, given
-
-
 def _check_play(
     plant: TrialPlayer, pose0: np.ndarray, inputs: np.ndarray, motion: StartMotion
 ) -> None:
-    """`play` gives the bits of the stepped trial: an open-loop controller from rest and
-    rolling, one with a non-finite input midway (the trial fails there), and a controller
-    that feeds the measured heading back."""
+    """`play` gives the bits of the stepped trial (sim.experiment.step_trial): an
+    open-loop controller from rest and rolling, one with a non-finite input midway (the
+    trial fails there), and a controller that feeds the measured heading back."""
     from ilc.update import FeedforwardController
+    from sim.experiment import step_trial
 
     time = plant.control_period * np.arange(len(inputs) + 1)
     table = np.vstack([inputs, inputs[-1:]])
@@ -244,7 +226,7 @@ def _check_play(
         (FeedforwardController(time, broken), None, "with a non-finite input"),
         (feedback, None, "with feedback"),
     ):
-        steps, given = _stepped(plant, controller, time, pose0, start)
+        want = step_trial(plant, controller, time, pose0, 1, start)
         played = (
             plant.play(controller, time, pose0, 1)
             if start is None
@@ -252,30 +234,20 @@ def _check_play(
         )
         if not isinstance(played, PlayedTrial):
             raise _fail(plant, f"play returned {type(played).__name__}, not a PlayedTrial")
-        want = {
-            "pose": np.array([r.pose for r in steps], float),
-            "applied": np.array([r.applied for r in steps], float),
-            "saturated": np.array([r.saturated for r in steps], float),
-            "command": np.array(given, float).reshape(len(given), 2),
-        }
-        got = {
-            "pose": np.asarray(played.pose, float),
-            "applied": np.asarray(played.applied, float),
-            "saturated": np.asarray(played.saturated, float),
-            "command": np.asarray(played.command, float),
-        }
-        for key in plant.channels:
-            want[f"extra {key}"] = np.array([np.asarray(r.extras[key], float) for r in steps])
-            got[f"extra {key}"] = np.asarray(played.extras.get(key, np.zeros(0)), float)
-        for key, a in want.items():
-            b = got[key]
+        pairs = [
+            (key, getattr(want, key), getattr(played, key))
+            for key in ("pose", "applied", "saturated", "command")
+        ]
+        pairs += [
+            (f"extra {key}", want.extras[key], played.extras.get(key, np.zeros(0)))
+            for key in plant.channels
+        ]
+        for key, a, b in pairs:
+            a, b = np.asarray(a, float), np.asarray(b, float)
             if a.shape != b.shape or a.tobytes() != b.tobytes():
                 raise _fail(plant, f"play {what}: {key} differs from the stepped trial")
-        if played.failed != steps[-1].failed:
-            raise _fail(
-                plant,
-                f"play {what}: failed {played.failed!r}, stepped {steps[-1].failed!r}",
-            )
+        if played.failed != want.failed:
+            raise _fail(plant, f"play {what}: failed {played.failed!r}, stepped {want.failed!r}")
 
 
 def _check_simulate(plant: TrialIntegrator, pose0: np.ndarray, inputs: np.ndarray) -> None:

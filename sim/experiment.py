@@ -22,7 +22,14 @@ import numpy as np
 from ilc.trial import TrialData, tracking_error, trial_metrics
 from ilc.update import LearningLaw, TrialController
 from sim.metrics import mismatch_metrics
-from sim.plant import Plant, StartMotion, TrialIntegrator, TrialPlayer, conforms
+from sim.plant import (
+    Plant,
+    PlayedTrial,
+    StartMotion,
+    TrialIntegrator,
+    TrialPlayer,
+    conforms,
+)
 
 TrialCallback = Callable[[int, TrialData, dict], None]
 _F64 = np.dtype(np.float64)
@@ -67,28 +74,26 @@ def run_trial(
     if conforms(plant, TrialPlayer) and plant.plays_trials:
         # the plant runs the trial itself (sim.plant.TrialPlayer): the same bits
         played = plant.play(controller, time, reference[0], trial, start)
-        done = len(played.pose)
-        failed = played.failed
-        if done == n and failed is None:  # all measured: the played arrays are the trial's
-            state, cmd, extras = played.pose, played.command, dict(played.extras)
-            applied, saturated = played.applied, played.saturated
-        else:  # NaN (zeros for applied, saturated) past the last sample measured
-            state = np.full((n, 3), np.nan)
-            cmd = np.full((n, 2), np.nan)
-            applied = np.zeros((n, 2))
-            saturated = np.zeros(n)
-            state[:done] = played.pose
-            cmd[: len(played.command)] = played.command
-            applied[:done] = played.applied
-            saturated[:done] = played.saturated
-            extras = {}
-            for key, rows in played.extras.items():
-                extras[key] = np.full((n, *rows.shape[1:]), np.nan)
-                extras[key][:done] = rows
     else:
-        state, cmd, applied, saturated, extras, done, failed = _step_trial(
-            plant, controller, time, reference, trial, start
-        )
+        played = step_trial(plant, controller, time, reference[0], trial, start)
+    done = len(played.pose)
+    failed = played.failed
+    if done == n and failed is None:  # all measured: the played arrays are the trial's
+        state, cmd, extras = played.pose, played.command, dict(played.extras)
+        applied, saturated = played.applied, played.saturated
+    else:  # NaN (zeros for applied, saturated) past the last sample measured
+        state = np.full((n, 3), np.nan)
+        cmd = np.full((n, 2), np.nan)
+        applied = np.zeros((n, 2))
+        saturated = np.zeros(n)
+        state[:done] = played.pose
+        cmd[: len(played.command)] = played.command
+        applied[:done] = played.applied
+        saturated[:done] = played.saturated
+        extras = {}
+        for key, rows in played.extras.items():
+            extras[key] = np.full((n, *rows.shape[1:]), np.nan)
+            extras[key][:done] = rows
     j_done = done - 1
     # StepResult j+1 reports the input applied over [t_j, t_{j+1}); shift it back to j.
     extras["applied_input"] = _shift_back(applied)
@@ -106,21 +111,23 @@ def _shift_back(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _step_trial(
+def step_trial(
     plant: Plant,
     controller: TrialController,
     time: np.ndarray,
-    reference: np.ndarray,
-    trial: int,
-    start: StartMotion | None,
-) -> tuple:
-    """run_trial's arrays (state, cmd, applied, saturated, extras, done, failed), stepping
-    the plant period by period with the controller given the measured pose."""
+    pose0: np.ndarray,
+    trial: int = 1,
+    start: StartMotion | None = None,
+) -> PlayedTrial:
+    """One trial stepped period by period: reset(pose0, trial, start), then at each sample
+    u = controller(t_j, pose_j) and step(u), until a step fails or the grid ends; the
+    samples measured as rows. This is the definition a TrialPlayer's `play` must equal
+    (sim.check.check_plant compares them)."""
     n = len(time)
     res = (
-        plant.reset(reference[0], trial=trial)
+        plant.reset(pose0, trial=trial)
         if start is None
-        else plant.reset(reference[0], trial=trial, motion=start)
+        else plant.reset(pose0, trial=trial, motion=start)
     )
     failed = res.failed
     # The loop only collects each period's results; they are stacked once after it (the
@@ -139,18 +146,14 @@ def _step_trial(
         res = step(u)
         append(res)
         failed = res.failed
-    done = len(results)  # samples measured
-    state = np.full((n, 3), np.nan)
-    cmd = np.full((n, 2), np.nan)
-    applied = np.zeros((n, 2))
-    saturated = np.zeros(n)
-    state[:done] = [r.pose for r in results]
-    if inputs:
-        cmd[: len(inputs)] = inputs
-    applied[:done] = [r.applied for r in results]
-    saturated[:done] = [r.saturated for r in results]
-    extras = _stack_extras([r.extras for r in results], n)
-    return state, cmd, applied, saturated, extras, done, failed
+    return PlayedTrial(
+        np.array([r.pose for r in results], float),
+        np.array([r.applied for r in results], float),
+        np.array([r.saturated for r in results], float),
+        _stack_extras([r.extras for r in results], len(results)),
+        np.array(inputs, float).reshape(len(inputs), 2),
+        failed,
+    )
 
 
 def _stack_extras(rows: list[dict], n: int) -> dict[str, np.ndarray]:

@@ -541,10 +541,10 @@ class MujocoPlant:
         ctrl[act[1]] = right
         ctrl[act[2]] = ctrl[act[3]] = v / self.wheel_radius
 
-        if self._hooks or self._patches or self.tyre is not None:
-            self._advance()
-        else:  # the plain model: the one mj_step call _advance would make, without it
+        if self._plain():  # the one mj_step call _advance would make, without it
             mujoco.mj_step(self.model, self.data, nstep=self.nstep)
+        else:
+            self._advance()
         pose, failed = self._measure()
         self._failed = failed
         return StepResult(
@@ -614,7 +614,7 @@ class MujocoPlant:
         given: list[np.ndarray] = []
         cols = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # v, omega, saturated, delta, left, right
         ctrl, act, r = self._ctrl, self._act, self.wheel_radius
-        plain = not (self._hooks or self._patches or self.tyre is not None)
+        plain = self._plain()
         m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
         times = time.tolist()
         bad = None
@@ -642,7 +642,7 @@ class MujocoPlant:
                 self._advance()
             pose, failed = self._measure()
             poses.append(pose)
-            sdrows[len(poses) - 1] = sd
+            sdrows[j + 1] = sd
         got = len(poses)
         table = np.array(cols, float)
         extras = self._extras_rows(sdrows[:got], table[:, 3], table[:, 4], table[:, 5])
@@ -836,6 +836,11 @@ class MujocoPlant:
             out[j] = self._command(float(v[j]), float(w[j]))
 
     # -- stepping ----------------------------------------------------------------------
+
+    def _plain(self) -> bool:
+        """Whether a period is one mj_step call: no physics hooks, no friction patch active
+        in this trial, no tyre model (else `_advance` steps it finely)."""
+        return not (self._hooks or self._patches or self.tyre is not None)
 
     def _advance(self) -> None:
         """One control period: nstep physics steps, fine-grained only when needed."""

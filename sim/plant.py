@@ -109,8 +109,8 @@ class Plant(Protocol):
 class TrialPlayer(Plant, Protocol):
     """Optional: a plant that runs a whole trial in one call, the controller in its loop.
     The experiment uses `play` when `plays_trials` is true. What it returns must be the
-    same bits as the stepped trial (sim.experiment: reset, then at each sample u =
-    controller(t_j, pose_j), step(u), until a step fails or the grid ends; check_plant
+    same bits as the stepped trial (sim.experiment.step_trial: reset, then at each sample
+    u = controller(t_j, pose_j), step(u), until a step fails or the grid ends; check_plant
     compares them); what it saves is the work around each period: no StepResult or
     channel dict per period, the channels derived once over the trial's stored rows, and
     for an open-loop controller (ilc.update.OpenLoop) the inputs taken before the trial."""

@@ -459,7 +459,7 @@ def test_a_played_trial_is_the_stepped_trial_bit_for_bit():
     input midway, and the paper's law with its current-trial feedback (closed loop)."""
     from ilc.update import FeedforwardController, OpenLoop
     from sim import config
-    from sim.experiment import _step_trial, run_trial
+    from sim.experiment import run_trial, step_trial
     from sim.runner import prepare
 
     prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 2}))
@@ -481,14 +481,15 @@ def test_a_played_trial_is_the_stepped_trial_bit_for_bit():
     for p, c in cases:
         tt, rr = p.samples.time, p.samples.state
         a = run_trial(p.plant, c, tt, rr)
-        state, cmd, applied, saturated, extras, done, failed = _step_trial(
-            p.plant, c, tt, rr, 1, None
-        )
-        assert (a.failed is None) == (failed is None)
-        np.testing.assert_array_equal(a.state, state)
-        np.testing.assert_array_equal(a.input, cmd)
-        for key in extras:
-            np.testing.assert_array_equal(a.extras[key], extras[key], err_msg=key)
+        stepped = step_trial(p.plant, c, tt, rr[0])
+        n, done = len(tt), len(stepped.pose)
+        assert (a.failed is None) == (stepped.failed is None)
+        np.testing.assert_array_equal(a.state[:done], stepped.pose)
+        assert np.isnan(a.state[done:]).all()
+        np.testing.assert_array_equal(a.input[: len(stepped.command)], stepped.command)
+        for key, rows in stepped.extras.items():
+            np.testing.assert_array_equal(a.extras[key][:done], rows, err_msg=key)
+        assert n == done or a.failed is not None
     # u_30 is held over [t_30, t_31): the step that takes it reports sample 31, 31 x 60 ms
     assert run_trial(prep.plant, cases[2][1], t, ref).failed == (
         "non-finite input u = [nan, nan] at t = 1.860 s"
