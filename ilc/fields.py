@@ -26,11 +26,26 @@ from ilc.errors import JetracerError
 
 @dataclass(frozen=True)
 class Bound:
-    """lo <= value <= hi (the field's unit) for a value a scenario gives, and why that range."""
+    """lo <= value <= hi (the field's unit) for a value a scenario gives, and why that range.
+    `says`: the rule in words where [lo, hi] alone would misstate it ("must be 2 or 3" for
+    an integer choice, "must be shorter than the trial" where hi is the longest trial)."""
 
     lo: float
     hi: float
     why: str
+    says: str = ""
+
+
+#: s, the longest trial a scenario may ask for (reference.duration and reference.run_up each)
+LONGEST_TRIAL = 3600.0
+#: a time that the trial's own length bounds (a latency, a phase lead): refused beyond the
+#: longest trial here, and against the trial's length where the scenario is resolved
+SHORTER_THAN_TRIAL = Bound(
+    -math.inf,  # the lower side is each such field's own range (ge=0 or gt=0)
+    LONGEST_TRIAL,
+    f"s: checked against the trial's length; no trial is longer than {LONGEST_TRIAL:g} s",
+    says="must be shorter than the trial",
+)
 
 
 def param(
@@ -103,16 +118,17 @@ def bound_of(cls: type, name: str) -> Bound | None:
 
 
 def check_bound(where: str, value: Any, bound: Bound | None) -> None:
-    """Refuse a number (or each number of a list) outside `bound`: "<where> must lie in
-    [lo, hi] (why), got v" (where[i] for a list entry)."""
+    """Refuse a number (or each number of a list, or of a list of lists: a matrix) outside
+    `bound`: "<where> must lie in [lo, hi] (why), got v" (where[i] / where[i][j] for an
+    entry)."""
     if bound is None or value is None or isinstance(value, bool):
         return
-    values = value if isinstance(value, list | tuple) else (value,)
-    for i, v in enumerate(values):
-        if not isinstance(v, int | float) or isinstance(v, bool):
-            continue
-        if not bound.lo <= v <= bound.hi:
-            at = f"{where}[{i}]" if values is value else where
-            raise JetracerError(
-                f"{at} must lie in [{bound.lo:g}, {bound.hi:g}] ({bound.why}), got {v!r}"
-            )
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            check_bound(f"{where}[{i}]", v, bound)
+        return
+    if not isinstance(value, int | float):
+        return
+    if not bound.lo <= value <= bound.hi:
+        rule = bound.says or f"must lie in [{bound.lo:g}, {bound.hi:g}]"
+        raise JetracerError(f"{where} {rule} ({bound.why}), got {value!r}")

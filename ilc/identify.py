@@ -151,6 +151,9 @@ def _stderr(x: np.ndarray, lo: list[float], hi: list[float], jac: np.ndarray, re
     return out
 
 
+MIN_N = 8  # samples of one trial the fit needs at least (sim.config checks it up front)
+
+
 def identify(
     pose: np.ndarray,
     command: np.ndarray,
@@ -168,9 +171,9 @@ def identify(
 
     pose = np.asarray(pose, float)
     cmd = np.asarray(command, float)
-    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < 8:
+    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < MIN_N:
         raise JetracerError(
-            "identification needs poses (N, 3) and commands (N, 2) of one trial, N >= 8, "
+            f"identification needs poses (N, 3) and commands (N, 2) of one trial, N >= {MIN_N}, "
             f"got {pose.shape} and {cmd.shape}"
         )
     finite = np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(cmd), axis=1)

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.fields import param
+from ilc.fields import LONGEST_TRIAL, Bound, param
 from ilc.lifted import LTVModel, lifted_unicycle, unicycle_model
 from ilc.options import LearningOptions, VehicleLike
 from ilc.trial import TrialData
@@ -486,6 +486,15 @@ _IDENTIFY_DOC = (
     "given, else false)"
 )
 _LAG_DOC = "%s of ilc.model = 'lag' (ilc.lag.LagModel; default: identified from trial 1)"
+# Physical bounds of the law options (ilc.fields.Bound; the scenario reader applies them)
+# learning and feedback gains per second: |gain| dt of order one already overshoots
+_GAIN = Bound(-100.0, 100.0, "per-second gains of order one (defaults 0.1 to 0.5)")
+# the error is read l samples ahead, held at the trial's end: more than a trial reads nothing
+_LEAD = Bound(0, 1_000_000, "samples: 1 for relative degree one; fewer than the trial's")
+# only the ratios of the norm-optimal weights count; 1e6 keeps the solve well conditioned
+_WEIGHT = Bound(0.0, 1e6, "relative weights (defaults 1 and 1e-3): only their ratios count")
+# the MuJoCo car's identified lags (sim.config.MUJOCO_LAG): 0.23 s speed, 0.03 s steering
+_LAG_S = Bound(0.0, 10.0, "s: the car's speed lag is about 0.23 s, its steering lag 0.03 s")
 
 
 def _check_matrices(obj: Any, law: str, keys: tuple[str, ...]) -> None:
@@ -507,10 +516,11 @@ class POptions:
         _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]])),
         "1/s, rad/(m s), 1/s",
         "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+        bound=_GAIN,
     )
-    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC, bound=_GAIN)
     frame: str = param("body", "", _FRAME_DOC)
-    lead: int = param(1, "", _LEAD_DOC)
+    lead: int = param(1, "", _LEAD_DOC, bound=_LEAD)
 
     def __post_init__(self) -> None:
         _check_matrices(self, "p", ("gamma_p", "feedback"))
@@ -524,15 +534,17 @@ class PDOptions:
         _m(np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.1]])),
         "1/s, rad/(m s), 1/s",
         "P learning matrix Gamma_p (2x3, rows v, omega); see ArimotoLaw",
+        bound=_GAIN,
     )
     gamma_d: Matrix = param(
         _m(np.array([[0.5, 0.0, 0.0], [0.0, 0.2, 0.5]])),
         "-, rad/m, -",
         "D learning matrix Gamma_d (2x3, rows v, omega); see ArimotoLaw",
+        bound=_GAIN,
     )
-    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC)
+    feedback: Matrix = param(_ZERO23, "", _FEEDBACK_DOC, bound=_GAIN)
     frame: str = param("body", "", _FRAME_DOC)
-    lead: int = param(1, "", _LEAD_DOC)
+    lead: int = param(1, "", _LEAD_DOC, bound=_LEAD)
 
     def __post_init__(self) -> None:
         _check_matrices(self, "pd", ("gamma_p", "gamma_d", "feedback"))
@@ -544,10 +556,15 @@ class _LagOptions:
     parameters, or identify it from trial 1 (`_lag_model`)."""
 
     identify: bool | None = param(None, "", _IDENTIFY_DOC)
-    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag")
-    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay")
-    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag")
-    yaw_gain: float | None = param(None, "", _LAG_DOC % "yaw gain")
+    tau_v: float | None = param(None, "s", _LAG_DOC % "speed lag", bound=_LAG_S)
+    delay_v: float | None = param(None, "s", _LAG_DOC % "speed delay", bound=_LAG_S)
+    tau_delta: float | None = param(None, "s", _LAG_DOC % "steering lag", bound=_LAG_S)
+    yaw_gain: float | None = param(
+        None,
+        "",
+        _LAG_DOC % "yaw gain",
+        bound=Bound(1e-3, 10.0, "yaw rate over the kinematic one, about 1"),
+    )
 
 
 @dataclass(frozen=True)
@@ -555,12 +572,20 @@ class NOILCOptions(_LagOptions):
     """Options of law "noilc" (NormOptimalLaw)."""
 
     q: tuple[float, ...] = param(
-        (1.0, 1.0, 1.0), "1/m^2, 1/m^2, 1/rad^2", "error weights on [e_x, e_y, e_theta] per sample"
+        (1.0, 1.0, 1.0),
+        "1/m^2, 1/m^2, 1/rad^2",
+        "error weights on [e_x, e_y, e_theta] per sample",
+        bound=_WEIGHT,
     )
     r: tuple[float, ...] = param(
-        (1e-3, 1e-3), "(s/m)^2, (s/rad)^2", "input-change weights on [dv, domega] per sample"
+        (1e-3, 1e-3),
+        "(s/m)^2, (s/rad)^2",
+        "input-change weights on [dv, domega] per sample",
+        bound=_WEIGHT,
     )
-    s: tuple[float, ...] = param((0.0, 0.0), "", "input-size weights on [v, omega] (0: none)")
+    s: tuple[float, ...] = param(
+        (0.0, 0.0), "", "input-size weights on [v, omega] (0: none)", bound=_WEIGHT
+    )
     linearize: str = param(
         "reference", "", "reference (G built once) | previous (along the last trial)"
     )
@@ -587,24 +612,40 @@ class NoilcBoxOptions(_LagOptions):
     default that follows from the car and the floor, stated per key."""
 
     q_theta: float | None = param(
-        None, "m^2/rad^2", "heading weight relative to position (default L^2, the wheelbase)"
+        None,
+        "m^2/rad^2",
+        "heading weight relative to position (default L^2, the wheelbase)",
+        bound=Bound(1e-6, 1e6, "m^2/rad^2: L^2 = 0.02 by default; only ratios count"),
     )
     r_scale: float | None = param(
-        None, "", "step weight relative to the model's gain (default 0.1, ilc.model_ilc)"
+        None,
+        "",
+        "step weight relative to the model's gain (default 0.1, ilc.model_ilc)",
+        bound=Bound(1e-6, 1e6, "x the model's gain; 0.1 by default"),
     )
     launch_time: float | None = param(
-        None, "s", "length of the capped launch window (default 0.3, ~1.5 speed lags)"
+        None,
+        "s",
+        "length of the capped launch window (default 0.3, ~1.5 speed lags)",
+        bound=Bound(0.0, LONGEST_TRIAL, "s: a window of the trial, which lasts at most an hour"),
     )
     launch_accel: float | None = param(
         None,
         "m/s^2",
         "lateral acceleration the launch may ask (default half of mu g, mu = plant.friction)",
+        bound=Bound(1e-3, 100.0, "m/s^2: mu g is 9.8 on a dry floor"),
     )
     reject_ratio: float | None = param(
-        None, "", "a trial above this x the best RMS error is not learned from (default 1.2)"
+        None,
+        "",
+        "a trial above this x the best RMS error is not learned from (default 1.2)",
+        bound=Bound(1.0, 1e6, "x the best RMS error; 1e6 rejects nothing"),
     )
     min_step: float | None = param(
-        None, "", "smallest step fraction after repeated rejections (default 1/16)"
+        None,
+        "",
+        "smallest step fraction after repeated rejections (default 1/16)",
+        bound=Bound(1e-6, 1.0, "a fraction of the full step"),
     )
 
     def __post_init__(self) -> None:
@@ -621,9 +662,24 @@ class NoilcBoxOptions(_LagOptions):
 class FeedbackOptions:
     """Options of law "feedback" (PurePursuitLaw)."""
 
-    lookahead_min: float = param(0.25, "m", "shortest look-ahead distance L_d")
-    lookahead_time: float = param(0.25, "s", "look-ahead time: L_d = max(min, time v_ref)")
-    search_window: float = param(1.0, "s", "closest point searched within +- this of t")
+    lookahead_min: float = param(
+        0.25,
+        "m",
+        "shortest look-ahead distance L_d",
+        bound=Bound(1e-3, 100.0, "m: pure pursuit looks a car length to a few metres ahead"),
+    )
+    lookahead_time: float = param(
+        0.25,
+        "s",
+        "look-ahead time: L_d = max(min, time v_ref)",
+        bound=Bound(1e-3, 100.0, "s: L_d = time x v_ref, a fraction of a second of path"),
+    )
+    search_window: float = param(
+        1.0,
+        "s",
+        "closest point searched within +- this of t",
+        bound=Bound(1e-3, LONGEST_TRIAL, "s: a window of the trial, which lasts at most an hour"),
+    )
 
     def __post_init__(self) -> None:
         for key in ("lookahead_min", "lookahead_time", "search_window"):

@@ -70,7 +70,7 @@ from typing import Protocol
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.fields import Bound, check_ranges, param
+from ilc.fields import SHORTER_THAN_TRIAL, Bound, check_ranges, param
 
 
 class VehicleLike(Protocol):
@@ -110,9 +110,22 @@ class LearningOptions:
         bound=Bound(0.0, 100.0, "x the designed K2"),
     )
     forgetting: float = param(
-        0.0, "", "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1", ge=0.0, lt=1.0
+        0.0,
+        "",
+        "forgetting lambda in [0, 1): u_k -> (1 - lambda) u_k + lambda u_1",
+        ge=0.0,
+        lt=1.0,
+        # lambda = 1 would replace every learned input by u_1: no learning at all
+        bound=Bound(0.0, 1.0, "a share of u_1 per trial; below 1, which forgets all"),
     )
-    phase_lead: float = param(0.0, "s", "phase lead tau: the update uses edot_k(t + tau)", ge=0.0)
+    phase_lead: float = param(
+        0.0,
+        "s",
+        "phase lead tau: the update uses edot_k(t + tau)",
+        ge=0.0,
+        # edot_k is held past the trial's end: a lead of a trial or more reads only that
+        bound=SHORTER_THAN_TRIAL,
+    )
     project_inputs: bool = param(
         False, "", "project the learned feedforward onto the speed and steering limits"
     )
@@ -125,6 +138,7 @@ class LearningOptions:
         "[design] (ilc.objective.start_window), 0 for the kinematic model, the printed "
         "gains and a rolling start (a run-up starts at v(0) = 0, so 0 too)",
         ge=0.0,
+        bound=SHORTER_THAN_TRIAL,  # eq. (R) needs h inside the trial
     )
 
     def __post_init__(self) -> None:

@@ -3,7 +3,7 @@ sweep, all checked before anything is allocated or written.
 
 The physical bound of each number is declared on its field (`ilc.fields.param(...,
 bound=Bound(...))`, next to its default and unit) and applied by the scenario reader
-(sim/config.py); `sim.config.bounds()` lists them all.
+(sim/config.py); `sim.config.bounds_table()` lists them all.
 """
 
 from __future__ import annotations
@@ -24,6 +24,14 @@ MAX_TRIAL_SAMPLES = 1_000_000
 MAX_RUN_SAMPLES = 2_000_000
 #: runs of one sweep (each is a run directory and a row)
 MAX_SWEEP_RUNS = 10_000
+#: samples of one trial for a law on a lifted model (ilc.lifted): G is dense, (3 N) x (2 N)
+#: numbers, and the update factors the (2 N) x (2 N) matrix G'QG + R. Measured: 2001 samples
+#: ran 2 kinematic noilc trials in 6.7 s at 0.6 GB peak; memory grows as N^2 and the factor's
+#: work as N^3, so 3000 samples is about 1.3 GB and 20 s (an hour on the MuJoCo car's 60 ms
+#: loop asked numpy for 161 GiB)
+MAX_LIFTED_SAMPLES = 3000
+#: the laws that learn on a lifted model (ilc.laws: NormOptimalLaw, BoxNOILCLaw)
+LIFTED_LAWS = ("noilc", "noilc_box")
 
 
 def check_name(name: object, what: str = "name") -> str:
@@ -43,14 +51,17 @@ def check_name(name: object, what: str = "name") -> str:
     return name
 
 
-def check_run_size(trials: int, duration: float, control_period: float) -> int:
-    """Samples per trial of a run, refused above MAX_TRIAL_SAMPLES or MAX_RUN_SAMPLES."""
-    samples = math.floor(duration / control_period) + 1
+def check_run_size(trials: int, duration: float, control_period: float, run_up: float = 0.0) -> int:
+    """Samples per trial of a run, refused above MAX_TRIAL_SAMPLES or MAX_RUN_SAMPLES. A trial
+    lasts the path's `duration` plus its `run_up` (s; sim.references.with_run_up)."""
+    samples = math.floor((duration + run_up) / control_period) + 1
     if samples > MAX_TRIAL_SAMPLES:
+        length = f"{duration:g} s" if not run_up else f"{duration:g} s + a run-up of {run_up:g} s"
+        fix = "reference.duration or reference.run_up" if run_up else "reference.duration"
         raise JetracerError(
-            f"a trial of {duration:g} s at plant.control_period {control_period:g} s has "
-            f"{samples} samples; at most {MAX_TRIAL_SAMPLES}: shorten reference.duration or "
-            "lengthen the period"
+            f"a trial of {length} at plant.control_period {control_period:g} s has "
+            f"{samples} samples; at most {MAX_TRIAL_SAMPLES}: shorten {fix} or lengthen the "
+            "period"
         )
     if trials * samples > MAX_RUN_SAMPLES:
         raise JetracerError(
@@ -59,6 +70,16 @@ def check_run_size(trials: int, duration: float, control_period: float) -> int:
             "shorter ones"
         )
     return samples
+
+
+def check_lifted_size(law: str, samples: int) -> None:
+    """A law on a lifted model (LIFTED_LAWS) refused above MAX_LIFTED_SAMPLES a trial."""
+    if law in LIFTED_LAWS and samples > MAX_LIFTED_SAMPLES:
+        raise JetracerError(
+            f"law {law!r} learns on a dense lifted model of the trial's {samples} samples (its "
+            f"memory grows as their square); at most {MAX_LIFTED_SAMPLES}: lengthen "
+            "plant.control_period, shorten the trial, or choose ilc.law = 'dlrp', 'p' or 'pd'"
+        )
 
 
 def check_sweep_size(runs: int, what: str = "the sweep") -> None:

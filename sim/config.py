@@ -26,8 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from ilc.errors import JetracerError
-from ilc.fields import Bound, check_bound
+from ilc.fields import LONGEST_TRIAL, Bound, check_bound
 from ilc.fields import param as _f
+from ilc.identify import MIN_N
 from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_model, law_options
 from ilc.options import LearningOptions
 from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR
@@ -46,7 +47,7 @@ class ReferenceConfig:
         "s",
         "time to drive the path (default: 2 pi for ellipse and lissajous, "
         "20 for u_shape; waypoints: from the t column)",
-        bound=Bound(1e-3, 3600.0, "s: one trial lasts at most an hour"),
+        bound=Bound(1e-3, LONGEST_TRIAL, "s: one trial lasts at most an hour"),
     )
     a: float | None = _f(
         None,
@@ -74,6 +75,7 @@ class ReferenceConfig:
         "s",
         "run-up before the path (0 = none): the car leaves at rest on an arc of the path's "
         "start curvature and joins it tangentially at its start speed (sim.references)",
+        bound=Bound(0.0, LONGEST_TRIAL, "s: a run-up lasts at most an hour, as a trial"),
     )
 
 
@@ -104,6 +106,7 @@ class InitialInputConfig:
         None,
         "s",
         "from this time on omega changes sign (default: lissajous T/2, the paper's +1 then -1)",
+        bound=Bound(0.0, LONGEST_TRIAL, "s: within the trial (checked against its length)"),
     )
     from_reference: bool = _f(False, "", "trial 1 plays the reference's own v, omega instead")
 
@@ -156,7 +159,12 @@ class ILCConfig:
         "explicit vertex headings instead of vertices_per_sector",
         bound=Bound(0.0, 2 * math.pi, "rad, in [0, 2pi)"),
     )
-    lemma: int = _f(2, "", "LMI of the design: 2 (eq. 17) or 3 (slack variables)")
+    lemma: int = _f(
+        2,
+        "",
+        "LMI of the design: 2 (eq. 17) or 3 (slack variables)",
+        bound=Bound(2, 3, "the paper's Lemma 2, eq. 17, or Lemma 3", says="must be 2 or 3"),
+    )
     schedule_on: str = _f("measured", "", "heading that selects the sector: measured | reference")
     tolerance: float = _f(
         1e-2,
@@ -544,7 +552,8 @@ def resolve(s: Scenario) -> Scenario:
 
     plant = s.plant
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
-    bounds.check_run_size(ilc.trials, ref.duration, plant.control_period)
+    samples = bounds.check_run_size(ilc.trials, ref.duration, plant.control_period, ref.run_up)
+    trial = ref.duration + ref.run_up  # s, what a trial lasts (the run-up comes first)
 
     if s.protocol.kind not in ("in_loop", "replay", "both"):
         raise JetracerError(
@@ -563,15 +572,23 @@ def resolve(s: Scenario) -> Scenario:
     if s.recording.world_every < 1:
         raise JetracerError(f"recording.world_every must be >= 1, got {s.recording.world_every}")
     if isinstance(ilc.options, LearningOptions):
-        _check_learning(ilc.options, plant, ref)
+        _check_learning(ilc.options, plant, trial)
+    bounds.check_lifted_size(ilc.law, samples)
+    _check_lag_options(ilc, samples, plant.control_period)
+    lead = getattr(ilc.options, "lead", 0)  # laws p and pd: the error read `lead` samples on
+    if lead >= samples:
+        raise JetracerError(
+            f"ilc.options.lead must be fewer samples than the trial has ({samples}), got "
+            f"{lead}: the update reads the error that many samples ahead"
+        )
     for key, value in (
         ("ilc.options.phase_lead", ilc.options.phase_lead if ilc.law == "dlrp" else 0.0),
         ("measurement.latency", s.measurement.latency if s.measurement.enabled else 0.0),
         ("measurement.period", s.measurement.period if s.measurement.enabled else 0.0),
     ):
-        if not value < ref.duration:
+        if not value < trial:
             raise JetracerError(
-                f"{key} must be shorter than the trial ({ref.duration:.4g} s), got {value}"
+                f"{key} must be shorter than the trial ({trial:.4g} s), got {value}"
             )
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
@@ -618,7 +635,7 @@ def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
     return dataclasses.replace(dc, model=model, **filled)
 
 
-def _check_learning(lo: LearningOptions, plant: PlantParams, ref: ReferenceConfig) -> None:
+def _check_learning(lo: LearningOptions, plant: PlantParams, trial: float) -> None:
     nyquist = 0.5 / plant.control_period
     c = lo.q_filter_cutoff_hz
     if c is not None and not 0 < c < nyquist:
@@ -626,14 +643,36 @@ def _check_learning(lo: LearningOptions, plant: PlantParams, ref: ReferenceConfi
             f"ilc.options.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the "
             f"Nyquist frequency 1 / (2 plant.control_period); got {c}"
         )
-    if (
-        ref.duration is not None
-        and lo.start_window is not None
-        and not lo.start_window < ref.duration
-    ):
+    if lo.start_window is not None and not lo.start_window < trial:
         raise JetracerError(
-            f"ilc.options.start_window must be shorter than the trial ({ref.duration:.4g} s), "
+            f"ilc.options.start_window must be shorter than the trial ({trial:.4g} s), "
             f"got {lo.start_window}"
+        )
+
+
+def _check_lag_options(ilc: ILCConfig, samples: int, dt: float) -> None:
+    """The lag model of a law (ilc.model = 'lag', ilc.laws._lag_model) against the trial of
+    `samples` samples every dt s."""
+    if ilc.model != "lag":
+        return
+    opts = ilc.options
+    delay = getattr(opts, "delay_v", None)
+    if delay is not None and math.floor(delay / dt + 1e-9) > samples - 2:
+        # a speed command acts delay_v later (ilc.lag.LagModel.delay_split): a delay that
+        # reaches the trial's last sample leaves no command that moves the car in the trial
+        # (the lifted model's speed columns all zero, its normal matrix singular)
+        last = (samples - 1) * dt
+        raise JetracerError(
+            f"ilc.options.delay_v must be shorter than the trial's last sample ({last:.4g} s): "
+            f"the car takes a speed command delay_v later; got {delay}"
+        )
+    given = any(getattr(opts, k, None) is not None for k in LAG_KEYS)
+    identifies = opts.identify if opts.identify is not None else not given
+    if identifies and samples < MIN_N:
+        raise JetracerError(
+            f"ilc.model = 'lag' identifies the car's lags from trial 1, which needs {MIN_N} "
+            f"samples; this trial has {samples}: shorten plant.control_period, lengthen the "
+            "trial, or give the lags (ilc.options.tau_v, delay_v, tau_delta, yaw_gain)"
         )
 
 

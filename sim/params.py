@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.fields import Bound, check_ranges, param
+from ilc.fields import SHORTER_THAN_TRIAL, Bound, check_ranges, param
 
 # The car ships inside the package (sim/models/, package data), found through importlib.resources
 # so a wheel install runs it; an installed package is a directory, so this is a real file.
@@ -368,6 +368,9 @@ class MeasurementParams:
         "frame period (>= plant.control_period; frames between samples interpolated; the "
         "paper's 60 ms loop, Sec. 6)",
         gt=0.0,
+        # frame 1 is captured one period after frame 0: a period of a trial or more gives
+        # the learner a single frame per trial
+        bound=SHORTER_THAN_TRIAL,
     )
     noise_xy: float = param(
         0.0,
@@ -383,7 +386,14 @@ class MeasurementParams:
         ge=0.0,
         bound=Bound(0.0, 2 * math.pi, "rad"),
     )
-    latency: float = param(0.0, "s", "time from a frame's capture to its arrival", ge=0.0)
+    latency: float = param(
+        0.0,
+        "s",
+        "time from a frame's capture to its arrival (shorter than the trial: frame 0, taken "
+        "at t = 0, arrives at t = latency, and before it the car is seen at its start pose)",
+        ge=0.0,
+        bound=SHORTER_THAN_TRIAL,
+    )
 
     def __post_init__(self) -> None:
         check_ranges(self, "measurement")

@@ -27,7 +27,15 @@ class VehicleParams:
         0.16, "m", "front track width D (JetRacer estimate)", gt=0.0, bound=Bound(1e-3, 10.0, "m")
     )
     steering_limit_deg: float = param(
-        30.0, "deg", "bicycle steering limit delta_max", gt=0.0, lt=90.0
+        30.0,
+        "deg",
+        "bicycle steering limit delta_max",
+        gt=0.0,
+        lt=90.0,
+        # tan(delta_max) sets the tightest turn L / tan(delta_max): 0.1 deg turns no tighter
+        # than 570 L, and past atan(2 L / D) (62 deg for this car) the inner front wheel of
+        # eq. (21) would turn past 90 deg
+        bound=Bound(0.1, 60.0, "deg: a car's front wheels turn 30 to 45 deg"),
     )
     speed_max: float = param(
         2.5, "m/s", "top speed (JetRacer estimate)", gt=0.0, bound=Bound(1e-3, 100.0, "m/s")

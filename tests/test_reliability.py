@@ -88,27 +88,42 @@ def _beyond(bound, integer: bool):
 @pytest.mark.parametrize("key", sorted(config.bounds_table()))
 def test_every_declared_bound_is_applied(key):
     # Each bound is declared once, on its field (ilc.fields.param); the scenario reader must
-    # apply every one of them, whichever section or list holds the key.
+    # apply every one of them, whichever section, law or list holds the key.
     bound = config.bounds_table()[key]
     section, _, name = key.rpartition(".")
-    cls = {
-        "": config.Scenario,
-        "plant.patches[]": config.FrictionPatch,
-        "ilc.options": config.LearningOptions,
-    }.get(section) or config.SECTIONS[section]
-    tp = str(next(f.type for f in dataclasses.fields(cls) if f.name == name))
-    bad = _beyond(bound, "int" in tp)
-    value = [bad] if "tuple" in tp else bad
+    override = {}
+    if section == "ilc.options":  # the first law whose options have the key
+        law, cls = next((n, c) for n, c in config.LAW_OPTIONS.items() if name in _names(c))
+        override["ilc.law"] = law
+    else:
+        cls = {"": config.Scenario, "plant.patches[]": config.FrictionPatch}.get(
+            section
+        ) or config.SECTIONS[section]
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    bad = _beyond(bound, "int" in str(f.type))
+    value = bad
+    if "tuple" in str(f.type) or "Matrix" in str(f.type):
+        # the default's shape with its first entry out of bounds ([bad] when it has none)
+        default = f.default if isinstance(f.default, tuple) else (0.0,)
+        if isinstance(default[0], tuple):
+            value = [[bad, *default[0][1:]], *map(list, default[1:])]
+        else:
+            value = [bad, *default[1:]]
     where = key
     if section == "plant.patches[]":
         patch = {"x_min": 0.0, "x_max": 1.0, "y_min": 0.0, "y_max": 1.0, "friction": 0.5}
         override = {"plant.kind": "mujoco", "plant.patches": [{**patch, name: value}]}
         where = f"plant.patches[0].{name}"
     else:
-        override = {key: value}
-    # a list's entry is named with its index: key[0]
-    with pytest.raises(JetracerError, match=re.escape(where) + r"(\[0\])? must lie in"):
+        override[key] = value
+    # a list's entry is named with its index: key[0], a matrix's key[0][0]
+    rule = bound.says or "must lie in"
+    with pytest.raises(JetracerError, match=re.escape(where) + r"(\[0\])* " + re.escape(rule)):
         config.load("ellipse", override)
+
+
+def _names(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
 
 
 def test_mujoco_keys_still_accepted_on_mujoco():
