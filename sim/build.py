@@ -210,12 +210,21 @@ def recorder(
     plant: Plant,
     properties: dict[str, Any],
     connect: str | None = None,
+    law: LearningLaw | None = None,
 ) -> Recorder:
     """The run's recording (sim/recording) at `path`: the world the plant describes, its
     declared channels and the experiment's, the reference samples, and `properties` (the
-    scenario, setup, gains and versions) shown as the recording's properties."""
+    scenario, setup, gains and versions) shown as the recording's properties.
+
+    law: the run's law; a law without heading sectors logs no `sector` channel, so the
+    blueprint the recording opens with is built without its view (else the first trial
+    finds the channels differ and builds and sends the blueprint a second time)."""
     from sim.channels import EXPERIMENT_CHANNELS
     from sim.recording import Recorder
+
+    expected = EXPERIMENT_CHANNELS
+    if law is not None and law.active_sector(samples.state, samples.state) is None:
+        expected = tuple(c for c in expected if c != "sector")
 
     return Recorder(
         path,
@@ -225,6 +234,6 @@ def recorder(
         n_trials=scenario.ilc.trials,
         world=plant.world(),
         connect=connect,
-        channels=(*plant.channels, *EXPERIMENT_CHANNELS),
+        channels=(*plant.channels, *expected),
         world_every=scenario.recording.world_every,
     )

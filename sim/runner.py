@@ -241,6 +241,7 @@ def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict
                     "versions": versions(),
                 },
                 connect,
+                law=prep.law,
             )
         # a diverging run overflows on its way to a non-finite trial, which is reported
         # as failed in summary.json: numpy's warnings on the way are noise

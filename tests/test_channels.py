@@ -104,3 +104,28 @@ def test_layout_of_declared_channels():
         "sector": ["sector"],
     }
     assert layout(()) == {"error": ["e_x", "e_y", "e_theta"], "input": ["v", "omega"]}
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {},  # kinematic, RK45: the integrated trial reports no steering channel
+        {"plant.integrator": "fixed"},  # kinematic, stepped: delta per step
+        {"plant.kind": "mujoco"},  # the car's default law: no heading sectors
+        {"plant.kind": "mujoco", "ilc.law": "dlrp"},  # the paper's law: sectors
+    ],
+    ids=["kinematic-rk45", "kinematic-fixed", "mujoco-default-law", "mujoco-dlrp"],
+)
+def test_recording_opens_with_the_layout_of_the_channels_logged(tmp_path, overrides):
+    # The blueprint is built before trial 1 from the channels the plant declares and the
+    # law adds; a trial that logs others makes the recorder build and send a second one
+    # (a blueprint store of its own in the file). One store: what was declared is what
+    # the trials log, for each plant, integrator and kind of law.
+    from rerun.chunk import RrdReader
+
+    from sim import config
+    from sim.runner import execute, prepare
+
+    prep = prepare(config.load("ellipse", {"ilc.trials": 1, **overrides}))
+    execute(prep, tmp_path / "run", recording=True, figures=False)
+    assert len(list(RrdReader(tmp_path / "run" / "recording.rrd").blueprints())) == 1
