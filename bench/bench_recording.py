@@ -1,20 +1,21 @@
 """Cost of the rerun recording against a run's wall time, and the file size per trial.
 
-The run: 30 trials of the paper's ellipse (T = 2 pi s) at the robot's 60 ms control period,
-the paper's quadrant gains (DLRP law), u_1 = [1, 1]; on the MuJoCo plant with its defaults
-(sim/mujoco_plant.py) or, where that plant cannot be imported, the kinematic plant (said in
-the output). Runs without and with a Recorder attached (on_trial -> log_trial, then close)
-alternate in one process, so drifting machine load hits both alike. Reported: the median
-wall time of each, their ratio, the recorder's own time measured around its calls (init,
-every log_trial, close) as a share of the recorded run, split into its cost once per run
-and per trial, the CPU time of both runs (all threads: rerun encodes and writes on its
-own), and bytes per trial of the .rrd.
-Target: the recorder's own time at most 5 percent of the recorded run's wall time.
+The run is the command line's: `sim.runner.execute` as `jetracer-ilc run SCENARIO --plant
+mujoco --no-figures` calls it (default `ellipse` on the MuJoCo car: the paper's ellipse,
+T = 2 pi s, at the robot's 60 ms period, 105 samples a trial, the car's default law,
+30 trials), with the recording (`recording=True`: the Recorder the CLI builds, with the
+scenario, setup, gains and versions as its properties) and without it (`--no-recording`),
+alternated in one process so drifting machine load hits both alike. The design is made
+once, before the runs (`prepare`), as the CLI makes it before any trial.
 
-The recorder's own time is what a run waits for it: its calls, each log_trial's blocking
-flush (rerun's threads encode and write the trial before the next one runs) and close's
-footer. The extra wall time of the recorded run over the bare one is printed beside it: it
-also holds what rerun's threads and the recorder's memory traffic cost the physics.
+Reported: the median wall time of each, their ratio, the recorder's own time measured around
+its calls (init, every log_trial, close: what the run waits for, the per-trial blocking flush
+and close's footer included) as a share of the recorded run -- split into its cost once per
+run and per trial -- the CPU time of both runs (all threads: rerun encodes and writes on its
+own), and bytes per trial of the .rrd. Target: the recorder's own time at most 5 percent of
+the recorded run's wall time. The extra wall time of the recorded run over the bare one is
+printed beside it: it also holds what rerun's threads and the recorder's memory traffic
+cost the physics, and how much machine load moved between the two.
 
 Then, in the same process, the cost of sending one trial's signal chunk (the Scalars of
 every channel and the channel names and colours on the first row) through rerun's public
@@ -23,13 +24,14 @@ partitioned onto the first row) against the recorder's Arrow fast path
 (sim/recording/arrow.py), the two alternated call by call: the reason the fast path stays
 (it is kept only while it is the cheaper one). No assertions.
 
-    python bench/bench_recording.py [--trials 30] [--reps 3] [--plant auto|mujoco|kinematic]
-                                    [--dt 0.06]
+    python bench/bench_recording.py [--scenario ellipse] [--plant mujoco|kinematic]
+                                    [--trials 30] [--reps 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -37,11 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc.paper import paper_quadrant_gains
-from ilc.update import DLRPLaw, GainSchedule
-from sim.channels import EXPERIMENT_CHANNELS, group_columns
-from sim.experiment import run_experiment
-from sim.params import PlantParams
+from ilc.trial import TrialData
+from sim import config
+from sim.channels import group_columns
 from sim.recording import Recorder
 from sim.recording.arrow import (
     SCALARS,
@@ -52,148 +52,174 @@ from sim.recording.arrow import (
     send_chunk,
     time_column,
 )
-from sim.references import ellipse, time_grid
-from sim.vehicle import VehicleParams
-
-CONTROL_PERIOD = 0.06  # s, the robot's loop (the paper's 60 ms)
-DURATION = 2 * np.pi  # s, the paper's ellipse
+from sim.recording.writer import RecorderProcess, prestart
+from sim.rundir import load_trials
+from sim.runner import execute, prepare
 
 
-def make_plant(kind: str, dt: float):
-    """(plant, description) for 'mujoco', 'kinematic' or 'auto'; period dt s."""
-    if kind in ("auto", "mujoco"):
-        try:
-            from sim.mujoco_plant import MujocoPlant
-        except ImportError as exc:
-            if kind == "mujoco":
-                raise
-            print(f"note: MuJoCo plant unavailable ({exc}); using the kinematic plant")
-        else:
-            params = PlantParams(kind="mujoco", control_period=dt)
-            plant = MujocoPlant(VehicleParams(), params)
-            return plant, "MuJoCo plant (defaults, sim/models/jetracer.xml)"
-    from sim.kinematic import KinematicPlant
+class RecorderClock:
+    """Wall and calling-thread CPU time (s) the run spends inside the recorder's calls,
+    summed while installed: the CLI builds its own recorder (sim.build.recorder: a
+    RecorderProcess, or a Recorder with recording.process = false), so the methods of both
+    classes are wrapped -- the constructor, log_trial, close and wait (where the run waits
+    for the writer process to finish the file)."""
 
-    plant = KinematicPlant(params=PlantParams(control_period=dt, integrator="fixed"))
-    return plant, "kinematic plant (fixed-step exact arcs)"
+    METHODS = {"__init__": "fixed", "log_trial": "trials", "close": "fixed", "wait": "fixed"}
 
+    def __init__(self) -> None:
+        self.fixed = self.trials = self.cpu = 0.0  # s: init + close + wait, log_trial, CPU
+        self.n_trials = 0
+        self._orig = {
+            (cls, name): getattr(cls, name)
+            for cls in (Recorder, RecorderProcess)
+            for name in self.METHODS
+        }
 
-class TimedRecorder:
-    """A Recorder with the time spent in its calls summed (s)."""
+    def reset(self) -> None:
+        self.fixed = self.trials = self.cpu = 0.0
+        self.n_trials = 0
 
-    def __init__(self, *args, **kwargs) -> None:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        self.inner = Recorder(*args, **kwargs)
-        self.fixed = time.perf_counter() - t0  # s, init and close
-        self.trials = 0.0  # s, in log_trial
-        self.cpu = time.thread_time() - c0  # s of this thread's CPU in the recorder's calls
+    def install(self) -> None:
+        clock = self
+        depth = [0]  # Recorder.close calls nothing timed, but keep nested calls out
+
+        def timed(inner, bucket: str):
+            def call(*args, **kwargs):
+                if depth[0]:
+                    return inner(*args, **kwargs)
+                depth[0] += 1
+                t0, c0 = time.perf_counter(), time.thread_time()
+                try:
+                    return inner(*args, **kwargs)
+                finally:
+                    depth[0] -= 1
+                    setattr(clock, bucket, getattr(clock, bucket) + time.perf_counter() - t0)
+                    clock.cpu += time.thread_time() - c0
+                    clock.n_trials += bucket == "trials"
+
+            return call
+
+        for (cls, name), inner in self._orig.items():
+            setattr(cls, name, timed(inner, self.METHODS[name]))
+
+    def uninstall(self) -> None:
+        for (cls, name), inner in self._orig.items():
+            setattr(cls, name, inner)
 
     @property
     def seconds(self) -> float:
         return self.fixed + self.trials
 
-    def log_trial(self, k, trial, metrics) -> None:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        self.inner.log_trial(k, trial, metrics)
-        self.trials += time.perf_counter() - t0
-        self.cpu += time.thread_time() - c0
-
-    def close(self) -> None:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        self.inner.close()
-        self.fixed += time.perf_counter() - t0
-        self.cpu += time.thread_time() - c0
-
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="ellipse")
+    ap.add_argument("--plant", choices=("mujoco", "kinematic"), default="mujoco")
     ap.add_argument("--trials", type=int, default=30)
     ap.add_argument("--reps", type=int, default=3, help="runs of each kind, alternated")
-    ap.add_argument("--plant", choices=("auto", "mujoco", "kinematic"), default="auto")
-    ap.add_argument("--dt", type=float, default=CONTROL_PERIOD, help="control period (s)")
     args = ap.parse_args()
 
-    plant, what = make_plant(args.plant, args.dt)
-    ref = ellipse(duration=DURATION)
-    t = time_grid(ref.duration, args.dt)
-    samples = ref.sample(t)
-    K1, K2 = paper_quadrant_gains()
-    law = DLRPLaw(GainSchedule(K1, K2))
-    u1 = np.ones((len(t), 2))  # u_1: v = omega = 1 (the paper's first trial)
+    base = {"plant.kind": args.plant, "ilc.trials": args.trials}
+    process = prepare(config.load(args.scenario, base))  # the default: a writer process
+    preps = {
+        "process": process,
+        "cold": process,
+        "inline": prepare(config.load(args.scenario, {**base, "recording.process": False})),
+    }
+    prep = preps["process"]
+    s = prep.scenario
     print(
-        f"{what}; ellipse T = {DURATION:.4f} s, dt = {args.dt} s ({len(t)} samples), "
-        f"{args.trials} trials, {args.reps} reps of each"
+        f"jetracer-ilc run {args.scenario} --plant {args.plant} --trials {args.trials} "
+        f"--no-figures: law {s.ilc.law}, T = {s.reference.duration:.4f} s, dt = "
+        f"{s.plant.control_period} s ({len(prep.samples.time)} samples per trial); "
+        f"{args.reps} reps of each, alternated: without the recording; with it written by "
+        "the writer process (the default; started before the run and ready, as the command "
+        "line starts it before the design: 'process'); the same started by the recorder "
+        "itself, its imports inside the run ('cold'); written in the run's own process "
+        "(recording.process = false: 'inline')"
     )
-
-    bare, recorded, share, sizes, fixed, per_trial = [], [], [], [], [], []
-    bare_cpu, recorded_cpu = [], []  # s of CPU, this process's threads (rerun's included)
-    rec_cpu = []  # s of the calling thread's CPU inside the recorder's calls
-    with tempfile.TemporaryDirectory() as tmp:
-        for rep in range(args.reps):
-            t0, c0 = time.perf_counter(), time.process_time()
-            run_experiment(plant, law, t, samples.state, u1, args.trials)
-            bare.append(time.perf_counter() - t0)
-            bare_cpu.append(time.process_time() - c0)
-
-            path = Path(tmp) / f"rec{rep}.rrd"
-            t0, c0 = time.perf_counter(), time.process_time()
-            rec = TimedRecorder(
-                path,
-                f"bench-{rep}",
-                {"bench": {"rep": rep}},
-                samples,
-                args.trials,
-                plant.world(),
-                channels=(*plant.channels, *EXPERIMENT_CHANNELS),
+    clock = RecorderClock()
+    kinds = ("process", "cold", "inline")
+    bare, bare_cpu = [], []
+    wall = {k: [] for k in kinds}
+    cpu = {k: [] for k in kinds}  # s, this process (all threads)
+    child_cpu = {k: [] for k in kinds}  # s, the writer process (reaped by wait)
+    share = {k: [] for k in kinds}
+    fixed = {k: [] for k in kinds}
+    per_trial = {k: [] for k in kinds}
+    rec_cpu = {k: [] for k in kinds}
+    sizes = []
+    clock.install()
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench_recording_") as tmp:
+            for kind in kinds:
+                execute(preps[kind], Path(tmp) / f"warm-{kind}", recording=True, figures=False)
+            for rep in range(args.reps):
+                t0, c0 = time.perf_counter(), time.process_time()
+                execute(prep, Path(tmp) / f"bare{rep}", recording=False, figures=False)
+                bare.append(time.perf_counter() - t0)
+                bare_cpu.append(time.process_time() - c0)
+                line = [f"  rep {rep + 1}: without {bare[-1]:6.3f} s"]
+                for kind in kinds:
+                    out = Path(tmp) / f"{kind}{rep}"
+                    if kind == "process":
+                        prestart(ready=True)  # untimed, as the CLI overlaps it with the design
+                    clock.reset()
+                    ch0 = os.times().children_user + os.times().children_system
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    summary = execute(preps[kind], out, recording=True, figures=False)
+                    w = time.perf_counter() - t0
+                    cpu[kind].append(time.process_time() - c0)
+                    ch1 = os.times().children_user + os.times().children_system
+                    child_cpu[kind].append(ch1 - ch0)
+                    wall[kind].append(w)
+                    share[kind].append(clock.seconds / w)
+                    fixed[kind].append(clock.fixed)
+                    rec_cpu[kind].append(clock.cpu)
+                    per_trial[kind].append(clock.trials / max(clock.n_trials, 1))
+                    if kind == "process":
+                        sizes.append((out / "recording.rrd").stat().st_size)
+                    line.append(
+                        f"{kind} {w:6.3f} s (recorder {1e3 * clock.seconds:5.1f} ms, "
+                        f"{100 * share[kind][-1]:4.1f} %)"
+                    )
+                print("   ".join(line), flush=True)
+            n_done = len(summary["trials"])
+            z = load_trials(out)
+            last = TrialData(
+                z["time"],
+                z["state"][-1],
+                z["input"][-1],
+                z["error"][-1],
+                {k[len("extra_") :]: z[k][-1] for k in z if k.startswith("extra_")},
             )
-            result = run_experiment(
-                plant, law, t, samples.state, u1, args.trials, on_trial=rec.log_trial
-            )
-            rec.close()
-            wall = time.perf_counter() - t0
-            recorded_cpu.append(time.process_time() - c0)
-            recorded.append(wall)
-            share.append(rec.seconds / wall)
-            fixed.append(rec.fixed)
-            rec_cpu.append(rec.cpu)
-            per_trial.append(rec.trials / len(result.trials))
-            sizes.append(path.stat().st_size)
-            print(
-                f"  rep {rep + 1}: without {bare[-1]:7.3f} s   with {wall:7.3f} s   "
-                f"recorder {rec.seconds:6.3f} s ({100 * share[-1]:4.1f} %)"
-            )
-        n_done = len(result.trials)
+    finally:
+        clock.uninstall()
 
-    b, r = statistics.median(bare), statistics.median(recorded)
-    size = statistics.median(sizes)
-    print(
-        f"run wall time, median: without recorder {b:.3f} s, with {r:.3f} s, ratio {r / b:.3f} "
-        f"(the difference is {100 * (r - b) / r:.1f} % of the recorded run)"
-    )
-    print(
-        f"recorder's own time: {100 * statistics.median(share):.1f} % of the recorded run "
-        f"(median; {1e3 * statistics.median(share) * r / n_done:.1f} ms per trial; "
-        "target <= 5 %)"
-    )
+    med = statistics.median
+    b = med(bare)
+    for kind in kinds:
+        r = med(wall[kind])
+        what = {
+            "process": "writer process, started before the run",
+            "cold": "writer process, started by the recorder",
+            "inline": "in the run's process",
+        }[kind]
+        print(
+            f"{what}: recorder's own time {100 * med(share[kind]):.1f} % of the recorded run "
+            f"(median; target <= 5 %); {1e3 * med(fixed[kind]):.1f} ms once per run (start, "
+            f"close, wait for the file) + {1e3 * med(per_trial[kind]):.2f} ms per trial; run "
+            f"wall time {r:.3f} s against {b:.3f} s without (ratio {r / b:.3f}); CPU of this "
+            f"process {med(cpu[kind]):.3f} s against {med(bare_cpu):.3f} s, the recorder's "
+            f"calls {1e3 * med(rec_cpu[kind]):.0f} ms of it; the writer process "
+            f"{med(child_cpu[kind]):.3f} s of CPU on another core"
+        )
+    size = med(sizes)
     print(
         f"file: {size / 1e6:.2f} MB for {n_done} trials = {size / n_done / 1e3:.1f} kB per "
-        f"trial ({len(t)} samples per trial)"
+        f"trial ({len(prep.samples.time)} samples per trial)"
     )
-    bc, rc = statistics.median(bare_cpu), statistics.median(recorded_cpu)
-    mc = statistics.median(rec_cpu)
-    print(
-        f"CPU time (all threads), median: without {bc:.3f} s, with {rc:.3f} s; the "
-        f"recorder's calls took {1e3 * mc:.0f} ms of the calling thread's CPU = "
-        f"{100 * mc / rc:.1f} % of the recorded run's CPU (CPU time is steadier than wall "
-        "time on a loaded machine; the rest of the recorder's wall time is waiting for "
-        "rerun's own threads in the per-trial flush)"
-    )
-    print(
-        f"recorder split, median: {1e3 * statistics.median(fixed):.1f} ms once per run (init: "
-        f"stream, blueprint, car, statics; close: footer) + "
-        f"{1e3 * statistics.median(per_trial):.2f} ms per trial"
-    )
-    pub, fast = columns_api_ratio(result.trials[-1])
+    pub, fast = columns_api_ratio(last)
     print(
         f"one trial's signal chunk, per call: rr.send_columns {1e6 * pub:.1f} us, fast path "
         f"{1e6 * fast:.1f} us, ratio {pub / fast:.2f}"

@@ -29,6 +29,7 @@ from sim.references import ReferenceSamples, build_reference, time_grid
 if TYPE_CHECKING:
     from sim.config import Scenario
     from sim.recording import Recorder
+    from sim.recording.writer import RecorderProcess
 
 
 def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
@@ -211,29 +212,35 @@ def recorder(
     properties: dict[str, Any],
     connect: str | None = None,
     law: LearningLaw | None = None,
-) -> Recorder:
+) -> Recorder | RecorderProcess:
     """The run's recording (sim/recording) at `path`: the world the plant describes, its
     declared channels and the experiment's, the reference samples, and `properties` (the
     scenario, setup, gains and versions) shown as the recording's properties.
 
     law: the run's law; a law without heading sectors logs no `sector` channel, so the
     blueprint the recording opens with is built without its view (else the first trial
-    finds the channels differ and builds and sends the blueprint a second time)."""
+    finds the channels differ and builds and sends the blueprint a second time).
+
+    Written by a writer process (sim.recording.writer.RecorderProcess) unless
+    recording.process is false or the run streams live (`connect`: the viewer's address is
+    checked when the recording starts, in this process)."""
     from sim.channels import EXPERIMENT_CHANNELS
-    from sim.recording import Recorder
 
     expected = EXPERIMENT_CHANNELS
     if law is not None and law.active_sector(samples.state, samples.state) is None:
         expected = tuple(c for c in expected if c != "sector")
+    # a plant that integrates whole trials (RK45) reports none of its per-step channels
+    declared = () if getattr(plant, "integrates_trial", False) else tuple(plant.channels)
+    args = (path, run_id, properties, samples, scenario.ilc.trials, plant.world())
+    kwargs = {
+        "channels": (*declared, *expected),
+        "world_every": scenario.recording.world_every,
+    }
+    if connect is None and scenario.recording.process:
+        # sim/recording/writer.py: the same Recorder, in a process of its own
+        from sim.recording.writer import RecorderProcess
 
-    return Recorder(
-        path,
-        run_id,
-        properties=properties,
-        reference=samples,
-        n_trials=scenario.ilc.trials,
-        world=plant.world(),
-        connect=connect,
-        channels=(*plant.channels, *expected),
-        world_every=scenario.recording.world_every,
-    )
+        return RecorderProcess(*args, **kwargs)
+    from sim.recording import Recorder
+
+    return Recorder(*args, connect=connect, **kwargs)

@@ -193,6 +193,12 @@ class RecordingConfig:
         "animate the car for trial 1, the last and every Nth",
         bound=Bound(1, 100_000, "trials"),
     )
+    process: bool = _f(
+        True,
+        "",
+        "write the recording in a writer process beside the run (false: in the run's own "
+        "process, which then waits for it after every trial; --connect always does)",
+    )
 
 
 @dataclass(frozen=True)

@@ -68,8 +68,6 @@ class KinematicPlant:
         self.control_period = self.params.control_period
         # sim.plant.TrialIntegrator: RK45 integrates the trial with the law inside the solver
         self.integrates_trial = self.params.integrator == "rk45"
-        if self.integrates_trial:  # the integrated trial reports no per-step steering
-            self.channels = ()
         self._pose = np.zeros(3)
 
     def _limit(self, u: np.ndarray) -> tuple[float, float, bool]:

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ilc.errors import JetracerError
 
@@ -330,6 +329,8 @@ def waypoints(file: str | Path, duration: float | None = None):
         if np.any(np.diff(chord) <= 0):
             raise JetracerError(f"{path_}: consecutive waypoints must differ")
         tt = chord / chord[-1] * T
+    from scipy.interpolate import CubicSpline  # here: importing this module stays cheap
+
     spline = CubicSpline(tt, xy, bc_type="natural")
     d1, d2 = spline.derivative(1), spline.derivative(2)
 

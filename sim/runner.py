@@ -321,7 +321,9 @@ def start_motion(prep: Prepared) -> StartMotion | None:
 
 def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra):
     if recorder is not None:
-        recorder.close()
+        # a writer process finishes the file while the figures and the summary are made;
+        # the run waits for it last (a failed writer is reported after summary.json)
+        recorder.close(wait=False)
     if figures and trials:
         from sim.figures import render_figures
 
@@ -333,7 +335,10 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
             1 if prep.law.schedule is None else prep.law.schedule.n_sectors,
             vehicle=prep.vehicle,
         )
-    return writer.finish(status, reason, _time.perf_counter() - t_start, extra)
+    summary = writer.finish(status, reason, _time.perf_counter() - t_start, extra)
+    if recorder is not None:
+        recorder.wait()
+    return summary
 
 
 def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:

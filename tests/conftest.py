@@ -3,6 +3,8 @@ driving a plant step by step."""
 
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +18,34 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "scenarios", *args], capture_output=True, text=True, timeout=600
     )
+
+
+def child_pids(pid: int) -> list[int]:
+    """The live child processes of `pid` (Linux /proc): a run's recording writer process
+    (sim/recording/writer.py)."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return kids
+
+
+def wait_for_exit(pids: list[int], timeout: float = 60) -> None:
+    """Wait until every process of `pids` has exited (gone, or a zombie nobody reaped)."""
+    deadline = time.monotonic() + timeout
+    for pid in pids:
+        while time.monotonic() < deadline:
+            try:
+                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            except (OSError, IndexError):
+                break
+            if state == "Z":
+                break
+            time.sleep(0.02)
+        else:
+            raise AssertionError(f"process {pid} still running after {timeout} s")
 
 
 def run_scenario(name: str, overrides: dict | None = None):

@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import child_pids, run_cli, wait_for_exit
 from rerun.chunk import RrdReader
 
 from ilc.errors import JetracerError
@@ -107,7 +107,8 @@ def test_bad_arguments_exit_2(tmp_path):
 def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials, at whatever
     # moment the poll lands on; the trials it finished are all readable, from the recording
-    # (flushed per trial) and from the per-trial files of trials/ (sim.rundir, one file
+    # (completed by its writer process, which outlives the run) and from the per-trial
+    # files of trials/ (sim.rundir, one file
     # renamed into place per finished trial), and they agree. A trial is stored before it
     # is recorded (issue 16), so the recording may lack the last stored trial, never hold
     # one the store lacks.
@@ -141,12 +142,15 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
             if done >= 3 or proc.poll() is not None:
                 break
             time.sleep(0.05)
+        writers = child_pids(proc.pid)  # the recording's writer process
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
+    # the writer outlives the run: it writes every trial it was handed, then the footer
+    wait_for_exit(writers)
     summary = load_summary(out)
     k = len(summary["trials"])
     assert 3 <= k < 200 and summary["status"] == "running"
@@ -158,7 +162,7 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     rms = np.sqrt(np.mean(np.sum(z["error"] ** 2, axis=2), axis=1))
     np.testing.assert_allclose([t["rms_error"] for t in summary["trials"]], rms, rtol=1e-12)
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*footer")  # a hard kill leaves none
+        warnings.simplefilter("error")  # no "footer missing" warning: the writer closed it
         chunks = RrdReader(out / "recording.rrd").stream().to_chunks()
         assert not [c for c in chunks if c.entity_path == f"/signals/trial_{k + 1:03d}"]
         for j in range(1, k + 1):

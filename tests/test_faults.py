@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import child_pids, wait_for_exit
 from rerun.chunk import RrdReader
 
 from scenarios import cli
@@ -83,21 +84,30 @@ def test_sigterm_mid_run_closes_everything(tmp_path):
 
 
 def test_sigkill_never_leaves_a_recorded_trial_the_store_lacks(tmp_path):
-    # kill -9 at a seeded random moment after trial 2: the store (what summary.json and
-    # trials.npz report) is written before the recording, so whatever the recording holds,
-    # the store holds too; a reader of the killed recording gets every trial it flushed
-    # (no footer: `rrd verify` fails, RrdReader still reads it).
+    # kill -9 of the run at a seeded random moment after trial 2: the store (what
+    # summary.json and trials.npz report) is written before a trial is handed to the
+    # recording's writer process, so whatever the recording holds, the store holds too.
+    # The writer outlives the run: it reads the end of its input, writes every trial it
+    # was handed and closes the file with its footer (`rrd verify` passes).
     out = tmp_path / "run"
     proc = _start(out)
     _wait_for_trials(out, proc, 2)
     time.sleep(float(np.random.default_rng(16).uniform(0.0, 0.5)))
+    writers = child_pids(proc.pid)
+    assert len(writers) == 1  # the recording's writer process
     proc.kill()
     proc.communicate(timeout=60)
+    wait_for_exit(writers)
     stored = len(load_summary(out)["trials"])
     assert load_trials(out)["state"].shape[0] == stored >= 2
+    verify = subprocess.run(
+        [RERUN, "rrd", "verify", str(out / "recording.rrd")], capture_output=True
+    )
+    assert verify.returncode == 0, verify.stderr  # complete, footer included
     recorded = _recorded_trials(out / "recording.rrd")
     assert recorded <= set(range(1, stored + 1))
-    assert len(recorded) >= stored - 1  # at most the trial being logged is missing
+    # at most the trial the run was handing over when it died is missing
+    assert recorded >= set(range(1, stored))
 
 
 def test_second_signal_during_cleanup_is_ignored():

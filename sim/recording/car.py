@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
-from scipy.spatial.transform import Rotation
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
@@ -90,6 +89,8 @@ def _spoke(radius: float, half_width: float) -> Shape:
 def box_car(wheelbase: float, track: float) -> CarGeometry:
     """A simple car for the kinematic plant: chassis box and four cylinder wheels with
     Ackermann steering, rear axle at the origin."""
+    from scipy.spatial.transform import Rotation
+
     r, w = WHEEL_RADIUS, WHEEL_HALF_WIDTH
     chassis = Shape(
         "chassis",
@@ -132,6 +133,7 @@ def mjcf_car(model_path: Path, model: Any = None) -> CarGeometry:
     the caller has it (the plant's), read instead of compiling the file again.
     """
     import mujoco
+    from scipy.spatial.transform import Rotation
 
     path = Path(model_path)
     if model is not None:
@@ -405,8 +407,15 @@ def shape_batches(shapes: Sequence[Shape], rgba: Sequence[int] | None = None) ->
             )
         elif kind == "capsule":
             # rerun capsules run from their translation along +z; MuJoCo's are centred
+            # (the quaternion arithmetic of _rotate, on the unit quaternion: no scipy in
+            # the writer process)
             starts = [
-                s.center - Rotation.from_quat(s.quat).apply([0.0, 0.0, s.size[1]]) for s in group
+                s.center
+                - _rotate(
+                    (np.asarray(s.quat, float) / np.linalg.norm(s.quat))[None],
+                    [0.0, 0.0, s.size[1]],
+                )[0]
+                for s in group
             ]
             archetypes.append(
                 rr.Capsules3D(

@@ -8,7 +8,7 @@ import math
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -49,9 +49,11 @@ from sim.recording.blueprint import (
     blueprint,
     signal_names,
 )
-from sim.recording.car import car_geometry, shape_batches, wheels_motion
+from sim.recording.car import CarGeometry, car_geometry, shape_batches, wheels_motion
 from sim.recording.surface import SurfaceLayout
-from sim.references import ReferenceSamples
+
+if TYPE_CHECKING:  # the writer process (sim/recording/writer.py) need not import scipy
+    from sim.references import ReferenceSamples
 
 APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)
@@ -164,7 +166,9 @@ class Recorder:
 
     properties: the resolved scenario, gains, certificate, versions, ... (nested dicts);
     each top-level entry becomes one recording property. reference: the reference sampled
-    on the trial grid. Headless: never spawns a viewer.
+    on the trial grid. car: the car's geometry, when the caller has drawn it from the world
+    already (the writer process gets it so; else from `world`). Headless: never spawns a
+    viewer.
     """
 
     def __init__(
@@ -179,6 +183,7 @@ class Recorder:
         *,
         channels: Iterable[str] | None = None,
         world_every: int = 10,
+        car: CarGeometry | None = None,
     ) -> None:
         self.path = Path(path)
         self.run_id = str(run_id)
@@ -187,7 +192,7 @@ class Recorder:
         self.world = world
         self.world_every = max(int(world_every), 1)
         self.connect = connect
-        self._car = car_geometry(world)
+        self._car = car if car is not None else car_geometry(world)
         self._rms: list[float] = []
         self._trials: list[int] = []
         self._surface_idx = _surface_columns(len(reference.time))
@@ -611,9 +616,11 @@ class Recorder:
                 )
                 self._warned = True
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
         """Animate the last trial and complete the error surface if they were not (a run
-        that stopped early), flush and disconnect. Safe to call twice."""
+        that stopped early), flush and disconnect: the file is complete when this returns
+        (`wait` is the writer process's: sim/recording/writer.py). Safe to call twice."""
+        del wait
         if self._closed:
             return
         if self._last is not None:
@@ -623,6 +630,10 @@ class Recorder:
         self._flush()
         self.rec.disconnect()
         self._closed = True
+
+    def wait(self) -> None:
+        """Nothing to wait for: close() completed the file (the writer process's wait()
+        is not so)."""
 
     def __enter__(self) -> Recorder:
         return self

@@ -1,0 +1,106 @@
+"""The recording's writer process (sim/recording/writer.py): the same file as the Recorder in
+the run's own process, a failure reported once at close, signals left to the run, and a
+pre-started writer that is never used writing nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from conftest import wait_for_exit
+from test_recording import MJCF, PROPERTIES, _canonical, _experiment
+
+from ilc.errors import JetracerError
+from sim.recording import Recorder
+from sim.recording.writer import RecorderProcess
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _record(cls, path: Path, samples, result) -> None:
+    rec = cls(path, "same-run", PROPERTIES, samples, len(result.trials), MJCF)
+    for k, (trial, m) in enumerate(zip(result.trials, result.metrics, strict=True), start=1):
+        rec.log_trial(k, trial, m)
+    rec.close()
+
+
+def test_the_writer_process_writes_the_file_the_run_would(tmp_path):
+    # The writer runs the same Recorder on what it is sent (pickled, so bit-exact arrays):
+    # every entity's rows are those of the file written in the run's own process (the
+    # MuJoCo car drawn in the run and sent as geometry, the properties, every trial).
+    samples, result = _experiment()
+    _record(Recorder, tmp_path / "inline.rrd", samples, result)
+    _record(RecorderProcess, tmp_path / "process.rrd", samples, result)
+    a, b = _canonical(tmp_path / "inline.rrd"), _canonical(tmp_path / "process.rrd")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key] == b[key], key
+
+
+def test_a_failed_writer_is_one_error_at_close(tmp_path):
+    # the file's path is a directory: the writer cannot open it. log_trial never raises
+    # (the run goes on, its directory keeps every trial); close says what went wrong.
+    samples, result = _experiment()
+    path = tmp_path / "taken"
+    path.mkdir()
+    rec = RecorderProcess(path, "failing", {}, samples, 2, MJCF)
+    for k, (trial, m) in enumerate(zip(result.trials[:2], result.metrics, strict=False), 1):
+        rec.log_trial(k, trial, m)
+    with pytest.raises(JetracerError) as exc:
+        rec.close()
+    message = str(exc.value)
+    assert "\n" not in message and str(path) in message and "recording.process" in message
+    rec.close()  # a second close is quiet
+
+
+def test_the_writer_leaves_ctrl_c_to_the_run(tmp_path):
+    # Ctrl-C in a terminal goes to the run's process group: the writer is in a session of
+    # its own, so it never sees it; SIGINT or SIGTERM sent to it directly are ignored. The
+    # run handles them and closes the recording, which then has every trial.
+    samples, result = _experiment()
+    path = tmp_path / "r.rrd"
+    rec = RecorderProcess(path, "sigint", {}, samples, len(result.trials), MJCF)
+    assert os.getpgid(rec._proc.pid) != os.getpgid(0)
+    deadline = time.monotonic() + 60
+    while not path.exists() and time.monotonic() < deadline:  # the writer is running main
+        time.sleep(0.01)
+    os.kill(rec._proc.pid, signal.SIGINT)
+    os.kill(rec._proc.pid, signal.SIGTERM)
+    for k, (trial, m) in enumerate(zip(result.trials, result.metrics, strict=True), start=1):
+        rec.log_trial(k, trial, m)
+    rec.close()
+    ents = {key[0] for key in _canonical(path)}
+    assert {f"/signals/trial_{k:03d}" for k in range(1, len(result.trials) + 1)} <= ents
+
+
+UNUSED = textwrap.dedent(
+    """
+    import sys
+    from sim.recording.writer import _prestarted, prestart
+    prestart()
+    import sim.recording.writer as w
+    print(w._prestarted.pid)
+    """
+)
+
+
+def test_an_unused_prestarted_writer_exits_with_the_run_writing_nothing(tmp_path):
+    # the command line starts the writer before the design; a run refused there (bad
+    # input) must leave nothing behind: the writer reads the end of its input and exits
+    out = subprocess.run(
+        [sys.executable, "-c", UNUSED],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    assert out.returncode == 0, out.stderr
+    wait_for_exit([int(out.stdout.strip())])
+    assert list(tmp_path.iterdir()) == []
