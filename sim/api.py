@@ -77,6 +77,10 @@ def run(
 
     out = Path(out)
     check_out_dir(out, force)
+    if recording and scenario.recording.process:
+        from sim.recording.writer import prestart
+
+        prestart()  # the writer's imports overlap the design, as in the command line
     execute(
         prepare(scenario),
         out,
