@@ -104,3 +104,23 @@ def test_an_unused_prestarted_writer_exits_with_the_run_writing_nothing(tmp_path
     assert out.returncode == 0, out.stderr
     wait_for_exit([int(out.stdout.strip())])
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("overrides", "expected"),
+    [({}, RecorderProcess), ({"recording.process": False}, Recorder)],
+    ids=["default-writer-process", "in-process"],
+)
+def test_the_scenario_chooses_who_writes(tmp_path, overrides, expected):
+    # recording.process (default true): the writer process; false: the run's own process
+    from sim import build, config
+    from sim.runner import prepare
+
+    prep = prepare(config.load("ellipse", {"ilc.trials": 1, **overrides}))
+    path = tmp_path / "r.rrd"
+    rec = build.recorder(prep.scenario, path, "who", prep.samples, prep.plant, {}, law=prep.law)
+    try:
+        assert type(rec) is expected
+    finally:
+        rec.close()
+    assert path.exists()
