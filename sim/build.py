@@ -240,7 +240,16 @@ def recorder(
         # sim/recording/writer.py: the same Recorder, in a process of its own
         from sim.recording.writer import RecorderProcess
 
-        return RecorderProcess(*args, **kwargs)
+        try:
+            return RecorderProcess(*args, **kwargs)
+        except OSError as exc:  # no process can be started here: write in this one
+            import warnings
+
+            warnings.warn(
+                f"recording: cannot start the writer process ({exc}); writing the "
+                "recording in the run's own process",
+                stacklevel=2,
+            )
     from sim.recording import Recorder
 
     return Recorder(*args, connect=connect, **kwargs)

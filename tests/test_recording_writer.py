@@ -124,3 +124,23 @@ def test_the_scenario_chooses_who_writes(tmp_path, overrides, expected):
     finally:
         rec.close()
     assert path.exists()
+
+
+def test_a_writer_that_cannot_start_falls_back_to_the_run_s_process(tmp_path, monkeypatch):
+    # no process can be started (an embedded interpreter, a process limit): the run still
+    # gets its recording, written in its own process, and says so once
+    from sim import build, config
+    from sim.recording import writer
+    from sim.runner import prepare
+
+    def refuse():
+        raise OSError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(writer, "_take_writer", refuse)
+    prep = prepare(config.load("ellipse", {"ilc.trials": 1}))
+    path = tmp_path / "r.rrd"
+    with pytest.warns(UserWarning, match="cannot start the writer process"):
+        rec = build.recorder(prep.scenario, path, "fb", prep.samples, prep.plant, {}, law=prep.law)
+    assert type(rec) is Recorder
+    rec.close()
+    assert path.exists()
