@@ -17,8 +17,17 @@ from ilc.errors import JetracerError
 TWO_PI = 2.0 * np.pi
 #: most sectors of a partition (1 deg each); each is one LMI design, ~0.1 s
 MAX_SECTORS = 360
-#: most vertices of one sector's polytope (one LMI block each)
-MAX_VERTICES_PER_SECTOR = 64
+#: most vertices of one sector's polytope (one LMI block each). Measured (`jetracer-ilc
+#: design --sectors 1`): 8 vertices take 3 s under Lemma 2 and 57 s under Lemma 3, 16 take
+#: 47 s and more than 400 s; the paper uses 4, docs/design_study.md up to 5
+MAX_VERTICES_PER_SECTOR = 8
+#: most vertices of a whole partition: 360 one-vertex sectors take 45 s (Lemma 2)
+MAX_VERTICES = 360
+#: largest design, the sum over sectors of their vertices squared: a sector's solve time
+#: grows about as its vertices squared (Lemma 2, measured: 0.12 s with one vertex, 3.5 s
+#: with eight), so 360 is what 360 one-vertex sectors cost, 45 s. Lemma 3 costs more at
+#: the cap: 5 sectors of 8 vertices (size 320) take 4 s under Lemma 2, 159 s under Lemma 3
+MAX_DESIGN_SIZE = 360
 
 
 def sector_index(theta: np.ndarray | float, n_sectors: int) -> np.ndarray:
@@ -83,9 +92,10 @@ def make_partition(
     bounds = [(i * w, (i + 1) * w) for i in range(n_sectors)]
     if vertex_angles is not None:
         angles = [float(a) for a in vertex_angles]
-        if len(angles) > MAX_SECTORS * MAX_VERTICES_PER_SECTOR:
+        if len(angles) > MAX_VERTICES:
             raise JetracerError(
-                f"{len(angles)} vertex angles; at most {MAX_SECTORS * MAX_VERTICES_PER_SECTOR}"
+                f"vertex_angles holds {len(angles)} angles; at most {MAX_VERTICES} (one LMI block "
+                "each)"
             )
         per: list[list[float]] = [[] for _ in range(n_sectors)]
         for a in angles:
@@ -101,6 +111,12 @@ def make_partition(
                     f"sector {i} [{lo:.4f}, {hi:.4f}) rad has no vertex angle; "
                     "give at least one angle inside every sector"
                 )
+            if len(vs) > MAX_VERTICES_PER_SECTOR:
+                raise JetracerError(
+                    f"sector {i} holds {len(vs)} of the vertex_angles; at most "
+                    f"{MAX_VERTICES_PER_SECTOR} per sector (the LMI's cost grows steeply "
+                    "with them): give fewer angles or more sectors"
+                )
         verts = [tuple(sorted(v)) for v in per]
     else:
         m = 1 if vertices_per_sector is None else vertices_per_sector
@@ -111,4 +127,12 @@ def make_partition(
                 f"vertices_per_sector must be at most {MAX_VERTICES_PER_SECTOR}, got {m}"
             )
         verts = [tuple(lo + w * (j + 0.5) / m for j in range(m)) for lo, _ in bounds]
+    size = sum(len(v) ** 2 for v in verts)
+    if size > MAX_DESIGN_SIZE:
+        raise JetracerError(
+            f"{n_sectors} sectors with {max(len(v) for v in verts)} vertices at most: the "
+            f"design's size (the sum of each sector's vertices squared) is {size}; at most "
+            f"{MAX_DESIGN_SIZE}, the cost of {MAX_DESIGN_SIZE} one-vertex sectors (45 s): use "
+            "fewer sectors or vertices"
+        )
     return SectorPartition(tuple(Sector(i, lo, hi, verts[i]) for i, (lo, hi) in enumerate(bounds)))

@@ -31,7 +31,7 @@ from ilc.fields import param as _f
 from ilc.identify import MIN_N
 from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_model, law_options
 from ilc.options import LearningOptions
-from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR
+from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR, make_partition
 from sim import bounds, scenario_files
 from sim.params import FrictionPatch, MeasurementParams, Payload, PlantParams, TyreParams
 from sim.vehicle import VehicleParams
@@ -555,6 +555,9 @@ def resolve(s: Scenario) -> Scenario:
         ilc = rep(ilc, vertices_per_sector=4 if ilc.sectors == 1 else 1)
     if ilc.vertices_per_sector is not None and ilc.vertices_per_sector < 1:
         raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
+    if ilc.law == "dlrp":  # its heading sectors, checked before any LMI is solved
+        angles = list(ilc.vertex_angles) if ilc.vertex_angles else None
+        make_partition(ilc.sectors, ilc.vertices_per_sector if angles is None else None, angles)
 
     plant = s.plant
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)

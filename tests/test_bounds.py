@@ -100,6 +100,17 @@ REFUSED = [
         + ["ilc.options.delay_v=6.25"],
         "delay_v must be shorter than the trial's last sample (6.25 s)",
     ),
+    # one LMI block per vertex: 16 in one sector took 47 s (Lemma 2) and over 400 s (Lemma 3)
+    # to design, 64 per sector in 4 sectors 400 s, before a word was printed
+    # 45 sectors x 8 vertices: 117 s of LMIs before sector 32 was found infeasible
+    (
+        ["ilc.sectors=45", "ilc.vertices_per_sector=8"],
+        "the design's size (the sum of each sector's vertices squared) is 2880; at most 360",
+    ),
+    (
+        ["ilc.sectors=1", "ilc.vertex_angles=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]"],
+        "sector 0 holds 9 of the vertex_angles; at most 8 per sector",
+    ),
     # an integer choice keeps its message: the paper has Lemma 2 and Lemma 3
     (["ilc.lemma=7"], "ilc.lemma must be 2 or 3"),
 ]
