@@ -82,6 +82,32 @@ def check_lifted_size(law: str, samples: int) -> None:
         )
 
 
+#: control periods in a lag model's speed delay (delay_v / dt): one state of the delay line
+#: each (ilc.lag.discrete_model), so a lifted model holds N x (5 + h)^2 numbers of A alone
+MAX_DELAY_SAMPLES = 50
+#: control periods in the design model's slowest lag (tau + delay) / dt: the design objective
+#: tries every lead up to it, each on a state of that many delay states. Measured on the
+#: MuJoCo lag box (0.29 s): 290 at a 1 ms period took 9 s to design, 580 at 0.5 ms 35 s
+MAX_LAG_SAMPLES = 300
+
+
+def check_lag_samples(where: str, lag: float, delay: float, dt: float) -> None:
+    """A lag model of `lag` = tau + delay s (its slowest channel) with a speed delay of
+    `delay` s on the control period dt, refused above MAX_LAG_SAMPLES or MAX_DELAY_SAMPLES."""
+    if delay / dt > MAX_DELAY_SAMPLES:
+        raise JetracerError(
+            f"{where}.delay_v {delay:g} s is {delay / dt:.0f} periods of plant.control_period "
+            f"{dt:g} s, each a state of the lag model; at most {MAX_DELAY_SAMPLES}: lengthen "
+            "the period or shorten the delay"
+        )
+    if lag / dt > MAX_LAG_SAMPLES:
+        raise JetracerError(
+            f"{where}: a lag of {lag:g} s (tau + delay) is {lag / dt:.0f} periods of "
+            f"plant.control_period {dt:g} s; at most {MAX_LAG_SAMPLES} (the design tries "
+            "a lead for each): lengthen the period"
+        )
+
+
 def check_sweep_size(runs: int, what: str = "the sweep") -> None:
     if runs > MAX_SWEEP_RUNS:
         raise JetracerError(

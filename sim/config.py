@@ -602,6 +602,9 @@ def resolve(s: Scenario) -> Scenario:
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
     design = _resolve_design(s.design, plant)
+    if ilc.law == "dlrp" and ilc.gains == "designed" and design.model == "lag":
+        slowest = max(design.tau_v[1] + design.delay_v[1], design.tau_delta[1])
+        bounds.check_lag_samples("design", slowest, design.delay_v[1], plant.control_period)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, design=design)
 
 
@@ -675,6 +678,8 @@ def _check_lag_options(ilc: ILCConfig, samples: int, dt: float) -> None:
             f"ilc.options.delay_v must be shorter than the trial's last sample ({last:.4g} s): "
             f"the car takes a speed command delay_v later; got {delay}"
         )
+    if delay is not None:
+        bounds.check_lag_samples("ilc.options", 0.0, delay, dt)
     given = any(getattr(opts, k, None) is not None for k in LAG_KEYS)
     identifies = opts.identify if opts.identify is not None else not given
     if identifies and samples < MIN_N:

@@ -111,6 +111,18 @@ REFUSED = [
         ["ilc.sectors=1", "ilc.vertex_angles=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]"],
         "sector 0 holds 9 of the vertex_angles; at most 8 per sector",
     ),
+    # the lag model holds one state per period of speed delay: the MuJoCo box's 0.03 s at
+    # 0.1 ms is 300 states, and the design's leads (0.29 s / 0.1 ms) each solve on them;
+    # it ran for minutes before the plant refused the period
+    (
+        ['plant.kind="mujoco"', 'ilc.law="dlrp"', "plant.control_period=0.0001"],
+        "design.delay_v 0.03 s is 300 periods of plant.control_period 0.0001 s",
+    ),
+    (
+        ['ilc.law="noilc_box"', 'plant.integrator="fixed"', "plant.control_period=0.005"]
+        + ["ilc.options.delay_v=0.3"],
+        "ilc.options.delay_v 0.3 s is 60 periods of plant.control_period 0.005 s",
+    ),
     # an integer choice keeps its message: the paper has Lemma 2 and Lemma 3
     (["ilc.lemma=7"], "ilc.lemma must be 2 or 3"),
 ]
