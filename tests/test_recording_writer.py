@@ -144,3 +144,33 @@ def test_a_writer_that_cannot_start_falls_back_to_the_run_s_process(tmp_path, mo
     assert type(rec) is Recorder
     rec.close()
     assert path.exists()
+
+
+def test_a_trial_cut_short_by_ctrl_c_ends_the_recording_cleanly(tmp_path, monkeypatch):
+    # Ctrl-C while a full pipe blocks the hand-over cuts that trial's frame: nothing more
+    # is sent, the writer takes the cut frame as the end of the run and closes the file
+    # with every trial before it (no error at close: the run reports the interrupt)
+    from sim.recording import writer
+
+    samples, result = _experiment()
+    path = tmp_path / "cut.rrd"
+    rec = RecorderProcess(path, "cut", {}, samples, len(result.trials), MJCF)
+    rec.log_trial(1, result.trials[0], result.metrics[0])
+    real_write = os.write
+    calls = []
+
+    def half_then_interrupt(fd, data):  # the pipe takes half, then the write blocks
+        calls.append(len(data))
+        if len(calls) == 1:
+            return real_write(fd, bytes(data[: len(data) // 2]))
+        raise KeyboardInterrupt  # the signal arrives while it waits
+
+    monkeypatch.setattr(writer.os, "write", half_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        rec.log_trial(2, result.trials[1], result.metrics[1])
+    monkeypatch.setattr(writer.os, "write", real_write)
+    rec.log_trial(3, result.trials[2], result.metrics[2])  # dropped: the stream is cut
+    rec.close()
+    ents = {key[0] for key in _canonical(path)}
+    assert "/signals/trial_001" in ents
+    assert not {"/signals/trial_002", "/signals/trial_003"} & ents

@@ -129,6 +129,7 @@ class RecorderProcess:
         self.path = Path(path)
         self._closed = False
         self._waited = False
+        self._torn = False  # a frame was cut short (see _send)
         self._error: str | None = None
         # the car is drawn here, from the plant's compiled model, which stays in this process
         car = car_geometry(world)
@@ -161,15 +162,22 @@ class RecorderProcess:
     def _send(self, blob: bytes) -> None:
         """Write one frame to the writer's stdin: into the kernel's pipe buffer, so it
         returns at once unless the writer is PIPE_BYTES behind (then it waits for it)."""
-        if self._error is not None:
-            return  # the writer is gone: the run goes on without it
-        data = memoryview(_HEADER.pack(len(blob)) + blob)
+        if self._error is not None or self._torn:
+            return  # the writer is gone (or the stream was cut): the run goes on without it
+        frame = memoryview(_HEADER.pack(len(blob)) + blob)
         fd = self._proc.stdin.fileno()
+        written = 0
         try:
-            while data:
-                data = data[os.write(fd, data) :]
+            while written < len(frame):
+                written += os.write(fd, frame[written:])
         except OSError as exc:  # BrokenPipeError: the writer stopped
             self._error = f"the writer process stopped taking trials ({exc})"
+        except BaseException:
+            # a signal (Ctrl-C) while a full pipe blocked the rest of the frame: it is cut,
+            # so nothing more is sent; the writer reads a cut frame as the end of the run
+            # and closes the file with the trials before it
+            self._torn = written > 0
+            raise
 
     def log_trial(self, k: int, trial: Any, metrics: dict) -> None:
         """Hand trial k (1-based) to the writer; returns once it is in the pipe."""
@@ -196,7 +204,10 @@ class RecorderProcess:
             return
         self._waited = True
         out = self._proc.stdout
-        lines = out.read().decode(errors="replace").split("\n") if out is not None else []
+        lines = []
+        if out is not None:
+            with out:
+                lines = out.read().decode(errors="replace").split("\n")
         lines = [line.strip() for line in lines if line.strip() and line.strip() != "ready"]
         status = lines[-1] if lines else ""
         code = self._proc.wait()
