@@ -3,19 +3,24 @@
 The run is the command line's: `sim.runner.execute` as `jetracer-ilc run SCENARIO --plant
 mujoco --no-figures` calls it (default `ellipse` on the MuJoCo car: the paper's ellipse,
 T = 2 pi s, at the robot's 60 ms period, 105 samples a trial, the car's default law,
-30 trials), with the recording (`recording=True`: the Recorder the CLI builds, with the
-scenario, setup, gains and versions as its properties) and without it (`--no-recording`),
-alternated in one process so drifting machine load hits both alike. The design is made
-once, before the runs (`prepare`), as the CLI makes it before any trial.
+30 trials), with the recorder `sim.build.recorder` makes (the scenario, setup, gains and
+versions as its properties). Four runs alternate in one process, so drifting machine load
+hits them alike: without the recording (`--no-recording`); with it written by the writer
+process (the default, sim/recording/writer.py), started and ready before the run as the
+command line starts it before the design ("process"); the same writer started by the
+recorder itself, so its imports run during the trials ("cold": what a library caller of
+`execute` gets without `prestart`); and written in the run's own process
+(`recording.process = false`, "inline"). The design is made once, before the runs
+(`prepare`).
 
-Reported: the median wall time of each, their ratio, the recorder's own time measured around
-its calls (init, every log_trial, close: what the run waits for, the per-trial blocking flush
-and close's footer included) as a share of the recorded run -- split into its cost once per
-run and per trial -- the CPU time of both runs (all threads: rerun encodes and writes on its
-own), and bytes per trial of the .rrd. Target: the recorder's own time at most 5 percent of
-the recorded run's wall time. The extra wall time of the recorded run over the bare one is
-printed beside it: it also holds what rerun's threads and the recorder's memory traffic
-cost the physics, and how much machine load moved between the two.
+Reported for each: the recorder's own time -- the wall time the run spends inside its calls
+(constructor, every log_trial, close and the final wait for the file; for "inline" the
+per-trial blocking flush and the footer) -- as a share of the recorded run, split into its
+cost once per run and per trial; the recorded run's wall time against the bare one's (it
+also holds what the writer or rerun's threads cost the physics through the machine, and
+machine load that moved between runs); this process's CPU time and the writer process's
+(on another core). Target: the recorder's own time at most 5 percent of the recorded run's
+wall time. Then bytes per trial of the .rrd.
 
 Then, in the same process, the cost of sending one trial's signal chunk (the Scalars of
 every channel and the channel names and colours on the first row) through rerun's public
