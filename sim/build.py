@@ -23,7 +23,7 @@ from ilc.update import GainSchedule, LearningLaw
 from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
-from sim.plant import Plant
+from sim.plant import Plant, TrialIntegrator, conforms
 from sim.references import ReferenceSamples, build_reference, time_grid
 
 if TYPE_CHECKING:
@@ -230,7 +230,8 @@ def recorder(
     if law is not None and law.active_sector(samples.state, samples.state) is None:
         expected = tuple(c for c in expected if c != "sector")
     # a plant that integrates whole trials (RK45) reports none of its per-step channels
-    declared = () if getattr(plant, "integrates_trial", False) else tuple(plant.channels)
+    integrates = conforms(plant, TrialIntegrator) and plant.integrates_trial
+    declared = () if integrates else tuple(plant.channels)
     args = (path, run_id, properties, samples, scenario.ilc.trials, plant.world())
     kwargs = {
         "channels": (*declared, *expected),
