@@ -83,10 +83,10 @@ def main(args: argparse.Namespace) -> int:
     from sim.rundir import check_out_dir
 
     check_out_dir(out, args.force)  # before the design and the plant are built
-    if not args.no_recording and args.connect is None and scenario.recording.process:
-        from sim.recording.writer import prestart
+    from sim.recording import writer
 
-        prestart()  # its imports overlap the design (sim/recording/writer.py)
+    if not args.no_recording and writer.wanted(scenario, args.connect):
+        writer.prestart()  # its imports overlap the design (sim/recording/writer.py)
     from sim.runner import describe, execute, prepare, progress_printer
 
     prep = prepare(scenario)

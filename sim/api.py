@@ -77,10 +77,10 @@ def run(
 
     out = Path(out)
     check_out_dir(out, force)
-    if recording and scenario.recording.process:
-        from sim.recording.writer import prestart
+    from sim.recording import writer
 
-        prestart()  # the writer's imports overlap the design, as in the command line
+    if recording and writer.wanted(scenario):
+        writer.prestart()  # the writer's imports overlap the design, as in the command line
     execute(
         prepare(scenario),
         out,

@@ -221,9 +221,8 @@ def recorder(
     blueprint the recording opens with is built without its view (else the first trial
     finds the channels differ and builds and sends the blueprint a second time).
 
-    Written by a writer process (sim.recording.writer.RecorderProcess) unless
-    recording.process is false or the run streams live (`connect`: the viewer's address is
-    checked when the recording starts, in this process)."""
+    Written by a writer process (sim.recording.writer.RecorderProcess) when
+    `sim.recording.writer.wanted` says so, else in this process."""
     from sim.channels import EXPERIMENT_CHANNELS
 
     expected = EXPERIMENT_CHANNELS
@@ -237,10 +236,9 @@ def recorder(
         "channels": (*declared, *expected),
         "world_every": scenario.recording.world_every,
     }
-    if connect is None and scenario.recording.process:
-        # sim/recording/writer.py: the same Recorder, in a process of its own
-        from sim.recording.writer import RecorderProcess
+    from sim.recording.writer import RecorderProcess, wanted
 
+    if wanted(scenario, connect):  # sim/recording/writer.py: the same Recorder, apart
         try:
             return RecorderProcess(*args, **kwargs)
         except OSError as exc:  # no process can be started here: write in this one
