@@ -77,28 +77,47 @@ With `connect`, the same stream also goes live to a viewer (gRPC); the file is w
 either way.
 """
 
-from sim.recording.blueprint import CHANNEL_VIEWS, blueprint
-from sim.recording.car import (
-    CarGeometry,
-    Shape,
-    Wheel,
-    box_car,
-    car_geometry,
-    mjcf_car,
-    shape_batches,
-    wheel_motion,
-    wheels_motion,
-)
-from sim.recording.recorder import (
-    APP_ID,
-    LOG10_FLOOR,
-    METRIC_ORDER,
-    SUMMARY_EVERY,
-    SURFACE_MAX_COLUMNS,
-    Recorder,
-    flatten_properties,
-    trial_path,
-)
+import importlib
+
+# Each name is imported from its module on first use (PEP 562), so importing a submodule
+# that needs none of them -- sim.recording.writer, which the run imports to start the
+# writer process before the design -- does not import rerun and pyarrow (most of a second)
+# into the run's own process.
+_WHERE = {
+    "CHANNEL_VIEWS": "blueprint",
+    "blueprint": "blueprint",
+    "CarGeometry": "car",
+    "Shape": "car",
+    "Wheel": "car",
+    "box_car": "car",
+    "car_geometry": "car",
+    "mjcf_car": "car",
+    "shape_batches": "car",
+    "wheel_motion": "car",
+    "wheels_motion": "car",
+    "APP_ID": "recorder",
+    "LOG10_FLOOR": "recorder",
+    "METRIC_ORDER": "recorder",
+    "SUMMARY_EVERY": "recorder",
+    "SURFACE_MAX_COLUMNS": "recorder",
+    "Recorder": "recorder",
+    "flatten_properties": "recorder",
+    "trial_path": "recorder",
+}
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'sim.recording' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"sim.recording.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "APP_ID",

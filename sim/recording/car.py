@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rerun as rr
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
@@ -372,6 +371,7 @@ def shape_batches(shapes: Sequence[Shape], rgba: Sequence[int] | None = None) ->
     """Component batches drawing primitives in their part's frame, one archetype per kind
     with one instance per shape (so a part is one log call). rgba overrides the shapes'
     own colours (0..255). Meshes are merged into one Mesh3D with vertex colours."""
+    import rerun as rr  # here: the run draws the car's geometry without importing rerun
 
     def colors(group: list[Shape]) -> list[tuple[int, ...]]:
         return [tuple(int(c) for c in (rgba if rgba is not None else s.rgba)) for s in group]
