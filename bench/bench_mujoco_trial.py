@@ -16,6 +16,12 @@ update); the median over all trials of all repetitions is printed, for wall time
 the process's CPU time (on a loaded machine the wall time also counts waiting for a core;
 the CPU time does not). Target: ratio <= 1.10.
 
+The plant computes MuJoCo's sensors only on the last physics step of each control period,
+where they are read (sim/mujoco_plant.py, `_coarse`: the same bits). So a second replay,
+the physics floor, runs the bare loop the same way (mjDSBL_SENSOR on the other steps), and
+the ratio against it is printed too: what the rig adds to the least physics that gives
+the trial's samples. The target's baseline is the plain mj_step loop.
+
 Run: python bench/bench_mujoco_trial.py [--reps 3] [--trials 20]
 """
 
@@ -35,8 +41,10 @@ from sim.rundir import load_trials
 from sim.runner import execute, prepare
 
 
-def bare_replay(prep, out: Path, k: int) -> tuple[float, float]:
-    """Wall and CPU time (s) of trial k's controls as bare mj_step calls (reset untimed)."""
+def bare_replay(prep, out: Path, k: int, floor: bool = False) -> tuple[float, float]:
+    """Wall and CPU time (s) of trial k's controls as bare mj_step calls (reset untimed);
+    floor: with the sensor stage off on all but each period's last step, as the plant
+    steps."""
     z = load_trials(out)
     plant = prep.plant
     m, d = plant.model, plant.data
@@ -50,10 +58,20 @@ def bare_replay(prep, out: Path, k: int) -> tuple[float, float]:
     ctrl[:, act[0]], ctrl[:, act[1]] = left, right
     ctrl[:, act[2]] = ctrl[:, act[3]] = wheel
     plant.reset(prep.samples.state[0], trial=k)  # the next trial resets the plant again
+    opt, loud = m.opt, m.opt.disableflags
+    quiet = loud | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
     t0, c0 = time.perf_counter(), time.process_time()
-    for c in ctrl:
-        d.ctrl[:] = c
-        mujoco.mj_step(m, d, nstep=nstep)
+    if floor and nstep > 1:
+        for c in ctrl:
+            d.ctrl[:] = c
+            opt.disableflags = quiet
+            mujoco.mj_step(m, d, nstep=nstep - 1)
+            opt.disableflags = loud
+            mujoco.mj_step(m, d)
+    else:
+        for c in ctrl:
+            d.ctrl[:] = c
+            mujoco.mj_step(m, d, nstep=nstep)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     pose, _ = plant._measure()
     if not np.array_equal(pose[:2], z["state"][k - 1][-1, :2]):
@@ -66,11 +84,13 @@ def one_run(prep, n: int, out: Path) -> dict[str, list[float]]:
     stamps: list[tuple[float, float]] = []  # (wall, cpu) on entering each callback
     spent: list[tuple[float, float]] = []  # time inside each callback (the bench's own)
     bare: list[tuple[float, float]] = []
+    floor: list[tuple[float, float]] = []
 
     def progress(k: int, _n: int, _m: dict) -> None:
         w_in, c_in = time.perf_counter(), time.process_time()
         stamps.append((w_in, c_in))
         bare.append(bare_replay(prep, out, k))
+        floor.append(bare_replay(prep, out, k, floor=True))
         spent.append((time.perf_counter() - w_in, time.process_time() - c_in))
 
     summary = execute(prep, out, recording=False, figures=False, progress=progress, force=True)
@@ -84,6 +104,7 @@ def one_run(prep, n: int, out: Path) -> dict[str, list[float]]:
             stamps[k][i] - stamps[k - 1][i] - spent[k - 1][i] + finish for k in range(1, n)
         ]
         out_times[f"bare_{clock}"] = [b[i] for b in bare[1:]]
+        out_times[f"floor_{clock}"] = [b[i] for b in floor[1:]]
     return out_times
 
 
@@ -94,7 +115,7 @@ def main() -> None:
     ap.add_argument("--scenario", default="ellipse")
     args = ap.parse_args()
     prep = prepare(config.load(args.scenario, {"plant.kind": "mujoco", "ilc.trials": args.trials}))
-    ratios: dict[str, list[float]] = {"wall": [], "cpu": []}
+    ratios: dict[str, list[float]] = {"wall": [], "cpu": [], "floor": []}
     with tempfile.TemporaryDirectory(prefix="bench_mujoco_trial_") as tmp:
         one_run(prep, args.trials, Path(tmp) / "warm")
         for rep in range(args.reps):
@@ -107,12 +128,16 @@ def main() -> None:
                     f"{clock} end to end {1e3 * statistics.median(e2e):.1f} ms, bare "
                     f"{1e3 * statistics.median(bare):.1f} ms;"
                 )
+            fl = t["floor_wall"]
+            ratios["floor"] += [e / b for e, b in zip(t["e2e_wall"], fl, strict=True)]
+            line.append(f"physics floor {1e3 * statistics.median(fl):.1f} ms")
             print(" ".join(line), flush=True)
     print(
         f"{prep.plant.nstep} physics steps x {len(prep.samples.time) - 1} control periods per "
         f"trial; median ratio over {len(ratios['wall'])} trials: wall "
         f"{statistics.median(ratios['wall']):.3f}, CPU {statistics.median(ratios['cpu']):.3f} "
-        "(target <= 1.10)"
+        f"(target <= 1.10); against the physics floor, wall "
+        f"{statistics.median(ratios['floor']):.3f}"
     )
 
 

@@ -8,7 +8,10 @@ the two rear DC motors.
 
 Timing of what a step reports: `pose` is exact at the end of the period (from qpos);
 the extras come from MuJoCo's sensors and contacts, which are evaluated at the start of
-the last physics step, i.e. one timestep (2 ms) before the end of the period.
+the last physics step, i.e. one timestep (2 ms) before the end of the period. So the
+sensors are computed on that step alone (`_coarse`): nothing reads them on the others, and
+they feed nothing back into the dynamics, so the trial is the same bits at ~3 % less
+physics. A physics hook or the tyre model, which may read them, gets them on every step.
 
 Parameters: sim.params.PlantParams (kind "mujoco": period, floor friction, patches,
 model file), TyreParams and Payload. `tyre` replaces the tyres' MuJoCo friction by a
@@ -65,6 +68,9 @@ PATCH_REACH_MARGIN = 0.01  # m, extra distance to a patch edge that triggers fin
 WHEEL_REACH_ARM = 0.25  # m, bound on a wheel's distance from the chassis origin (yaw term)
 
 _F64 = np.dtype(np.float64)  # numpy's float64 dtype instance (native byte order)
+# MuJoCo's disable bit for its sensor stage: set on every physics step of a control period
+# but the last (`_coarse`), where nothing reads the sensors
+_SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 _WARNING_NAMES = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
 
 PhysicsHook = Callable[[mujoco.MjModel, mujoco.MjData], None]
@@ -256,6 +262,7 @@ class MujocoPlant:
         self._sd = d.sensordata
         self._geom_xpos = d.geom_xpos
         self._geom_friction = m.geom_friction
+        self._opt = m.opt
         self._warnings = d.warning.number
         self._no_warnings = np.zeros_like(self._warnings).tobytes()
         # for step's fast path when no limit is hit: the vehicle is fixed (checked above);
@@ -541,8 +548,8 @@ class MujocoPlant:
         ctrl[act[1]] = right
         ctrl[act[2]] = ctrl[act[3]] = v / self.wheel_radius
 
-        if self._plain():  # the one mj_step call _advance would make, without it
-            mujoco.mj_step(self.model, self.data, nstep=self.nstep)
+        if self._plain():  # what _advance would do, without its checks
+            self._coarse()
         else:
             self._advance()
         pose, failed = self._measure()
@@ -615,7 +622,6 @@ class MujocoPlant:
         cols = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # v, omega, saturated, delta, left, right
         ctrl, act, r = self._ctrl, self._act, self.wheel_radius
         plain = self._plain()
-        m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
         times = time.tolist()
         bad = None
         for j in range(n):
@@ -637,7 +643,7 @@ class MujocoPlant:
             ctrl[act[1]] = c[5]
             ctrl[act[2]] = ctrl[act[3]] = c[0] / r
             if plain:
-                mj_step(m, d, nstep=nstep)
+                self._coarse()
             else:
                 self._advance()
             pose, failed = self._measure()
@@ -705,12 +711,25 @@ class MujocoPlant:
         qrows = np.empty((n + 1, 7))
         sdrows = np.empty((n + 1, len(sd)))
         sdrows[0] = sd
-        m, d, nstep, mj_step = self.model, self.data, self.nstep, mujoco.mj_step
-        for j in range(n):  # the physics: nothing else between two mj_step calls
-            ctrl[:] = table[j]
-            mj_step(m, d, nstep=nstep)
-            qrows[j + 1] = root
-            sdrows[j + 1] = sd
+        m, d, mj_step = self.model, self.data, mujoco.mj_step
+        opt, loud = self._opt, self._opt.disableflags
+        # `_coarse` inlined: the physics, nothing else between two mj_step calls
+        first = self.nstep - 1 if self.nstep > 1 and not loud & _SENSORS_OFF else 0
+        quiet = loud | _SENSORS_OFF
+        try:
+            for j in range(n):
+                ctrl[:] = table[j]
+                if first:
+                    opt.disableflags = quiet
+                    mj_step(m, d, nstep=first)
+                    opt.disableflags = loud
+                    mj_step(m, d)
+                else:
+                    mj_step(m, d, nstep=self.nstep)
+                qrows[j + 1] = root
+                sdrows[j + 1] = sd
+        finally:
+            opt.disableflags = loud
         if self._warnings.tobytes() != self._no_warnings:
             return None
         poses, failed = self._poses(pose, qrows[1:])
@@ -842,6 +861,21 @@ class MujocoPlant:
         in this trial, no tyre model (else `_advance` steps it finely)."""
         return not (self._hooks or self._patches or self.tyre is not None)
 
+    def _coarse(self) -> None:
+        """One control period of the plain model: nstep physics steps, MuJoCo's sensor stage
+        off on all but the last (module docstring), unless the model has it off already."""
+        m, d, opt, n = self.model, self.data, self._opt, self.nstep
+        loud = opt.disableflags
+        if n == 1 or loud & _SENSORS_OFF:
+            mujoco.mj_step(m, d, nstep=n)
+            return
+        opt.disableflags = loud | _SENSORS_OFF
+        try:
+            mujoco.mj_step(m, d, nstep=n - 1)
+        finally:
+            opt.disableflags = loud
+        mujoco.mj_step(m, d)
+
     def _advance(self) -> None:
         """One control period: nstep physics steps, fine-grained only when needed."""
         m, d = self.model, self.data
@@ -850,7 +884,7 @@ class MujocoPlant:
         if self._patches:
             fine = self._update_patch_friction(reach=self._reach()) or fine
         if not fine:
-            mujoco.mj_step(m, d, nstep=self.nstep)
+            self._coarse()
             return
         hooks = self._hooks
         patches = bool(self._patches)

@@ -213,6 +213,30 @@ def test_fine_stepping_changes_nothing():
         np.testing.assert_array_equal(x, y)
 
 
+def test_sensors_on_the_sampled_step_alone_change_nothing(monkeypatch):
+    # MuJoCo's sensor stage feeds nothing back into the dynamics, and the plant reads the
+    # sensors only after a period's last physics step (the module docstring's timing). So
+    # computing them on that step alone must give every pose and channel that a plain
+    # mj_step(nstep) with the sensors on every step gives, bit for bit, and leave the
+    # model's own flags as they were.
+    inputs = wavy_inputs()
+    coarse = mujoco_plant(VEH)
+    fast = _signature(drive(coarse, inputs))
+    assert coarse.model.opt.disableflags == 0
+    full = mujoco_plant(VEH)
+    monkeypatch.setattr(
+        full, "_coarse", lambda: mujoco.mj_step(full.model, full.data, nstep=full.nstep)
+    )
+    for x, y in zip(fast, _signature(drive(full, inputs)), strict=True):
+        np.testing.assert_array_equal(x, y)
+    # a model with the sensors off already keeps them off (its sensordata stays zero)
+    off = mujoco_plant(VEH)
+    off.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    drive(off, inputs[:3])
+    assert off.model.opt.disableflags == int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    assert not off.data.sensordata.any()
+
+
 # -- friction ------------------------------------------------------------------------------
 
 
