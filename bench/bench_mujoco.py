@@ -4,7 +4,9 @@ One trial is T = 2 pi s at the 60 ms robot period (the paper's ellipse duration)
 per-step input from a small feedback law on the measured pose (as the ILC's current-trial
 term computes). The baseline is a bare loop of mujoco.mj_step(m, d, nstep=n) over the same
 number of physics steps on the same model, replaying the controls the rig produced (so
-both integrate the identical trajectory and the ratio is pure rig overhead). Repetitions are
+both integrate the identical trajectory). The rig runs MuJoCo's sensor stage on the last
+physics step of each period only (sim/mujoco_plant.py), the bare loop on every step, so
+the ratio is the rig's Python net of that saving. Repetitions are
 interleaved (rig, bare, rig, bare, ...) so drifting machine load hits both alike; the
 median of the per-pair ratios is reported, and the ratio of the fastest runs. Target: ratio
 <= 1.10 (rig overhead at most 10 percent).

@@ -10,8 +10,9 @@ Timing of what a step reports: `pose` is exact at the end of the period (from qp
 the extras come from MuJoCo's sensors and contacts, which are evaluated at the start of
 the last physics step, i.e. one timestep (2 ms) before the end of the period. So the
 sensors are computed on that step alone (`_coarse`): nothing reads them on the others, and
-they feed nothing back into the dynamics, so the trial is the same bits at ~3 % less
-physics. A physics hook or the tyre model, which may read them, gets them on every step.
+they feed nothing back into the dynamics, so the trial is the same bits at ~4 % less
+physics. A physics hook, the tyre model or a model with engine plugins, which may read
+them, gets them on every step.
 
 Parameters: sim.params.PlantParams (kind "mujoco": period, floor friction, patches,
 model file), TyreParams and Payload. `tyre` replaces the tyres' MuJoCo friction by a
@@ -263,6 +264,9 @@ class MujocoPlant:
         self._geom_xpos = d.geom_xpos
         self._geom_friction = m.geom_friction
         self._opt = m.opt
+        # a model with engine plugins may read its sensors inside the dynamics: then they
+        # are computed on every step (`_coarse`)
+        self._sensed_steps = 1 if m.nplugin == 0 else n
         self._warnings = d.warning.number
         self._no_warnings = np.zeros_like(self._warnings).tobytes()
         # for step's fast path when no limit is hit: the vehicle is fixed (checked above);
@@ -714,7 +718,7 @@ class MujocoPlant:
         m, d, mj_step = self.model, self.data, mujoco.mj_step
         opt, loud = self._opt, self._opt.disableflags
         # `_coarse` inlined: the physics, nothing else between two mj_step calls
-        first = self.nstep - 1 if self.nstep > 1 and not loud & _SENSORS_OFF else 0
+        first = self.nstep - self._sensed_steps if not loud & _SENSORS_OFF else 0
         quiet = loud | _SENSORS_OFF
         try:
             for j in range(n):
@@ -863,10 +867,11 @@ class MujocoPlant:
 
     def _coarse(self) -> None:
         """One control period of the plain model: nstep physics steps, MuJoCo's sensor stage
-        off on all but the last (module docstring), unless the model has it off already."""
+        off on all but the last (module docstring), unless the model has it off already or
+        has engine plugins (which may read the sensors during the dynamics)."""
         m, d, opt, n = self.model, self.data, self._opt, self.nstep
         loud = opt.disableflags
-        if n == 1 or loud & _SENSORS_OFF:
+        if self._sensed_steps == n or loud & _SENSORS_OFF:
             mujoco.mj_step(m, d, nstep=n)
             return
         opt.disableflags = loud | _SENSORS_OFF
