@@ -237,6 +237,42 @@ def test_sensors_on_the_sampled_step_alone_change_nothing(monkeypatch):
     assert not off.data.sensordata.any()
 
 
+def test_a_model_with_engine_plugins_gets_its_sensors_on_every_step(tmp_path, monkeypatch):
+    # An engine plugin (here MuJoCo's PID actuator, at zero gain) may read the sensors
+    # inside the dynamics, so the sensor stage may be skipped only on a model without
+    # plugins: the calls a period makes, with the sensor bit each runs under.
+    xml = DEFAULT_MODEL_PATH.read_text()
+    xml = xml.replace(
+        '<mujoco model="jetracer">',
+        '<mujoco model="jetracer"><extension><plugin plugin="mujoco.pid"><instance name="p">'
+        '<config key="kp" value="0"/></instance></plugin></extension>',
+        1,
+    )
+    xml = xml.replace(
+        "</actuator>", '<plugin joint="spin_fl" plugin="mujoco.pid" instance="p"/></actuator>'
+    )
+    (tmp_path / "plugged.xml").write_text(xml)
+    off = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    calls: list[tuple[int, bool]] = []
+    real = mujoco.mj_step
+
+    def counted(m, d, nstep=1):
+        calls.append((nstep, bool(m.opt.disableflags & off)))
+        real(m, d, nstep=nstep)
+
+    plain = mujoco_plant(VEH)
+    plugged = mujoco_plant(VEH, model_path=tmp_path / "plugged.xml")
+    assert plugged.model.nplugin == 1 and plain.model.nplugin == 0
+    u = np.array([0.5, 0.3])
+    for p, expect in ((plain, [(29, True), (1, False)]), (plugged, [(30, False)])):
+        p.reset(np.zeros(3), 1)
+        calls.clear()
+        monkeypatch.setattr(mujoco, "mj_step", counted)
+        p.step(u)
+        monkeypatch.setattr(mujoco, "mj_step", real)
+        assert p.nstep == 30 and calls == expect
+
+
 # -- friction ------------------------------------------------------------------------------
 
 
