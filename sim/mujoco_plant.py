@@ -264,9 +264,9 @@ class MujocoPlant:
         self._geom_xpos = d.geom_xpos
         self._geom_friction = m.geom_friction
         self._opt = m.opt
-        # a model with engine plugins may read its sensors inside the dynamics: then they
-        # are computed on every step (`_coarse`)
-        self._sensed_steps = 1 if m.nplugin == 0 else n
+        # physics steps of a period with the sensor stage off (`_quiet_steps`): all but the
+        # last, unless engine plugins may read the sensors inside the dynamics
+        self._quiet = n - 1 if m.nplugin == 0 else 0
         self._warnings = d.warning.number
         self._no_warnings = np.zeros_like(self._warnings).tobytes()
         # for step's fast path when no limit is hit: the vehicle is fixed (checked above);
@@ -718,7 +718,7 @@ class MujocoPlant:
         m, d, mj_step = self.model, self.data, mujoco.mj_step
         opt, loud = self._opt, self._opt.disableflags
         # `_coarse` inlined: the physics, nothing else between two mj_step calls
-        first = self.nstep - self._sensed_steps if not loud & _SENSORS_OFF else 0
+        first = self._quiet_steps()
         quiet = loud | _SENSORS_OFF
         try:
             for j in range(n):
@@ -861,25 +861,30 @@ class MujocoPlant:
     # -- stepping ----------------------------------------------------------------------
 
     def _plain(self) -> bool:
-        """Whether a period is one mj_step call: no physics hooks, no friction patch active
-        in this trial, no tyre model (else `_advance` steps it finely)."""
+        """Whether a period is `_coarse`: no physics hooks, no friction patch active in this
+        trial, no tyre model (else `_advance` steps it finely)."""
         return not (self._hooks or self._patches or self.tyre is not None)
 
+    def _quiet_steps(self) -> int:
+        """How many of a period's physics steps run with MuJoCo's sensor stage off: all but
+        the last (module docstring), none if the model has it off already or has engine
+        plugins (which may read the sensors during the dynamics)."""
+        return 0 if self._opt.disableflags & _SENSORS_OFF else self._quiet
+
     def _coarse(self) -> None:
-        """One control period of the plain model: nstep physics steps, MuJoCo's sensor stage
-        off on all but the last (module docstring), unless the model has it off already or
-        has engine plugins (which may read the sensors during the dynamics)."""
-        m, d, opt, n = self.model, self.data, self._opt, self.nstep
-        loud = opt.disableflags
-        if self._sensed_steps == n or loud & _SENSORS_OFF:
-            mujoco.mj_step(m, d, nstep=n)
+        """One control period of the plain model: nstep physics steps, the first
+        `_quiet_steps` of them with the sensor stage off."""
+        m, d, opt, quiet = self.model, self.data, self._opt, self._quiet_steps()
+        if not quiet:
+            mujoco.mj_step(m, d, nstep=self.nstep)
             return
+        loud = opt.disableflags
         opt.disableflags = loud | _SENSORS_OFF
         try:
-            mujoco.mj_step(m, d, nstep=n - 1)
+            mujoco.mj_step(m, d, nstep=quiet)
         finally:
             opt.disableflags = loud
-        mujoco.mj_step(m, d)
+        mujoco.mj_step(m, d, nstep=self.nstep - quiet)
 
     def _advance(self) -> None:
         """One control period: nstep physics steps, fine-grained only when needed."""
