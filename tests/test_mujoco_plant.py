@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -437,8 +438,11 @@ def test_flipped_car_fails_cleanly(plant):
 
 
 def test_divergence_fails_cleanly(tmp_path, monkeypatch, capfd):
-    # A hook that pushes a non-finite force: MuJoCo flags bad qacc, resets the data and
+    # A hook that pushes a non-finite force: MuJoCo flags a bad state, resets the data and
     # counts a warning; the plant reports it instead of carrying on from the reset state.
+    # Which of its divergence checks fires first is the release's choice (4.0/4.1: qacc,
+    # 4.2: qpos), so the test asserts the behaviour: one of the three (MuJoCo's
+    # mjWARN_BADQPOS / BADQVEL / BADQACC, checked every step) is named, and the trial failed.
     # MuJoCo's own message is collected (one summary line), not printed to stderr or
     # appended to MUJOCO_LOG.TXT in the working folder.
     from sim.mujoco_plant import MUJOCO_WARNINGS
@@ -455,8 +459,10 @@ def test_divergence_fails_cleanly(tmp_path, monkeypatch, capfd):
     p.add_physics_hook(poison)
     res = drive(p, [[0.5, 0.0]] * 5)
     assert res[-1].failed is not None and "MuJoCo warning" in res[-1].failed
-    assert "BADQACC" in res[-1].failed
-    assert MUJOCO_WARNINGS.count >= 1 and "QACC" in MUJOCO_WARNINGS.first
+    named = re.findall(r"mjWARN_(\w+) x(\d+)", res[-1].failed)
+    assert named and {w for w, _ in named} <= {"BADQPOS", "BADQVEL", "BADQACC"}
+    assert MUJOCO_WARNINGS.count == sum(int(n) for _, n in named)
+    assert re.search(r"\bQ(POS|VEL|ACC)\b", MUJOCO_WARNINGS.first)
     assert "mujoco: " in MUJOCO_WARNINGS.summary_line()
     assert "WARNING" not in capfd.readouterr().err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
