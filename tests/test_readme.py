@@ -28,4 +28,4 @@ def test_every_builtin_scenario_is_named_and_is_a_file_in_scenarios():
 
 def test_the_two_commands():
     assert "jetracer-ilc run ellipse_robot" in README
-    assert 'pip install -e ".[test]" && .venv/bin/python -m pytest' in README
+    assert 'pip install -c constraints.txt -e ".[test]" && .venv/bin/python -m pytest' in README
