@@ -116,7 +116,9 @@ def test_p_type_monotone_rate_is_the_induced_norm():
     # Bristow et al. 2006, sec. III-B: ||I - G L||_2 < 1 gives monotone convergence in the
     # 2-norm, ||e_{k+1}|| <= ||I - G L|| ||e_k||, and for SISO LTI plants ||I - G L||_2 is
     # bounded by sup_w |1 - gamma z G(z)| (a finite section of a Toeplitz operator).
-    # Plant G(z) = 1/(z - 0.5), P gain 0.5, lead 1: the bound is 2/3, at z = 1.
+    # Plant G(z) = 1/(z - 0.5), P gain 0.5, lead 1: the symbol is
+    # f(w) = |1 - 0.5 z / (z - 0.5)| = 0.5 |z - 1| / |z - 0.5|, largest at z = -1 (w = pi),
+    # where it is 2/3.
     N, dt, a, g = 40, 1.0, 0.5, 0.5
     model = lti_model([[a]], [[1.0]], [[1.0]], N)
     T = np.eye(N) - g * model.lifted()
@@ -124,7 +126,13 @@ def test_p_type_monotone_rate_is_the_induced_norm():
     z = np.exp(1j * np.linspace(0.0, np.pi, 4001))
     hinf = np.max(np.abs(1.0 - g * z / (z - a)))
     assert hinf == pytest.approx(2.0 / 3.0, rel=1e-12)
-    assert norm <= hinf + 1e-12
+    # The N x N section approaches the sup from below. By hand, near w = pi (w = pi - eps)
+    # f = (2/3)(1 - eps^2 / 72 + O(eps^4)), and the top singular vector of the section is
+    # the lowest Dirichlet mode, eps = pi / (N + 1): gap = (2/3) pi^2 / (72 (N + 1)^2)
+    # = 5.44e-5 at N = 40. Measured 5.67e-5 (0.666610 against 2/3); the hand value drops
+    # the O(1/N) boundary correction (4 % at N = 40, 2 % at N = 80), so 6 %.
+    gap = 2.0 / 3.0 - norm
+    assert gap == pytest.approx((2.0 / 3.0) * np.pi**2 / (72.0 * (N + 1) ** 2), rel=0.06)
     # Starting from the top right singular vector the first ratio IS the induced norm
     # (exact algebra, 1e-10), and no later ratio exceeds it.
     v1 = np.linalg.svd(T)[2][0]
@@ -476,6 +484,11 @@ def test_make_law_rejects_unknown_names_keys_and_values():
 # Kinematic smoke on the paper's ellipse (Sec. 5.1): u_1 = [1, 1], 0.02 s, exact ZOH arcs.
 
 N_TRIALS = 30
+# Every smoke run is deterministic (fixed-step arcs, BLAS on one thread). Changing u_1 by
+# 1e-12 relative moves every trial's rms_error by at most 4.5e-11 relative (measured for
+# pd, noilc, p and feedback), so platform float noise (~1e-12 relative per operation)
+# stays far below NOISE; any change of a law's algebra moves the values by many digits.
+NOISE = 1e-8
 
 
 def _run(name: str, options: dict | None = None, n_trials: int = N_TRIALS, limits=False):
@@ -494,12 +507,24 @@ def feedback_run():
     return _run("feedback")
 
 
+@pytest.fixture(scope="module")
+def noilc_run():
+    return _run("noilc")
+
+
+# Trial 1 of every law is u_1 = [1, 1] (the unit circle against the ellipse), the same for
+# all: 1.2462 (tests/test_experiment.py pins it against the reference).
+RMS_1 = 1.2462038245197207
+
+
 def test_smoke_pd_converges_on_the_ellipse(feedback_run):
-    # D-type on the relative-degree-one channels halves those errors per trial (Arimoto);
-    # measured rms_error: 1.246 (trial 1), 1.48e-3 (10), 6.9e-5 (30). Bounds at about 5x
-    # the measured values, so a wrong sign or lead (which diverges) fails them.
+    # D-type on the relative-degree-one channels (Arimoto): measured rms_error 1.2462
+    # (trial 1), 1.4774e-3 (10), 6.9171e-5 (30), pinned to NOISE; a wrong sign or lead
+    # diverges, a changed gain moves trial 10 by digits.
     res, rms = _run("pd")
-    assert rms[9] < 1e-2 and rms[29] < 5e-4
+    assert rms[0] == pytest.approx(RMS_1, rel=NOISE)
+    assert rms[9] == pytest.approx(1.477363661428702e-3, rel=NOISE)
+    assert rms[29] == pytest.approx(6.91706168927507e-5, rel=NOISE)
     assert np.all(np.diff(rms[:15]) < 0)  # monotone until the numerical floor (~7e-5)
     assert rms[29] < feedback_run[1][29]
     assert res.status == "converged"
@@ -508,57 +533,73 @@ def test_smoke_pd_converges_on_the_ellipse(feedback_run):
 def test_smoke_p_stalls_but_reduces_the_error_on_the_ellipse():
     # P-type on integrator channels has learning transients (test above): on the car the
     # default "p" law is not monotone and only slowly reduces the error. Measured rms:
-    # 1.246 (1), 1.388 (10), 0.554 (30). We assert what theory allows: bounded (below 2x
-    # trial 1) and a net reduction by trial 30 (below 0.7x trial 1).
+    # 1.2462 (1), 1.3880 (10), 0.55380 (30); the peak, 1.152x trial 1, at trial 9. Pinned
+    # to NOISE: the growth before the decay is what theory predicts (rho < 1 but
+    # ||I - G L|| > 1), so a peak above trial 1 must be there, and the net reduction too.
     _, rms = _run("p")
-    assert np.all(np.isfinite(rms)) and rms.max() < 2.0 * rms[0]
-    assert rms[29] < 0.7 * rms[0]
+    assert np.argmax(rms) == 8
+    assert rms.max() / rms[0] == pytest.approx(1.1519988100226377, rel=NOISE)
+    assert rms[9] == pytest.approx(1.3880318426547962, rel=NOISE)
+    assert rms[29] == pytest.approx(0.5537958520513956, rel=NOISE)
 
 
 def test_smoke_p_with_current_trial_feedback_converges():
     # Current-trial feedback on x_{k+1} - x_k (the paper's K1 form) makes the trial map
-    # of P-type well damped. Measured rms: 1.246 (1), 0.082 (10), 3.7e-3 (30).
+    # of P-type well damped. Measured rms: 1.2462 (1), 0.081826 (10), 3.6906e-3 (30),
+    # pinned to NOISE.
     _, rms = _run("p", {"gamma_p": [[1, 0, 0], [0, 1, 1]], "feedback": [[-2, 0, 0], [0, -4, -4]]})
-    assert rms[9] < 0.3 and rms[29] < 2e-2
+    assert rms[9] == pytest.approx(0.08182622592237122, rel=NOISE)
+    assert rms[29] == pytest.approx(3.690595033692107e-3, rel=NOISE)
 
 
-def test_smoke_noilc_converges_on_the_ellipse(feedback_run):
+def test_smoke_noilc_converges_on_the_ellipse(feedback_run, noilc_run):
     # NOILC with the model linearised along the reference: monotone in theory for an exact
     # model; the car's trial 1 is far off (a unit circle vs the ellipse), yet the model
-    # direction is good enough. Measured rms: 1.246 (1), 0.097 (2), 7.8e-5 (10),
-    # 2.8e-5 (30). Bounds at about 5x measured.
-    res, rms = _run("noilc")
-    assert rms[1] < 0.2 and rms[9] < 5e-4 and rms[29] < 2e-4
+    # direction is good enough. Measured rms: 1.2462 (1), 0.097184 (2), 7.8350e-5 (10),
+    # 2.7943e-5 (30), pinned to NOISE.
+    res, rms = noilc_run
+    assert rms[1] == pytest.approx(0.09718385428384128, rel=NOISE)
+    assert rms[9] == pytest.approx(7.834980752321638e-5, rel=NOISE)
+    assert rms[29] == pytest.approx(2.794257708450013e-5, rel=NOISE)
     assert np.all(np.diff(rms) < 0)
     assert rms[29] < feedback_run[1][29]
     assert res.status == "converged"
 
 
-def test_smoke_noilc_newton_and_qp_variants():
-    # linearize="previous" (a Newton-type step) and the QP with the car's limits on a car
-    # with limits: both must reduce the error; the QP's inputs must respect the limits
-    # (Clarabel feasibility, 1e-7). Measured rms at trial 5: 2.7e-4 (previous),
-    # 2.6e-4 (QP, limits inactive at the optimum on this ellipse); bound 1e-2 (the trial-2
-    # error of NOILC is already 0.09, so a broken variant stays far above it).
-    _, rms = _run("noilc", {"linearize": "previous"}, n_trials=5)
-    assert rms[4] < 1e-2
+def test_smoke_noilc_newton_and_qp_variants(noilc_run):
+    # The QP with the car's limits on a car with limits: the limits are inactive at every
+    # optimum on this ellipse (the speed peaks at 2.0 m/s < v_max), and with every
+    # constraint slack the QP and the normal equations have the same unique minimiser
+    # (R > 0), so the QP run must be the closed-form NOILC run trial by trial, to Clarabel's
+    # tolerances (1e-8 gap and feasibility): measured within 4e-11 relative at trial 2,
+    # 3e-8 at trial 5 (each trial's QP error adds to the next), so 1e-6. Its inputs respect
+    # the limits to Clarabel's feasibility (1e-7).
     res, rms = _run("noilc", {"limits": True}, n_trials=5, limits=True)
-    assert rms[4] < 1e-2
+    np.testing.assert_allclose(rms, noilc_run[1][:5], rtol=1e-6)
     veh = VehicleParams()
     box = vehicle_polytope(veh.v_min, veh.v_max, np.tan(veh.delta_max) / veh.wheelbase)
     for trial in res.trials[1:]:
         assert box.violation(trial.input) <= 1e-7
+    # linearize="previous" (a Newton-type step about the last trial): measured rms 1.2462,
+    # 0.090581, 2.7766e-3, 4.0687e-4, 2.6561e-4 at trials 1-5, pinned to NOISE (no solver
+    # inside: normal equations). Trial 2 differs from the reference-linearised step's
+    # 0.09718: the model is the circle's, not the ellipse's.
+    _, rms = _run("noilc", {"linearize": "previous"}, n_trials=5)
+    np.testing.assert_allclose(
+        rms[1:],
+        [0.09058136006275831, 2.7765692613537975e-3, 4.068713960556782e-4, 2.656063702289261e-4],
+        rtol=NOISE,
+    )
 
 
 def test_smoke_feedback_is_the_same_every_trial(feedback_run):
     # No learning: the same deterministic tracker each trial gives the same error to the
     # last bit. Pure pursuit has no steady-state error on a circle (test above); on the
     # ellipse it lags where the curvature changes, and v = v_ref(t) leaves along-track
-    # drift uncorrected. Measured rms 0.0167 m; the bound 0.06 m (about 4x) still fails
-    # for a tracker that loses the path (a sign error gives rms of order 1 m).
+    # drift uncorrected. Measured rms 0.016651 m, pinned to NOISE.
     res, rms = feedback_run
     assert np.all(rms == rms[0])
-    assert 0.0 < rms[0] < 0.06
+    assert rms[0] == pytest.approx(0.016651076759044647, rel=NOISE)
     assert res.status == "stalled"
 
 
