@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -260,17 +261,79 @@ def test_patch_friction_reaches_the_tyre_model():
 # -- against the linear single-track model ---------------------------------------------------
 
 
-@pytest.mark.parametrize("v, delta", [(0.5, 0.2), (1.0, 0.1), (2.0, 0.05), (2.5, 0.1)])
+def hand_single_track(st: SingleTrack, v: float, delta: float) -> tuple[float, float]:
+    """Yaw rate (rad/s) and CoG sideslip (rad) of the linear single-track model at CoG speed
+    v and axle steer delta, solved here as the 2 x 2 linear system of its balances
+    (Rajamani 2012 sec. 3.2, plus the drive's yaw moment -c_d r of sim/validate.SingleTrack):
+        Fyf + Fyr = m v r,  l_f Fyf - l_r Fyr = c_d r,
+        Fyf = C_f (delta - beta - l_f r / v),  Fyr = C_r (-beta + l_r r / v),
+    with c_d = sum over the axles of k t^2 / (2 (r_w^2 + k v / C_kappa)). Only the
+    parameters come from the model; the algebra is not sim.tyre's closed form."""
+    c_d = sum(
+        k * st.track**2 / (2.0 * (st.wheel_radius**2 + k * v / st.c_kappa))
+        for k in (st.k_rear, st.k_front)
+    )
+    cf, cr, lf, lr = st.c_front, st.c_rear, st.l_f, st.l_r
+    # unknowns (r, beta): rows are the force and the moment balance
+    a = np.array(
+        [
+            [cf * (-lf / v) + cr * (lr / v) - st.mass * v, -cf - cr],
+            [lf * cf * (-lf / v) - lr * cr * (lr / v) - c_d, -lf * cf + lr * cr],
+        ]
+    )
+    b = np.array([-cf * delta, -lf * cf * delta])
+    r, beta = np.linalg.solve(a, b)
+    return float(r), float(beta)
+
+
+def tyre_doc_rows() -> dict[tuple[float, float, float], list[str]]:
+    """docs/tyre_model.md's circle table, {(v, delta, mu): its cells}."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "tyre_model.md").read_text()
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 10 and cells[0].replace(".", "").isdigit():
+            rows[(float(cells[0]), float(cells[1]), float(cells[2]))] = cells
+    return rows
+
+
+# (v, delta): the car's yaw rate and sideslip against the hand single-track model, measured
+# (yaw rate / r_hand - 1, (beta - beta_hand) / (l_r tan(delta) / L)). Below 0.3 mu g the
+# linear model misses only second-order geometry (TyreGrid's docstring: the cos(delta)
+# projection of the front forces, the hubs' yaw velocity t r / 2, tan vs angle): 0.3 %
+# at most. Pinned to 2e-4 absolute: the circle fit and the one-step Fz lag agree to far
+# less on one build (deterministic), and a 5 % change of a cornering stiffness moves the
+# yaw-rate error by about 1 % at 2 m/s, so it fails.
+LINEAR_CIRCLES = {
+    (0.5, 0.2): (1.2534e-4, -1.2420e-3),
+    (1.0, 0.1): (-3.8902e-4, -1.4043e-3),
+    (2.0, 0.05): (-1.2833e-3, -7.7857e-4),
+    (2.5, 0.1): (-2.6368e-3, -1.5776e-3),
+}
+
+
+@pytest.mark.parametrize("v, delta", list(LINEAR_CIRCLES))
 def test_linear_range_matches_single_track(tyred, single_track, v, delta):
-    # Below 0.3 mu g the tyre car's steady yaw rate and CoG sideslip are the linear
-    # single-track model's (Rajamani 2012 ch. 3, plus the rear motors' yaw damping, both
-    # with the model's parameters) within TyreGrid's tolerances: 2 percent of the yaw rate,
-    # 2 percent of l_r tan(delta) / L for beta (second-order geometry the linear model
-    # leaves out: cos(delta) projection, hub yaw velocities; docs/tyre_model.md).
     c = run_tyre_circle(tyred, single_track, v, delta, GRID)
     assert c.steady and c.lateral_accel_mu_g < 0.32
-    assert abs(c.yaw_rate_error) <= TOL.yaw_rate_tol
-    assert abs(c.sideslip_error) <= TOL.sideslip_tol
+    speed, steer = c.circle.cog_speed, c.delta_axle
+    r_hand, beta_hand = hand_single_track(single_track, speed, steer)
+    # the rig's closed form is the same model (exact algebra: 1e-12)
+    assert c.yaw_rate_single_track == pytest.approx(r_hand, rel=1e-12)
+    assert math.radians(c.sideslip_single_track_deg) == pytest.approx(beta_hand, rel=1e-12)
+    scale = single_track.l_r * math.tan(delta) / (single_track.l_f + single_track.l_r)
+    yaw_err = c.circle.yaw_rate / r_hand - 1.0
+    beta_err = (math.radians(c.circle.sideslip_deg) - beta_hand) / scale
+    want_r, want_b = LINEAR_CIRCLES[(v, delta)]
+    assert abs(yaw_err) < 3e-3 and abs(beta_err) < 3e-3
+    assert yaw_err == pytest.approx(want_r, abs=2e-4), yaw_err
+    assert beta_err == pytest.approx(want_b, abs=2e-4), beta_err
+    # docs/tyre_model.md's table holds the same circles, as printed (4 and 3 decimals)
+    row = tyre_doc_rows().get((v, delta, 1.0))
+    if row is not None:
+        assert row[4] == f"{c.circle.yaw_rate:.4f}" and row[5] == f"{r_hand:.4f}"
+        assert row[8] == f"{c.circle.sideslip_deg:.3f}"
+        assert row[9] == f"{math.degrees(beta_hand):.3f}"
     # slip below the friction limit is what the option is for: at 1 m/s the car turns
     # measurably less than the kinematic bicycle (native: within 3 percent)
     if v >= 1.0:
@@ -326,7 +389,36 @@ def test_validate_model_tyre_json(monkeypatch, capsys, tmp_path):
     assert keys <= set(entries[0])
     assert doc["tyre_model"]["model"] == "dugoff"
     assert doc["tyre_single_track"]["c_front"] == 2 * DUGOFF.cornering_stiffness_front
-    names = [t["name"] for t in doc["targets"]]
-    assert sum(n.startswith("tyre model:") for n in names) == 4
-    assert all(t["passed"] for t in doc["targets"])
+    # The verdicts against the test's own: the single-track values are the hand model's
+    # (1e-12), and issue 6's targets recomputed here from the entries: below 0.3 mu g the
+    # yaw rate within 2 % of the hand model, the sideslip within 2 % of l_r tan(delta) / L;
+    # no steady circle above 1.02 mu g. On this grid (mu = 0.5) only (1, 0.1) is linear
+    # (0.12 mu g, measured); (2, 0.3) is the saturated one (0.665 mu g, 1.77 against 3.12).
+    fields = {k: doc["tyre_single_track"][k] for k in SingleTrack.__dataclass_fields__}
+    st = SingleTrack(**fields)
+    linear = []
+    for e in entries:
+        r_hand, beta_hand = hand_single_track(st, e["speed"], e["delta_axle"])
+        assert e["yaw_rate_single_track"] == pytest.approx(r_hand, rel=1e-12)
+        assert math.radians(e["sideslip_single_track_deg"]) == pytest.approx(beta_hand, rel=1e-12)
+        if e["steady"] and e["lateral_accel_mu_g"] < 0.3:
+            scale = st.l_r * math.tan(e["delta"]) / (st.l_f + st.l_r)
+            linear.append(
+                abs(e["yaw_rate"] / r_hand - 1.0) <= 0.02
+                and abs(math.radians(e["sideslip_deg"]) - beta_hand) <= 0.02 * scale
+            )
+    assert [(e["v"], e["delta"]) for e in entries if e["lateral_accel_mu_g"] < 0.3] == [(1.0, 0.1)]
+    verdicts = {
+        t["name"].split(":")[1].split(" within")[0].strip(): t["passed"]
+        for t in doc["targets"]
+        if t["name"].startswith("tyre model:")
+    }
+    assert len(verdicts) == 4
+    assert verdicts["yaw rate"] == verdicts["sideslip"] == all(linear) is True
+    top = max(e["lateral_accel_mu_g"] for e in entries if e["steady"])
+    assert verdicts["steady lateral acceleration at most mu g"] == (top <= 1.02) is True
+    hard = max(entries, key=lambda e: e["lateral_accel_mu_g"])
+    assert (hard["v"], hard["delta"]) == (2.0, 0.3)
+    saturated = hard["grip_use"] >= 0.85 and hard["yaw_rate"] <= 0.8 * hard["yaw_rate_single_track"]
+    assert verdicts["saturates beyond the linear range"] == saturated is True
     assert (tmp_path / "validate_tyre.png").stat().st_size > 10_000
