@@ -111,8 +111,24 @@ def test_schedule_and_determinism():
 
 
 def test_explicit_vertex_angles():
+    # Two sectors [0, pi), [pi, 2 pi), one vertex each at the angle given. The plant's
+    # rotational symmetry B(th + phi) = R(phi) B(th) (test above) fixes each sector's gains
+    # by hand from the quadrant-1 design at pi/4: K(th) = K(pi/4) R(th - pi/4)'; to the
+    # same 1e-6 (measured 4e-8). And one vertex learns dead-beat on its input directions:
+    # K2 B(th) = I with B(th) = [[cos th, 0], [sin th, 0], [0, 1]] (eq. 23), i.e. K2 is the
+    # pseudo-inverse of B(th), to 1e-6 (measured 2e-9). A wrong vertex angle fails both.
     d = design_gains(2, vertex_angles=[0.5, 4.0])
     assert [s.vertices for s in d.sectors] == [(0.5,), (4.0,)]
+    assert [(s.lo, s.hi) for s in d.sectors] == [(0.0, np.pi), (np.pi, 2 * np.pi)]
+    ref = design_gains(4).sectors[0]
+    for s in d.sectors:
+        th = s.vertices[0]
+        phi = th - np.pi / 4
+        R = np.array([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]])
+        np.testing.assert_allclose(s.K1, ref.K1 @ R.T, atol=1e-6)
+        np.testing.assert_allclose(s.K2, ref.K2 @ R.T, atol=1e-6)
+        B = np.array([[np.cos(th), 0.0], [np.sin(th), 0.0], [0.0, 1.0]])
+        np.testing.assert_allclose(s.K2 @ B, np.eye(2), atol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -75,13 +75,18 @@ def test_u_shape_at_robot_speed_converges():
     # Sec. 6.2 at T = 20 s: peak speed 0.40 m/s (< 0.5 m/s, the paper's robot regime).
     prep = prepare(config.load("u_shape"))
     assert prep.samples.speed.max() < 0.5
-    # Trial 1 drives straight at the mean path speed (omega = 0), 2.4 m RMS off the path.
-    # With the designed gains the run reaches 1 cm RMS position error at trial 37 (README);
-    # 50 trials leave margin for solver-dependent gain digits.
+    # Trial 1 drives straight at the mean path speed (omega = 0), 2.36 m RMS off the path.
+    # Measured with the designed gains (fixed step): below 1 cm RMS position error from
+    # trial 6 on, 2.09e-5 m at trial 50, never a rise above 1.0 (max ratio 0.994). The
+    # paper's printed gains reach 1 cm only at trial 28 (8.2e-5 m at trial 50) and the
+    # former analytic-centre gains at trial 37 (1.0e-4 m at trial 50), so both fail here.
+    # 5 % on the floor as the fixed-step pins above (the designed gains' solver digits).
     res = _run("u_shape", **{"ilc.trials": 50, "plant.integrator": "fixed"})
     pos = np.array([m["rms_position_error"] for m in res.metrics])
-    assert pos[-1] < 0.01, pos[-1]
-    assert np.all(pos[1:] <= 1.05 * pos[:-1])
+    assert pos[0] == pytest.approx(2.3596838451571287, rel=1e-9)  # no gains involved yet
+    assert int(np.argmax(pos < 0.01)) + 1 == 6
+    assert pos[-1] == pytest.approx(2.0887660627986314e-5, rel=0.05)
+    assert np.all(pos[1:] <= pos[:-1])
     assert res.status == "converged"
 
 

@@ -51,21 +51,31 @@ def test_speed_lag_step_response_is_first_order_with_the_delay():
 
 
 def test_discrete_model_is_the_jacobian_of_simulate():
-    # The lifted model of ilc.lifted built from discrete_model predicts the pose change of
-    # a small command change to first order: for a perturbation of size 1e-4 the second-
-    # order remainder is ~1e-8 m, so the prediction must match to 1e-6 relative.
+    # The lifted model of ilc.lifted built from discrete_model is the Jacobian of simulate's
+    # pose at t_1..t_N. Taylor: a forward change of size h leaves a remainder c h^2 (c: the
+    # second derivative along du), i.e. c h relative to |dy|, which must shrink 10x when h
+    # does (measured: 9.66e-4 at h = 1e-3, 9.66e-5 at 1e-4; ratio 10.00); a central
+    # difference cancels it, leaving O(h^2): measured 9.5e-9 relative at h = 1e-4
+    # (bound 2e-8). A wrong entry of G leaves a remainder that does not shrink with h.
     p = LagModel(tau_v=0.21, delay_v=0.085, tau_delta=0.02, yaw_gain=0.97, wheelbase=L)
     u = _commands()
     x0 = np.array([0.0, 0.0, 0.3, 0.8, 0.0])
     xs = simulate(p, u, DT, x0)
     model = discrete_model(p, xs[:-1], u, DT)
     G = model.lifted()
-    rng = np.random.default_rng(0)
-    du = 1e-4 * rng.standard_normal(u.shape)
-    xs2 = simulate(p, u + du, DT, x0, v_before=x0[3])
-    dy = (xs2[1:, :3] - xs[1:, :3]).ravel()
-    pred = G @ du.ravel()
-    assert np.linalg.norm(pred - dy) <= 1e-3 * np.linalg.norm(dy)
+    direction = np.random.default_rng(0).standard_normal(u.shape)
+
+    def dy(h):
+        return (simulate(p, u + h * direction, DT, x0, v_before=x0[3])[1:, :3] - xs[1:, :3]).ravel()
+
+    def rel_remainder(change, h):
+        return np.linalg.norm(G @ (h * direction).ravel() - change) / np.linalg.norm(change)
+
+    forward = [rel_remainder(dy(h), h) for h in (1e-3, 1e-4)]
+    assert forward[0] / forward[1] == pytest.approx(10.0, rel=1e-2)
+    assert forward[1] < 1.5e-4
+    h = 1e-4
+    assert rel_remainder((dy(h) - dy(-h)) / 2, h) < 2e-8
 
 
 def test_linearize_matches_the_numerical_jacobian_of_lag_rhs():

@@ -120,7 +120,13 @@ def test_full_rank_ilc_process_is_still_only_nonstrictly_feasible():
     assert abs(r.margin) <= MARGIN_TOL and r.removed_dims == (3,)
     c = certify_process(r.K1, r.K2, At, Bt, Ct, lyapunov=False)
     assert c.rank_condition
-    assert c.rho_learning < 1e-5  # 1.5e-7 measured; Newton converges to rounding
+    # Dead-beat by hand: the trial-to-trial error map of the process is I - Ct Bt K2, which
+    # is 0 for K2 = (Ct Bt)^-1. The analytic centre stops at Clarabel's tolerances (1e-8
+    # gap), about 1e-7 from that point: measured rho 1.48e-7, K2 Ct Bt - I at most 1.3e-6
+    # entrywise; bounds 2x those (a gain off by 1e-5 relative, e.g. one more digit of
+    # solver error, fails them).
+    assert c.rho_learning < 3e-7
+    np.testing.assert_allclose(r.K2 @ Ct @ Bt, np.eye(3), rtol=0, atol=3e-6)
     np.testing.assert_allclose(c.frequency.G0, np.eye(3), atol=1e-9)
 
 
