@@ -98,6 +98,21 @@ def test_speed_raises_slip_and_mismatch():
         return run_scenario("ellipse", over)[1].metrics[0]
 
     slow, fast = first_trial(28.0), first_trial(2 * np.pi)
-    assert fast["lateral_accel_peak"] > 5 * slow["lateral_accel_peak"]
-    assert fast["slip_angle_rms"] > 3 * slow["slip_angle_rms"]
-    assert fast["kinematic_residual_rms"] > slow["kinematic_residual_rms"]
+    # The reference's peak lateral acceleration, by hand: s = 2 pi t / T, acc = -(2 pi/T)^2
+    # pos, largest at the tip of the long semi-axis a = 2 m: 2 (2 pi / T)^2 = 0.1007 m/s^2
+    # at T = 28 s, 2.0 at T = 2 pi. Measured: 0.0965 (the car cuts inside, -4.2 %) and 2.379
+    # (+19 %: at 2 m/s trial 1 swings wide out of the start). 5 % on the slow one; the fast
+    # one pinned to 1e-3 (deterministic; a change of the contact or the drive moves it more).
+    assert slow["lateral_accel_peak"] == pytest.approx(2 * (2 * np.pi / 28.0) ** 2, rel=0.05)
+    assert fast["lateral_accel_peak"] == pytest.approx(2.3789, rel=1e-3)
+    # docs/theory.md §9: the soft contacts creep sideways at a_c solref / 2, an apparent slip
+    # angle a_c solref / (2 v); with a_c ~ v^2 that is ~ v, so the rms slip angle grows with
+    # the speed ratio 28 / (2 pi) = 4.456. Measured 2.340e-3 and 1.0363e-2 rad: 4.429 (0.6 %
+    # below), so 2 %.
+    ratio = fast["slip_angle_rms"] / slow["slip_angle_rms"]
+    assert ratio == pytest.approx(28.0 / (2 * np.pi), rel=0.02)
+    # The kinematic model's residual (sim/metrics.py: how far each period moved from eq. 23's
+    # arc under the applied input, per second): measured 0.03619 and 0.35505 (9.81x),
+    # pinned to 1e-3 each as above.
+    assert slow["kinematic_residual_rms"] == pytest.approx(0.036192, rel=1e-3)
+    assert fast["kinematic_residual_rms"] == pytest.approx(0.35505, rel=1e-3)

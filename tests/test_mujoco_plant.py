@@ -315,14 +315,28 @@ def test_patch_sets_the_contact_friction_under_each_wheel():
 
 
 def test_patch_changes_the_dynamics():
-    # The same launch at full command: on mu = 1 the rear wheels grip, on a mu = 0.1 patch
-    # under the whole car they spin (slip ratio >> 0.1) and the car gains less speed.
+    # The same launch at full command for 5 periods (0.3 s): on mu = 1 the rear motors'
+    # torque limits it (0.290 m measured); on a mu = 0.1 patch under the whole car the rear
+    # wheels spin (slip ratio 12.3 measured, far past the tyre's peak near 0.1) and the
+    # drive force is capped by friction. By hand: a = mu g F_rear / (m g) with the rear
+    # axle's static share l_f / L (CoG l_r ahead of the rear axle), x = a t^2 / 2 = 26.5 mm
+    # for t = 0.3 s; measured 27.3 mm (+3 %: the load moves rearwards by h a / (g L) when
+    # accelerating, and the first step starts from rest), so 5 %.
     launch = [[VEH.v_max, 0.0]] * 5
-    dry = drive(mujoco_plant(VEH), launch)[-1]
+    dry_run = drive(mujoco_plant(VEH), launch)
     wet = PlantParams(kind="mujoco", patches=(FrictionPatch(-1.0, 5.0, -1.0, 1.0, 0.1),))
-    slick = drive(MujocoPlant(VEH, wet), launch)[-1]
-    assert slick.extras["slip_ratio"][2:].min() > 0.1
-    assert slick.pose[0] < dry.pose[0]
+    plant = MujocoPlant(VEH, wet)
+    slick_run = drive(plant, launch)
+    # both trials ran to the end: a failed trial (stopped early) would also cover less ground
+    assert len(dry_run) == len(slick_run) == 6
+    assert all(r.failed is None for r in dry_run + slick_run)
+    dry, slick = dry_run[-1], slick_run[-1]
+    assert slick.extras["slip_ratio"][2:].min() > 10.0
+    rear_share = (plant.wheelbase - plant.cog_distance) / plant.wheelbase
+    t = 5 * plant.control_period
+    assert slick.pose[0] == pytest.approx(0.5 * 0.1 * 9.81 * rear_share * t**2, rel=0.05)
+    assert dry.extras["slip_ratio"][2:].max() < 0.01  # the dry tyres grip (2.6e-3 measured)
+    assert slick.pose[0] < 0.1 * dry.pose[0]  # measured 0.094
 
 
 # -- user errors ---------------------------------------------------------------------------
