@@ -1,6 +1,8 @@
 """Learning options (issue 6, ilc/options.py eq. O): off by default, each doing what its
 equation says, and the ellipse still learned with each one switched on."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -78,6 +80,13 @@ def _fit(signal: np.ndarray, f: float, keep: slice) -> tuple[float, float]:
     return float(coef[0]), float(coef[1])
 
 
+# (order, f): the part of the edge transient left 1 s from the ends, relative to eq. (Q)'s
+# gain, measured as (cosine part, sine part - gain): order 2 (4e-13, 6e-13) at 0.8 Hz and
+# (5e-9, 1e-8) at 10 Hz; order 4 (1e-9, 5e-10) and (4.1e-4, 4.9e-4), its poles less damped.
+# Bounds about 2x those (rounding of the least-squares fit at the smallest).
+TRANSIENT = {(2, 0.8): 1e-11, (2, 10.0): 2e-8, (4, 0.8): 2e-9, (4, 10.0): 1e-3}
+
+
 @pytest.mark.parametrize("order", [2, 4])
 def test_q_filter_is_zero_phase_butterworth(order):
     fc = 4.0  # Hz; fs = 50 Hz
@@ -91,12 +100,11 @@ def test_q_filter_is_zero_phase_butterworth(order):
         x = np.sin(2 * np.pi * f * TIME)[:, None]
         y = q_filter(x, DT, fc, order)[:, 0]
         s, c = _fit(y, f, keep)
-        # Zero phase: the cosine part is below 1 mrad of the gain; one sample of delay would
-        # make it sin(2 pi f dt) = 0.10 (0.8 Hz) and 0.95 (10 Hz) of the gain. The sine part
-        # is the gain of eq. (Q) to 2e-3 relative: what is left of the edge transient of
-        # order 4 after 1 s (5e-4 measured); order 2 meets it to 1e-8.
-        assert abs(c) < 1e-3 * gain(f), (f, c, gain(f))
-        assert s == pytest.approx(gain(f), rel=2e-3), (f, s, gain(f))
+        # Zero phase: the cosine part is the transient's only (one sample of delay would
+        # make it sin(2 pi f dt) = 0.10 (0.8 Hz) and 0.95 (10 Hz) of the gain); the sine
+        # part is the gain of eq. (Q) up to the same transient.
+        assert abs(c) < TRANSIENT[(order, f)] * gain(f), (f, c, gain(f))
+        assert s == pytest.approx(gain(f), rel=TRANSIENT[(order, f)]), (f, s, gain(f))
     # The Butterworth amounts: pass-band ~1, 2.5 fc down by (2.5^2n)-ish (1.5e-2, 2.4e-4).
     assert gain(low) > 0.998
     assert gain(high) == pytest.approx({2: 1.536e-2, 4: 2.432e-4}[order], rel=1e-3)
@@ -109,11 +117,17 @@ def test_q_filter_is_zero_phase_butterworth(order):
 
 def test_q_filter_keeps_a_ramp_at_the_edges():
     # Odd extension: a straight line passes unchanged (the ends are not pulled to 0).
-    # What is left is the start-up transient after three cutoff periods of padding: 8e-8
-    # measured for order 2 at 1 Hz, 3e-5 for order 4 (less damped poles).
+    # What is left is the start-up transient after the padding of 3 / fc = 3 s (150
+    # samples): measured 7.67e-8 for order 2 at 1 Hz, 3.05e-5 for order 4. By hand the
+    # transient decays as exp(-sigma t) with sigma the slowest pole's damping, w_c cos(45 deg)
+    # for order 2 and w_c cos(67.5 deg) for order 4: after 3 s, exp(-0.707 * 6 pi) = 1.6e-6
+    # and exp(-0.383 * 6 pi) = 7.4e-4, a ratio of 460 between the orders (measured 398; the
+    # residues differ by order, so 25 %). Bounds 1.3x the measured residuals.
     ramp = np.column_stack([1.0 + 0.3 * TIME, -0.2 * TIME])
-    np.testing.assert_allclose(q_filter(ramp, DT, 1.0, 2), ramp, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(q_filter(ramp, DT, 1.0, 4), ramp, rtol=0, atol=1e-4)
+    left = [np.abs(q_filter(ramp, DT, 1.0, order) - ramp).max() for order in (2, 4)]
+    assert left[0] < 1e-7 and left[1] < 4e-5, left
+    decay = [np.exp(-np.cos(np.deg2rad(a)) * 2 * np.pi * 3.0) for a in (45.0, 67.5)]
+    assert left[1] / left[0] == pytest.approx(decay[1] / decay[0], rel=0.25)
 
 
 def test_q_filter_rejects_cutoff_above_nyquist():
@@ -230,22 +244,45 @@ def test_bad_options_are_refused(opts, match):
 
 # The paper's printed quadrant gains (docs/theory.md §6): no LMI solve, the published numbers.
 BASE = {"plant.integrator": "fixed", "ilc.trials": 30, "ilc.gains": "paper"}
-# case: (overrides, bound on trial 30's rms_error, measured value). The plain law reaches
-# 6.6e-4; the bounds are the measured values with about 1.5x headroom, so a regression of
-# an option shows. Not every option reaches ilc.tolerance = 1e-2 in 30 trials, and the docs
-# say so: a Q-filter on the whole feedforward and forgetting leave an error at the fixed
-# point, a smaller gain learns more slowly. A lead of one sample is what this plant's
-# hold can use; 0.04 s reaches 2.4e-3 near trial 28 and then grows (docs), so it is not here.
+# case: (overrides, trial 30's rms_error measured, docs/learning_options.md's row). The
+# runs are deterministic (fixed-step arcs): a 1e-12 relative change of u_1 moves every
+# trial's rms_error by at most 7e-12 relative (measured: plain, Q 2 Hz, forgetting), so
+# each value is pinned to 1e-8, and the doc's table must print it (3 digits). Not every
+# option reaches ilc.tolerance = 1e-2 in 30 trials, and the docs say so: a Q-filter on the
+# whole feedforward and forgetting leave an error at the fixed point, a smaller gain learns
+# more slowly. A lead of one sample is what this plant's hold can use; 0.04 s reaches
+# 2.4e-3 near trial 28 and then grows (docs), so it is not here.
 CASES = {
-    "plain": ({}, 1e-3, 6.58e-4),
-    "q_filter_5hz": ({"learning.q_filter_cutoff_hz": 5.0}, 2e-3, 1.37e-3),
-    "q_filter_2hz": ({"learning.q_filter_cutoff_hz": 2.0}, 2.2e-2, 1.46e-2),
-    "gain_scale_0.5": ({"learning.gain_scale": 0.5}, 4.5e-2, 2.99e-2),
-    "gain_scale_1.5": ({"learning.gain_scale": 1.5}, 1.5e-4, 9.96e-5),
-    "forgetting_0.005": ({"learning.forgetting": 0.005}, 3.2e-2, 2.12e-2),
-    "phase_lead_0.02": ({"learning.phase_lead": 0.02}, 1e-3, 6.44e-4),
-    "project": ({"learning.project_inputs": True, "plant.limits": True}, 1e-3, 6.58e-4),
-}
+    "plain": ({}, 6.580926580025191e-4, "none (the paper's law)"),
+    "q_filter_5hz": ({"learning.q_filter_cutoff_hz": 5.0}, 1.3723766443330214e-3,
+                     "`q_filter_cutoff_hz = 5`"),
+    "q_filter_2hz": ({"learning.q_filter_cutoff_hz": 2.0}, 1.4556492503413475e-2,
+                     "`q_filter_cutoff_hz = 2`"),
+    "gain_scale_0.5": ({"learning.gain_scale": 0.5}, 2.9913787816377144e-2,
+                       "`gain_scale = 0.5`"),
+    "gain_scale_1.5": ({"learning.gain_scale": 1.5}, 9.960417599078484e-5,
+                       "`gain_scale = 1.5`"),
+    "forgetting_0.005": ({"learning.forgetting": 0.005}, 2.121282820213391e-2,
+                         "`forgetting = 0.005`"),
+    "phase_lead_0.02": ({"learning.phase_lead": 0.02}, 6.438113792488533e-4,
+                        "`phase_lead = 0.02`"),
+    "project": ({"learning.project_inputs": True, "plant.limits": True},
+                6.580926580025191e-4, "`project_inputs = true`, `plant.limits = true`"),
+}  # fmt: skip
+
+
+def _options_doc_table() -> dict[str, list[str]]:
+    """docs/learning_options.md's "Measured on the ellipse" table, {option cell: cells}."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "learning_options.md").read_text()
+    section = text.split("### Measured on the ellipse", 1)[1]
+    rows = {}
+    for line in section.splitlines():
+        if line.startswith("|") and not line.startswith(("| option", "|---")):
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows[cells[0]] = cells
+        elif rows and not line.startswith("|"):
+            break
+    return rows
 
 
 def _run(over, n=None):
@@ -268,16 +305,20 @@ def _rms_of(res) -> np.ndarray:
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_ellipse_still_learns_with_each_option(case):
-    over, bound, measured = CASES[case]
+    over, measured, doc_row = CASES[case]
     prep, res = _run(over)
     rms = _rms_of(res)
     assert len(rms) == 30 and np.all(np.isfinite(rms))
     assert prep.law.options.active == (case != "plain")
-    assert rms[-1] < bound, (case, rms[-1], measured)
+    assert rms[-1] == pytest.approx(measured, rel=1e-8), (case, rms[-1])
     # Learning, not a lucky last trial: 20x below trial 1 (1.25) and the last 5 trials
     # each within 1 percent of the one before or lower.
     assert rms[-1] < rms[0] / 20, (case, rms[0], rms[-1])
     assert np.all(rms[-5:] <= 1.01 * rms[-6:-1]), (case, rms[-6:])
+    # what docs/learning_options.md prints for the case: the value and the status
+    cells = _options_doc_table()[doc_row]
+    assert cells[1].split()[0] == f"{rms[-1]:.2e}".replace("e-0", "e-"), (case, cells[1])
+    assert cells[2].split(":")[0].split()[0] == res.status, (case, cells[2], res.status)
 
 
 def test_forgetting_floor_grows_with_lambda():
