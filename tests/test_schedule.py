@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_scenario
 
 from ilc.errors import JetracerError
 from sim import config
@@ -107,8 +107,37 @@ def test_both_protocols_side_by_side(tmp_path):
     assert s["protocol"] == "both" and len(s["replay"]["trials"]) == 3
     rep, loop = s["replay"]["trials"], s["trials"]
     assert rep[0]["rms_error"] == pytest.approx(loop[0]["rms_error"], rel=1e-12)
-    assert all("learning_rms_position_error" in t for t in rep)
-    assert rep[2]["learning_rms_position_error"] < rep[0]["learning_rms_position_error"]
+    # The replay's learner is the kinematic model at the robot's period with the car's
+    # limits (sim/build.py learner): its trial 1 (u_1, no gains yet) is that plant's run of
+    # the scenario, to rounding. Its learned trials, deterministic fixed-step arcs, pinned
+    # to 1e-8 (tests/test_laws.py NOISE): 0.34177 and 0.069706 m at trials 2 and 3.
+    _, kin = run_scenario(
+        "ellipse_slow",
+        {
+            "ilc.trials": 1,
+            "plant.kind": "kinematic",
+            "plant.control_period": 0.06,
+            "plant.integrator": "fixed",
+            "plant.limits": True,
+        },
+    )
+    learned = [t["learning_rms_position_error"] for t in rep]
+    assert learned[0] == pytest.approx(kin.metrics[0]["rms_position_error"], rel=1e-12)
+    np.testing.assert_allclose(learned[1:], [0.3417656807068043, 0.06970582170985794], rtol=1e-8)
+    # On MuJoCo the two protocols part after trial 1: in the loop the law learns from the
+    # car (0.354, 0.120 measured), replayed the kinematic schedule meets the car's lag and
+    # slip open loop (0.498, 0.406): the paper's Sec. 6 gap. MuJoCo runs are deterministic;
+    # 1e-3 is the digits quoted, and the two differ by 40 % and more.
+    np.testing.assert_allclose(
+        [t["rms_error"] for t in loop],
+        [1.246318234545085, 0.3539795061808513, 0.11959845740811388],
+        rtol=1e-3,
+    )
+    np.testing.assert_allclose(
+        [t["rms_error"] for t in rep],
+        [1.246318234545085, 0.49843511245161093, 0.4063059389142753],
+        rtol=1e-3,
+    )
     assert np.load(out / "replay_trials.npz")["state"].shape[0] == 3
 
 

@@ -277,7 +277,17 @@ def test_dask_and_local_pool_give_identical_tables(small_sweeps):
     rms = [m["rms_error"] for m in summary["trials"]]
     assert rows[0]["floor"] == pytest.approx(np.mean(rms), rel=1e-12)
     assert math.isnan(rows[0]["sideslip_peak"])  # the kinematic plant reports no slip
-    assert all(r["wall_time"] > 0 for r in rows)
+    # wall_time is prepare + execute on the worker (sim/sweep_table.py); no bound on its
+    # size (no timing in tests), but nested intervals of one monotonic clock: each row's
+    # wall_time holds its run's own wall_time (summary.json), which holds its trials'.
+    for r in rows:
+        run = json.loads((res["pool"].out / "runs" / r["run_id"] / "summary.json").read_text())
+        trials = sum(m["wall_time"] for m in run["trials"])
+        assert 0.0 < trials <= run["wall_time"] <= r["wall_time"], (r["run_id"], trials)
+    # and the report prints the table's median and total (3 and 4 significant digits)
+    walls = [r["wall_time"] for r in rows]
+    report = (res["pool"].out / "report.md").read_text()
+    assert f"median {np.median(walls):.3g} s, total {np.sum(walls):.4g} s" in report
     # The CSV holds the same table.
     csv = pacsv.read_csv(res["pool"].out / "results.csv")
     assert csv.column("run_id").to_pylist() == pool.column("run_id").to_pylist()
