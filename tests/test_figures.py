@@ -15,6 +15,8 @@ from ilc.trial import TrialData
 from sim.colors import to_rgb8, trial_rgb, trial_rgb8
 from sim.figures import (
     DPI,
+    error_norm_figure,
+    error_surfaces_figure,
     render_figures,
     switching_figure,
     trajectories_figure,
@@ -89,12 +91,21 @@ def test_no_sector_record(run, tmp_path):
         TrialData(t.time, t.state, t.input, t.error, {"delta": t.extras["delta"]})
         for t in result.trials
     ]
-    # a switched law whose trials carry no sector record: no switching figure
+    # a switched law whose trials carry no sector record: no switching figure (there is no
+    # record to draw), the other three written as real PNGs
     paths = render_figures(tmp_path / "a", samples, bare, result.metrics, 4)
     assert [p.name for p in paths] == [n for n in NAMES if "switching" not in n]
-    # a single-sector law: the switching figure shows sector 0 throughout
+    assert all(_png_size(p)[0] >= 6 * DPI for p in paths)
+    assert sorted(q.name for q in (tmp_path / "a").iterdir()) == sorted(p.name for p in paths)
+    # a single-sector law: the switching figure shows sector 0 at every sample of the last
+    # trial, on a one-tick axis
     paths = render_figures(tmp_path / "b", samples, bare, result.metrics, 1)
     assert [p.name for p in paths] == NAMES
+    fig = switching_figure(samples, bare[-1], N_TRIALS, 1)
+    step = fig.axes[0].get_lines()[0]
+    np.testing.assert_array_equal(step.get_xdata(), bare[-1].time)
+    np.testing.assert_array_equal(step.get_ydata(), np.zeros(len(bare[-1].time)))
+    assert list(fig.axes[0].get_yticks()) == [0.0]
 
 
 def test_one_trial_and_failed_trial(run, tmp_path):
@@ -108,11 +119,28 @@ def test_one_trial_and_failed_trial(run, tmp_path):
     metrics = [*result.metrics[:1], {"trial": 2, "rms_error": float("nan")}]
     paths = render_figures(tmp_path / "f", samples, [result.trials[0], broken], metrics, 4)
     assert [p.name for p in paths] == NAMES
-    paths = render_figures(tmp_path / "one", samples, result.trials[:1], result.metrics[:1], 4)
+    # the failed trial is drawn up to where it stopped: its 60 finite samples, exactly
+    lines = trajectories_figure(samples, [result.trials[0], broken]).axes[0].get_lines()
+    np.testing.assert_array_equal(lines[0].get_xydata(), result.trials[0].state[:, :2])
+    np.testing.assert_array_equal(lines[1].get_xydata(), state[:60, :2])
+    # and the error norm shows trial 1's rms and a gap (nan) for trial 2
+    rms_line = error_norm_figure(metrics).axes[0].get_lines()[1]
+    np.testing.assert_array_equal(rms_line.get_xdata(), [1.0, 2.0])
+    np.testing.assert_array_equal(rms_line.get_ydata(), [result.metrics[0]["rms_error"], np.nan])
+    # one trial: every figure written; the surfaces are single lines of that trial's error
+    one = result.trials[:1]
+    paths = render_figures(tmp_path / "one", samples, one, result.metrics[:1], 4)
     assert [p.name for p in paths] == NAMES
+    surfaces = error_surfaces_figure(one)
+    for c, ax in enumerate(surfaces.axes):
+        (line,) = ax.get_lines()
+        z = np.asarray(line.get_data_3d()[2])
+        np.testing.assert_array_equal(z, one[0].error[:, c])  # every sample (S < thinning)
     assert trial_rgb(1, 1) == trial_rgb(1, 30)  # the first trial's colour never depends on n
 
 
 def test_no_trials_writes_nothing(run, tmp_path):
     samples, _ = run
-    assert render_figures(tmp_path / "none", samples, [], [], 4) == []
+    out = tmp_path / "none"
+    assert render_figures(out, samples, [], [], 4) == []
+    assert not out.exists() or not any(out.iterdir())  # no file (the folder may be made)
