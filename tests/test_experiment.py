@@ -6,6 +6,8 @@ with the gains this rig designs for 4 sectors, each tolerance justified where it
 (issue 16), and tell the paper's printed gains apart from them.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import run_scenario
@@ -21,6 +23,46 @@ def _run(name, **over):
 
 def _rms(res):
     return np.array([m["rms_error"] for m in res.metrics])
+
+
+RESULTS_DOC = Path(__file__).resolve().parent.parent / "docs" / "results.md"
+
+
+def _doc_row(label: str) -> dict[str, str]:
+    """The row `label` of docs/results.md's kinematic table (`python bench/paper_tables.py
+    kinematic`), {column header: cell}."""
+    text = RESULTS_DOC.read_text().split("## The paper's Sec. 5 on the kinematic plant", 1)[1]
+    lines = [ln for ln in text.splitlines() if ln.startswith("|")]
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    for ln in lines[2:]:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if cells[0] == label:
+            return dict(zip(head, cells, strict=True))
+    raise AssertionError(f"docs/results.md has no row {label!r}")
+
+
+def assert_doc_row(label: str, res) -> None:
+    """The doc's row shows what this run gives, as bench/paper_tables.py formats it (3
+    significant digits, trials to each level; not the wall time)."""
+    rms = _rms(res)
+    pos = np.array([m["rms_position_error"] for m in res.metrics])
+
+    def first(values, level):
+        below = np.flatnonzero(values <= level)
+        return str(below[0] + 1) if len(below) else "-"
+
+    want = {
+        "status": res.status,
+        "trials": str(len(rms)),
+        "final rms_error": f"{rms[-1]:.3g}",
+        "floor pos. (m)": f"{np.mean(pos[-5:]):.3g}",
+        "to 1e-2": first(rms, 1e-2),
+        "to 1e-3": first(rms, 1e-3),
+        "to 5 cm": first(pos, 0.05),
+        "to 1 cm": first(pos, 0.01),
+    }
+    row = _doc_row(label)
+    assert {k: row[k] for k in want} == want
 
 
 @pytest.fixture(scope="module")
@@ -42,19 +84,24 @@ def test_ellipse_converges_like_fig7(ellipse_rk45):
     # 6.83e-6 at trial 30 (RK45 with the law inside the solver); near the floor that the
     # solver's tolerances and the 20 ms reference grid set, so 15 % (as test_objective).
     assert rms[-1] == pytest.approx(6.83e-6, rel=0.15)
+    assert_doc_row("ellipse (T = 2 pi, RK45)", ellipse_rk45)
 
 
 def test_paper_gains_converge_but_far_slower_than_the_designed_ones(ellipse_rk45):
     # The paper's printed quadrant gains (Sec. 4) on the same run: 5.90e-4 at trial 30,
     # 86x the designed gains' error (measured); 15 % as above. The fig7 test above would
     # not pass with them, so it tells the two apart.
-    paper = _rms(_run("ellipse", **{"ilc.gains": "paper"}))
+    paper_run = _run("ellipse", **{"ilc.gains": "paper"})
+    assert_doc_row("ellipse, paper gains (RK45)", paper_run)
+    paper = _rms(paper_run)
     assert paper[-1] == pytest.approx(5.90e-4, rel=0.15)
     assert paper[-1] > 50 * _rms(ellipse_rk45)[-1]
 
 
 def test_lissajous_unicycle_converges_like_fig11():
-    rms = _rms(_run("lissajous"))
+    liss = _run("lissajous")
+    assert_doc_row("lissajous (T = 2 pi, unicycle, RK45)", liss)
+    rms = _rms(liss)
     # Fig. 11 (the unicycle: the JetRacer cannot steer the loop tips, NOTES fact 5):
     # 3.546 at trial 1 (u_1 of Sec. 5.2), 7.22e-5 at trial 30 measured (RK45, 15 %).
     assert rms[0] == pytest.approx(3.546, rel=1e-3)
@@ -64,7 +111,9 @@ def test_lissajous_unicycle_converges_like_fig11():
 def test_fixed_step_matches_rk45_convergence(ellipse_rk45):
     # ZOH at 20 ms against RK45 with the law inside the solver: the learned trajectory
     # differs by the hold, so the error level differs a little, not the convergence.
-    fixed = _rms(_run("ellipse", **{"plant.integrator": "fixed"}))
+    fixed_run = _run("ellipse", **{"plant.integrator": "fixed"})
+    assert_doc_row("ellipse, fixed step 20 ms", fixed_run)
+    fixed = _rms(fixed_run)
     np.testing.assert_allclose(fixed[:5], _rms(ellipse_rk45)[:5], rtol=0.1)
     # Fixed step and deterministic: 1.175e-4 at trial 30 measured; 5 % covers another
     # BLAS or platform (the hold's floor is what remains: 17x RK45's).
