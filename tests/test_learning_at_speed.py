@@ -9,10 +9,32 @@ differences between BLAS builds, which the contact dynamics amplify from trial t
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from conftest import run_scenario
 
 CAR = {"plant.kind": "mujoco"}
+DOC = Path(__file__).resolve().parent.parent / "docs" / "learning_at_speed.md"
+
+
+def assert_doc_targets_row(target: str, err: list[float]) -> None:
+    """docs/learning_at_speed.md's targets table (bench/learning_at_speed.py targets) prints,
+    for `target`, the per-trial errors (cm, 2 decimals) this run measured, to its rounding."""
+    section = DOC.read_text().split("## Targets (issue 12)", 1)[1]
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == target:
+            printed = [float(x) for x in cells[4].split()[: len(err)]]
+            assert all(
+                abs(100 * e - d) <= 0.005 + 1e-9 for e, d in zip(err, printed, strict=True)
+            ), (
+                target,
+                [round(100 * e, 3) for e in err],
+                printed,
+            )
+            return
+    raise AssertionError(f"{DOC.name} has no target row {target!r}")
 
 
 def _path_errors(over: dict) -> tuple[list[float], object]:
@@ -36,6 +58,7 @@ def test_from_rest_below_5_cm_by_trial_4():
     assert err[3] < 0.05
     assert err[3] == pytest.approx(0.0293, rel=0.1)
     assert err[0] == pytest.approx(0.942, rel=0.1)
+    assert_doc_targets_row("ellipse, rest: trial 4", err)
 
 
 def test_run_up_below_1_cm_on_the_path_by_trial_5():
@@ -43,6 +66,7 @@ def test_run_up_below_1_cm_on_the_path_by_trial_5():
     err, prep = _path_errors({"ilc.trials": 5, "reference.run_up": 1.0})
     assert err[4] < 0.01
     assert err[4] == pytest.approx(0.0064, rel=0.1)
+    assert_doc_targets_row("ellipse, 1 s run-up: trial 5 (path)", err)
     # the law identified the car's speed lag from trial 1 (validate-model's step: 0.236 s)
     assert prep.law.identified.tau_v == pytest.approx(0.236, rel=0.15)
 
