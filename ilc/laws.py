@@ -329,6 +329,10 @@ class NormOptimalLaw(LawBase):
             self._cache["lag"] = identify(
                 prev.state, applied, self.dt, self.lag.wheelbase, self.start_speed, w0, False
             ).model
+            self._cache["fit_pose"], self._cache["fit_command"] = (
+                np.array(prev.state),
+                np.array(applied),
+            )
         if self.linearize == "previous":
             return self.solver_for(prev.state, prev.input)
         if "reference" not in self._cache:
@@ -354,6 +358,32 @@ class NormOptimalLaw(LawBase):
     def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
         del reference  # the model holds it (linearize="reference") or uses the last trial
         return FeedforwardController(prev.time, self.next_input(prev))
+
+    def memory(self) -> dict[str, np.ndarray]:
+        """The lag model identified from trial 1 and that trial's pose and commands
+        (ilc.memory); nothing for a law that identifies nothing (the model is its own)."""
+        from ilc.memory import pack
+
+        out: dict[str, np.ndarray] = {}
+        for key in ("lag", "fit_pose", "fit_command"):
+            out.update(pack(key, self._cache.get(key)))
+        return out
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        from ilc.memory import refuse_foreign, unpack, unpack_onto
+
+        refuse_foreign(self.name, memory, ("lag", "fit_pose", "fit_command"))
+        if unpack(memory, "lag"):
+            if self.lag is None:
+                raise JetracerError(
+                    f"the saved state holds a lag model, which law '{self.name}' on the "
+                    f"{self.model_name} model does not use; it was written for another law"
+                )
+            self._cache.clear()
+            self._cache["lag"] = unpack_onto(self.lag, memory, "lag")
+        for key in ("fit_pose", "fit_command"):
+            if key in memory:
+                self._cache[key] = np.array(memory[key])
 
 
 class PurePursuitController:

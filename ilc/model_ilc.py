@@ -123,12 +123,22 @@ class _State:
     box_cache: dict = field(default_factory=dict)  # box_minimiser's, for this factor
     bounds: tuple[np.ndarray, np.ndarray] | None = None  # the box, fixed for a law
     model: LagModel | None = None
+    fit_pose: np.ndarray | None = None  # the trial the model was fitted on: pose (S, 3)
+    fit_command: np.ndarray | None = None  # and the commands it was flown with (S, 2)
     best_rms: float = math.inf
+    best_trial: int = 0
     best_commands: np.ndarray | None = None
     best_step: np.ndarray | None = None
     step: float = 1.0
+    cap: float = 1.0  # the largest step until a new best (halved by each rejection)
     trials: int = 0
     rejected: list[int] = field(default_factory=list)
+    settled: str = ""  # why the law replays its best trial ("": it learns)
+
+
+# _State's fields a law's memory keeps (ilc.memory); the rest follows from the model
+_KEPT = ("fit_pose", "fit_command", "best_rms", "best_trial", "best_commands", "best_step",
+         "step", "cap", "trials", "rejected", "settled")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -280,18 +290,32 @@ class BoxNOILCLaw(LawBase):
                 w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
                 fit = identify(prev.state, applied, self.dt, L, v0, w0, predict=False)
                 model = fit.model
+                s.fit_pose, s.fit_command = np.array(prev.state), np.array(applied)
             self._build(model)
+        if s.settled:  # the trust region is spent: replay the best trial
+            return self.clip(np.array(s.best_commands, float))
         rms = float(np.sqrt(np.mean(np.sum(prev.error[:, :2] ** 2, axis=1))))
         sg = self.safeguards
         if np.isfinite(rms) and rms <= sg.reject_ratio * s.best_rms:
             dc = self.step_from(prev, flown)
             if rms < s.best_rms:
                 s.best_rms, s.best_commands, s.best_step = rms, flown.copy(), dc
-            s.step = min(1.0, 2.0 * s.step)
+                s.best_trial, s.cap = s.trials, 1.0
+            s.step = min(s.cap, 2.0 * s.step)
             base = flown
         else:  # not learned from: back to the best trial with a smaller step
             s.rejected.append(s.trials)
+            if s.step <= sg.min_step:
+                s.settled = (
+                    f"settled on trial {s.best_trial} (rms position error {s.best_rms:.4g} m): "
+                    f"trial {s.trials} was rejected at the smallest step {sg.min_step:g}, so "
+                    f"no step from trial {s.best_trial} improves on it; its commands are replayed"
+                )
+                return self.clip(np.array(s.best_commands, float))
             s.step = max(sg.min_step, 0.5 * s.step)
+            # until a new best the region does not grow back past the step it now takes:
+            # doubling back after an accepted but worse trial would retry the rejected step
+            s.cap = s.step
             base, dc = s.best_commands, s.best_step
         c = np.array(base, float)
         c[:-1] += s.step * dc
@@ -318,6 +342,43 @@ class BoxNOILCLaw(LawBase):
     def rejected_trials(self) -> tuple[int, ...]:
         """Trials that were not learned from (the trust region's rejections)."""
         return tuple(self._s.rejected)
+
+    @property
+    def settled(self) -> str | None:
+        """Why the law replays its best trial (a rejection at min_step), or None."""
+        return self._s.settled or None
+
+    def memory(self) -> dict[str, np.ndarray]:
+        """The model the update uses (after trial 1) and the trust region's state (ilc.memory);
+        G and its factor are rebuilt from the model on `restore`."""
+        from ilc.memory import pack
+
+        s = self._s
+        out = pack("model", s.model)
+        for key in _KEPT:
+            value = getattr(s, key)
+            out.update(pack(key, np.array(value, int) if key == "rejected" else value))
+        return out
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        from ilc.memory import refuse_foreign, unpack, unpack_onto
+
+        refuse_foreign(self.name, memory, ("model", *_KEPT))
+        s = self._s
+        if unpack(memory, "model"):
+            self._build(unpack_onto(self.model, memory, "model"))
+        for key in _KEPT:
+            if key in memory:
+                value = memory[key]
+                if key == "rejected":
+                    value = [int(x) for x in value]
+                elif key == "settled":
+                    value = str(value)
+                elif value.ndim == 0:
+                    value = type(getattr(_State(), key))(value)
+                else:
+                    value = np.array(value)
+                setattr(s, key, value)
 
 
 def with_model(law: BoxNOILCLaw, model: LagModel) -> BoxNOILCLaw:

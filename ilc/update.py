@@ -111,6 +111,20 @@ class LearningLaw(Protocol):
         """Sector index (S,) in force at each sample of a trial, or None (no sectors)."""
         ...
 
+    def memory(self) -> dict[str, np.ndarray]:
+        """What the law carries from one trial to the next beyond the last trial itself
+        (an identified model, the best trial, a step size: ilc.memory), as named arrays."""
+        ...
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        """Take back a `memory()` of a law built the same way: it then goes on as that one."""
+        ...
+
+    @property
+    def settled(self) -> str | None:
+        """Why the law stopped learning and replays its best trial, or None while it learns."""
+        ...
+
 
 class _UniformTable:
     """Piecewise-linear lookup of a table sampled at t_j = j*dt; exact at grid times.
@@ -192,6 +206,19 @@ class LawBase:
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
         del state, reference
+        return None
+
+    def memory(self) -> dict[str, np.ndarray]:
+        """Nothing: the update reads the last trial alone."""
+        return {}
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        from ilc.memory import refuse_foreign
+
+        refuse_foreign(getattr(self, "name", type(self).__name__), memory, ())
+
+    @property
+    def settled(self) -> str | None:
         return None
 
 

@@ -71,8 +71,10 @@ def main(args: argparse.Namespace) -> int:
             f"rms_position_error {res.metrics['rms_position_error']:.3e} m"
         )
     )
+    settled = f"; {res.settled}" if res.settled else ""
     print(
         f"{head} -> {res.out}: schedule of trial {res.next_trial} "
         f"({res.saturated} of {res.samples} samples clipped to the limits); state {res.state}"
+        f"{settled}"
     )
     return 0

@@ -6,9 +6,11 @@ learning law give the controller of the next trial.
 
 Status of a run (the rule, applied after the last trial):
 - "failed": a trial could not finish (plant divergence, flipped car); finished trials kept.
-- "diverged": a non-finite error, or the last trial's rms_error above the first trial's.
+- "diverged": a non-finite error, or the last trial's rms_error above the first trial's
+  (unless the law settled on its best trial: then "stalled", below).
 - "converged": the last trial's rms_error at or below `tolerance`.
-- "stalled": otherwise (bounded, but not below the tolerance).
+- "stalled": otherwise (bounded, but not below the tolerance); a law that settled on its
+  best trial (LearningLaw.settled: its trust region spent) says so in the reason.
 """
 
 from __future__ import annotations
@@ -266,7 +268,7 @@ def run_experiment(
             break
         if k < n_trials:
             controller = law.controller(learned, reference)
-    status, reason = classify(metrics, tolerance)
+    status, reason = classify(metrics, tolerance, law.settled)
     return ExperimentResult(tuple(trials), tuple(metrics), status, reason)
 
 
@@ -292,14 +294,19 @@ def _safe_metrics(trial: TrialData) -> dict[str, float]:
     return trial_metrics(trial)
 
 
-def classify(metrics: list[dict], tolerance: float) -> tuple[str, str]:
-    """The status rule in the module docstring."""
+def classify(
+    metrics: list[dict], tolerance: float, settled: str | None = None
+) -> tuple[str, str]:
+    """The status rule in the module docstring; `settled`: why the law stopped learning
+    (LearningLaw.settled), which a run that is not converged reports as "stalled"."""
     last = metrics[-1]
     if last.get("failed"):
         return "failed", f"trial {last['trial']} failed: {last['failed']}"
     rms = np.array([m["rms_error"] for m in metrics])
     if not np.all(np.isfinite(rms)):
         return "diverged", "non-finite error"
+    if settled and rms[-1] > tolerance:  # replaying its best trial: bounded, says why
+        return "stalled", f"{settled}; rms_error {rms[-1]:.3g} above tolerance {tolerance:.3g}"
     if rms[-1] > rms[0]:
         return "diverged", f"rms_error grew from {rms[0]:.3g} (trial 1) to {rms[-1]:.3g}"
     if rms[-1] <= tolerance:

@@ -33,30 +33,45 @@ refused (interpolating across them would invent the path).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import json
 import math
 import os
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.memory import digest
 from ilc.trial import TrialData, tracking_error, trial_metrics
-from ilc.update import FeedforwardController, GainSchedule, LearningLaw
+from ilc.update import FeedforwardController, GainSchedule, LearningLaw, OpenLoop
 from sim.config import Scenario
+from sim.rundir import TMP_SUFFIX
 from sim.schedule import Schedule, load_schedule, write_schedule
 from sim.vehicle import VehicleParams, steering_from_omega
 
 LOG_COLUMNS = ("t", "x", "y", "theta")
-STATE_VERSION = 1
+STATE_VERSION = 2  # 2: the law's memory and a content hash (1 kept u_k only)
 # Default longest gap between logged frames (s): 5 periods of the robot's 60 ms loop. A
 # documented choice, not derived: over 0.3 s at the ellipse_robot's peak 0.45 m/s the car
 # moves 13 cm, where a straight line between frames is still close to the arc (radius >=
 # 0.5 m: sagitta 0.13^2 / (8 * 0.5) = 4 mm).
 MAX_GAP = 0.3
+
+
+def first_open_loop_input(
+    law: LearningLaw, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+) -> np.ndarray:
+    """Trial 1's input (S, 2) as a schedule: the law's own first controller (for
+    noilc_box the model's reference commands, for the others u_1), open loop; a first
+    controller that reads the state is evaluated along the reference."""
+    controller = law.first_controller(time, first_input, reference)
+    if isinstance(controller, OpenLoop):
+        return np.asarray(controller.open_loop_inputs(time), float)
+    return np.array([controller(float(t), x) for t, x in zip(time, reference, strict=True)])
 
 
 def open_loop_input(law: LearningLaw, prev: TrialData, reference: np.ndarray) -> np.ndarray:
@@ -73,16 +88,35 @@ def open_loop_input(law: LearningLaw, prev: TrialData, reference: np.ndarray) ->
 class FeedforwardPart:
     """A learning law with only its feedforward part: every trial plays, open loop, the
     input `open_loop_input` gives. Run in the simulated loop, it is what `learn` does with
-    the robot (module docstring)."""
+    the robot (module docstring).
+
+    vehicle: None (the plant is given u_{k+1} itself and applies its limits) or the car,
+    whose limits and (v, delta) schedule the input then goes through before the plant gets
+    it (`schedule_input`): the plant plays the bits the robot reads from the schedule file.
+    Either way the law learns from u_k before the limits, as `learn` does."""
 
     law: LearningLaw
+    vehicle: VehicleParams | None = None
+    _u: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def name(self) -> str:
         return f"{self.law.name} (feedforward part)"
 
+    def _play(self, time: np.ndarray, u: np.ndarray) -> FeedforwardController:
+        self._u["u"] = u
+        played = u if self.vehicle is None else schedule_input(time, u, self.vehicle)
+        return FeedforwardController(time, played)
+
+    @property
+    def learned_input(self) -> np.ndarray | None:
+        """u_k (S, 2) of the trial last started, before the limits (None before trial 1)."""
+        return self._u.get("u")
+
     def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
-        return FeedforwardController(prev.time, open_loop_input(self.law, prev, reference))
+        u_k = self._u.get("u", prev.input)
+        prev = dataclasses.replace(prev, input=u_k)
+        return self._play(prev.time, open_loop_input(self.law, prev, reference))
 
     @property
     def schedule(self) -> GainSchedule | None:
@@ -91,23 +125,45 @@ class FeedforwardPart:
     def first_controller(
         self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
     ) -> FeedforwardController:
-        del reference
-        return FeedforwardController(time, first_input)
+        return self._play(time, first_open_loop_input(self.law, time, first_input, reference))
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
         return self.law.active_sector(state, reference)
+
+    def memory(self) -> dict[str, np.ndarray]:
+        return self.law.memory()
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        self.law.restore(memory)
+
+    @property
+    def settled(self) -> str | None:
+        return self.law.settled
+
+
+def schedule_input(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """What a plant gets from the schedule file written for u (S, 2): its (v, delta) rows
+    (`limited_schedule`, 17 digits: read back exactly) as [v, omega], omega = v tan(delta)/L."""
+    return limited_schedule(time, u, vehicle).inputs(vehicle.wheelbase)
 
 
 def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> Schedule:
     """The (v, delta) schedule the robot can play for the input u (S, 2) [v, omega]: v
     clipped to [v_min, v_max], omega to the steering limit |omega| <= v tan(delta_max) / L
     (as sim.vehicle.apply_limits does per sample), delta = arctan(omega L / v) (eq. 25)."""
-    v = np.clip(u[:, 0], vehicle.v_min, vehicle.v_max)
-    w_lim = np.abs(v) * np.tan(vehicle.delta_max) / vehicle.wheelbase
-    w = np.clip(u[:, 1], -w_lim, w_lim)
+    v, w = limited_input(u, vehicle).T
     return Schedule(
         np.asarray(time, float), v, np.asarray(steering_from_omega(v, w, vehicle.wheelbase))
     )
+
+
+def limited_input(u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """u (S, 2) [v, omega] within the limits, as sim.vehicle.apply_limits clips each sample
+    (the same arithmetic): what the plant applies of the learned input."""
+    u = np.asarray(u, float)
+    v = np.clip(u[:, 0], vehicle.v_min, vehicle.v_max)
+    w_lim = np.abs(v) * np.tan(vehicle.delta_max) / vehicle.wheelbase
+    return np.column_stack([v, np.clip(u[:, 1], -w_lim, w_lim)])
 
 
 def saturated_samples(u: np.ndarray, sched: Schedule, wheelbase: float) -> int:
@@ -208,14 +264,23 @@ def sha256_file(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+_MEMORY = "memory/"  # the prefix of the law's memory entries in the .npz
+
+
 @dataclass(frozen=True)
 class LoopState:
-    """What the law keeps between trials of the file loop.
+    """What the law keeps between trials of the file loop: one versioned, hashed file.
 
-    trial: the trial whose schedule was written last (1-based); time (S,) s, the control
-    grid; learned (S, 2) [v, omega] m/s, rad/s: the law's input of that trial before the
-    limits; schedule_sha: SHA-256 of the schedule file written for it; logs: SHA-256 of
-    every log learned from, in order; scenario: the scenario's fingerprint."""
+    scenario: the scenario's fingerprint; law: its name; trial: the trial whose schedule was
+    written last (1-based); time (S,) s, the control grid; learned (S, 2) [v, omega] m/s,
+    rad/s: the law's input of that trial before the limits; schedule_sha: SHA-256 of the
+    schedule file written for it; logs: SHA-256 of every log learned from, in order, and
+    played: the SHA-256 of the schedule each of them was logged with (the same log twice
+    is a mistake unless the same schedule was played again, as a settled law does);
+    memory: the law's own memory (`LearningLaw.memory`: an identified model and the data
+    it was fitted on, the best trial, the step size, ...), taken after the update that
+    gave `learned`. The file also holds `STATE_VERSION` and the SHA-256 of all of it
+    (`digest`), so a torn, edited or foreign file is refused, not learned from."""
 
     scenario: str
     trial: int
@@ -223,44 +288,83 @@ class LoopState:
     learned: np.ndarray
     schedule_sha: str
     logs: tuple[str, ...] = ()
+    law: str = ""
+    memory: dict = field(default_factory=dict)
+    played: tuple[str, ...] = ()
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The file's entries without the hash."""
+        out = {
+            "version": np.array(STATE_VERSION),
+            "scenario": np.array(self.scenario),
+            "law": np.array(self.law),
+            "trial": np.array(self.trial),
+            "time": np.asarray(self.time, float),
+            "learned": np.asarray(self.learned, float),
+            "schedule_sha": np.array(self.schedule_sha),
+            "logs": np.array(self.logs, dtype=str),
+            "played": np.array(self.played, dtype=str),
+        }
+        out.update({_MEMORY + k: np.asarray(v) for k, v in self.memory.items()})
+        return out
 
     def save(self, path: Path) -> None:
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                version=np.array(STATE_VERSION),
-                scenario=np.array(self.scenario),
-                trial=np.array(self.trial),
-                time=self.time,
-                learned=self.learned,
-                schedule_sha=np.array(self.schedule_sha),
-                logs=np.array(self.logs, dtype=str),
-            )
+        """Write the state atomically (a temporary beside it, fsynced, renamed)."""
+        tmp = Path(path).with_name(Path(path).name + ".tmp")
+        self.write(tmp)
+        os.replace(tmp, path)
+
+    def write(self, path: Path) -> None:
+        """Write the state to `path` itself, fsynced (save renames it into place)."""
+        arrays = self.arrays()
+        with open(path, "wb") as fh:
+            np.savez(fh, sha256=np.array(digest(arrays)), **arrays)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
 
     @staticmethod
     def load(path: Path) -> LoopState:
+        """The state in `path`; anything but an intact state of this version raises
+        JetracerError in one line."""
         path = Path(path)
+        what = f"state file {path} is not a learn state (.npz written by jetracer-ilc learn)"
         try:
             with np.load(path, allow_pickle=False) as z:
-                if int(z["version"]) != STATE_VERSION:
-                    raise JetracerError(f"state file {path} has version {int(z['version'])}")
-                return LoopState(
-                    scenario=str(z["scenario"]),
-                    trial=int(z["trial"]),
-                    time=z["time"],
-                    learned=z["learned"],
-                    schedule_sha=str(z["schedule_sha"]),
-                    logs=tuple(str(x) for x in z["logs"]),
-                )
-        except (OSError, ValueError, KeyError, EOFError):
+                arrays = {k: z[k] for k in z.files}
+        except Exception:  # numpy/zipfile raise many types for a damaged file
+            raise JetracerError(f"{what}; start a new loop with --state NEW.npz") from None
+        if "version" not in arrays or arrays["version"].shape != ():
+            raise JetracerError(f"{what}; start a new loop with --state NEW.npz")
+        try:
+            version = int(arrays["version"])
+        except (TypeError, ValueError):
+            raise JetracerError(f"{what}; start a new loop with --state NEW.npz") from None
+        if version != STATE_VERSION:
             raise JetracerError(
-                f"state file {path} is not a learn state (.npz written by jetracer-ilc learn)"
-            ) from None
+                f"state file {path} has version {version}, this jetracer-ilc writes version "
+                f"{STATE_VERSION}; start a new loop with --state NEW.npz (or go on with the "
+                "version that wrote it)"
+            )
+        stored = arrays.pop("sha256", None)
+        if stored is None or str(stored) != digest(arrays):
+            raise JetracerError(
+                f"state file {path} is damaged (its SHA-256 does not match its contents); "
+                "start a new loop with --state NEW.npz"
+            )
+        try:
+            return LoopState(
+                scenario=str(arrays["scenario"]),
+                trial=int(arrays["trial"]),
+                time=arrays["time"],
+                learned=arrays["learned"],
+                schedule_sha=str(arrays["schedule_sha"]),
+                logs=tuple(str(x) for x in arrays["logs"]),
+                played=tuple(str(x) for x in arrays["played"]),
+                law=str(arrays["law"]),
+                memory={k[len(_MEMORY) :]: v for k, v in arrays.items() if k.startswith(_MEMORY)},
+            )
+        except (KeyError, TypeError, ValueError):
+            raise JetracerError(f"{what}; start a new loop with --state NEW.npz") from None
 
 
 # ---------------------------------------------------------------------------------------
@@ -270,8 +374,9 @@ class LoopState:
 @dataclass(frozen=True)
 class LearnResult:
     """What one `learn` turn did: the trial learned from (0 for the start), its metrics
-    against the reference (empty at the start), the trial whose schedule was written, and
-    how many of its samples the limits clipped."""
+    against the reference (empty at the start), the trial whose schedule was written, how
+    many of its samples the limits clipped, and why the law settled (None while it learns:
+    a law whose trust region is spent replays its best trial, `LearningLaw.settled`)."""
 
     learned_from: int
     metrics: dict
@@ -280,11 +385,65 @@ class LearnResult:
     samples: int
     out: Path
     state: Path
+    settled: str | None = None
 
 
 def default_state_path(out: Path) -> Path:
     """The state file beside the schedule: <out folder>/learn_state.npz."""
     return Path(out).with_name("learn_state.npz")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (the same resolved path, or one inode)."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_paths(out: Path, state: Path, inputs: dict[str, Path | None]) -> None:
+    """Refuse outputs (the schedule `out`, the `state`) that are one file with each other or
+    with an input (the trial log, the played schedule): the lab's log would be overwritten."""
+    if _same_file(out, state):
+        raise JetracerError(f"--out {out} is the state file; write the schedule elsewhere")
+    for flag, path in inputs.items():
+        if path is None:
+            continue
+        for what, target in (("--out", out), ("the state file", state)):
+            if flag == "--state" and what == "the state file":
+                continue
+            if _same_file(target, path):
+                raise JetracerError(
+                    f"{what} {target} is the {flag} input {path}; writing it would overwrite "
+                    f"that input: choose another {'--out' if what == '--out' else '--state'}"
+                )
+
+
+def commit(
+    out: Path,
+    sched: Schedule,
+    wheel: tuple[float, float, float],
+    state_path: Path,
+    state_of: Callable[[str], LoopState],
+) -> LoopState:
+    """Write the schedule and then the state, each atomically, so that a kill at any point
+    leaves both old, the schedule new and the state old (a rerun of the turn writes the
+    same pair), or both new; never a torn file. state_of(sha) builds the state that names
+    the written schedule's SHA-256."""
+    tmp_out = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    tmp_state = state_path.with_name(f".{state_path.name}.{os.getpid()}.tmp")
+    try:
+        write_schedule(tmp_out, sched, *wheel)
+        state = state_of(sha256_file(tmp_out))
+        state.write(tmp_state)
+        os.replace(tmp_out, out)  # the schedule first: the state is the commit
+        os.replace(tmp_state, state_path)
+    finally:  # an interrupted turn leaves no temporary (write_schedule's own included)
+        for tmp in (tmp_out, tmp_out.with_name(tmp_out.name + TMP_SUFFIX), tmp_state):
+            tmp.unlink(missing_ok=True)
+    return state
 
 
 def learn(
@@ -302,17 +461,22 @@ def learn(
     max_gap: float = MAX_GAP,
 ) -> LearnResult:
     """One turn of the file loop (module docstring). Without `trial_log`: write trial 1's
-    schedule and a new state. With it: read the state (or, without one, take the played
-    schedule `played` as u_k), run one update of `law` and write trial k+1's schedule.
-    Every check runs before anything is written."""
+    schedule (the law's own first controller, `first_open_loop_input`) and a new state.
+    With it: read the state and give the freshly built `law` its memory back (or, without
+    a state, take the played schedule `played` as u_k), run one update of `law` and write
+    trial k+1's schedule and the state. Every check runs before anything is written; the
+    writes are atomic (`commit`)."""
     out = Path(out)
     state_path = Path(state_path) if state_path is not None else default_state_path(out)
     fp = fingerprint(scenario)
     wheel = (vehicle.wheelbase, vehicle.track, scenario.vehicle.wheel_radius)
     if law.name == "feedback":
         raise JetracerError("law 'feedback' does not learn: choose a learning law (ilc.law)")
+    check_paths(out, state_path, {"--trial": trial_log, "--schedule": played})
     if not out.parent.is_dir():
         raise JetracerError(f"folder of --out {out.parent} does not exist")
+    if not state_path.parent.is_dir():
+        raise JetracerError(f"folder of --state {state_path.parent} does not exist")
 
     if trial_log is None:
         if state_path.exists():
@@ -320,19 +484,25 @@ def learn(
                 f"state file {state_path} exists (a loop under way); pass --trial LOG.csv to "
                 "go on, or --state NEW.npz to start another"
             )
-        k_prev, metrics, u_next = 0, {}, np.asarray(first_input, float)
+        k_prev, metrics = 0, {}
+        u_next = first_open_loop_input(law, time, first_input, reference)
         logs: tuple[str, ...] = ()
+        played_shas: tuple[str, ...] = ()
     else:
         t_log, pose_log = load_log(trial_log)
         log_sha = sha256_file(trial_log)
         state = LoopState.load(state_path) if state_path.exists() else None
+        extras: dict[str, np.ndarray] = {}
         if state is not None:
-            if state.scenario != fp:
+            if state.scenario != fp or state.law != law.name:
                 raise JetracerError(
                     f"state file {state_path} belongs to another scenario (or other --set "
                     "values); use the scenario it was started with, or --state NEW.npz"
                 )
-            if log_sha in state.logs:
+            if any(
+                lg == log_sha and sc != state.schedule_sha
+                for lg, sc in zip(state.logs, state.played, strict=True)
+            ):
                 raise JetracerError(
                     f"{trial_log} was already learned from (state {state_path}); log the "
                     f"trial of schedule {state.trial} and pass that"
@@ -343,9 +513,17 @@ def learn(
                     f"(state {state_path}); pass the schedule that was played, or omit "
                     "--schedule"
                 )
-            if state.time.shape != time.shape or not np.allclose(state.time, time):
+            if (
+                state.time.shape != time.shape
+                or not np.allclose(state.time, time)
+                or state.learned.shape != (len(time), 2)
+            ):
                 raise JetracerError(f"state file {state_path} has another control grid")
+            law.restore(state.memory)
             k_prev, u_prev, logs = state.trial, state.learned, state.logs
+            played_shas = (*state.played, state.schedule_sha)
+            # what the car was sent: the schedule written from u_k, as it reads it back
+            extras["applied_input"] = schedule_input(time, u_prev, vehicle)
         else:
             if played is None:
                 raise JetracerError(
@@ -354,8 +532,9 @@ def learn(
                 )
             u_prev = played_input(load_schedule(played), time, vehicle.wheelbase, str(played))
             k_prev, logs = 1, ()
+            played_shas = (sha256_file(played),)
         pose = resample_log(t_log, pose_log, time, float(reference[0, 2]), max_gap, str(trial_log))
-        prev = TrialData(time, pose, u_prev, tracking_error(reference, pose))
+        prev = TrialData(time, pose, u_prev, tracking_error(reference, pose), extras)
         metrics = {"trial": k_prev, **trial_metrics(prev)}
         u_next = open_loop_input(law, prev, reference)
         logs = (*logs, log_sha)
@@ -363,19 +542,70 @@ def learn(
         raise JetracerError("the update gave a non-finite input; nothing written")
     sched = limited_schedule(time, u_next, vehicle)
     saturated = saturated_samples(u_next, sched, vehicle.wheelbase)
-    write_schedule(out, sched, *wheel)
-    LoopState(fp, k_prev + 1, np.asarray(time, float), u_next, sha256_file(out), logs).save(
-        state_path
+    memory = law.memory()
+    commit(
+        out,
+        sched,
+        wheel,
+        state_path,
+        lambda sha: LoopState(
+            fp,
+            k_prev + 1,
+            np.asarray(time, float),
+            u_next,
+            sha,
+            logs,
+            law.name,
+            memory,
+            played_shas,
+        ),
     )
-    return LearnResult(k_prev, metrics, k_prev + 1, saturated, len(time), out, state_path)
+    return LearnResult(
+        k_prev, metrics, k_prev + 1, saturated, len(time), out, state_path, law.settled
+    )
+
+
+def checkpoint(
+    scenario: Scenario,
+    law: LearningLaw,
+    trial: TrialData,
+    k: int,
+    out: Path,
+    state_path: Path | None = None,
+) -> LoopState:
+    """The in-loop run's checkpoint after trial k (a `run_experiment` on_trial hook, before
+    the law learns from it): the schedule of trial k (its input, limited, at `out`) and the
+    state `learn` would have written with it, so `learn --trial LOG_k.csv --state ...` goes
+    on from trial k of the simulated loop. For a law run as its feedforward part
+    (`FeedforwardPart`) the turns that follow are those of the run."""
+    out = Path(out)
+    state_path = Path(state_path) if state_path is not None else default_state_path(out)
+    vehicle = scenario.vehicle
+    wheel = (vehicle.wheelbase, vehicle.track, vehicle.wheel_radius)
+    part = isinstance(law, FeedforwardPart)
+    u = np.asarray(law.learned_input if part else trial.input, float)  # before the limits
+    memory, fp, time = law.memory(), fingerprint(scenario), np.asarray(trial.time, float)
+    name = law.law.name if part else law.name
+    return commit(
+        out,
+        limited_schedule(time, u, vehicle),
+        wheel,
+        state_path,
+        lambda sha: LoopState(fp, k, time, u, sha, (), name, memory),
+    )
 
 
 def played_input(sched: Schedule, time: np.ndarray, wheelbase: float, source: str) -> np.ndarray:
-    """A played schedule held on the control grid `time`, as [v, omega] (S, 2)."""
-    if sched.time[0] > 1e-9 or sched.time[-1] < time[-1] - (time[1] - time[0]) - 1e-9:
+    """A played schedule held on the control grid `time`, as [v, omega] (S, 2). Each row is
+    held until the next, the last for the schedule's own period (the one before it): the
+    rows must cover the trial [0, T] so, whatever the grid (a 60 ms schedule on the
+    kinematic plant's finer grid ends at T - 60 ms and holds to T)."""
+    period = float(sched.time[-1] - sched.time[-2])
+    end = float(sched.time[-1]) + period
+    if sched.time[0] > 1e-9 or end < time[-1] - 1e-9:
         raise JetracerError(
-            f"schedule {source} covers {sched.time[0]:.3f}..{sched.time[-1]:.3f} s; the trial "
-            f"lasts 0..{time[-1]:.3f} s"
+            f"schedule {source} covers {sched.time[0]:.3f}..{end:.3f} s (its last row held for "
+            f"its {period:.3f} s period); the trial lasts 0..{time[-1]:.3f} s"
         )
     idx = np.clip(
         np.searchsorted(sched.time, time + 1e-9, side="right") - 1, 0, len(sched.time) - 1
@@ -408,10 +638,11 @@ def learn_scenario(
     """`learn` for a resolved scenario: its law, reference grid (plant.control_period) and
     trial-1 input; no plant is built."""
     from sim import build
-    from sim.references import build_reference, first_input, time_grid
+    from sim.references import build_reference, first_input, time_grid, with_run_up
 
     vehicle = scenario.vehicle
-    reference = build_reference(scenario.reference)
+    # the trial as `run` samples it (sim.runner.prepare), a run-up included
+    reference = with_run_up(build_reference(scenario.reference), scenario.reference.run_up)
     samples = reference.sample(time_grid(reference.duration, scenario.plant.control_period))
     u1 = first_input(scenario.initial_input, samples)
     law, _ = build.law(scenario, samples, u1)
@@ -435,13 +666,51 @@ def replay_overrides() -> dict[str, object]:
     return {"ilc.trials": 1, "protocol.kind": "in_loop"}
 
 
+@dataclass(frozen=True)
+class PlaysFirstInput:
+    """A law whose one trial plays u_1 open loop whatever its own first controller (a
+    noilc_box law's would play its model's reference commands): what a replay runs. Name,
+    gains and sectors are the law's, so the run directory describes the scenario's law."""
+
+    law: LearningLaw
+
+    @property
+    def name(self) -> str:
+        return self.law.name
+
+    @property
+    def schedule(self) -> GainSchedule | None:
+        return self.law.schedule
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> FeedforwardController:
+        del reference
+        return FeedforwardController(time, first_input)
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
+        raise RuntimeError("a replay plays one trial")  # replay_overrides: ilc.trials = 1
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        return self.law.active_sector(state, reference)
+
+    def memory(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        raise RuntimeError("a replay learns nothing")
+
+    @property
+    def settled(self) -> str | None:
+        return None
+
+
 def with_schedule(prep, schedule_path: Path):
     """A prepared one-trial run (sim.runner.Prepared, loaded with replay_overrides) whose
-    trial plays the schedule file open loop, held on the control grid; and the summary
-    entry that names the schedule."""
-    import dataclasses
-
+    trial plays the schedule file open loop, held on the control grid (for every law:
+    `PlaysFirstInput`); and the summary entry that names the schedule."""
     sched = load_schedule(schedule_path)
     u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(schedule_path))
     entry = {"file": str(Path(schedule_path).resolve()), "sha256": sha256_file(schedule_path)}
-    return dataclasses.replace(prep, first_input=u), {"replayed_schedule": entry}
+    played = dataclasses.replace(prep, first_input=u, law=PlaysFirstInput(prep.law))
+    return played, {"replayed_schedule": entry}

@@ -1,0 +1,236 @@
+"""`learn`'s files under faults and mistakes (issue 28: an output path equal to an input,
+a kill at any point of the file loop), a learner that settles on its best trial (issue 28),
+and a schedule played on a plant with another control period (issue 23 item 4)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from sim import config
+from sim.robot_loop import (
+    LoopState,
+    learn_scenario,
+    played_input,
+    replay_overrides,
+    with_schedule,
+    write_log,
+)
+from sim.runner import prepare, run_prepared
+from sim.schedule import Schedule, load_schedule
+
+
+def _start(folder):
+    """learn's first turn on ellipse_slow and a log of trial 1 in which the reference
+    stands in for the car's path (as tests/test_robot_loop.py does)."""
+    from sim.references import build_reference
+
+    scenario = config.load("ellipse_slow")
+    learn_scenario(scenario, folder / "s1.csv")
+    sched = load_schedule(folder / "s1.csv")
+    log = folder / "log1.csv"
+    write_log(log, sched.time, build_reference(scenario.reference).sample(sched.time).state)
+    return folder / "s1.csv", log
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "paths",
+    [
+        ("--trial", "log1.csv", "--out", "log1.csv"),
+        ("--trial", "log1.csv", "--schedule", "s1.csv", "--out", "s1.csv"),
+        ("--trial", "log1.csv", "--out", "s2.csv", "--state", "log1.csv"),
+        ("--trial", "log1.csv", "--out", "learn_state.npz"),
+        ("--trial", "log1.csv", "--out", "./sub/../log1.csv"),  # the same file, spelt otherwise
+    ],
+)
+def test_output_equal_to_an_input_is_refused(tmp_path, cli, paths):
+    """The lab's logged trial (or the schedule that was played, or the state) is never
+    overwritten by the next schedule: one line, exit 2, every file as it was."""
+    _start(tmp_path)
+    (tmp_path / "sub").mkdir()
+    before = _snapshot(tmp_path)
+    args = [str(tmp_path / p) if p.endswith((".csv", ".npz")) else p for p in paths]
+    proc = cli("learn", "ellipse_slow", *args)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "overwrite" in proc.stderr or "is the state file" in proc.stderr
+    assert _snapshot(tmp_path) == before
+
+
+def _state_of(folder):
+    s = LoopState.load(folder / "learn_state.npz")
+    return s.trial, s.learned.tobytes(), s.schedule_sha, s.logs
+
+
+def _turn(folder):
+    return [sys.executable, "-m", "scenarios", "learn", "ellipse_slow",
+            "--trial", str(folder / "log1.csv"), "--out", str(folder / "s2.csv")]  # fmt: skip
+
+
+def test_a_kill_at_random_points_loses_at_most_the_turn(tmp_path):
+    """SIGKILL to `learn` at seeded random times over its run: afterwards the schedule is
+    absent or the finished turn's, the state the old one or the finished turn's (each file
+    whole), and a rerun of the turn (if the state is old) gives the finished turn's files."""
+    base = tmp_path / "base"
+    base.mkdir()
+    _start(base)
+    old = _state_of(base)
+    done = tmp_path / "done"
+    shutil.copytree(base, done)
+    t0 = time.monotonic()
+    subprocess.run(_turn(done), check=True, capture_output=True)
+    wall = time.monotonic() - t0
+    new, new_sched = _state_of(done), (done / "s2.csv").read_bytes()
+    rng = np.random.default_rng(23)
+    for i, delay in enumerate(rng.uniform(0.0, wall, 4)):
+        work = tmp_path / f"kill{i}"
+        shutil.copytree(base, work)
+        proc = subprocess.Popen(_turn(work), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        state = _state_of(work)  # loads: whole, hash intact
+        assert state in (old, new)
+        sched = work / "s2.csv"
+        assert not sched.exists() or sched.read_bytes() == new_sched
+        if state == old:
+            subprocess.run(_turn(work), check=True, capture_output=True)
+        assert _state_of(work) == new and sched.read_bytes() == new_sched
+
+
+@pytest.mark.parametrize("crash_at", [1, 2, 3])
+def test_a_crash_between_the_writes_loses_at_most_the_turn(tmp_path, monkeypatch, crash_at):
+    """Every point where the turn's files change (the renames: the schedule's temporary,
+    the schedule, the state) interrupted in turn: the state is old or new, never torn, and
+    a rerun finishes the turn with the same files as an uninterrupted one."""
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    _start(ref)
+    learn_scenario(config.load("ellipse_slow"), ref / "s2.csv", trial_log=ref / "log1.csv")
+    work = tmp_path / "work"
+    work.mkdir()
+    _start(work)
+    old = _state_of(work)
+    calls = {"n": 0}
+    real = os.replace
+
+    def replace(src, dst):
+        calls["n"] += 1
+        if calls["n"] == crash_at:
+            raise KeyboardInterrupt  # as a kill: nothing after this point runs
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        learn_scenario(config.load("ellipse_slow"), work / "s2.csv", trial_log=work / "log1.csv")
+    monkeypatch.setattr(os, "replace", real)
+    assert _state_of(work) == old  # the state renames last: it is the commit
+    assert sorted(p.name for p in work.iterdir()) in (
+        ["learn_state.npz", "log1.csv", "s1.csv"],
+        ["learn_state.npz", "log1.csv", "s1.csv", "s2.csv"],
+    )  # no temporary left behind
+    learn_scenario(config.load("ellipse_slow"), work / "s2.csv", trial_log=work / "log1.csv")
+    assert _state_of(work) == _state_of(ref)
+    assert (work / "s2.csv").read_bytes() == (ref / "s2.csv").read_bytes()
+
+
+# ---------------------------------------------------------------------------------------
+# A learner that cannot improve settles on its best trial (issue 28)
+
+# docs/learning_at_speed.md's "run-up, wet tip (mu = 0.1)" row at paper speed: noilc_box's
+# trust region returned to the best trial with half the step, was accepted, doubled back
+# and was rejected again, forever (82.35 / 120.47 cm from trial 9 on).
+WET_TIP = {
+    "plant.kind": "mujoco",
+    "reference.run_up": 1.0,
+    "plant.patches": [{"x_min": -2.4, "x_max": -1.3, "y_min": -1.4, "y_max": -0.3,
+                       "friction": 0.1}],
+}  # fmt: skip
+
+
+def test_wet_tip_at_paper_speed_settles_on_its_best_trial():
+    """The trust region (ilc.model_ilc): a rejection halves the step and the step may not
+    grow back past that until a new best; a rejection at the smallest step (1/16) leaves
+    no step to try, so the law replays its best trial's commands from then on. On the
+    deterministic car that trial comes back bit for bit, and the run says why it stopped."""
+    prep, res = _run("ellipse", {**WET_TIP, "ilc.trials": 13})
+    pos = np.array([m["rms_position_error"] for m in res.metrics])
+    best = int(np.argmin(pos[:10]))  # 0-based
+    assert res.status == "stalled"
+    assert f"settled on trial {best + 1}" in res.reason, res.reason
+    assert "smallest step 0.0625" in res.reason
+    assert prep.law.settled is not None and prep.law.rejected_trials[-1] == 10
+    for k in (10, 11, 12):  # trials 11-13 replay the best trial's commands: its trial
+        # again, to the rounding of the commands' (v, delta) -> (v, omega) round trip
+        # (measured 5.3e-15 m)
+        np.testing.assert_allclose(res.trials[k].state, res.trials[best].state, atol=1e-12)
+    # The cycle of the old rule is gone: no trial after the best above 1.2x it but the
+    # rejected ones (measured: best 64.14 cm at trial 7, whole-trial RMS).
+    np.testing.assert_allclose(pos[best], 0.6414, atol=5e-5)
+
+
+def test_learn_says_the_law_settled(tmp_path):
+    """The same wet tip through files: turn by turn the state carries the best trial and
+    the step, so the file loop settles too and `learn` reports it (the trust region never
+    acted when every turn built a fresh law)."""
+    over = {**WET_TIP, "ilc.trials": 12}
+    scenario = config.load("ellipse", over)
+    replay = config.load("ellipse", {**over, **replay_overrides()})
+    prep = prepare(replay)
+    log, res = None, None
+    for k in range(1, 13):
+        sched = tmp_path / f"s{k}.csv"
+        res = learn_scenario(scenario, sched, trial_log=log)
+        trial = run_prepared(with_schedule(prep, sched)[0], keep_trials=True).trials[0]
+        log = write_log(tmp_path / f"log{k}.csv", trial.time, trial.state)
+    assert res.settled is not None and "settled on trial 7" in res.settled, res.settled
+
+
+def _run(name, overrides):
+    prep = prepare(config.load(name, overrides))
+    return prep, run_prepared(prep)
+
+
+# ---------------------------------------------------------------------------------------
+# A schedule plays on any plant (issue 23 item 4)
+
+
+def test_60ms_schedule_covers_a_finer_trial_grid():
+    """Each row is held until the next, the last for the schedule's own period: a 60 ms
+    schedule with rows at 0 .. T - 0.06 covers [0, T] and plays on a 20 ms grid, each row
+    at the three grid samples of its period; one row fewer leaves 60 ms uncovered."""
+    T = 1.2
+    t = np.arange(0.0, T - 0.06 + 1e-9, 0.06)  # 0 .. 1.14 s, 20 rows
+    sched = Schedule(t, 0.1 + np.arange(len(t)), np.zeros(len(t)))
+    grid = np.arange(0.0, T + 1e-9, 0.02)  # 61 samples
+    u = played_input(sched, grid, 0.15, "s.csv")  # L = 0.15 m
+    np.testing.assert_array_equal(u[:-1, 0], np.repeat(sched.v, 3))
+    assert u[-1, 0] == sched.v[-1]  # t = T (never applied under ZOH)
+    short = Schedule(t[:-1], sched.v[:-1], sched.delta[:-1])
+    with pytest.raises(Exception, match=r"covers 0.000..1.140 s .* lasts 0..1.200 s"):
+        played_input(short, grid, 0.15, "s.csv")
+
+
+def test_replay_of_a_60ms_schedule_on_the_kinematic_plant(tmp_path, cli):
+    """The issue's case: learn's 60 ms schedule of ellipse_robot (T = 28 s, rows to
+    27.96 s) replayed on the kinematic plant (20 ms control period) was refused."""
+    learn_scenario(config.load("ellipse_robot"), tmp_path / "s1.csv")
+    proc = cli("replay", str(tmp_path / "s1.csv"), "--plant", "kinematic", "--no-recording",
+               "--no-figures", "--out", str(tmp_path / "run"))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    with np.load(tmp_path / "run" / "trials.npz") as z:
+        u, t = z["input"][0], z["time"]
+    assert t[1] - t[0] == pytest.approx(0.02) and t[-1] == pytest.approx(28.0)
+    rows = load_schedule(tmp_path / "s1.csv").inputs(config.load("ellipse_robot").vehicle.wheelbase)
+    # 467 rows x 3 grid samples = 1401 = the grid's 1400 periods and its end sample
+    np.testing.assert_array_equal(u, np.repeat(rows, 3, axis=0))
