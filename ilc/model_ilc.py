@@ -29,7 +29,11 @@ Safeguards (`Safeguards`):
   the reference itself asks for more (a straight start is not capped).
 - trust region: a trial whose RMS error exceeds `reject_ratio` x the best so far is not
   learned from; the next trial goes back to the best trial's commands plus a step of half
-  the size (halved again each rejection, doubled back to 1 after an accepted trial).
+  the size (halved again each rejection, doubled back to 1 after an accepted trial, but
+  until a new best never past the step the last rejection left: else an accepted trial
+  that is no better doubles back to the rejected step, and the two alternate forever).
+  A trial rejected at `min_step` leaves no step to try: the law settles and replays the
+  best trial's commands from then on (`settled` says why; the run reports it).
 - weights: Q = diag(1, 1, q_theta) per sample, R = r_scale x (typical squared column norm of
   G) per channel, so that the step is scaled by the model's own gain on each channel.
 

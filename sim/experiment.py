@@ -294,9 +294,7 @@ def _safe_metrics(trial: TrialData) -> dict[str, float]:
     return trial_metrics(trial)
 
 
-def classify(
-    metrics: list[dict], tolerance: float, settled: str | None = None
-) -> tuple[str, str]:
+def classify(metrics: list[dict], tolerance: float, settled: str | None = None) -> tuple[str, str]:
     """The status rule in the module docstring; `settled`: why the law stopped learning
     (LearningLaw.settled), which a run that is not converged reports as "stalled"."""
     last = metrics[-1]

@@ -3,7 +3,7 @@
 The paper's authors play a learned (v, delta) schedule open loop on the JetRacer and
 measure the car with an overhead camera. The loop, one trial per turn:
 
-    learn SCENARIO --out s1.csv                      trial 1's schedule (the initial input)
+    learn SCENARIO --out s1.csv                      trial 1's schedule (the law's first)
     (the robot plays s1.csv, the camera logs log1.csv: t, x, y, theta)
     learn SCENARIO --trial log1.csv --out s2.csv     one update of the scenario's law
     (the robot plays s2.csv, ...)
@@ -16,12 +16,15 @@ same law run in the simulated loop, so a simulated run of it gives the trials th
 gives (tests/test_robot_loop.py drives the loop through files with the MuJoCo car standing
 in for the robot).
 
-What the law keeps between trials goes into a state file (`LoopState`, .npz): the
-scenario's fingerprint, the trial number, and the learned input u_k before the limits (the
-schedule sent to the robot is clipped to the car's limits; the law goes on from the
-unclipped u_k, as in the simulated loop). The state also holds the SHA-256 of the schedule
-it wrote and of every log it learned from, so a wrong schedule or a log fed twice is an
-error, not a silently wrong update.
+What the law keeps between trials goes into one versioned, hashed state file
+(`LoopState`, .npz): the scenario's fingerprint, the trial number, the learned input u_k
+before the limits (the schedule sent to the robot is clipped to the car's limits; the law
+goes on from the unclipped u_k, as in the simulated loop) and the law's own memory
+(`LearningLaw.memory`: an identified model and its data, the best trial, the step), which
+each turn gives back to the freshly built law. The state also holds the SHA-256 of the
+schedule it wrote and of every log it learned from, so a wrong schedule or a log fed twice
+is an error, not a silently wrong update. Schedule and state are written atomically, the
+state last (`commit`): a turn killed at any point is lost whole or kept whole.
 
 The log: a CSV with a header naming at least t, x, y, theta (s, m, m, rad; other columns
 ignored), t = 0 when the schedule starts, at the camera's own rate, frames may be missing.
