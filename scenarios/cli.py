@@ -29,6 +29,7 @@ COMMANDS = (
     "scenarios.cmd_view",
     "scenarios.cmd_learn",
     "scenarios.cmd_replay",
+    "scenarios.cmd_rehearse",
     "scenarios.cmd_validate",
     "scenarios.cmd_sweep",
     "scenarios.cmd_identify",

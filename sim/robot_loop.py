@@ -717,3 +717,124 @@ def with_schedule(prep, schedule_path: Path):
     entry = {"file": str(Path(schedule_path).resolve()), "sha256": sha256_file(schedule_path)}
     played = dataclasses.replace(prep, first_input=u, law=PlaysFirstInput(prep.law))
     return played, {"replayed_schedule": entry}
+
+
+# ---------------------------------------------------------------------------------------
+# Rehearsal: the robot's protocol end to end through files, a simulated car as the robot
+
+
+@dataclass(frozen=True)
+class FileLoop:
+    """The learning of a rehearsal, as the law of the robot's run: before each trial one
+    `learn` turn through files in `folder` (the scenario's law, built afresh, its state in
+    learn_state.npz), the schedule it wrote read back and played open loop on the robot's
+    control grid, the trial's measured pose written as the camera's log (`write_log`) for
+    the next turn. Files per turn k: schedule_k.csv, log_k.csv."""
+
+    scenario: Scenario
+    folder: Path
+    wheelbase: float  # m, the robot's: its schedule's (v, delta) -> omega
+    max_gap: float = MAX_GAP
+    _s: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    schedule = None  # no heading-sector gains of its own
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario.ilc.law} (through files)"
+
+    @property
+    def turns(self) -> tuple[LearnResult, ...]:
+        """What each `learn` turn did so far."""
+        return tuple(self._s.get("turns", ()))
+
+    def _turn(self, time: np.ndarray, log: Path | None) -> FeedforwardController:
+        k = len(self.turns) + 1
+        out = self.folder / f"schedule_{k}.csv"
+        res = learn_scenario(
+            self.scenario,
+            out,
+            trial_log=log,
+            state_path=self.folder / "learn_state.npz",
+            max_gap=self.max_gap,
+        )
+        self._s.setdefault("turns", []).append(res)
+        u = played_input(load_schedule(out), time, self.wheelbase, str(out))
+        return FeedforwardController(time, u)
+
+    def first_controller(
+        self, time: np.ndarray, first_input: np.ndarray, reference: np.ndarray
+    ) -> FeedforwardController:
+        del first_input, reference  # trial 1 is learn's first schedule
+        self.folder.mkdir(parents=True, exist_ok=True)
+        return self._turn(time, None)
+
+    def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
+        del reference
+        log = write_log(self.folder / f"log_{len(self.turns)}.csv", prev.time, prev.state)
+        return self._turn(prev.time, log)
+
+    def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+        return None
+
+    def memory(self) -> dict[str, np.ndarray]:
+        return {}  # it lives in the state file
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        raise RuntimeError("a rehearsal keeps its law's memory in its state file")
+
+    @property
+    def settled(self) -> str | None:
+        return self.turns[-1].settled if self.turns else None
+
+
+def rehearse(
+    scenario: Scenario,
+    robot: Scenario,
+    out: Path,
+    *,
+    recording: bool = True,
+    figures: bool = True,
+    force: bool = False,
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """`jetracer-ilc rehearse`: `robot.ilc.trials` turns of the file loop of `scenario`
+    (`FileLoop`, files in <out>/loop), each schedule played on the robot scenario's own
+    plant (its car, floor and camera), as `replay` plays it; the robot's trials are a run
+    directory at `out` as `run` writes it (recording, figures, summary.json, whose
+    `rehearsal` entry names the scenario and the folder). Returns the summary."""
+    from sim.references import build_reference, with_run_up
+    from sim.runner import execute, prepare
+
+    if robot.protocol.kind != "in_loop":
+        raise JetracerError("the robot scenario of a rehearsal plays in the loop (protocol.kind)")
+    t_learn, t_robot = (
+        with_run_up(build_reference(x.reference), x.reference.run_up).duration
+        for x in (scenario, robot)
+    )
+    if abs(t_learn - t_robot) > 1e-9:
+        raise JetracerError(
+            f"the robot's trial lasts {t_robot:g} s, the scenario's {t_learn:g} s: give the "
+            "robot scenario the same reference (duration, run-up)"
+        )
+    prep = prepare(robot)
+    loop = FileLoop(scenario, Path(out) / "loop", prep.vehicle.wheelbase)
+    extra = {"rehearsal": {"scenario": scenario.name, "law": scenario.ilc.law, "folder": "loop"}}
+    return execute(
+        dataclasses.replace(prep, law=loop),
+        out,
+        recording=recording,
+        figures=figures,
+        progress=progress,
+        extra=extra,
+        force=force,
+    )
+
+
+def rehearsal_overrides(trials: int | None) -> dict[str, object]:
+    """Scenario keys of the robot in a rehearsal: in the loop, `trials` turns (None: its
+    own ilc.trials)."""
+    over: dict[str, object] = {"protocol.kind": "in_loop"}
+    if trials is not None:
+        over["ilc.trials"] = trials
+    return over

@@ -234,3 +234,51 @@ def test_replay_of_a_60ms_schedule_on_the_kinematic_plant(tmp_path, cli):
     rows = load_schedule(tmp_path / "s1.csv").inputs(config.load("ellipse_robot").vehicle.wheelbase)
     # 467 rows x 3 grid samples = 1401 = the grid's 1400 periods and its end sample
     np.testing.assert_array_equal(u, np.repeat(rows, 3, axis=0))
+
+
+# ---------------------------------------------------------------------------------------
+# Rehearsal before the lab (issue 23 item 5)
+
+
+def test_rehearse_equals_the_turns_done_by_hand(tmp_path):
+    """`rehearse` on the nominal car (ellipse_robot's own car as the robot, T = 12 s) is
+    the turns a user does with `learn` and `replay`, the camera's log written from each
+    replay's measured pose: the same schedules, logs and trials, bit for bit."""
+    from scenarios.cli import main
+
+    robot = tmp_path / "robot.toml"
+    robot.write_text('base = "ellipse_robot"\nname = "robot"\n[reference]\nduration = 12.0\n')
+    short = ["--set", "reference.duration=12"]
+    off = ["--no-recording", "--no-figures"]
+    assert main(["rehearse", "ellipse_robot", *short, "--robot", str(robot), "--trials", "3",
+                 "--out", str(tmp_path / "reh"), *off]) == 0  # fmt: skip
+    hand = tmp_path / "hand"
+    hand.mkdir()
+    log: list[str] = []
+    for k in range(1, 4):
+        sched = hand / f"schedule_{k}.csv"
+        assert main(["learn", "ellipse_robot", *short, *log, "--out", str(sched)]) == 0
+        run = hand / f"run_{k}"
+        assert main(["replay", str(sched), "--scenario", str(robot), "--out", str(run), *off]) == 0
+        with np.load(run / "trials.npz") as z:
+            state, time_ = z["state"][0], z["time"]
+        with np.load(tmp_path / "reh" / "trials.npz") as z:
+            np.testing.assert_array_equal(z["state"][k - 1], state)
+        loop = tmp_path / "reh" / "loop"
+        assert (loop / sched.name).read_bytes() == sched.read_bytes()
+        if k < 3:
+            write_log(hand / f"log_{k}.csv", time_, state)
+            assert (loop / f"log_{k}.csv").read_bytes() == (hand / f"log_{k}.csv").read_bytes()
+            log = ["--trial", str(hand / f"log_{k}.csv")]
+
+
+def test_rehearse_refuses_a_robot_with_another_trial(tmp_path, cli):
+    """A robot scenario whose trial lasts otherwise cannot play the schedules: one line,
+    exit 2, no run directory."""
+    robot = tmp_path / "robot.toml"
+    robot.write_text('base = "ellipse_robot"\nname = "robot"\n[reference]\nduration = 12.0\n')
+    proc = cli("rehearse", "ellipse_robot", "--robot", str(robot), "--trials", "2",
+               "--out", str(tmp_path / "reh"))  # fmt: skip
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "lasts 12 s, the scenario's 28 s" in proc.stderr
+    assert not (tmp_path / "reh").exists()
