@@ -522,6 +522,11 @@ def learn(
                 or state.learned.shape != (len(time), 2)
             ):
                 raise JetracerError(f"state file {state_path} has another control grid")
+            if out.is_file() and sha256_file(out) in (state.schedule_sha, *state.logs):
+                raise JetracerError(
+                    f"--out {out} holds the schedule of trial {state.trial} or a log this loop "
+                    "learned from; writing it would overwrite that record: choose another --out"
+                )
             law.restore(state.memory)
             k_prev, u_prev, logs = state.trial, state.learned, state.logs
             played_shas = (*state.played, state.schedule_sha)

@@ -67,6 +67,18 @@ def test_output_equal_to_an_input_is_refused(tmp_path, cli, paths):
     assert _snapshot(tmp_path) == before
 
 
+def test_output_over_the_played_schedule_is_refused(tmp_path, cli):
+    """Without --schedule, --out naming the schedule the state says was played (the lab's
+    record of trial 1) is refused too: the state knows its SHA-256."""
+    _start(tmp_path)
+    before = _snapshot(tmp_path)
+    proc = cli("learn", "ellipse_slow", "--trial", str(tmp_path / "log1.csv"),
+               "--out", str(tmp_path / "s1.csv"))  # fmt: skip
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "holds the schedule of trial 1" in proc.stderr
+    assert _snapshot(tmp_path) == before
+
+
 def _state_of(folder):
     s = LoopState.load(folder / "learn_state.npz")
     return s.trial, s.learned.tobytes(), s.schedule_sha, s.logs
