@@ -195,3 +195,32 @@ def test_edited_or_old_state_is_refused(tmp_path):
     with pytest.raises(JetracerError, match="another scenario"):
         learn_scenario(config.load("ellipse_slow", {"ilc.law": "p"}), tmp_path / "s2.csv",
                        trial_log=log)  # fmt: skip
+
+
+def test_memory_of_a_model_that_gains_a_field_round_trips():
+    """ilc.memory stores a dataclass field by field: a lag model with a field added later
+    (a steering trim, say) round-trips, and a memory written before the field existed
+    restores the others and leaves it at the restoring law's value."""
+    from dataclasses import dataclass
+
+    from ilc.lag import LagModel
+    from ilc.memory import digest, pack, unpack_onto
+
+    @dataclass(frozen=True)
+    class TrimmedLag:
+        tau_v: float = 0.0
+        trim: float = 0.0  # rad
+        wheelbase: float = 0.15
+        gains: tuple[float, ...] = (1.0, 1.0)
+
+    car = TrimmedLag(0.24, -0.03, 0.16, (0.9, 1.1))
+    mem = pack("model", car)
+    assert unpack_onto(TrimmedLag(), mem, "model") == car
+    old = {k: v for k, v in mem.items() if k != "model.trim"}
+    assert unpack_onto(TrimmedLag(trim=0.01), old, "model") == TrimmedLag(0.24, 0.01, 0.16,
+                                                                         (0.9, 1.1))  # fmt: skip
+    lag = LagModel(0.24, 0.01, 0.03, 0.98)
+    assert unpack_onto(LagModel(), pack("model", lag), "model") == lag
+    # the hash sees every bit: the last bit of one float flipped changes it
+    bumped = dict(mem, **{"model.tau_v": np.nextafter(mem["model.tau_v"], 1.0)})
+    assert digest(bumped) != digest(mem) and digest(dict(mem)) == digest(mem)
