@@ -153,24 +153,23 @@ def test_a_fresh_law_without_its_memory_learns_otherwise(tmp_path):
     assert np.max(np.abs(a - b)) > 2e-5
 
 
-@pytest.mark.parametrize(
-    ("damage", "match"),
-    [
-        (lambda b: b"not a zip file", "is not a learn state"),
-        (lambda b: b[: len(b) // 2], "is not a learn state"),  # torn: half written
-        (lambda b: b"PK\x03\x04" + b"\x00" * 64, "is not a learn state"),
-    ],
-)
-def test_damaged_state_is_refused_in_one_line(tmp_path, cli, damage, match):
+def test_damaged_state_is_refused_in_one_line(tmp_path, cli):
+    """Issue 28: a corrupt --state gave a 42-line traceback."""
     scenario = config.load("ellipse_slow")
     learn_scenario(scenario, tmp_path / "s1.csv")
     st = tmp_path / "learn_state.npz"
-    st.write_bytes(damage(st.read_bytes()))
+    good = st.read_bytes()
     log = tmp_path / "log1.csv"
     write_log(log, [0.0, 14.0, 28.0], np.zeros((3, 3)))
+    st.write_bytes(b"not a zip file")
     proc = cli("learn", "ellipse_slow", "--trial", str(log), "--out", str(tmp_path / "s2.csv"))
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert match in proc.stderr and not (tmp_path / "s2.csv").exists()
+    assert "is not a learn state" in proc.stderr and not (tmp_path / "s2.csv").exists()
+    for damaged in (good[: len(good) // 2], b"PK\x03\x04" + b"\x00" * 64):  # torn; a zip head
+        st.write_bytes(damaged)
+        with pytest.raises(JetracerError, match="is not a learn state"):
+            learn_scenario(scenario, tmp_path / "s2.csv", trial_log=log)
+        assert not (tmp_path / "s2.csv").exists()
 
 
 def test_edited_or_old_state_is_refused(tmp_path):

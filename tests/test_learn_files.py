@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from ilc.errors import JetracerError
 from sim import config
 from sim.robot_loop import (
     LoopState,
@@ -44,26 +45,40 @@ def _snapshot(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
 
 
+def test_output_equal_to_an_input_is_refused_on_the_cli(tmp_path, cli):
+    """`learn ... --trial log.csv --out log.csv` (issue 28): the lab's logged trial is
+    not overwritten by the next schedule: one line, exit 2, every file as it was."""
+    _start(tmp_path)
+    before = _snapshot(tmp_path)
+    log = str(tmp_path / "log1.csv")
+    proc = cli("learn", "ellipse_slow", "--trial", log, "--out", log)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "would overwrite that input" in proc.stderr
+    assert _snapshot(tmp_path) == before
+
+
 @pytest.mark.parametrize(
-    "paths",
+    ("out", "state", "played", "match"),
     [
-        ("--trial", "log1.csv", "--out", "log1.csv"),
-        ("--trial", "log1.csv", "--schedule", "s1.csv", "--out", "s1.csv"),
-        ("--trial", "log1.csv", "--out", "s2.csv", "--state", "log1.csv"),
-        ("--trial", "log1.csv", "--out", "learn_state.npz"),
-        ("--trial", "log1.csv", "--out", "./sub/../log1.csv"),  # the same file, spelt otherwise
+        ("s1.csv", None, "s1.csv", "--out .* is the --schedule input"),
+        ("s2.csv", "log1.csv", None, "the state file .* is the --trial input"),
+        ("learn_state.npz", None, None, "is the state file"),
+        ("sub/../log1.csv", None, None, "--out .* is the --trial input"),  # spelt otherwise
     ],
 )
-def test_output_equal_to_an_input_is_refused(tmp_path, cli, paths):
-    """The lab's logged trial (or the schedule that was played, or the state) is never
-    overwritten by the next schedule: one line, exit 2, every file as it was."""
+def test_output_equal_to_an_input_is_refused(tmp_path, out, state, played, match):
+    """The schedule that was played and the state are inputs too; nothing is written."""
     _start(tmp_path)
     (tmp_path / "sub").mkdir()
     before = _snapshot(tmp_path)
-    args = [str(tmp_path / p) if p.endswith((".csv", ".npz")) else p for p in paths]
-    proc = cli("learn", "ellipse_slow", *args)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "overwrite" in proc.stderr or "is the state file" in proc.stderr
+    with pytest.raises(JetracerError, match=match):
+        learn_scenario(
+            config.load("ellipse_slow"),
+            tmp_path / out,
+            trial_log=tmp_path / "log1.csv",
+            played=None if played is None else tmp_path / played,
+            state_path=None if state is None else tmp_path / state,
+        )
     assert _snapshot(tmp_path) == before
 
 
