@@ -3,6 +3,7 @@ reduction, infeasibility, and the numpy re-check of every returned point."""
 
 import numpy as np
 import pytest
+from lmi_rebuild import eq17, lemma3_psi, rel_max_eig
 
 from ilc.certificate import certify_process, frequency_test
 from ilc.errors import JetracerError
@@ -11,8 +12,6 @@ from ilc.lmi import (
     MARGIN_TOL,
     DLRPPlant,
     ilc_vertices,
-    lemma2_matrix,
-    lemma3_matrix,
     synthesize,
 )
 
@@ -80,20 +79,38 @@ def test_random_dlrps_lemma3_feasible_where_lemma2_is_and_gains_pass_lemma1():
 
 
 def test_returned_point_passes_numpy_recheck():
-    # docs/theory.md §11: 'optimal' is not proof; recompute LMI (17) from the returned Y, Z, N, M.
-    vs = _random_dlrp(0)
-    r = synthesize(vs, lemma=2)
+    # docs/theory.md §11: 'optimal' is not proof. Recompute LMI (17) and Lemma 3's matrix
+    # from the returned variables with the independent numpy rebuild of docs/theory.md §4
+    # (tests/lmi_rebuild.py; not ilc.lmi's own lemma2_matrix / lemma3_matrix): <= 0 to the
+    # solver's accuracy (1e-8 relative), and the largest eigenvalue the synthesis reports.
+    # An ILC process (eq. 7-13) with At != 0 and Ct (2 x 3) != I, rank Ct Bt = p = 2.
+    rng = np.random.default_rng(3)
+    vs = [
+        (
+            0.5 * rng.standard_normal((3, 3)),
+            rng.standard_normal((3, 2)),
+            rng.standard_normal((2, 3)),
+        )
+    ]
+    r = synthesize([DLRPPlant.from_ilc(*v) for v in vs], lemma=2)
     d = r.lyapunov
-    for v in vs:
-        L = lemma2_matrix(v, d["Y"], d["Z"], d["N"], d["M"])
-        assert np.linalg.eigvalsh((L + L.T) / 2).max() < 0.0
+    tops = [rel_max_eig(eq17(*v, d["Y"], d["Z"], d["N"], d["M"])) for v in vs]
+    assert max(tops) <= 1e-8
+    assert abs(max(tops) - r.lmi_max_eig) <= 1e-13
     np.testing.assert_allclose(r.K1, d["N"] @ np.linalg.inv(d["Y"]), atol=1e-12)
     np.testing.assert_allclose(r.K2, d["M"] @ np.linalg.inv(d["Z"]), atol=1e-12)
-    r3 = synthesize(vs, lemma=3)
+    r3 = synthesize([DLRPPlant.from_ilc(*v) for v in vs], lemma=3)
     d3 = r3.lyapunov
-    for j, v in enumerate(vs):
-        P = lemma3_matrix(v, d3[f"Y{j}"], d3[f"Z{j}"], d3["GY"], d3["GZ"], d3["N"], d3["M"], r3.eps)
-        assert np.linalg.eigvalsh((P + P.T) / 2).max() < 0.0
+    tops = [
+        rel_max_eig(
+            lemma3_psi(*v, d3[f"Y{j}"], d3[f"Z{j}"], d3["GY"], d3["GZ"], d3["N"], d3["M"], r3.eps)
+        )
+        for j, v in enumerate(vs)
+    ]
+    assert max(tops) <= 1e-8
+    assert abs(max(tops) - r3.lmi_max_eig) <= 1e-13
+    # the recheck can fail: the same point learning away from the reference (M -> -M)
+    assert rel_max_eig(eq17(*vs[0], d["Y"], d["Z"], d["N"], -d["M"])) > 1e-4
 
 
 @pytest.mark.parametrize("lemma", [2, 3])

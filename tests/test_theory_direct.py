@@ -1,12 +1,14 @@
 """Direct checks of the pieces of the law against hand-computed values: the sector switch
 (`sector_index`, boundaries and wrap-around), the current-trial K1 term and the D-term
-derivative of eq. (28), and LMI (17) rebuilt here from the paper's printed blocks (not with
-the synthesis' own matrix builders) at the point the synthesis returns."""
+derivative of eq. (28), and LMI (17) rebuilt from the paper's printed blocks
+(tests/lmi_rebuild.py, not the synthesis' own matrix builders) at the point the synthesis
+returns for the paper's plant."""
 
 import math
 
 import numpy as np
 import pytest
+from lmi_rebuild import eq17
 
 from ilc.lmi import CHECK_TOL, DLRPPlant, synthesize
 from ilc.model import b_matrix
@@ -137,25 +139,8 @@ def test_reported_sector_is_the_one_the_controller_used():
         np.testing.assert_allclose(ctrl(0.0, x), K1[s] @ x, atol=0, rtol=0)
 
 
-# -- LMI (17) of Lemma 2, from the paper's printed blocks -------------------------------
-
-
-def _eq17(At, Bt, Ct, Y, Z, N, M) -> np.ndarray:
-    """LMI (17) exactly as printed (paper Sec. 3, Lemma 2) for the ILC process (At, Bt, Ct):
-
-    [ Y At' + At Y + N' Bt' + Bt N     Bt M            -(Ct At Y + Ct Bt N)' ]
-    [ M' Bt'                           -Z              (Z - Ct Bt M)'        ]
-    [ -(Ct At Y + Ct Bt N)             Z - Ct Bt M     -Z                    ]
-    """
-    c31 = -(Ct @ At @ Y + Ct @ Bt @ N)
-    c32 = Z - Ct @ Bt @ M
-    return np.block(
-        [
-            [Y @ At.T + At @ Y + N.T @ Bt.T + Bt @ N, Bt @ M, c31.T],
-            [M.T @ Bt.T, -Z, c32.T],
-            [c31, c32, -Z],
-        ]
-    )
+# -- LMI (17) of Lemma 2, from the paper's printed blocks (docs/theory.md §4; rebuilt in
+# tests/lmi_rebuild.py, where At != 0 and Ct != I are covered too: test_theory_rebuild.py)
 
 
 @pytest.mark.parametrize("theta", [PI / 4, 3 * PI / 4, 5 * PI / 4, 7 * PI / 4])
@@ -167,7 +152,7 @@ def test_paper_plant_point_satisfies_printed_lmi17(theta):
     At, Bt, Ct = np.zeros((3, 3)), b_matrix(theta), np.eye(3)
     r = synthesize([DLRPPlant.from_ilc(At, Bt, Ct)], lemma=2)
     d = r.lyapunov
-    L = _eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], d["M"])
+    L = eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], d["M"])
     np.testing.assert_allclose(L, L.T, atol=1e-12)  # (17) is symmetric as printed
     scale = np.abs(L).max()
     assert np.linalg.eigvalsh(L).max() <= CHECK_TOL * scale
@@ -176,7 +161,7 @@ def test_paper_plant_point_satisfies_printed_lmi17(theta):
     np.testing.assert_allclose(r.K2 @ d["Z"], d["M"], atol=1e-9)  # K2 = M Z^-1
     # The check can fail: the same point with the learning gain's sign flipped (M -> -M,
     # K2 -> -K2, learning away from the reference) violates (17) clearly.
-    bad = _eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], -d["M"])
+    bad = eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], -d["M"])
     assert np.linalg.eigvalsh(bad).max() > 1e-2 * scale
 
 
@@ -187,7 +172,7 @@ def test_paper_polytope_point_satisfies_printed_lmi17_at_every_vertex():
     r = synthesize([DLRPPlant.from_ilc(*v) for v in vertices], lemma=2)
     d = r.lyapunov
     for At, Bt, Ct in vertices:
-        L = _eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], d["M"])
+        L = eq17(At, Bt, Ct, d["Y"], d["Z"], d["N"], d["M"])
         assert np.linalg.eigvalsh((L + L.T) / 2).max() <= CHECK_TOL * np.abs(L).max()
     # NOTES/paper: the polytope design has zero position gains (only the heading row acts)
     np.testing.assert_allclose(r.K1[:, :2], 0.0, atol=1e-6)
