@@ -2,29 +2,47 @@
 strings and the files a command reads (waypoint CSVs, summary.json, trials files). The
 contract, for every input hypothesis draws: a JetracerError of one line (the CLI prints it
 and exits 2, nothing written), or a valid result; never another exception (a traceback).
-Derandomized (the same examples on every machine), so a failure reproduces."""
+A scenario the reader accepts is valid when every value lies inside the bounds the user is
+promised in docs/reliability.md (tests/doc_bounds.py reads them from there, not from the
+code's own `bounds_table()`).
+
+Seeded: every test draws from hypothesis' generator seeded with FUZZ_SEED, so CI runs the
+same examples on every machine and a failure reproduces from the log alone (no example
+database: nothing is written into the working folder). The seed is fixed rather than
+derived from each test's source (hypothesis' `derandomize`) so that it is one number,
+written here, that a user can change: `JETRACER_FUZZ_SEED=<n> pytest tests/test_fuzz.py`
+draws a fresh set of examples under the same contract."""
 
 from __future__ import annotations
 
 import math
+import os
 import string
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from doc_bounds import check as check_documented
+from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from ilc.errors import JetracerError
-from sim import bounds, config
+from sim import config
 from sim.references import waypoints
 from sim.rundir import load_summary, load_trials
 
-FUZZ = settings(
+#: the seed of every example drawn here (module docstring); JETRACER_FUZZ_SEED overrides it.
+FUZZ_SEED = int(os.environ.get("JETRACER_FUZZ_SEED", "28"))
+_SETTINGS = settings(
     max_examples=150,
     database=None,  # nothing written into the working folder
     deadline=None,
-    derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
+
+
+def fuzz(test):
+    """150 examples drawn from the generator seeded with FUZZ_SEED."""
+    return seed(FUZZ_SEED)(_SETTINGS(test))
+
 
 # every scenario key (from the schema itself, so a new key is attacked too)
 KEYS = [k for k, *_ in config.key_table() if "[]" not in k]
@@ -52,16 +70,12 @@ def _one_line(exc: JetracerError) -> None:
 
 
 def _within_bounds(s: config.Scenario) -> None:
-    d = s.to_dict()
-    for key, b in config.bounds_table().items():
-        section, _, name = key.partition(".")
-        value = d.get(section, {}).get(name) if name else d.get(section)
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            assert b.lo <= value <= b.hi, (key, value)
-    bounds.check_name(s.name)
+    """Every documented value of an accepted scenario inside its documented bound (nested
+    ilc.options entries and list entries included) and its name a name."""
+    check_documented(s.to_dict())
 
 
-@FUZZ
+@fuzz
 @given(st.dictionaries(st.sampled_from(KEYS), values, min_size=1, max_size=4))
 def test_scenario_overrides_are_refused_in_one_line_or_valid(overrides):
     try:
@@ -72,7 +86,7 @@ def test_scenario_overrides_are_refused_in_one_line_or_valid(overrides):
     _within_bounds(s)
 
 
-@FUZZ
+@fuzz
 @given(st.text(alphabet=string.printable + "\x00é∞", max_size=60))
 def test_set_strings_are_refused_in_one_line_or_valid(text):
     try:
@@ -84,7 +98,7 @@ def test_set_strings_are_refused_in_one_line_or_valid(text):
     _within_bounds(s)
 
 
-@FUZZ
+@fuzz
 @given(st.binary(max_size=400) | st.text(alphabet="0123456789.,-einfa \n", max_size=300))
 def test_waypoint_files_are_refused_in_one_line_or_read(tmp_path_factory, data):
     path = tmp_path_factory.mktemp("wp") / "w.csv"
@@ -98,7 +112,7 @@ def test_waypoint_files_are_refused_in_one_line_or_read(tmp_path_factory, data):
     assert math.isfinite(ref.duration) and np.all(np.isfinite(pos))
 
 
-@FUZZ
+@fuzz
 @given(st.binary(max_size=300) | st.sampled_from([b"{}", b"[]", b"null", b'{"status": 1}']))
 def test_summary_files_are_refused_in_one_line_or_read(tmp_path_factory, data):
     run = tmp_path_factory.mktemp("run")
@@ -109,7 +123,7 @@ def test_summary_files_are_refused_in_one_line_or_read(tmp_path_factory, data):
         _one_line(exc)
 
 
-@FUZZ
+@fuzz
 @given(st.binary(max_size=300), st.integers(0, 2000))
 def test_trials_files_are_refused_in_one_line_or_read(tmp_path_factory, data, cut):
     run = tmp_path_factory.mktemp("run")
