@@ -1,0 +1,194 @@
+"""The lab in simulation: the MuJoCo JetRacer with an ArUco marker on its roof, reference
+markers on the floor and an overhead pinhole camera, rendered headless.
+
+The model is sim/models/jetracer.xml edited with mujoco.MjSpec (the file is not changed):
+thin textured plates (visual only: contype = conaffinity = 0, so the physics is the car's)
+and one camera. Plates add no joint, so the MuJoCo plant's qpos renders as is: the plant
+drives the car, its qpos at each frame is copied into this model and drawn.
+
+Rendering needs an OpenGL context: MUJOCO_GL=egl (libEGL and a GPU or Mesa's software
+EGL) or MUJOCO_GL=osmesa (libosmesa6). `gl_available()` says whether one works.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from carlab.aruco_logger import Camera, CarMarker, Marker, Rig, cv2_module
+
+DICTIONARY = "DICT_4X4_50"
+CAR_MARKER_ID = 0
+#: the marker is 4 x 4 bits plus a black border bit each side: 6 cells; the plate carries a
+#: white quiet zone of one cell around it: 8 cells
+CELLS, PLATE_CELLS = 6, 8
+#: roof of the shell: its box top at z = 0.04 + 0.03 m in the chassis frame (jetracer.xml)
+ROOF_Z = 0.07
+PLATE_HALF_THICKNESS = 1e-4  # m: thin plates, their top 0.1 mm above what they lie on
+
+
+def default_references() -> tuple[Marker, ...]:
+    """Four 0.2 m floor markers (ids 1-4) outside the ellipse_robot path (|x| <= 1.86,
+    |y| <= 1.24 m, plus the car's half length), inside the camera's view."""
+    return tuple(
+        Marker(i + 1, x, y, 0.0, 0.2)
+        for i, (x, y) in enumerate([(-1.95, 1.45), (1.95, 1.45), (1.95, -1.45), (-1.95, -1.45)])
+    )
+
+
+@dataclass(frozen=True)
+class LabCamera:
+    """An overhead camera at (0, 0, height) m looking straight down, image x along the
+    floor's x axis; width x height px; fovy deg, by default the smallest that sees the
+    floor rectangle |x| <= half_x, |y| <= half_y (m)."""
+
+    height: float = 2.0
+    width: int = 640
+    height_px: int = 480
+    half_x: float = 2.15
+    half_y: float = 1.65
+    marker_size: float = 0.08  # m, the black square on the car's roof
+    references: tuple[Marker, ...] = field(default_factory=default_references)
+
+    @property
+    def fovy(self) -> float:
+        half = max(self.half_y, self.half_x * self.height_px / self.width)
+        return 2.0 * math.degrees(math.atan(half / self.height))
+
+    def K(self) -> np.ndarray:
+        """Pinhole intrinsics of MuJoCo's camera in OpenCV's pixel convention (pixel i's
+        centre at i: the principal point at (w - 1) / 2, (h - 1) / 2)."""
+        f = 0.5 * self.height_px / math.tan(math.radians(self.fovy) / 2)
+        return np.array(
+            [[f, 0, (self.width - 1) / 2], [0, f, (self.height_px - 1) / 2], [0, 0, 1.0]]
+        )
+
+
+def marker_image(marker_id: int, cell_px: int = 32) -> np.ndarray:
+    """The marker with its white quiet zone, uint8 (8 cells)^2, from OpenCV's dictionary."""
+    cv2 = cv2_module()
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY))
+    img = cv2.aruco.generateImageMarker(d, marker_id, CELLS * cell_px)
+    return cv2.copyMakeBorder(
+        img, cell_px, cell_px, cell_px, cell_px, cv2.BORDER_CONSTANT, value=255
+    )
+
+
+def lab_model(cam: LabCamera):
+    """The car, its roof marker, the floor markers and the camera "overhead" (MjModel)."""
+    import mujoco
+
+    from sim.params import DEFAULT_MODEL_PATH
+
+    spec = mujoco.MjSpec.from_file(str(DEFAULT_MODEL_PATH))
+
+    def plate(body, name: str, marker_id: int, pos, size: float, yaw: float = 0.0) -> None:
+        img = marker_image(marker_id)
+        tex = spec.add_texture()
+        tex.name, tex.type = name, mujoco.mjtTexture.mjTEXTURE_2D
+        tex.width, tex.height, tex.nchannel = img.shape[1], img.shape[0], 3
+        tex.data = np.repeat(img[:, :, None], 3, axis=2).tobytes()
+        mat = spec.add_material()
+        mat.name = name
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+        mat.specular, mat.shininess, mat.reflectance = 0.0, 0.0, 0.0
+        g = body.add_geom()
+        g.name, g.type, g.material = name, mujoco.mjtGeom.mjGEOM_BOX, name
+        half = size * PLATE_CELLS / CELLS / 2
+        g.size = [half, half, PLATE_HALF_THICKNESS]
+        g.pos = pos
+        g.quat = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        g.contype, g.conaffinity, g.group = 0, 0, 1
+        g.mass = 0.0
+        g.density = 0.0
+
+    # the texture's top edge lies along the plate's +y: the marker's x axis (top-left ->
+    # top-right) along the chassis' x, the car's heading (car_marker.yaw = 0)
+    plate(spec.body("chassis"), "car_marker", CAR_MARKER_ID,
+          [0.0, 0.0, ROOF_Z + PLATE_HALF_THICKNESS], cam.marker_size)  # fmt: skip
+    for r in cam.references:
+        plate(spec.worldbody, f"ref_{r.id}", r.id, [r.x, r.y, PLATE_HALF_THICKNESS], r.size, r.yaw)
+    c = spec.worldbody.add_camera()
+    c.name, c.pos, c.fovy = "overhead", [0.0, 0.0, cam.height], cam.fovy
+    spec.visual.global_.offwidth = max(cam.width, 640)
+    spec.visual.global_.offheight = max(cam.height_px, 480)
+    return spec.compile()
+
+
+def lab_rig(cam: LabCamera, marker_height: float) -> Rig:
+    """The rig file of the simulated lab: the camera's exact intrinsics (no distortion),
+    the car's marker 0.075 m ahead of the rear axle (the chassis origin is mid-wheelbase,
+    jetracer.xml) at marker_height m above the floor."""
+    return Rig(
+        Camera("pinhole", cam.K(), np.zeros(5), cam.width, cam.height_px),
+        DICTIONARY,
+        CarMarker(CAR_MARKER_ID, cam.marker_size, marker_height, (-0.075, 0.0), 0.0),
+        cam.references,
+    )
+
+
+class Renderer:
+    """Gray frames of the overhead camera for given qpos (the plant's model layout)."""
+
+    def __init__(self, cam: LabCamera) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.model = lab_model(cam)
+        self.data = mujoco.MjData(self.model)
+        self._r = mujoco.Renderer(self.model, cam.height_px, cam.width)
+        self._plate = self.model.geom("car_marker").id
+
+    def frame(self, qpos: np.ndarray) -> np.ndarray:
+        self.data.qpos[:] = qpos
+        self._mj.mj_forward(self.model, self.data)
+        self._r.update_scene(self.data, camera="overhead")
+        rgb = self._r.render()
+        return (rgb @ np.array([0.299, 0.587, 0.114])).round().astype(np.uint8)
+
+    def marker_height(self, qpos: np.ndarray) -> float:
+        """Height (m) of the roof marker's surface over the floor at qpos."""
+        self.data.qpos[:] = qpos
+        self._mj.mj_kinematics(self.model, self.data)
+        return float(self.data.geom_xpos[self._plate][2] + PLATE_HALF_THICKNESS)
+
+    def close(self) -> None:
+        self._r.close()
+
+
+def gl_available() -> str | None:
+    """None if MuJoCo can render offscreen here, else why not (one line)."""
+    try:
+        import mujoco
+
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+        r = mujoco.Renderer(m, 8, 8)
+        r.render()
+        r.close()
+    except Exception as exc:  # noqa: BLE001 - any GL failure means: no rendering here
+        return f"no OpenGL for MuJoCo (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {exc}"
+    return None
+
+
+def simulated_trial(scenario, first_input: np.ndarray | None = None):
+    """One trial of the scenario's MuJoCo car playing an input open loop (default: the
+    scenario's trial-1 input): (time (S,) s, qpos (S, nq), true pose (S, 3) of the rear
+    axle as the plant reports it)."""
+    from sim import build
+    from sim.references import build_reference, time_grid
+    from sim.references import first_input as u1_of
+
+    ref = build_reference(scenario.reference)
+    samples = ref.sample(time_grid(ref.duration, scenario.plant.control_period))
+    u = u1_of(scenario.initial_input, samples) if first_input is None else first_input
+    plant = build.true_plant(scenario)
+    res = plant.reset(samples.state[0], trial=1)
+    qpos, pose = [plant.data.qpos.copy()], [res.pose]
+    for j in range(len(samples.time) - 1):
+        res = plant.step(u[j])
+        qpos.append(plant.data.qpos.copy())
+        pose.append(res.pose)
+    return samples.time, np.array(qpos), np.array(pose)
