@@ -336,6 +336,11 @@ def marker_from_corners(rig: Rig, floor: Floor, corners_px: np.ndarray) -> tuple
 #: the refinement's top view of the marker: PX_PER_CELL px a cell (the marker is 6 cells),
 #: the view 12 cells wide around the first estimate (the plate is 8)
 PX_PER_CELL, VIEW_CELLS = 6, 12
+#: A frame where the detector misses the marker is fitted from the last two poses if the
+#: last is at most TRACK_GAP s old, and kept if the fit's correlation is at least
+#: TRACK_MIN_CORRELATION (documented choices: the fits of detected markers on the rendered
+#: frames correlate at 0.95-0.99, docs/lab_programs.md)
+TRACK_GAP, TRACK_MIN_CORRELATION = 0.2, 0.9
 #: ECC's Gaussian smoothing of both images, top-view px (odd)
 GAUSS_FILTER = 5
 
@@ -363,7 +368,8 @@ class Refiner:
         self.grid = (np.mgrid[0:n, 0:n][::-1].reshape(2, -1).T - (n - 1) / 2) * self.res
 
     def __call__(self, image: np.ndarray, centre: np.ndarray, psi: float):
-        """(centre (2,), heading) refined, or None where ECC does not converge."""
+        """(centre (2,), heading, correlation of the fit in [-1, 1]) refined, or None where
+        ECC does not converge."""
         cv2, cam = self.cv2, self.rig.camera
         n, r = self.n, self.res
         # top-view pixel (j, i) -> plane point (x0 + j r, y0 - i r): rows run towards -y
@@ -392,14 +398,14 @@ class Refiner:
         warp = np.array([[c, s, tj], [-s, c, ti]], np.float32)
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-6)
         try:
-            _, warp = cv2.findTransformECC(
+            rho, warp = cv2.findTransformECC(
                 template, view, warp, cv2.MOTION_EUCLIDEAN, crit, None, GAUSS_FILTER
             )
         except cv2.error:
             return None
         j, i = warp @ np.array([uc, uc, 1.0])
         psi = math.atan2(-warp[1, 0], warp[0, 0]) + k * math.pi / 2
-        return np.array([x0 + j * r, y0 - i * r]), psi
+        return np.array([x0 + j * r, y0 - i * r]), psi, float(rho)
 
 
 def axle_pose(rig: Rig, centre: np.ndarray, psi: float) -> np.ndarray:
@@ -416,7 +422,9 @@ class Logger:
     """Frames in, poses out: the floor from the first rig.floor_frames frames (held back
     until then), then the car's pose in every frame where its marker is found; with
     `refine` (default) the marker's pose is fitted by `Refiner`, else taken from its
-    corners. A frame whose refinement does not converge is left out, as a lost frame."""
+    corners. With `refine`, a frame where the detector misses the marker is fitted from
+    the pose the last two frames predict (TRACK_GAP, TRACK_MIN_CORRELATION). A frame
+    without a converged fit is left out, as a lost frame."""
 
     def __init__(self, rig: Rig, refine: bool = True) -> None:
         self.rig, self.refine = rig, refine
@@ -425,6 +433,8 @@ class Logger:
         self._refiner: Refiner | None = None
         self._held: list[tuple[float, np.ndarray, dict[int, np.ndarray]]] = []
         self.lost = 0  # frames without the car's pose
+        self.tracked = 0  # frames with a pose where the detector missed the marker
+        self._last: list[tuple[float, np.ndarray, float]] = []  # last two (t, centre, psi)
 
     def _check_size(self, image: np.ndarray) -> None:
         h, w = image.shape[:2]
@@ -458,16 +468,31 @@ class Logger:
     def _rows(self, frames) -> list[tuple[float, np.ndarray]]:
         cid, out = self.rig.car.id, []
         for t, image, det in frames:
-            pose = None
+            fit = None
             if cid in det:
                 centre, psi = marker_from_corners(self.rig, self.floor, det[cid])
-                fit = self._refiner(image, centre, psi) if self.refine else (centre, psi)
-                pose = None if fit is None else axle_pose(self.rig, *fit)
-            if pose is None:
+                fit = self._refiner(image, centre, psi) if self.refine else (centre, psi, 1.0)
+            elif self.refine and self._last and t - self._last[-1][0] <= TRACK_GAP:
+                # not detected: fitted from where the last frames put it (constant velocity)
+                fit = self._refiner(image, *self._predict(t))
+                if fit is not None and fit[2] < TRACK_MIN_CORRELATION:
+                    fit = None
+                self.tracked += fit is not None
+            if fit is None:
                 self.lost += 1
-            else:
-                out.append((t, pose))
+                continue
+            self._last = [*self._last[-1:], (t, fit[0], fit[1])]
+            out.append((t, axle_pose(self.rig, fit[0], fit[1])))
         return out
+
+    def _predict(self, t: float) -> tuple[np.ndarray, float]:
+        (t1, c1, p1) = self._last[-1]
+        if len(self._last) < 2:
+            return c1, p1
+        (t0, c0, p0) = self._last[0]
+        a = (t - t1) / (t1 - t0)
+        dp = math.atan2(math.sin(p1 - p0), math.cos(p1 - p0))
+        return c1 + a * (c1 - c0), p1 + a * dp
 
 
 def write_log(path: Path, rows: list[tuple[float, np.ndarray]]) -> Path:

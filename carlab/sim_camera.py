@@ -146,6 +146,10 @@ class Renderer:
         self.data.qpos[:] = qpos
         self._mj.mj_forward(self.model, self.data)
         self._r.update_scene(self.data, camera="overhead")
+        # no shadows or reflections: 2.6x faster under software GL; the marker lies on the
+        # roof, in no shadow but the light's
+        self._r.scene.flags[self._mj.mjtRndFlag.mjRND_SHADOW] = False
+        self._r.scene.flags[self._mj.mjtRndFlag.mjRND_REFLECTION] = False
         rgb = self._r.render()
         return (rgb @ np.array([0.299, 0.587, 0.114])).round().astype(np.uint8)
 
