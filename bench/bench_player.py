@@ -9,12 +9,13 @@ fake car with the real clock while one busy-loop process per core spins, and rep
 
 Target (issue 25): period error below 5 ms at the 95th percentile, no drift.
 
-    python bench/bench_player.py [--busy N] [--out DIR]
+    python bench/bench_player.py [--busy N] [--realtime] [--out DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import multiprocessing as mp
 import os
 import tempfile
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from carlab.player import Calibration, FakeCar, load_plan, play
+from carlab.player import Calibration, FakeCar, load_plan, play, set_realtime
 
 CAL = {
     "format": 1,
@@ -48,6 +49,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--busy", type=int, default=os.cpu_count(), help="busy processes (cores)")
     ap.add_argument("--out", type=Path, default=None, help="folder for s1.csv (default: temp)")
+    ap.add_argument("--realtime", action="store_true", help="the player under SCHED_FIFO (root)")
     args = ap.parse_args()
 
     from sim import config
@@ -63,6 +65,9 @@ def main() -> None:
     procs = [mp.Process(target=spin, args=(stop,), daemon=True) for _ in range(args.busy)]
     for p in procs:
         p.start()
+    if args.realtime:  # after the fork: the busy processes keep the normal policy
+        set_realtime()
+    gc.disable()  # as carlab.player.main does
     try:
         # the late-row budget off (every row counted below): the bench measures the timing
         res = play(plan, FakeCar(), cal, lead=0.5, max_late=len(plan.rows))
@@ -75,7 +80,9 @@ def main() -> None:
     sent = np.array([s.t_sent for s in rows])
     period = np.diff([s.t for s in rows])
     err = np.abs(np.diff(sent) - period) * 1e3
-    print(f"{len(rows)} rows, {rows[-1].t:.2f} s, {args.busy} busy processes, end: {res.reason}")
+    mode = "SCHED_FIFO" if args.realtime else "normal scheduling"
+    print(f"{len(rows)} rows, {rows[-1].t:.2f} s, {args.busy} busy processes, {mode}")
+    print(f"end: {res.reason}")
     for name, x in (("lateness", late), ("period error", err)):
         p50, p95, mx = np.percentile(x, 50), np.percentile(x, 95), x.max()
         print(f"{name:13s} ms: p50 {p50:.3f}  p95 {p95:.3f}  max {mx:.3f}")

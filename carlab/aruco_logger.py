@@ -339,7 +339,7 @@ PX_PER_CELL, VIEW_CELLS = 6, 12
 #: A frame where the detector misses the marker is fitted from the last two poses if the
 #: last is at most TRACK_GAP s old, and kept if the fit's correlation is at least
 #: TRACK_MIN_CORRELATION (documented choices: the fits of detected markers on the rendered
-#: frames correlate at 0.95-0.99, docs/lab_programs.md)
+#: frames correlate at 0.98-0.996, docs/lab_programs.md)
 TRACK_GAP, TRACK_MIN_CORRELATION = 0.2, 0.9
 #: ECC's Gaussian smoothing of both images, top-view px (odd)
 GAUSS_FILTER = 5

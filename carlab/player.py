@@ -23,6 +23,7 @@ end. Errors a user can cause raise PlayerError: one line on stderr, exit code 2.
 
 import argparse
 import csv
+import gc
 import json
 import math
 import os
@@ -430,6 +431,19 @@ def write_record(path: str, result: Result, plan: Plan, cal: Calibration, car_na
 _caught: "list[int]" = []
 
 
+def set_realtime(priority: int = 50) -> None:
+    """Run this process under SCHED_FIFO at `priority` (Linux; root or CAP_SYS_NICE): a
+    sleeping player then wakes on time however busy the cores are (bench/bench_player.py)."""
+    if not hasattr(os, "sched_setscheduler"):
+        raise PlayerError("--realtime needs Linux (sched_setscheduler)")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        raise PlayerError(
+            "--realtime needs root or CAP_SYS_NICE: run with sudo, or without --realtime"
+        ) from None
+
+
 def _on_signal(signum, frame) -> None:
     # The first signal stops the play; one arriving while the car is being stopped must not
     # interrupt the stop command, so it is ignored.
@@ -480,6 +494,8 @@ def main(argv: "list[str] | None" = None) -> int:
             raise PlayerError("--lead must be >= 0 s, --late > 0 s, --max-late >= 0")
         cal = Calibration.load(args.calibration)
         plan = load_plan(args.schedule, cal, args.allow_unsafe)
+        if args.realtime:
+            set_realtime()
         # Only now, with every row checked, is the car opened.
         car = open_car(args.car, cal)
     except PlayerError as exc:
@@ -493,9 +509,11 @@ def main(argv: "list[str] | None" = None) -> int:
         file=sys.stderr,
         flush=True,
     )
+    gc.disable()  # no collection pauses while playing (the rows are allocated already)
     try:
         result = play(plan, car, cal, lead=args.lead, late=args.late, max_late=args.max_late)
     finally:
+        gc.enable()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
     write_record(args.record, result, plan, cal, args.car)
