@@ -483,6 +483,11 @@ def main(argv: "list[str] | None" = None) -> int:
     p.add_argument(
         "--allow-unsafe", action="store_true", help="play a schedule export marked UNSAFE"
     )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="SCHED_FIFO scheduling (root): on time on busy cores",
+    )
     args = p.parse_args(argv)
     try:
         if os.path.exists(args.record):
