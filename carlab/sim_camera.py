@@ -196,3 +196,74 @@ def simulated_trial(scenario, first_input: np.ndarray | None = None):
         qpos.append(plant.data.qpos.copy())
         pose.append(res.pose)
     return samples.time, np.array(qpos), np.array(pose)
+
+
+def write_frames(
+    out, scenario: str = "ellipse_robot", cam: LabCamera | None = None, every: int = 1
+):
+    """The simulated lab's files in folder `out`: frames/ (PNG, frames.csv: file, t), the
+    rig file rig.json and the true pose truth.csv (t, x, y, theta: a trial log)."""
+    import csv
+    import json
+    from pathlib import Path
+
+    from sim import config
+    from sim.robot_loop import write_log
+
+    cv2 = cv2_module()
+    out = Path(out)
+    cam = cam or LabCamera()
+    time, qpos, truth = simulated_trial(config.load(scenario, {}))
+    r = Renderer(cam)
+    rig = lab_rig(cam, r.marker_height(qpos[0]))
+    (out / "frames").mkdir(parents=True)
+    with (out / "frames" / "frames.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["file", "t"])
+        for j in range(0, len(time), every):
+            name = f"f{j:04d}.png"
+            cv2.imwrite(str(out / "frames" / name), r.frame(qpos[j]))
+            w.writerow([name, repr(float(time[j]))])
+    r.close()
+    (out / "rig.json").write_text(json.dumps(rig.to_dict(), indent=2) + "\n")
+    write_log(out / "truth.csv", time, truth)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m carlab.sim_camera --out DIR: the simulated lab's frames, rig and truth.
+    Exit code 3 (and why, on stderr) where MuJoCo cannot render here."""
+    import argparse
+    import sys
+    from pathlib import Path
+
+    from ilc.errors import JetracerError
+
+    ap = argparse.ArgumentParser(prog="python -m carlab.sim_camera", description=main.__doc__)
+    ap.add_argument("--out", type=Path, required=True, help="new folder")
+    ap.add_argument("--scenario", default="ellipse_robot")
+    ap.add_argument("--height", type=float, default=2.0, help="camera height, m")
+    ap.add_argument("--size", default="640x480", help="image WIDTHxHEIGHT px")
+    ap.add_argument("--marker", type=float, default=0.08, help="roof marker side, m")
+    ap.add_argument("--every", type=int, default=1, help="a frame every n-th control period")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        if args.out.exists():
+            raise JetracerError(f"--out {args.out} exists; give a new folder")
+        w, h = (int(x) for x in args.size.lower().split("x"))
+        why = gl_available()
+        if why:
+            print(why, file=sys.stderr)
+            return 3
+        cam = LabCamera(height=args.height, width=w, height_px=h, marker_size=args.marker)
+        write_frames(args.out, args.scenario, cam, args.every)
+    except (JetracerError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"frames, rig.json and truth.csv -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -16,6 +16,9 @@ import csv
 import json
 import math
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +27,8 @@ cv2 = pytest.importorskip("cv2", reason="OpenCV missing: pip install 'jetracer-i
 
 from carlab import aruco_logger as al  # noqa: E402
 from ilc.errors import JetracerError  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 PLACES = [(-1.5, 1.0, 0.0), (1.5, 1.1, 0.3), (1.4, -1.0, -0.2), (-1.5, -1.0, 1.6)]
@@ -84,17 +89,22 @@ def test_floor_and_marker_from_projected_corners(camera):
     assert np.linalg.norm(c0 - centre) > 0.02
 
 
-def board_image(R, t, camera: al.Camera, cols=9, rows=6, square=0.03, ss=2) -> np.ndarray:
-    """A chessboard (cols x rows inner corners, z = 0, its first inner corner at the
-    origin) seen by `camera` at world -> camera (R, t), drawn by tracing each pixel's ray
-    (ss x ss samples a pixel) to the board plane."""
+def pixel_rays(camera: al.Camera, ss: int = 2) -> np.ndarray:
+    """Undistorted normalized coordinates of ss x ss samples a pixel, (h ss * w ss, 2)."""
     h, w = camera.height, camera.width
     g = (np.mgrid[0 : h * ss, 0 : w * ss][::-1].reshape(2, -1).T + 0.5) / ss - 0.5
-    n = camera.normalized(g)
-    rays = np.column_stack([n, np.ones(len(n))]) @ R  # world directions
+    return camera.normalized(g)
+
+
+def board_image(R, t, camera: al.Camera, rays, cols=9, rows=6, square=0.03, ss=2) -> np.ndarray:
+    """A chessboard (cols x rows inner corners, z = 0, its first inner corner at the
+    origin) seen by `camera` at world -> camera (R, t), drawn by tracing each sample's ray
+    (`pixel_rays`) to the board plane."""
+    h, w = camera.height, camera.width
+    d = np.column_stack([rays, np.ones(len(rays))]) @ R  # world directions
     c = -R.T @ t
-    s = -c[2] / rays[:, 2]
-    xy = c[:2] + s[:, None] * rays[:, :2]
+    s = -c[2] / d[:, 2]
+    xy = c[:2] + s[:, None] * d[:, :2]
     i, j = np.floor(xy[:, 0] / square) + 1, np.floor(xy[:, 1] / square) + 1
     inside = (i >= 0) & (i <= cols) & (j >= 0) & (j <= rows) & (s > 0)
     val = np.where(inside, np.where((i + j) % 2 == 0, 0.0, 255.0), 255.0)
@@ -111,6 +121,7 @@ def test_calibrate_camera_recovers_fisheye_intrinsics(tmp_path):
     truth = al.Camera("fisheye", np.array([[300.0, 0, 321.0], [0, 300.0, 238.0], [0, 0, 1]]),
                       np.array([0.08, -0.03, 0.01, -0.002]), 640, 480)  # fmt: skip
     rng = np.random.default_rng(7)
+    rays = pixel_rays(truth)
     for k in range(10):
         rvec = np.array([math.pi, 0.0, 0.0]) + rng.uniform(-0.5, 0.5, 3)
         R = cv2.Rodrigues(rvec)[0]
@@ -118,7 +129,7 @@ def test_calibrate_camera_recovers_fisheye_intrinsics(tmp_path):
         cam_pos = centre_board + R.T @ np.array([0.0, 0.0, -1.0]) * rng.uniform(0.25, 0.4)
         cam_pos[:2] += rng.uniform(-0.08, 0.08, 2)
         t = -R @ cam_pos
-        cv2.imwrite(str(tmp_path / f"b{k:02d}.png"), board_image(R, t, truth))
+        cv2.imwrite(str(tmp_path / f"b{k:02d}.png"), board_image(R, t, truth, rays))
     cam, rms, n = al.calibrate_camera(tmp_path, (9, 6), 0.03, "fisheye")
     assert n >= 8 and rms < 0.25
     np.testing.assert_allclose(np.diag(cam.K)[:2], [300.0, 300.0], rtol=5e-3)
@@ -165,21 +176,24 @@ EVERY = 3  # render every 3rd control period
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     """ellipse_robot's trial 1 on the MuJoCo car, every 3rd period (0.18 s, 156 frames)
-    rendered at 640 x 480 from 2 m: (time, true pose, frames, rig)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from carlab import sim_camera
-    from sim import config
+    rendered at 640 x 480 from 2 m by `python -m carlab.sim_camera`, in its own process
+    (MUJOCO_GL=egl there: MuJoCo picks its GL back end once, at its first import): the
+    folder with frames/, rig.json and truth.csv. Skipped where MuJoCo cannot render."""
+    out = tmp_path_factory.mktemp("lab") / "sim"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.setdefault("MUJOCO_GL", "egl")
+    proc = subprocess.run(
+        [sys.executable, "-m", "carlab.sim_camera", "--out", str(out), "--every", str(EVERY)],
+        capture_output=True, text=True, env=env, timeout=600,
+    )  # fmt: skip
+    if proc.returncode == 3:
+        pytest.skip(proc.stderr.strip().splitlines()[-1])
+    assert proc.returncode == 0, proc.stderr
+    return out
 
-    why = sim_camera.gl_available()
-    if why:
-        pytest.skip(why)
-    time, qpos, truth = sim_camera.simulated_trial(config.load("ellipse_robot", {}))
-    cam = sim_camera.LabCamera(height=2.0, width=640, height_px=480, marker_size=0.08)
-    r = sim_camera.Renderer(cam)
-    rig = sim_camera.lab_rig(cam, r.marker_height(qpos[0]))
-    frames = [(time[j], r.frame(qpos[j])) for j in range(0, len(time), EVERY)]
-    r.close()
-    return time, truth, frames, rig
+
+def frames_of(folder):
+    return list(al.folder_frames(folder / "frames", None))
 
 
 def test_logger_error_on_rendered_frames(rendered):
@@ -187,10 +201,14 @@ def test_logger_error_on_rendered_frames(rendered):
     # position 0.37 mm RMS, heading 0.0019 rad RMS (bench/logger_accuracy.py over all 467
     # frames: docs/lab_programs.md). Bounds at about twice those; the issue's targets are
     # 3 mm and 0.01 rad.
-    time, truth, frames, rig = rendered
+    from sim.robot_loop import load_log
+
+    rig = al.Rig.load(rendered / "rig.json")
+    time, truth = load_log(rendered / "truth.csv")
+    frames = frames_of(rendered)
     logger = al.Logger(rig)
     rows = [row for t, f in frames for row in logger.feed(t, f)] + logger.finish()
-    assert logger.lost == 0 and len(rows) == len(frames)
+    assert logger.lost == 0 and len(rows) == len(frames) == 156
     t = np.array([r[0] for r in rows])
     pose = np.array([r[1] for r in rows])
     ref = truth[np.searchsorted(time, t - 1e-9)]
@@ -206,30 +224,32 @@ def test_logger_error_on_rendered_frames(rendered):
 
 
 def test_file_mode_log_reads_into_learn(rendered, tmp_path):
-    # The frames as a folder (frames.csv: file, t), the log command, then `learn` on the
-    # log: the same update as from a log of the true pose, to the logger's error.
+    # The log command on the folder (its frames.csv shifted: the schedule starts at 5 s of
+    # the camera's clock, --t0 5), then `learn` on the log: the same update as from the
+    # true pose at the frames' times, to the logger's error.
+    import shutil
+
     from sim import config
     from sim.robot_loop import learn_scenario, load_log, write_log
 
-    time, truth, frames, rig = rendered
     folder = tmp_path / "frames"
-    folder.mkdir()
+    shutil.copytree(rendered / "frames", folder)
+    with (rendered / "frames" / "frames.csv").open(newline="") as fh:
+        items = [(r["file"], float(r["t"])) for r in csv.DictReader(fh)]
     with (folder / "frames.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["file", "t"])
-        for k, (t, f) in enumerate(frames):
-            cv2.imwrite(str(folder / f"f{k:04d}.png"), f)
-            w.writerow([f"f{k:04d}.png", repr(float(t) + 5.0)])  # the schedule starts at 5 s
-    (tmp_path / "rig.json").write_text(json.dumps(rig.to_dict()))
-    rc = al.main(["log", str(folder), "--rig", str(tmp_path / "rig.json"), "--t0", "5",
+        w.writerows([f, repr(t + 5.0)] for f, t in items)
+    rc = al.main(["log", str(folder), "--rig", str(rendered / "rig.json"), "--t0", "5",
                   "--out", str(tmp_path / "log1.csv")])  # fmt: skip
     assert rc == 0
-    t_log, pose_log = load_log(tmp_path / "log1.csv")
-    np.testing.assert_allclose(t_log, [t for t, _ in frames], atol=1e-12)
+    t_log, _ = load_log(tmp_path / "log1.csv")
+    np.testing.assert_allclose(t_log, [t for _, t in items], atol=1e-12)
 
     scen = config.load("ellipse_robot", {})
     learn_scenario(scen, tmp_path / "s1.csv")
-    every = np.arange(0, len(time), EVERY)
+    time, truth = load_log(rendered / "truth.csv")
+    every = np.searchsorted(time, np.array([t for _, t in items]) - 1e-9)
     write_log(tmp_path / "true1.csv", time[every], truth[every])
     kw = {"played": tmp_path / "s1.csv"}
     a = learn_scenario(scen, tmp_path / "a.csv", trial_log=tmp_path / "log1.csv",
