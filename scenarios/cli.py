@@ -11,13 +11,33 @@ All of it is in scenarios/guard.py, which the subcommands' own entry points shar
 
 from __future__ import annotations
 
-import argparse
-import importlib
+import _signal  # built in: importing it takes no time (signal.py builds enums first)
+import os
 import sys
 
-from scenarios.guard import Interrupted, run_guarded
-from scenarios.guard import Parser as _Parser
-from scenarios.guard import Signals as _Signals
+
+def _starting(signum: int, frame) -> None:
+    """SIGINT / SIGTERM before the command line is up: one line, nothing to clean (exit
+    128 + signal, as later in a run)."""
+    name = {_signal.SIGINT: "SIGINT", _signal.SIGTERM: "SIGTERM"}.get(signum, str(signum))
+    sys.stderr.write(f"jetracer-ilc: interrupted ({name}) while starting\n")
+    os._exit(128 + signum)
+
+
+# The installed `jetracer-ilc` script imports this module first, so a Ctrl-C during the
+# imports below (argparse, the guard: ~20 ms) printed a traceback; the handler holds from
+# here until main() installs the command's own. Only in that process: a program that
+# imports the module (the tests) keeps its own handlers.
+if os.path.basename(sys.argv[0]).removesuffix(".exe") == "jetracer-ilc":
+    for _sig in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(_sig, _starting)
+
+import argparse  # noqa: E402  (after the handlers, on purpose)
+import importlib  # noqa: E402
+
+from scenarios.guard import Interrupted, report_interrupt, run_guarded  # noqa: E402
+from scenarios.guard import Parser as _Parser  # noqa: E402
+from scenarios.guard import Signals as _Signals  # noqa: E402
 
 __all__ = ["Interrupted", "build_parser", "main"]
 
@@ -73,8 +93,11 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    with _Signals():
-        return run_guarded(lambda: _dispatch(argv))
+    try:
+        with _Signals():
+            return run_guarded(lambda: _dispatch(argv))
+    except KeyboardInterrupt as exc:  # a signal between the handler and run_guarded
+        return report_interrupt(exc)
 
 
 def _dispatch(argv: list[str] | None) -> int:

@@ -30,9 +30,9 @@ def main(args: argparse.Namespace) -> int:
     if len(labels) != len(args.runs):
         raise JetracerError(f"--labels has {len(labels)} names for {len(args.runs)} runs")
     if args.out:
-        from sim.rundir import check_writable
+        from scenarios.guard import check_creatable
 
-        check_writable(args.out)
+        check_creatable(args.out)  # /proc/x passes os.access as root: try it, leave nothing
     from sim.progress import Progress
 
     progress = Progress("compare", len(args.runs))

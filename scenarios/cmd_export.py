@@ -31,12 +31,36 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from sim.schedule import export_schedule
 
+    target = args.out or args.run / "schedule.csv"
+    check_replaceable(target)
     out = export_schedule(
         args.run,
-        args.out or args.run / "schedule.csv",
+        target,
         args.period,
         args.trial,
         allow_unsafe=args.allow_unsafe,
     )
     print(out)
     return 0
+
+
+def check_replaceable(out: Path) -> None:
+    """Refuse an --out that names an existing file other than a schedule (its first line
+    that is not a comment is the schedule's column header): export replaces only its own
+    CSVs, never a run's summary.json, a camera log or any other file."""
+    from ilc.errors import JetracerError
+    from sim.schedule import COLUMNS
+
+    if not out.is_file():
+        return  # a new file (a directory or a missing folder: export_schedule says so)
+    try:
+        with out.open("rb") as fh:
+            head = fh.read(4096).decode("utf-8", errors="replace").splitlines()
+    except OSError as exc:
+        raise JetracerError(f"--out {out}: cannot read it ({exc.strerror or exc})") from None
+    first = next((line for line in head if not line.startswith("#")), "")
+    if first.strip() != ",".join(COLUMNS):
+        raise JetracerError(
+            f"--out {out} exists and is not a schedule (export replaces only its own CSVs); "
+            "choose another path, or move the file away"
+        )

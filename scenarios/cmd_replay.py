@@ -12,7 +12,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="play a schedule CSV open loop on a plant and write a run directory",
         description="Play a schedule (export's or learn's CSV: columns t, v, delta; each value "
         "held until the next) open loop on the plant for one trial, measured against the "
-        "scenario's reference, and write a run directory as `run` does.",
+        "scenario's reference, and write a run directory as `run` does. A schedule with a "
+        "row outside the car's limits (speed in [0, vehicle.speed_max], |delta| <= "
+        "vehicle.steering_limit_deg) is refused, or with --clip played clipped to them.",
     )
     p.add_argument("schedule", type=Path, help="schedule CSV (t, v, delta, ...)")
     p.add_argument(
@@ -25,6 +27,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (as for run)")  # fmt: skip
     p.add_argument(
+        "--trial",
+        type=int,
+        default=1,
+        metavar="K",
+        help="play the floor friction of trial K of the scenario (its plant.friction_random "
+        "draw or plant.friction_per_trial entry), e.g. the trial the schedule was exported "
+        "from (default 1)",
+    )
+    p.add_argument(
+        "--clip",
+        action="store_true",
+        help="clip rows outside the car's limits to them (and say how much) instead of "
+        "refusing the schedule",
+    )
+    p.add_argument(
         "--out", type=Path, help="run directory (default runs/replay-<schedule>-<plant>)"
     )
     p.add_argument("--force", action="store_true", help="replace an earlier run in --out")
@@ -34,19 +51,37 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    import dataclasses
+    import sys
+
+    from scenarios.guard import check_creatable, check_not_inside
     from sim import config
-    from sim.robot_loop import replay_overrides, with_schedule
+    from sim.robot_loop import played_input, replay_overrides, with_schedule
     from sim.rundir import check_out_dir
     from sim.runner import execute, prepare
+    from sim.schedule import load_schedule
 
     overrides = dict(config.parse_assignment(a) for a in args.set)
     if args.plant:
         overrides["plant.kind"] = args.plant
     overrides.update(replay_overrides())
-    scenario = config.load(args.scenario, overrides)
+    scenario, mu = trial_friction(config.load(args.scenario, overrides), args.trial)
     out = args.out or Path("runs") / f"replay-{args.schedule.stem}-{scenario.plant.kind}"
     check_out_dir(out, args.force)
+    check_creatable(out)
+    check_not_inside(out, [args.schedule], "the schedule")
+    sched, clipped = within_limits(load_schedule(args.schedule), scenario.vehicle, args)
     prep, extra = with_schedule(prepare(scenario), args.schedule)
+    extra["replayed_trial"] = args.trial
+    if clipped is not None:
+        u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(args.schedule))
+        prep = dataclasses.replace(prep, first_input=u)
+        extra["replay_clipped"] = clipped
+        sys.stderr.write(
+            f"replay: clipped {clipped['rows']} of {clipped['of']} rows of {args.schedule} to "
+            f"the car's limits (speed by up to {clipped['max_speed_excess']:.4g} m/s, steering "
+            f"by up to {clipped['max_steering_excess_deg']:.4g} deg)\n"
+        )
     summary = execute(
         prep,
         out,
@@ -57,8 +92,88 @@ def main(args: argparse.Namespace) -> int:
     )
     m = summary["trials"][-1]
     failed = f" FAILED: {m['failed']}" if m.get("failed") else ""
+    floor = f" (floor mu {mu:.4g}, trial {args.trial}'s)" if mu is not None else ""
     print(
-        f"replayed {args.schedule} on {scenario.plant.kind}: rms_error {m['rms_error']:.3e}, "
-        f"rms_position_error {m['rms_position_error']:.3e} m{failed} -> {out}"
+        f"replayed {args.schedule} on {scenario.plant.kind}{floor}: rms_error "
+        f"{m['rms_error']:.3e}, rms_position_error {m['rms_position_error']:.3e} m{failed} "
+        f"-> {out}"
     )
     return 0
+
+
+def trial_friction(scenario, trial: int):
+    """(scenario, mu): the replay's one-trial scenario playing the floor friction of trial
+    `trial` of the scenario, mu; where the friction does not vary per trial, the scenario
+    itself and None. The draw is sim.build's own (plant_params: U(low, high) from
+    default_rng(seed), one per trial in trial order), so trial K's mu is the one a run of
+    the scenario gave its trial K; the replay's scenario states it as friction_per_trial =
+    [mu] (summary.json, scenario.toml)."""
+    import copy
+    import dataclasses
+
+    from ilc.errors import JetracerError
+    from ilc.fields import bound_of
+    from sim import build, config
+
+    b = bound_of(config.ILCConfig, "trials")  # a run has at most that many trials
+    if not b.lo <= trial <= b.hi:
+        raise JetracerError(
+            f"--trial must lie in {b.lo:g}..{b.hi:g} (a trial of the scenario), got {trial}"
+        )
+    plant = scenario.plant
+    if plant.friction_random is None and plant.friction_per_trial is None:
+        return scenario, None
+    drawn = build.plant_params(
+        dataclasses.replace(scenario, ilc=dataclasses.replace(scenario.ilc, trials=trial))
+    )
+    mu = float(drawn.friction_for_trial(trial))
+    user = copy.deepcopy(scenario.user)
+    table = user.setdefault("plant", {})
+    table.pop("friction_random", None)
+    table["friction_per_trial"] = [mu]
+    return config.parse(user, scenario.source, scenario.base_dir), mu
+
+
+def within_limits(sched, vehicle, args):
+    """(schedule to play, what clipping did or None). A row outside the car's limits
+    (sim.vehicle.VehicleParams: v in [v_min, v_max], |delta| <= delta_max, with export's
+    LIMIT_SLACK) is refused in one line naming the row, its value and the limit; with
+    args.clip every such row is clipped to the limits instead."""
+    import numpy as np
+
+    from ilc.errors import JetracerError
+    from sim.schedule import LIMIT_SLACK, Schedule
+
+    v, d = sched.v, sched.delta
+    fast = v > vehicle.v_max + LIMIT_SLACK
+    slow = v < vehicle.v_min - LIMIT_SLACK
+    steer = np.abs(d) > vehicle.delta_max + LIMIT_SLACK
+    bad = fast | slow | steer
+    if not bad.any():
+        return sched, None
+    n, rows = int(bad.sum()), len(v)
+    if not args.clip:
+        i = int(np.argmax(bad))
+        if fast[i]:
+            what = f"v = {v[i]:.6g} m/s above vehicle.speed_max {vehicle.speed_max:g} m/s"
+        elif slow[i]:
+            what = f"v = {v[i]:.6g} m/s below {vehicle.v_min:g} m/s (the car does not reverse)"
+        else:
+            what = (
+                f"delta = {d[i]:.6g} rad ({np.rad2deg(d[i]):.4g} deg) beyond "
+                f"vehicle.steering_limit_deg {vehicle.steering_limit_deg:g} deg"
+            )
+        raise JetracerError(
+            f"schedule {args.schedule}: {n} of {rows} rows outside the car's limits; first "
+            f"row {i + 1} (t = {sched.time[i]:.6g} s): {what}. Fix the schedule, or pass "
+            "--clip to play it clipped to the limits"
+        )
+    v_c = np.clip(v, vehicle.v_min, vehicle.v_max)
+    d_c = np.clip(d, -vehicle.delta_max, vehicle.delta_max)
+    clipped = {
+        "rows": n,
+        "of": rows,
+        "max_speed_excess": float(np.max(np.abs(v - v_c))),
+        "max_steering_excess_deg": float(np.rad2deg(np.max(np.abs(d - d_c)))),
+    }
+    return Schedule(sched.time, v_c, d_c), clipped

@@ -83,6 +83,10 @@ def main(args: argparse.Namespace) -> int:
     from sim.rundir import check_out_dir
 
     check_out_dir(out, args.force)  # before the design and the plant are built
+    from scenarios.guard import check_creatable
+
+    check_creatable(out)  # /proc/x passes os.access as root: try it, leave nothing
+    check_viewer_reachable(args.connect)
     from sim.recording import writer
 
     if not args.no_recording and writer.wanted(scenario, args.connect):
@@ -144,3 +148,31 @@ def check_connect_url(url: str | None) -> None:
             "(the viewer prints it; default rerun+http://127.0.0.1:9876/proxy)"
         )
     del port
+
+
+#: seconds to wait for the viewer's TCP port to answer (a local viewer answers in < 1 ms)
+CONNECT_TIMEOUT = 2.0
+
+
+def check_viewer_reachable(url: str | None) -> None:
+    """Refuse --connect to a viewer that is not there, before anything is written: rerun's
+    gRPC sink would retry in the background, log its own five lines and fail the run at
+    its end, leaving a run directory whose recording lacks the stream."""
+    if url is None:
+        return
+    import socket
+    from urllib.parse import urlsplit
+
+    from ilc.errors import JetracerError
+
+    parts = urlsplit(url)
+    port = parts.port or (443 if parts.scheme == "rerun+https" else 80)
+    try:
+        with socket.create_connection((parts.hostname, port), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise JetracerError(
+            f"--connect: no rerun viewer answers at {url} ({why}); start one with `rerun` "
+            "(it listens on rerun+http://127.0.0.1:9876/proxy), or run without --connect"
+        ) from None

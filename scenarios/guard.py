@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import errno
+import os
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from ilc.errors import JetracerError
 
@@ -33,8 +35,17 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-# Failures of the machine, not of the program: one line and exit code 1.
-_MACHINE_ERRORS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO}
+# Failures of the machine, not of the program: one line and exit code 1, with what to do.
+# EFBIG: a file past the file-size limit (RLIMIT_FSIZE, `ulimit -f`; Python ignores SIGXFSZ).
+_MACHINE_ERRORS = {
+    errno.ENOSPC: "free space on the disk, or choose another --out",
+    errno.EDQUOT: "free space (disk quota exceeded), or choose another --out",
+    errno.EFBIG: "a file reached the size limit (ulimit -f): raise it, or choose another --out",
+    errno.EROFS: "the file system is read-only: choose a writable --out",
+    errno.EACCES: "make the folder writable, or choose another --out",
+    errno.EPERM: "make the folder writable, or choose another --out",
+    errno.EIO: "the disk reported an I/O error: check it",
+}
 
 
 class Interrupted(KeyboardInterrupt):
@@ -79,13 +90,90 @@ def run_guarded(fn) -> int:
         sys.stderr.write(f"jetracer-ilc: error: {exc}\n")
         return 2
     except KeyboardInterrupt as exc:
-        signum = getattr(exc, "signum", signal.SIGINT)
-        name = signal.Signals(signum).name
-        sys.stderr.write(f"jetracer-ilc: interrupted ({name}); finished trials are kept\n")
-        return 128 + int(signum)
+        return report_interrupt(exc)
     except OSError as exc:
         if exc.errno not in _MACHINE_ERRORS:
-            raise
+            interrupt = _interrupt_behind(exc)
+            if interrupt is None:
+                raise
+            return report_interrupt(interrupt)
         where = f": {exc.filename}" if exc.filename else ""
-        sys.stderr.write(f"jetracer-ilc: error: {exc.strerror or exc}{where}\n")
+        hint = _MACHINE_ERRORS[exc.errno]
+        sys.stderr.write(f"jetracer-ilc: error: {exc.strerror or exc}{where}; {hint}\n")
         return 1
+    except Exception as exc:
+        # Python re-raises some exceptions wrapped: an interrupt while a class body runs
+        # (a dataclass field's __set_name__ during an import) arrives as RuntimeError("Error
+        # calling __set_name__") caused by it. It is the interrupt, not a bug.
+        interrupt = _interrupt_behind(exc)
+        if interrupt is None:
+            raise
+        return report_interrupt(interrupt)
+
+
+def report_interrupt(exc: KeyboardInterrupt) -> int:
+    signum = getattr(exc, "signum", signal.SIGINT)
+    name = signal.Signals(signum).name
+    sys.stderr.write(f"jetracer-ilc: interrupted ({name}); finished trials are kept\n")
+    return 128 + int(signum)
+
+
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The interrupt an exception was raised from (its chain of __cause__), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__
+    return None
+
+
+def check_creatable(out: Path, what: str = "--out") -> Path:
+    """Refuse an output folder this process cannot create or write into, before any work:
+    sim.rundir.check_writable's checks (a file, a path under a file, no permission by
+    os.access), then the folders that are missing are created and removed again, and a
+    folder that exists gets a probe file made and removed: os.access answers yes for root
+    on /proc and on file systems that refuse anyway (FUSE, NFS root squash), where only
+    trying tells."""
+    import tempfile
+
+    from sim.rundir import check_writable
+
+    out = Path(out)
+    check_writable(out, what)
+    made: list[Path] = []
+    try:
+        missing = [p for p in (out, *out.parents) if not p.exists()]
+        for folder in reversed(missing):
+            os.mkdir(folder)
+            made.append(folder)
+        if not made:
+            fd, probe = tempfile.mkstemp(prefix=".jetracer-ilc-probe-", dir=out)
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        raise JetracerError(
+            f"{what} {out}: cannot write there ({exc.strerror or exc}); choose a folder on a "
+            "writable disk"
+        ) from None
+    finally:
+        for folder in reversed(made):
+            try:
+                os.rmdir(folder)
+            except OSError:
+                pass
+    return out
+
+
+def check_not_inside(out: Path, inputs: list[Path], what: str) -> None:
+    """Refuse an output folder that holds one of the command's input files: --force empties
+    it before the run writes, so the input would be lost (the lab's data)."""
+    out = Path(out).resolve()
+    for path in inputs:
+        path = Path(path).resolve()
+        if path == out or out in path.parents:
+            raise JetracerError(
+                f"{what} {path} lies inside the output directory {out}, which the run "
+                "empties; copy it elsewhere or choose another --out"
+            )

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ilc.errors import JetracerError
 from sim.rundir import load_summary
 
 FLOOR_TRIALS = 5  # the converged error floor is the mean over the last 5 trials (issue 6)
@@ -18,11 +19,19 @@ def floor(values: list[float], n: int = FLOOR_TRIALS) -> float:
 
 
 def row(run_dir: Path, label: str | None = None) -> dict:
+    """One table row of a run directory; a run with no finished trial is refused (a
+    JetracerError: there is no error to compare)."""
     s = load_summary(run_dir)
     trials = s["trials"]
+    if not trials:
+        raise JetracerError(
+            f"{run_dir} has no finished trial (status {s['status']!r}); nothing to compare: "
+            "leave it out or run it again"
+        )
     rms = [t["rms_error"] for t in trials]
     pos = [t["rms_position_error"] for t in trials]
-    walls = [t["wall_time"] for t in trials if t.get("wall_time") is not None]
+    walls = [t["wall_time"] for t in trials if _number(t.get("wall_time"))]
+    reached = s["trials_to"]
     return {
         "run": label or Path(run_dir).name,
         "plant": s["plant"],
@@ -33,14 +42,23 @@ def row(run_dir: Path, label: str | None = None) -> dict:
         "floor_rms_error": floor(rms),
         "final_rms_position_error": pos[-1],
         "floor_rms_position_error": floor(pos),
-        "trials_to_1e-2": s["trials_to"]["rms_error_1e-2"],
-        "trials_to_1e-3": s["trials_to"]["rms_error_1e-3"],
-        "trials_to_5cm": s["trials_to"]["rms_position_error_5cm"],
-        "trials_to_1cm": s["trials_to"]["rms_position_error_1cm"],
+        "trials_to_1e-2": _count(reached.get("rms_error_1e-2")),
+        "trials_to_1e-3": _count(reached.get("rms_error_1e-3")),
+        "trials_to_5cm": _count(reached.get("rms_position_error_5cm")),
+        "trials_to_1cm": _count(reached.get("rms_position_error_1cm")),
         "wall_time_per_trial": float(np.mean(walls)) if walls else float("nan"),
         "rms_error": rms,
         "rms_position_error": pos,
     }
+
+
+def _number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
+
+
+def _count(x: object) -> int | None:
+    """A trials_to entry: a trial number, or None (not reached, or not a number)."""
+    return x if isinstance(x, int) and not isinstance(x, bool) else None
 
 
 def markdown_table(rows: list[dict]) -> str:

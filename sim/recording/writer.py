@@ -249,6 +249,16 @@ def _read_frame(stream) -> Any:
     return pickle.loads(blob)
 
 
+def _hurry() -> None:
+    """Leave the idle scheduling policy (Linux allows it without privilege at nice 0): on a
+    busy machine an idle-policy process may wait for seconds before it runs, and a killed
+    run's writer must write its last trials and exit within a few."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+
+
 def main() -> int:
     """The writer: Recorder calls from stdin until ("close",) or the end of stdin."""
     # a Ctrl-C or SIGTERM is the run's to handle: it closes us
@@ -281,6 +291,8 @@ def main() -> int:
                 recorder = Recorder(**msg[1])
             elif msg[0] == "trial" and recorder is not None:
                 recorder.log_trial(*msg[1:])
+        if msg is None:
+            _hurry()  # the run is gone (killed): finish its file now, not when a core idles
     except JetracerError as exc:
         status, code = f"error: {exc}", 1
     except Exception as exc:  # noqa: BLE001 - reported to the run as one line
