@@ -51,8 +51,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    import contextlib
     import dataclasses
     import sys
+
+    import numpy as np
 
     from scenarios.guard import check_creatable, check_not_inside
     from sim import config
@@ -71,7 +74,11 @@ def main(args: argparse.Namespace) -> int:
     check_creatable(out)
     check_not_inside(out, [args.schedule], "the schedule")
     sched, clipped = within_limits(load_schedule(args.schedule), scenario.vehicle, args)
-    prep, extra = with_schedule(prepare(scenario), args.schedule)
+    prep = prepare(scenario)
+    # the file as written (its name and hash for the summary); a clipped one is played
+    # instead, so the file's own values may overflow on the way (v tan(delta) / L)
+    with np.errstate(over="ignore", invalid="ignore") if clipped else contextlib.nullcontext():
+        prep, extra = with_schedule(prep, args.schedule)
     extra["replayed_trial"] = args.trial
     if clipped is not None:
         u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(args.schedule))
@@ -145,6 +152,7 @@ def within_limits(sched, vehicle, args):
     from sim.schedule import LIMIT_SLACK, Schedule
 
     v, d = sched.v, sched.delta
+    deg = np.errstate(over="ignore")  # 1e307 rad is inf deg, said as such
     fast = v > vehicle.v_max + LIMIT_SLACK
     slow = v < vehicle.v_min - LIMIT_SLACK
     steer = np.abs(d) > vehicle.delta_max + LIMIT_SLACK
@@ -159,8 +167,10 @@ def within_limits(sched, vehicle, args):
         elif slow[i]:
             what = f"v = {v[i]:.6g} m/s below {vehicle.v_min:g} m/s (the car does not reverse)"
         else:
+            with deg:
+                in_deg = np.rad2deg(d[i])
             what = (
-                f"delta = {d[i]:.6g} rad ({np.rad2deg(d[i]):.4g} deg) beyond "
+                f"delta = {d[i]:.6g} rad ({in_deg:.4g} deg) beyond "
                 f"vehicle.steering_limit_deg {vehicle.steering_limit_deg:g} deg"
             )
         raise JetracerError(
@@ -170,10 +180,12 @@ def within_limits(sched, vehicle, args):
         )
     v_c = np.clip(v, vehicle.v_min, vehicle.v_max)
     d_c = np.clip(d, -vehicle.delta_max, vehicle.delta_max)
+    with deg:
+        steer_excess = float(np.rad2deg(np.max(np.abs(d - d_c))))
     clipped = {
         "rows": n,
         "of": rows,
         "max_speed_excess": float(np.max(np.abs(v - v_c))),
-        "max_steering_excess_deg": float(np.rad2deg(np.max(np.abs(d - d_c)))),
+        "max_steering_excess_deg": steer_excess,
     }
     return Schedule(sched.time, v_c, d_c), clipped

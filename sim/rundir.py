@@ -707,6 +707,10 @@ def _check_trials(arrays: dict[str, np.ndarray], where: Path) -> dict[str, np.nd
     for key in ("state", "input", "error"):
         if arrays[key].shape[1] != n or arrays[key].shape[0] != arrays["state"].shape[0]:
             raise JetracerError(f"{where}: '{key}' does not match the time grid of {n} samples")
+    for key, a in arrays.items():  # the plant's extras (export and identify read them)
+        real = any(np.issubdtype(a.dtype, t) for t in (np.floating, np.integer, np.bool_))
+        if key.startswith("extra_") and (not real or a.shape[:2] != arrays["state"].shape[:2]):
+            raise JetracerError(f"{where}: '{key}' is not an array of numbers per trial sample")
     return arrays
 
 
