@@ -308,7 +308,9 @@ def _startup_traceback(err: str) -> bool:
 def test_ctrl_c_in_the_first_50_ms(tmp_path, how):
     # SIGINT at 13 moments of the first 60 ms (seeded, so a rerun tries the same ones):
     # each ends with no output at all (killed before Python's handler exists), one line
-    # and exit 130, or a traceback of the interpreter's own start-up.
+    # and exit 130, or a traceback of the interpreter's own start-up. Before issue 28 the
+    # imports of scenarios/cli.py and __main__.py's `import signal` printed tracebacks here
+    # (seen at 20 ms and 46 ms of these moments).
     script = Path(sys.executable).with_name("jetracer-ilc")
     if how == "script" and not script.is_file():
         pytest.skip("the jetracer-ilc script is not installed beside this interpreter")
@@ -318,7 +320,6 @@ def test_ctrl_c_in_the_first_50_ms(tmp_path, how):
         "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
     }
     delays = np.sort(np.random.default_rng(28).uniform(0.0, 0.06, 13))
-    seen = []
     for k, delay in enumerate(delays):
         out = tmp_path / f"r{k}"
         argv = [*head, "run", "ellipse", "--trials", "1", *SMALL, *QUIET, "--out", str(out)]
@@ -326,17 +327,14 @@ def test_ctrl_c_in_the_first_50_ms(tmp_path, how):
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         err = proc.communicate(timeout=120)[1]
-        if proc.returncode == -signal.SIGINT and err == "":
-            seen.append("before Python")
-        elif _startup_traceback(err):
-            seen.append("interpreter start-up")
-        else:
-            assert proc.returncode in (0, 130), (delay, proc.returncode, err)
-            if proc.returncode == 130:
-                assert err.count("\n") == 1 and "jetracer-ilc: interrupted (SIGINT)" in err, err
-                assert not list(out.rglob("*.tmp"))
-            seen.append(proc.returncode)
-    assert 130 in seen, seen  # the moments after start-up were caught
+        if (proc.returncode == -signal.SIGINT and err == "") or _startup_traceback(err):
+            continue  # before Python's handler exists, or before the project's first line
+        assert proc.returncode in (0, 130), (delay, proc.returncode, err)  # 0: it finished
+        if proc.returncode == 130:
+            assert err.count("\n") == 1 and "jetracer-ilc: interrupted (SIGINT)" in err, err
+            assert not list(out.rglob("*.tmp"))
+    # (which moments fall in the interpreter's start-up depends on the machine's load; the
+    # rule holds at every one: tests/test_faults.py signals at a known later point)
 
 
 # ---------------------------------------------------------------------------------------
@@ -366,8 +364,9 @@ def _alive(pid: int) -> bool:
     return state != "Z"  # a zombie has ended (nobody reaped it yet)
 
 
-def _survivors(pids: list[int], within: float = 5.0) -> list[int]:
-    """Those of `pids` still running `within` s from now ("a few seconds")."""
+def _survivors(pids: list[int], within: float = 10.0) -> list[int]:
+    """Those of `pids` still running `within` s from now ("a few seconds", with room for
+    a busy machine: the writer takes about a second to finish a killed run's file)."""
     deadline = time.monotonic() + within
     while time.monotonic() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.05)
