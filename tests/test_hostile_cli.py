@@ -366,7 +366,7 @@ def _alive(pid: int) -> bool:
 
 def _survivors(pids: list[int], within: float = 10.0) -> list[int]:
     """Those of `pids` still running `within` s from now ("a few seconds", with room for
-    a busy machine: the writer takes about a second to finish a killed run's file)."""
+    a busy machine: the writer finished a killed run's file in 0.06-0.08 s, idle)."""
     deadline = time.monotonic() + within
     while time.monotonic() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.05)
