@@ -33,6 +33,10 @@ def main(args: argparse.Namespace) -> int:
 
     target = args.out or args.run / "schedule.csv"
     check_replaceable(target)
+    if target.parent.is_dir():  # (a missing folder: export_schedule says so)
+        from scenarios.guard import check_creatable
+
+        check_creatable(target.parent, "the folder of --out")  # /proc passes os.access
     out = export_schedule(
         args.run,
         target,

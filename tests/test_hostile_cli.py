@@ -221,6 +221,8 @@ def test_out_where_nothing_can_be_written(run_dir, tmp_path, capsys):
     # /proc passes os.access(W_OK) for root, but no folder can be made in it
     _refused(capsys, ["compare", str(run_dir), "--out", "/proc/x"], "--out /proc/x", "writable")
     assert not Path("/proc/x").exists()
+    _refused(capsys, ["export", str(run_dir), "--out", "/proc/x.csv"], "--out /proc", "writable")
+    assert not Path("/proc/x.csv").exists()
     argv = ["run", "ellipse", *SMALL, *QUIET, "--out", "/proc/jetracer"]
     _refused(capsys, argv, "--out /proc/jetracer", "cannot write")  # before the design
 
