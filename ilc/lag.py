@@ -8,17 +8,23 @@ the controller sends, held over each control period (zero-order hold, as on the 
     xdot     = v cos(theta)
     ydot     = v sin(theta)
     thetadot = g v tan(delta) / L                    (eq. 24 scaled by the yaw gain g)
-    vdot     = (v_cmd(t - d) - v) / tau_v            (first-order speed with delay d)
-    deltadot = (delta_cmd(t) - delta) / tau_delta    (first-order steering servo)
+    vdot     = (D(v_cmd(t - d)) - v) / tau_v         (first-order speed with delay d)
+    deltadot = (delta_cmd(t) + b - delta) / tau_delta  (first-order steering servo, trim b)
 
-With tau_v = tau_delta = d = 0 and g = 1 it is the kinematic bicycle, i.e. the paper's
-unicycle (eq. 23) with omega = v tan(delta) / L. The pure delay d of the speed channel is
-handled exactly under zero-order hold: with d = n dt + d' (0 <= d' < dt) the speed lag
-sees the command of period j - n - 1 for the first d' of period j and that of period j - n
-for the rest, so the discrete step (`step`, `simulate`) needs the last n + 1 speed commands
-(a shift by whole periods plus one split period; nothing is rounded). The continuous
-linearisation (`linearize`) replaces the delay by a first-order Pade state instead, the form
-an LMI design needs.
+    D(c)     = k sign(c) max(|c| - c0, 0)            (the drive: speed gain k, dead band c0)
+
+With tau_v = tau_delta = d = 0, g = 1, b = 0, k = 1 and c0 = 0 it is the kinematic bicycle,
+i.e. the paper's unicycle (eq. 23) with omega = v tan(delta) / L. The steering trim b and
+the drive D are what a real car adds (a servo horn a spline off, a motor and tyre that give
+k times the commanded speed, an ESC that does not move the car below c0); at their defaults
+every function here computes exactly what it computed before they existed.
+
+The pure delay d of the speed channel is handled exactly under zero-order hold: with d = n
+dt + d' (0 <= d' < dt) the speed lag sees the command of period j - n - 1 for the first d'
+of period j and that of period j - n for the rest, so the discrete step (`step`, `simulate`)
+needs the last n + 1 speed commands (a shift by whole periods plus one split period; nothing
+is rounded). The continuous linearisation (`linearize`) replaces the delay by a first-order
+Pade state instead, the form an LMI design needs.
 
 The model is what the car does to a command that the kinematic model does not: on the
 MuJoCo JetRacer the speed lag is ~0.2 s (motor and wheel inertia), the steering lag ~10-25 ms
@@ -54,6 +60,9 @@ class LagModel:
     tau_delta: float = 0.0  # s, steering time constant (0: the servo is instant)
     yaw_gain: float = 1.0  # 1, yaw rate over the kinematic v tan(delta)/L (slip: < 1)
     wheelbase: float = 0.15  # m, L; the paper, Sec. 3
+    steering_offset: float = 0.0  # rad, b: the steering angle the car holds on delta_cmd = 0
+    speed_gain: float = 1.0  # 1, k: steady speed over the commanded speed above the dead band
+    dead_band: float = 0.0  # m/s, c0: commands |v_cmd| <= c0 do not drive the car
 
     def __post_init__(self) -> None:
         for name in ("tau_v", "delay_v", "tau_delta"):
@@ -64,11 +73,52 @@ class LagModel:
             raise JetracerError(f"lag model yaw_gain must be > 0, got {self.yaw_gain}")
         if not (math.isfinite(self.wheelbase) and self.wheelbase > 0):
             raise JetracerError(f"lag model wheelbase must be > 0 m, got {self.wheelbase}")
+        if not (math.isfinite(self.steering_offset) and abs(self.steering_offset) < math.pi / 2):
+            raise JetracerError(
+                f"lag model steering_offset must be a finite angle below pi/2 rad, got "
+                f"{self.steering_offset}"
+            )
+        if not (math.isfinite(self.speed_gain) and self.speed_gain > 0):
+            raise JetracerError(f"lag model speed_gain must be > 0, got {self.speed_gain}")
+        if not (math.isfinite(self.dead_band) and self.dead_band >= 0):
+            raise JetracerError(f"lag model dead_band must be >= 0 m/s, got {self.dead_band}")
 
     @property
     def is_kinematic(self) -> bool:
         """True when the model is the plain kinematic bicycle (no lag, no slip)."""
-        return self.tau_v == 0 and self.delay_v == 0 and self.tau_delta == 0 and self.yaw_gain == 1
+        return (
+            self.tau_v == 0
+            and self.delay_v == 0
+            and self.tau_delta == 0
+            and self.yaw_gain == 1
+            and not self.has_offsets
+        )
+
+    @property
+    def has_offsets(self) -> bool:
+        """Whether the trim or the drive (gain, dead band) differ from the identity."""
+        return self.steering_offset != 0 or self.speed_gain != 1 or self.dead_band != 0
+
+    def drive(self, v_cmd):
+        """D(v_cmd) of the module docstring: the speed the drive settles to (the input
+        itself, unchanged, at gain 1 and no dead band)."""
+        if self.speed_gain == 1 and self.dead_band == 0:
+            return v_cmd
+        v = np.asarray(v_cmd, float)
+        return self.speed_gain * np.sign(v) * np.maximum(np.abs(v) - self.dead_band, 0.0)
+
+    def drive_inverse(self, v):
+        """The command c with D(c) = v (0 for v = 0: the dead band's edge is not needed)."""
+        if self.speed_gain == 1 and self.dead_band == 0:
+            return v
+        v = np.asarray(v, float)
+        return np.sign(v) * (np.abs(v) / self.speed_gain + np.where(v != 0, self.dead_band, 0.0))
+
+    def steer(self, delta_cmd):
+        """The angle the servo steers to for delta_cmd: delta_cmd + b (unchanged at b = 0)."""
+        if self.steering_offset == 0:
+            return delta_cmd
+        return np.asarray(delta_cmd, float) + self.steering_offset
 
     def delay_split(self, dt: float) -> tuple[int, float]:
         """(n, d') with delay_v = n dt + d', 0 <= d' < dt (d' snapped to 0 within 1e-9 dt)."""
@@ -91,10 +141,11 @@ def lag_rhs(t: float, x: np.ndarray, u: np.ndarray, params: LagModel) -> np.ndar
     x = np.asarray(x, float)
     u = np.asarray(u, float)
     p = params
-    v = u[0] if p.tau_v == 0 else x[3]
-    delta = u[1] if p.tau_delta == 0 else x[4]
-    vdot = 0.0 if p.tau_v == 0 else (u[0] - x[3]) / p.tau_v
-    ddot = 0.0 if p.tau_delta == 0 else (u[1] - x[4]) / p.tau_delta
+    cv, cd = (float(p.drive(u[0])), float(p.steer(u[1]))) if p.has_offsets else (u[0], u[1])
+    v = cv if p.tau_v == 0 else x[3]
+    delta = cd if p.tau_delta == 0 else x[4]
+    vdot = 0.0 if p.tau_v == 0 else (cv - x[3]) / p.tau_v
+    ddot = 0.0 if p.tau_delta == 0 else (cd - x[4]) / p.tau_delta
     return np.array(
         [
             v * math.cos(x[2]),
@@ -108,10 +159,13 @@ def lag_rhs(t: float, x: np.ndarray, u: np.ndarray, params: LagModel) -> np.ndar
 
 def _segment(x: np.ndarray, cv: np.ndarray, cd: np.ndarray, h: float, p: LagModel) -> np.ndarray:
     """Advance states x (..., 5) by h s with constant commands cv, cd (...,): the lags
-    exactly (exponential response), the pose by RK4 on the lags' closed-form v(s), delta(s)."""
+    exactly (exponential response), the pose by RK4 on the lags' closed-form v(s), delta(s).
+    The commands go through the drive and the trim first (LagModel.drive, steer)."""
     v0, d0 = x[..., 3], x[..., 4]
     if h <= 0:
         return x.copy()
+    if p.has_offsets:
+        cv, cd = p.drive(cv), p.steer(cd)
 
     def lagged(s: float) -> tuple[np.ndarray, np.ndarray]:
         av = 0.0 if p.tau_v == 0 else math.exp(-s / p.tau_v)
@@ -268,9 +322,11 @@ def linearize(params: LagModel, states: np.ndarray, commands: np.ndarray) -> Lin
     S = len(xs)
     th, v, dl = xs[:, 2], xs[:, 3], xs[:, 4]
     if p.tau_v == 0:
-        v = u[:, 0]
+        v = p.drive(u[:, 0])
     if p.tau_delta == 0:
-        dl = u[:, 1]
+        dl = p.steer(u[:, 1])
+    # dD/dv_cmd (S,): the speed gain outside the dead band, 0 inside (1: the identity drive)
+    kd = p.speed_gain * (np.abs(u[:, 0]) > p.dead_band) if p.has_offsets else np.ones(S)
     names = ["x", "y", "theta"]
     if p.tau_v > 0:
         names.append("v")
@@ -291,15 +347,15 @@ def linearize(params: LagModel, states: np.ndarray, commands: np.ndarray) -> Lin
     if p.tau_v > 0:
         A[:, :3, ix["v"]] = dpos_dv
         A[:, ix["v"], ix["v"]] = -1.0 / p.tau_v
-        if pade:  # vdot = (2 p - v_cmd - v) / tau_v, pdot = (2/d)(v_cmd - p)
+        if pade:  # vdot = (2 p - D - v) / tau_v, pdot = (2/d)(D - p), D = D(v_cmd)
             A[:, ix["v"], ix["pade"]] = 2.0 / p.tau_v
-            B[:, ix["v"], 0] = -1.0 / p.tau_v
+            B[:, ix["v"], 0] = -kd / p.tau_v
             A[:, ix["pade"], ix["pade"]] = -2.0 / p.delay_v
-            B[:, ix["pade"], 0] = 2.0 / p.delay_v
+            B[:, ix["pade"], 0] = 2.0 * kd / p.delay_v
         else:
-            B[:, ix["v"], 0] = 1.0 / p.tau_v
+            B[:, ix["v"], 0] = kd / p.tau_v
     else:
-        B[:, :3, 0] = dpos_dv
+        B[:, :3, 0] = dpos_dv * kd[:, None]
     if p.tau_delta > 0:
         A[:, 2, ix["delta"]] = dth_ddelta
         A[:, ix["delta"], ix["delta"]] = -1.0 / p.tau_delta
@@ -330,7 +386,7 @@ def trajectory_from_path(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The lag states' v, delta (S, 2) along a path driven at speed (S,) and yaw rate (S,),
     and the commands (S, 2) that make the car follow it: the lag inverted,
-    delta_cmd = delta + tau_delta deltadot, v_cmd(t) = v(t + d) + tau_v vdot(t + d)
+    delta_cmd = delta - b + tau_delta deltadot, D(v_cmd(t)) = v(t + d) + tau_v vdot(t + d)
     (derivatives by finite differences on the grid; past the end the last value holds).
     hold: the commands are held over each period (zero-order hold), so each is taken at
     the period's midpoint t_j + dt/2, which removes the hold's half-period lag to O(dt^2).
@@ -339,8 +395,10 @@ def trajectory_from_path(
     v = np.asarray(speed, float)
     delta = steering_angle(v, omega, params)
     lead = 0.5 * float(t[1] - t[0]) if hold and len(t) > 1 else 0.0
-    v_cmd_now = v + params.tau_v * np.gradient(v, t)
+    v_cmd_now = params.drive_inverse(v + params.tau_v * np.gradient(v, t))
     d_cmd_now = delta + params.tau_delta * np.gradient(delta, t)
+    if params.steering_offset != 0:
+        d_cmd_now = d_cmd_now - params.steering_offset
     v_cmd = np.interp(t + params.delay_v + lead, t, v_cmd_now)
     d_cmd = np.interp(t + lead, t, d_cmd_now)
     return np.column_stack([v, delta]), np.column_stack([v_cmd, d_cmd])

@@ -26,6 +26,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--model", type=Path, help="MJCF file (default sim/models/jetracer.xml)")
     p.add_argument(
+        "--car",
+        metavar="CAR.toml",
+        help="the car's physical parameters: a car file of plant.car keys (docs/scenarios.md)",
+    )
+    p.add_argument(
+        "--set",
+        dest="car_set",
+        action="append",
+        default=[],
+        metavar="plant.car.KEY=VALUE",
+        help="one car key (repeatable; after --car), e.g. --set plant.car.chassis_mass=1.35",
+    )
+    p.add_argument(
         "--tyre",
         action="store_true",
         help="also validate the dugoff tyre model (default [tyre] parameters) against the "
@@ -62,6 +75,22 @@ def _print_tyre(result) -> None:
         )
 
 
+def _car(path: str | None, sets: list[str]):
+    """The CarParams of --car and --set plant.car.KEY=VALUE (checked as a scenario's)."""
+    from ilc.errors import JetracerError
+    from sim import config
+
+    if path is None and not sets:
+        return None
+    table = dict(config.read_car_file(path)) if path is not None else {}
+    for text in sets:
+        key, value = config.parse_assignment(text)
+        if not key.startswith("plant.car.") or key.count(".") != 2:
+            raise JetracerError(f"validate-model --set takes plant.car.KEY=VALUE, got '{text}'")
+        table[key.removeprefix("plant.car.")] = value
+    return config.parse({"plant": {"kind": "mujoco", "car": table}}, "validate-model").plant.car
+
+
 def main(args: argparse.Namespace) -> int:
     from sim.params import PlantParams, TyreParams
     from sim.progress import Progress
@@ -72,7 +101,7 @@ def main(args: argparse.Namespace) -> int:
 
         check_writable(args.out)  # before the computation, not after it
     model = None if args.model is None else str(args.model)
-    params = PlantParams(kind="mujoco", model=model)
+    params = PlantParams(kind="mujoco", model=model, car=_car(args.car, args.car_set))
     tyre = TyreParams(model="dugoff") if args.tyre else None
     progress = Progress("validate-model", validation_steps(tyre=tyre))
     result = validate_model(params=params, tyre=tyre, progress=progress.step)
@@ -109,6 +138,13 @@ def main(args: argparse.Namespace) -> int:
             f"speed step to {s.v_cmd:g} m/s: rise time {s.rise_time:.3f} s (10-90 %), steady "
             f"{s.steady_speed:.3f} m/s ({100 * s.steady_speed / s.v_cmd:.1f} % of command), "
             f"overshoot {100 * s.overshoot:.2f} %"
+        )
+        lag = result.lags
+        print(
+            f"lags of this car: speed tau {1e3 * lag.tau_v:.0f} ms (predicted (M r^2 + I_spin) "
+            f"/ (2 kv) = {1e3 * lag.tau_v_predicted:.0f} ms), speed gain {lag.speed_gain:.3f}; "
+            f"steering tau {1e3 * lag.tau_delta:.1f} ms (damping / kp = "
+            f"{1e3 * lag.tau_delta_predicted:.1f} ms), trim {lag.trim:+.4f} rad"
         )
         if result.tyre_circles:
             _print_tyre(result)

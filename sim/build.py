@@ -64,10 +64,10 @@ def true_plant(scenario: Scenario) -> Plant:
 
     plant = MujocoPlant(scenario.vehicle, params, scenario.tyre, scenario.payload)
     r = scenario.vehicle.wheel_radius
-    if abs(r - plant.wheel_radius) > 1e-9:
+    if abs(r - plant.drive_radius) > 1e-9:  # the file's radius (plant.car may change the tyres)
         raise JetracerError(
             f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
-            f"{plant.wheel_radius:g} m ({params.model_path}); make them equal"
+            f"{plant.drive_radius:g} m ({params.model_path}); make them equal"
         )
     return plant
 

@@ -33,7 +33,14 @@ from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_model, law_options
 from ilc.options import LearningOptions
 from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR, make_partition
 from sim import bounds, scenario_files
-from sim.params import FrictionPatch, MeasurementParams, Payload, PlantParams, TyreParams
+from sim.params import (
+    CarParams,
+    FrictionPatch,
+    MeasurementParams,
+    Payload,
+    PlantParams,
+    TyreParams,
+)
 from sim.vehicle import VehicleParams
 
 TWO_PI = 2.0 * math.pi
@@ -388,6 +395,12 @@ def _coerce(value: Any, tp: str, where: str) -> Any:
                 _coerce(r, "tuple[float, ...]", f"{where}[{i}]") for i, r in enumerate(value)
             )
         return value  # the law's options name the expected shape
+    if base == "CarParams":  # [plant.car]; a car file's path is read by `parse` (_car_file)
+        if isinstance(value, dict):
+            return _build(CarParams, value, where)
+        raise JetracerError(
+            f"{where} must be a table of car keys or a car file's path, got {value!r}"
+        )
     if base.startswith("tuple[") and base.endswith(", ...]") and base[6:-6] in _TABLE_TYPES:
         cls = _TABLE_TYPES[base[6:-6]]
         if isinstance(value, list | tuple):
@@ -491,6 +504,8 @@ def parse(raw: dict[str, Any], source: str = "<dict>", base_dir: str = ".") -> S
             table = raw.get(key, {})
             if key == "ilc" and isinstance(table, dict):
                 table = {k: v for k, v in table.items() if k != "options"}
+            if key == "plant" and isinstance(table, dict) and isinstance(table.get("car"), str):
+                table = {**table, "car": read_car_file(table["car"], base_dir)}
             kwargs[key] = _build(cls, table, key)
         ilc = _default_law(kwargs["ilc"], kwargs["plant"], kwargs["protocol"])
         kwargs["ilc"] = dataclasses.replace(ilc, options=_law_options(raw, ilc.law))
@@ -765,6 +780,30 @@ def load(source: str, overrides: dict[str, Any] | None = None) -> Scenario:
     return parse(raw, origin, base)
 
 
+def read_car_file(path: str, base_dir: str = ".") -> dict[str, Any]:
+    """The table of a car file (plant.car = "car.toml": the plant.car.* keys at its top
+    level, e.g. `chassis_mass = 1.35`), its path taken from the scenario's folder; the keys
+    are checked as [plant.car]'s are."""
+    p = Path(path)
+    if not p.is_absolute():
+        p = Path(base_dir) / p
+    if not p.is_file():
+        raise JetracerError(f"plant.car: car file {p} not found (a TOML file of plant.car keys)")
+    try:
+        table = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise JetracerError(f"plant.car: car file {p} is not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JetracerError(f"plant.car: car file {p} cannot be read: {exc}") from None
+    keys = [f.name for f in _public_fields(CarParams)]
+    unknown = sorted(set(table) - set(keys))
+    if unknown:
+        raise JetracerError(
+            f"car file {p}: unknown key '{unknown[0]}'; a car file holds {', '.join(keys)}"
+        )
+    return table
+
+
 def set_dotted(raw: dict[str, Any], key: str, value: Any) -> None:
     """raw["a"]["b"] = value for key "a.b" (tables created as needed)."""
     parts = key.split(".")
@@ -839,7 +878,7 @@ def to_toml(data: dict[str, Any]) -> str:
 
 # Keys holding file paths, taken relative to the scenario's folder: absolute in a run
 # directory's scenario.toml, so the copy runs from there too.
-PATH_KEYS = (("reference", "file"), ("plant", "model"))
+PATH_KEYS = (("reference", "file"), ("plant", "model"), ("plant", "car"))
 
 
 def scenario_file(s: Scenario) -> str:
@@ -886,6 +925,7 @@ def bounds_table() -> dict[str, Bound]:
     for name, cls in SECTIONS.items():
         walk(f"{name}.", cls)
     walk("plant.patches[].", FrictionPatch)
+    walk("plant.car.", CarParams)
     for cls in dict.fromkeys(LAW_OPTIONS.values()):
         walk("ilc.options.", cls)
     return out
@@ -913,6 +953,7 @@ def key_table() -> list[tuple[str, str, str, str]]:
         else:
             rows.append((f.name, repr(f.default), f.metadata["unit"], f.metadata["doc"]))
     rows += rows_of("plant.patches[].", FrictionPatch, "required")
+    rows += rows_of("plant.car.", CarParams)
     for law, cls in LAW_OPTIONS.items():
         for key, d, unit, doc in rows_of("ilc.options.", cls):
             rows.append((key, d, unit, f"law {law}: {doc}"))

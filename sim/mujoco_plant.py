@@ -15,10 +15,12 @@ physics. A physics hook, the tyre model or a model with engine plugins, which ma
 them, gets them on every step.
 
 Parameters: sim.params.PlantParams (kind "mujoco": period, floor friction, patches,
-model file), TyreParams and Payload. `tyre` replaces the tyres' MuJoCo friction by a
-slip-based tyre-force model (sim/tyre.py, docs/tyre_model.md); `payload` adds a mass to
-the chassis (the model's inertials edited after load). Both default to off, and then
-nothing differs from the plain model: the same file, the same calls, bit for bit.
+model file, the car's physical parameters `car`), TyreParams and Payload. `car` edits the
+MJCF through mujoco.MjSpec before it is compiled (`apply_car`); `tyre` replaces the tyres'
+MuJoCo friction by a slip-based tyre-force model (sim/tyre.py, docs/tyre_model.md);
+`payload` adds a mass to the chassis (the model's inertials edited after load). All default
+to off, and then nothing differs from the plain model: the same file, the same calls, bit
+for bit.
 """
 
 from __future__ import annotations
@@ -33,7 +35,14 @@ import numpy as np
 from ilc.errors import JetracerError
 from ilc.update import OpenLoop, TrialController
 from sim.channels import extras_template
-from sim.params import DEFAULT_MODEL_PATH, FrictionPatch, Payload, PlantParams, TyreParams
+from sim.params import (
+    DEFAULT_MODEL_PATH,
+    CarParams,
+    FrictionPatch,
+    Payload,
+    PlantParams,
+    TyreParams,
+)
 from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
 from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.vehicle import (
@@ -154,10 +163,106 @@ def add_payload(m: mujoco.MjModel, body: int, payload: Payload) -> None:
     mujoco.mj_setConst(m, mujoco.MjData(m))
 
 
-def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
-    """Compile the MJCF at `path`, with sim/tyre.py's patch sites and actuators added when
-    `tyre_actuators`; a missing or malformed file is a JetracerError. Installs the
-    collector of MuJoCo's warnings (MUJOCO_WARNINGS)."""
+_SERVOS = ("servo_fl", "servo_fr")
+_MOTORS = ("motor_rl", "motor_rr")
+_KNUCKLES = ("steer_fl", "steer_fr")
+_WHEEL_BODIES = tuple(f"wheel_{w}" for w in WHEELS)
+
+
+def apply_car(spec: mujoco.MjSpec, car: CarParams) -> None:
+    """Set the keys `car` gives (sim.params.CarParams) on the uncompiled model, in place:
+    the chassis' mass (its inertia scaled with it) and centre of mass; both rear motors'
+    velocity gain (gainprm[0] = kv, biasprm[2] = -kv) and torque limit; both steering
+    servos' stiffness (gainprm[0] = kp, biasprm[1] = -kp), knuckle damping, torque limit and
+    trim (biasprm[0] = kp trim: force = kp (ctrl + trim - q)); the tyres' radius (collision
+    spheres and visual cylinders, each wheel's inertia scaled with r^2). tyre_friction is
+    not in the MJCF: the plant scales the floor's mu by it. A missing element: KeyError."""
+    given = car.given
+    chassis = spec.body("chassis")
+    if chassis is None:
+        raise KeyError("chassis")
+    if "chassis_mass" in given:
+        scale = given["chassis_mass"] / float(chassis.mass)
+        chassis.mass = given["chassis_mass"]
+        chassis.inertia = np.asarray(chassis.inertia, float) * scale
+    ipos = np.array(chassis.ipos, float)
+    for i, axis in enumerate("xyz"):
+        if f"chassis_com_{axis}" in given:
+            ipos[i] = given[f"chassis_com_{axis}"]
+    chassis.ipos = ipos
+    by_name = {a.name: a for a in spec.actuators}
+    for name in (*_SERVOS, *_MOTORS):
+        if name not in by_name:
+            raise KeyError(name)
+    for name in _MOTORS:
+        a = by_name[name]
+        if "motor_kv" in given:
+            a.gainprm[0] = given["motor_kv"]
+            a.biasprm[2] = -given["motor_kv"]
+        if "motor_torque" in given:
+            a.forcerange = [-given["motor_torque"], given["motor_torque"]]
+    for name, joint in zip(_SERVOS, _KNUCKLES, strict=True):
+        a = by_name[name]
+        kp0 = float(a.gainprm[0])
+        trim = float(a.biasprm[0]) / kp0 if kp0 else 0.0
+        kp = given.get("servo_kp", kp0)
+        trim = given.get("steering_trim", trim)
+        if "servo_kp" in given or "steering_trim" in given:
+            a.gainprm[0] = kp
+            a.biasprm[0] = kp * trim
+            a.biasprm[1] = -kp
+        if "servo_torque" in given:
+            a.forcerange = [-given["servo_torque"], given["servo_torque"]]
+        if "servo_damping" in given:
+            j = spec.joint(joint)
+            if j is None:
+                raise KeyError(joint)
+            j.damping[0] = given["servo_damping"]
+    if "wheel_radius" in given:
+        r = given["wheel_radius"]
+        for name in _WHEEL_BODIES:
+            body = spec.body(name)
+            if body is None:
+                raise KeyError(name)
+            tyre = spec.geom(f"tyre_{name.removeprefix('wheel_')}")
+            if tyre is None:
+                raise KeyError(f"tyre_{name.removeprefix('wheel_')}")
+            r0 = float(tyre.size[0])
+            for g in body.geoms:
+                if g.type in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+                    g.size[0] = r
+            body.inertia = np.asarray(body.inertia, float) * (r / r0) ** 2
+
+
+def car_values(m: mujoco.MjModel, tyre_friction: float = 1.0) -> CarParams:
+    """Every CarParams key as the compiled model `m` has it (before any payload)."""
+    chassis = m.body("chassis").id
+    servo, motor = m.actuator(_SERVOS[0]).id, m.actuator(_MOTORS[0]).id
+    kp = float(m.actuator_gainprm[servo, 0])
+    com = m.body_ipos[chassis]
+    return CarParams(
+        chassis_mass=float(m.body_mass[chassis]),
+        chassis_com_x=float(com[0]),
+        chassis_com_y=float(com[1]),
+        chassis_com_z=float(com[2]),
+        motor_kv=float(m.actuator_gainprm[motor, 0]),
+        motor_torque=float(m.actuator_forcerange[motor, 1]),
+        servo_kp=kp,
+        servo_damping=float(m.dof_damping[m.joint(_KNUCKLES[0]).dofadr[0]]),
+        servo_torque=float(m.actuator_forcerange[servo, 1]),
+        steering_trim=float(m.actuator_biasprm[servo, 0]) / kp,
+        wheel_radius=float(m.geom_size[m.geom("tyre_rl").id, 0]),
+        tyre_friction=float(tyre_friction),
+    )
+
+
+def load_model(
+    path: Path, tyre_actuators: bool = False, car: CarParams | None = None
+) -> mujoco.MjModel:
+    """Compile the MJCF at `path`, with the car's parameters `car` set (`apply_car`) and
+    sim/tyre.py's patch sites and actuators added when `tyre_actuators`; a missing or
+    malformed file is a JetracerError. Installs the collector of MuJoCo's warnings
+    (MUJOCO_WARNINGS)."""
     capture_mujoco_warnings()
     path = Path(path)
     if not path.is_file():
@@ -165,11 +270,20 @@ def load_model(path: Path, tyre_actuators: bool = False) -> mujoco.MjModel:
             f"model file {path} not found; set plant.model to an MJCF file "
             f"(default: the packaged {DEFAULT_MODEL_PATH.name})"
         )
+    edits = car is not None and bool(car.given)
     try:
-        if not tyre_actuators:
+        if not (tyre_actuators or edits):
             return mujoco.MjModel.from_xml_path(str(path))
         spec = mujoco.MjSpec.from_file(str(path))
-        add_tyre_actuators(spec)
+        if edits:
+            try:
+                apply_car(spec, car)
+            except KeyError as exc:
+                raise JetracerError(
+                    f"model file {path} lacks an element plant.car sets: {exc}"
+                ) from None
+        if tyre_actuators:
+            add_tyre_actuators(spec)
         return spec.compile()
     except KeyError as exc:
         raise JetracerError(
@@ -231,8 +345,12 @@ class MujocoPlant:
         self.tyre_params = tyre = tyre or TyreParams()
         self.payload = payload = payload or Payload()
         self.model_path = params.model_path  # the MJCF the car is built from
-        self.model = m = load_model(params.model_path, tyre_actuators=tyre.enabled)
+        car = params.car
+        self.model = m = load_model(params.model_path, tyre_actuators=tyre.enabled, car=car)
         self.data = d = mujoco.MjData(m)
+        # mu of the tyre contacts = this x the floor's (CarParams.tyre_friction)
+        grip = 1.0 if car is None or car.tyre_friction is None else car.tyre_friction
+        self._grip = grip
 
         n = round(params.control_period / m.opt.timestep)
         if n < 1 or abs(n * m.opt.timestep - params.control_period) > 1e-9 * params.control_period:
@@ -249,8 +367,19 @@ class MujocoPlant:
             raise JetracerError(
                 f"model file {params.model_path} lacks an element the plant needs: {exc}"
             ) from None
+        try:
+            #: CarParams: every key as this car has it (the model file's value where not set)
+            self.car = car_values(m, grip)
+        except KeyError as exc:
+            raise JetracerError(
+                f"model file {params.model_path} lacks an element the plant needs: {exc}"
+            ) from None
+        moved = car is not None and any(
+            k in car.given for k in ("chassis_mass", *(f"chassis_com_{a}" for a in "xyz"))
+        )
         if payload.mass > 0:
             add_payload(m, self._body_chassis, payload)
+        if payload.mass > 0 or moved:
             self._move_cog_site()
         self._check_vehicle()
 
@@ -287,8 +416,9 @@ class MujocoPlant:
                     f"model file {params.model_path} lacks an element the tyre model needs: {exc}"
                 ) from None
             self.tyre.setup(m)
-        self._wheel_mu = [params.friction] * 4
-        self._trial_mu = params.friction
+        # x 1.0 is exact: without tyre_friction every mu is the floor's, bit for bit
+        self._wheel_mu = [params.friction * grip] * 4
+        self._trial_mu = params.friction * grip
         self._patches = params.patches
         self._theta = 0.0
         self._yaw = 0.0
@@ -370,7 +500,12 @@ class MujocoPlant:
             raise JetracerError(
                 "model tyre geoms must be spheres or ellipsoids (docs/theory.md §9)"
             )
-        self.wheel_radius = float(tyre.size[0])  # m
+        self.wheel_radius = float(tyre.size[0])  # m, the tyres' rolling radius
+        # m, the radius the drive converts speed commands with: the model file's, as the
+        # car's firmware knows it (a plant.car.wheel_radius beside it is a speed gain)
+        self.drive_radius = self.wheel_radius
+        if self.params.car is not None and self.params.car.wheel_radius is not None:
+            self.drive_radius = float(load_model(self.params.model_path).geom_size[tyre.id, 0])
         cog = m.site("cog")
         if cog.bodyid[0] != self._body_chassis:
             raise JetracerError("model site 'cog' must sit on 'chassis'")
@@ -392,10 +527,10 @@ class MujocoPlant:
                     f"model actuator {name} range [{lo}, {hi}] rad cannot reach the inner wheel "
                     f"angle {float(left):.3f} rad of vehicle delta_max; lower delta_max"
                 )
-        w_top = self.vehicle.v_max / self.wheel_radius
+        w_top = self.vehicle.v_max / self.drive_radius
         for a, name in ((self._act[2], "motor_rl"), (self._act[3], "motor_rr")):
             lo, hi = m.actuator_ctrlrange[a]
-            if not (w_top <= hi and lo <= self.vehicle.v_min / self.wheel_radius):
+            if not (w_top <= hi and lo <= self.vehicle.v_min / self.drive_radius):
                 raise JetracerError(
                     f"model actuator {name} range [{lo}, {hi}] rad/s cannot reach vehicle "
                     f"v_max / r = {w_top:.1f} rad/s; lower v_max"
@@ -416,7 +551,7 @@ class MujocoPlant:
         bottom = float(np.min(d.geom_xpos[self._tyre, 2] - sizes))
         d.qpos[q + 2] = -bottom
         for g in self._tyre:
-            self._geom_friction[g, 0] = self.params.friction
+            self._geom_friction[g, 0] = self.params.friction * self._grip
         mujoco.mj_step(m, d, nstep=round(SETTLE_TIME / m.opt.timestep))
         if not np.all(np.isfinite(d.qpos)) or self._warnings.any():  # a broken model file
             raise JetracerError(f"model {self.params.model_path} does not settle on its tyres")
@@ -476,7 +611,7 @@ class MujocoPlant:
         if motion is not None:
             self._set_rolling(motion, float(pose0[2]), origin)
 
-        self._trial_mu = self.params.friction_for_trial(int(trial))
+        self._trial_mu = self.params.friction_for_trial(int(trial)) * self._grip
         self._patches = tuple(p for p in self.params.patches if p.active(int(trial)))
         self._wheel_mu = [math.nan] * 4
         if self._patches:  # the tyres' positions, to find the surface under each
@@ -550,7 +685,7 @@ class MujocoPlant:
         ctrl, act = self._ctrl, self._act
         ctrl[act[0]] = left
         ctrl[act[1]] = right
-        ctrl[act[2]] = ctrl[act[3]] = v / self.wheel_radius
+        ctrl[act[2]] = ctrl[act[3]] = v / self.drive_radius
 
         if self._plain():  # what _advance would do, without its checks
             self._coarse()
@@ -624,7 +759,7 @@ class MujocoPlant:
         poses = [pose]
         given: list[np.ndarray] = []
         cols = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # v, omega, saturated, delta, left, right
-        ctrl, act, r = self._ctrl, self._act, self.wheel_radius
+        ctrl, act, r = self._ctrl, self._act, self.drive_radius
         plain = self._plain()
         times = time.tolist()
         bad = None
@@ -710,7 +845,7 @@ class MujocoPlant:
         table = np.tile(ctrl, (n, 1))
         table[:, act[0]] = left
         table[:, act[1]] = right
-        table[:, act[2]] = table[:, act[3]] = v / self.wheel_radius
+        table[:, act[2]] = table[:, act[3]] = v / self.drive_radius
         root, sd = self._root_qpos, self._sd
         qrows = np.empty((n + 1, 7))
         sdrows = np.empty((n + 1, len(sd)))
@@ -936,7 +1071,7 @@ class MujocoPlant:
             mu = self._trial_mu
             for patch in self._patches:
                 if patch.contains(x, y):
-                    mu = patch.friction
+                    mu = patch.friction * self._grip
                 if reach >= 0 and not near and patch.edge_distance(x, y) < reach:
                     near = True
             if mu != self._wheel_mu[i]:

@@ -2,7 +2,8 @@
 is built from and a section of the scenario file (sim/config.py reads these fields: their
 types, defaults, units and meanings; `jetracer-ilc run --keys` lists them).
 
-    [plant]        PlantParams     (kinematic and mujoco; [[plant.patches]]: FrictionPatch)
+    [plant]        PlantParams     (kinematic and mujoco; [[plant.patches]]: FrictionPatch;
+                                    [plant.car] or plant.car = "car.toml": CarParams)
     [tyre]         TyreParams      (mujoco)
     [payload]      Payload         (mujoco)
     [measurement]  MeasurementParams
@@ -110,6 +111,143 @@ def _as_patch(item: object) -> FrictionPatch:
 
 
 @dataclass(frozen=True)
+class CarParams:
+    """The car's physical parameters, applied to the MJCF when the MuJoCo plant loads it
+    (sim/mujoco_plant.apply_car, through mujoco.MjSpec); mujoco. Every key left out keeps the
+    model file's value (the numbers in brackets: sim/models/jetracer.xml, its header and
+    comments give their sources). Lags (docs/scenarios.md, "The car"): speed lag
+    tau_v ~ m r^2 / (2 motor_kv) with m the whole car (1.2 kg), steering lag
+    tau_delta ~ servo_damping / servo_kp; `jetracer-ilc validate-model` measures both."""
+
+    chassis_mass: float | None = param(
+        None,
+        "kg",
+        "mass of body 'chassis' (1.0; the wheels and knuckles add 0.2); its inertia scales "
+        "with it. tau_v grows with the whole car's mass",
+        gt=0.0,
+        bound=Bound(0.05, 50.0, "kg: the car weighs about 1.2 kg"),
+    )
+    chassis_com_x: float | None = param(
+        None,
+        "m",
+        "chassis centre of mass ahead of mid-wheelbase, chassis frame (-0.021; rear axle at "
+        "-0.075): the axle loads, so the grip at the limit",
+        gt=-math.inf,
+        bound=Bound(-0.5, 0.5, "m from mid-wheelbase: on the car"),
+    )
+    chassis_com_y: float | None = param(
+        None,
+        "m",
+        "chassis centre of mass left of the centre line (0.0)",
+        gt=-math.inf,
+        bound=Bound(-0.5, 0.5, "m: on the car"),
+    )
+    chassis_com_z: float | None = param(
+        None,
+        "m",
+        "chassis centre of mass above the wheel centres (0.036): load transfer, roll-over",
+        gt=-math.inf,
+        bound=Bound(-0.5, 0.5, "m: on the car"),
+    )
+    motor_kv: float | None = param(
+        None,
+        "N m s/rad",
+        "velocity gain of each rear DC motor, wheel torque per rad/s of speed error (0.003): "
+        "tau_v ~ m r^2 / (2 motor_kv)",
+        gt=0.0,
+        bound=Bound(1e-6, 10.0, "N m s/rad: the car's motor has 0.003"),
+    )
+    motor_torque: float | None = param(
+        None,
+        "N m",
+        "torque limit of each rear motor (0.15): launch and braking acceleration",
+        gt=0.0,
+        bound=Bound(1e-5, 100.0, "N m: the car's motor has 0.15"),
+    )
+    servo_kp: float | None = param(
+        None,
+        "N m/rad",
+        "stiffness of each steering servo (2.0): tau_delta ~ servo_damping / servo_kp",
+        gt=0.0,
+        bound=Bound(1e-4, 1e4, "N m/rad: the car's servo has 2"),
+    )
+    servo_damping: float | None = param(
+        None,
+        "N m s/rad",
+        "damping of each steering knuckle (0.032): tau_delta ~ servo_damping / servo_kp",
+        ge=0.0,
+        bound=Bound(0.0, 100.0, "N m s/rad: the car's knuckle has 0.032"),
+    )
+    servo_torque: float | None = param(
+        None,
+        "N m",
+        "torque limit of each steering servo (0.28): slew rate servo_torque / servo_damping",
+        gt=0.0,
+        bound=Bound(1e-5, 100.0, "N m: the car's servo has 0.28"),
+    )
+    steering_trim: float | None = param(
+        None,
+        "rad",
+        "offset added to each front wheel's commanded angle, as a hobby servo's trim (0.0): "
+        "the car drives a curve on a straight command",
+        gt=-math.inf,
+        bound=Bound(-0.2, 0.2, "rad: 11 deg, a servo horn one spline off"),
+    )
+    wheel_radius: float | None = param(
+        None,
+        "m",
+        "rolling radius of the four tyres (0.033). The drive converts speed commands with "
+        "the model file's radius, as the car's firmware does, so a larger tyre is a speed "
+        "gain r / 0.033; tau_v grows with r^2",
+        gt=0.0,
+        bound=Bound(0.005, 0.5, "m: the car's tyres have 0.033"),
+    )
+    tyre_friction: float | None = param(
+        None,
+        "",
+        "grip of the tyres relative to the model's: the contact's sliding friction is this x "
+        "the floor's mu (plant.friction, its per-trial values, the patches) (1.0)",
+        gt=0.0,
+        bound=Bound(1e-3, 10.0, "1: rubber on grip tape is about 1.5 x a dry floor"),
+    )
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise JetracerError(f"plant.car.{f.name} must be a number, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        check_ranges(self, "plant.car")
+
+    @property
+    def given(self) -> dict[str, float]:
+        """{key: value} of the keys set (the others keep the model file's values)."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if getattr(self, f.name) is not None
+        }
+
+
+def _as_car(item: object) -> CarParams | None:
+    if item is None or isinstance(item, CarParams):
+        return item
+    if isinstance(item, Mapping):
+        keys = [f.name for f in dataclasses.fields(CarParams)]
+        unknown = sorted(set(item) - set(keys))
+        if unknown:
+            raise JetracerError(
+                f"unknown key 'plant.car.{unknown[0]}'; allowed in [plant.car]: {', '.join(keys)}"
+            )
+        return CarParams(**item)
+    raise JetracerError(
+        f"plant.car must be a table of car keys or the path of a car file, got {item!r}"
+    )
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """The plant: which one, its loop period and its floor. Fields marked kinematic or
     mujoco apply to that plant only; the defaults that depend on the kind (control_period,
@@ -167,6 +305,12 @@ class PlantParams:
     patches: tuple[FrictionPatch, ...] = param(
         (), "", "[[plant.patches]] tables: floor regions with their own friction; mujoco"
     )
+    car: CarParams | None = param(
+        None,
+        "",
+        "[plant.car] table (keys plant.car.* below) or the path of a car file holding them "
+        "(relative to the scenario file): the car's physical parameters; mujoco",
+    )
     # RK45 solver settings of the kinematic plant (Python API only, not scenario keys)
     rtol: float = param(
         1e-8, "", "RK45 relative tolerance (MATLAB ode45's default is 1e-3)", internal=True
@@ -195,6 +339,7 @@ class PlantParams:
         ):
             raise JetracerError("plant.patches must be a list of friction patches")
         set_(self, "patches", tuple(_as_patch(p) for p in self.patches))
+        set_(self, "car", _as_car(self.car))
         if self.friction_random is not None:
             fr = self.friction_random
             if len(fr) != 2 or not 0 < fr[0] <= fr[1]:
@@ -218,7 +363,7 @@ class PlantParams:
                     raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu!r}")
             set_(self, "friction_per_trial", tuple(float(mu) for mu in self.friction_per_trial))
         if self.kind != "mujoco":
-            for key in ("friction_per_trial", "friction_random", "model"):
+            for key in ("friction_per_trial", "friction_random", "model", "car"):
                 if getattr(self, key) is not None:
                     raise JetracerError(
                         f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "

@@ -5,7 +5,10 @@ steering angle and floor friction: the rear axle's turning radius against L / ta
 the yaw rate against v tan(delta) / L and the sideslip at the CoG against the kinematic
 atan(l_r tan(delta) / L). Plus a straight-line speed step (rise time, steady speed).
 Everything is driven through MujocoPlant.step, so the limits, the Ackermann split and
-the actuators are the ones the ILC experiments see.
+the actuators are the ones the ILC experiments see. And the car's lags (`run_lags`), the
+numbers the lag model of ilc/lag.py has, measured on the configured car (plant.car) beside
+what its parameters predict: the speed lag of the straight-line step and the steering lag
+of a small step of the servos while rolling.
 
 With a tyre model (sim/tyre.py, `validate-model --tyre`): steady circles of the tyre-model
 car against the linear single-track model with the same parameters (mass, CoG, per-axle
@@ -129,6 +132,30 @@ class SpeedStepResult:
             "steady_ratio": self.steady_speed / self.v_cmd,
             "overshoot": self.overshoot,
         }
+
+
+@dataclass(frozen=True)
+class LagResult:
+    """The configured car's lags (ilc.lag's model parameters), measured and predicted.
+
+    tau_v: s, time to 63 percent of the steady speed of a step from rest (first-order lag);
+    tau_v_predicted: (M r^2 + sum I) / (2 kv), the drive's time constant with M the car's
+    mass and sum I the wheels' and rotors' spin inertia (sim/models/jetracer.xml, the rear
+    drive comment); speed_gain: steady speed over the command (the drive converts with the
+    model file's radius: r / r_file); tau_delta: s, time to 63 percent of a 0.02 rad step
+    of the wheel angles at 0.5 m/s; tau_delta_predicted: damping / kp (the knuckle
+    comment); trim: rad, the wheels' mean steady angle on a straight command."""
+
+    tau_v: float
+    tau_v_predicted: float
+    speed_gain: float
+    tau_delta: float
+    tau_delta_predicted: float
+    trim: float
+    car: dict[str, float]
+
+    def to_json(self) -> dict[str, object]:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -316,6 +343,7 @@ class ValidationResult:
     tyre_circles: tuple[TyreCircleResult, ...] = ()  # only with a tyre model
     single_track: SingleTrack | None = None  # only with a tyre model
     tyre: TyreParams | None = None  # the tyre model of tyre_circles
+    lags: LagResult | None = None  # the car's lags (run_lags)
 
     def to_json(self) -> dict[str, object]:
         """JSON-ready dict; non-finite numbers (failed runs) become None (null). With a tyre
@@ -325,6 +353,8 @@ class ValidationResult:
             "speed_step": self.speed_step.to_json(),
             "targets": [dataclasses.asdict(t) for t in self.targets],
         }
+        if self.lags is not None:
+            doc["lags"] = self.lags.to_json()
         if self.tyre is not None and self.single_track is not None:
             doc["tyre_model"] = dataclasses.asdict(self.tyre)
             doc["tyre_single_track"] = self.single_track.to_json()
@@ -442,6 +472,57 @@ def run_speed_step(
         overshoot=float(np.max(speed) / steady - 1.0),
         time=time,
         speed=speed,
+    )
+
+
+STEER_STEP = 0.02  # rad, bicycle angle of the steering step (small: the servo's linear range)
+STEER_SPEED = 0.5  # m/s, speed the steering step is taken at (the knuckles roll freely)
+
+
+def run_lags(vehicle: VehicleParams, params: PlantParams, step: SpeedStepResult) -> LagResult:
+    """The car's lags (LagResult) from the speed step `step` and a steering step taken on a
+    plant stepped every physics step: 1 s straight at STEER_SPEED, then STEER_STEP."""
+    plant = MujocoPlant(vehicle, dataclasses.replace(params, control_period=None))
+    m = plant.model
+    fine = MujocoPlant(vehicle, dataclasses.replace(params, control_period=m.opt.timestep))
+    total = float(np.sum(m.body_mass))
+    r = plant.wheel_radius
+    spin = sum(
+        float(m.dof_armature[m.joint(f"spin_{w}").dofadr[0]])
+        + float(m.body_inertia[m.joint(f"spin_{w}").bodyid[0], 1])
+        for w in ("fl", "fr", "rl", "rr")
+    )
+    car = plant.car
+    tau_v_pred = (total * r * r + spin) / (2.0 * car.motor_kv)
+    tau_d_pred = car.servo_damping / car.servo_kp
+    tau_v = _crossing(step.time, step.speed, (1 - math.exp(-1)) * step.steady_speed)
+
+    dt = fine.control_period
+    fine.reset(np.zeros(3), trial=1)
+    straight = np.array([STEER_SPEED, 0.0])
+    for _ in range(round(1.0 / dt)):
+        res = fine.step(straight)
+    if res.failed:
+        raise JetracerError(f"steering step failed: {res.failed}")
+    before = 0.5 * (res.extras["delta_left"] + res.extras["delta_right"])
+    turn = np.array([STEER_SPEED, STEER_SPEED * math.tan(STEER_STEP) / fine.wheelbase])
+    n = round(0.3 / dt)
+    angle = np.empty(n + 1)
+    angle[0] = before
+    for k in range(1, n + 1):
+        res = fine.step(turn)
+        angle[k] = 0.5 * (res.extras["delta_left"] + res.extras["delta_right"])
+    final = float(angle[-1])
+    rise = (angle - before) / (final - before)
+    tau_d = _crossing(dt * np.arange(n + 1), rise, 1 - math.exp(-1))
+    return LagResult(
+        tau_v=float(tau_v),
+        tau_v_predicted=float(tau_v_pred),
+        speed_gain=step.steady_speed / step.v_cmd,
+        tau_delta=float(tau_d),
+        tau_delta_predicted=float(tau_d_pred),
+        trim=float(before),
+        car=dataclasses.asdict(car),
     )
 
 
@@ -616,10 +697,10 @@ def validation_steps(
     tyre: TyreParams | None = None,
     tyre_grid: TyreGrid | None = None,
 ) -> int:
-    """How many times validate_model calls `progress`: circles, the speed step, and the
-    tyre circles when a tyre model is given."""
+    """How many times validate_model calls `progress`: circles, the speed step, the lags,
+    and the tyre circles when a tyre model is given."""
     grid = grid or ValidationGrid()
-    n = len(grid.frictions) * len(grid.speeds) * len(grid.deltas) + 1
+    n = len(grid.frictions) * len(grid.speeds) * len(grid.deltas) + 2
     if tyre is not None:
         tg = tyre_grid or TyreGrid()
         n += len(tg.frictions) * len(tg.speeds) * len(tg.deltas)
@@ -634,7 +715,7 @@ def validate_model(
     tyre_grid: TyreGrid | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> ValidationResult:
-    """Run the circle grid and the speed step; one plant per friction value. With `tyre`
+    """Run the circle grid, the speed step and the lags; one plant per friction value. With `tyre`
     (a tyre model) also the tyre circles against the single-track model. `progress(what)`
     is called after each circle and the step (validation_steps counts them)."""
     vehicle = vehicle or VehicleParams()
@@ -658,12 +739,15 @@ def validate_model(
     step = run_speed_step(vehicle, params, grid)
     if progress is not None:
         progress("speed step")
+    lags = run_lags(vehicle, params, step)
+    if progress is not None:
+        progress("lags")
     targets = check_targets(circles_t)
     if tyre is None:
-        return ValidationResult(circles_t, step, targets)
+        return ValidationResult(circles_t, step, targets, lags=lags)
     tyre_circles, single_track, tyre_targets = validate_tyre(
         vehicle, params, tyre, tyre_grid, grid, progress
     )
     return ValidationResult(
-        circles_t, step, targets + tyre_targets, tyre_circles, single_track, tyre
+        circles_t, step, targets + tyre_targets, tyre_circles, single_track, tyre, lags
     )

@@ -31,9 +31,10 @@ def test_validate_model_reports_every_step_it_counts():
     grid = ValidationGrid(speeds=(0.3,), deltas=(0.3,), frictions=(1.0, 0.3), step_time=0.5)
     seen: list[str] = []
     validate_model(grid=grid, progress=seen.append)
-    # 2 circles (1 speed x 1 delta x 2 frictions) and the speed step.
-    assert len(seen) == validation_steps(grid) == 3
-    assert seen[-1] == "speed step" and seen[0] == "circle v 0.3 m/s, delta 0.3 rad, mu 1"
+    # 2 circles (1 speed x 1 delta x 2 frictions), the speed step and the lags.
+    assert len(seen) == validation_steps(grid) == 4
+    assert seen[-2:] == ["speed step", "lags"]
+    assert seen[0] == "circle v 0.3 m/s, delta 0.3 rad, mu 1"
 
 
 def test_trial_line_says_what_its_times_measure():
