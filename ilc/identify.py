@@ -1,5 +1,8 @@
-"""Identification of the lag model (ilc.lag) from one trial: commands and measured poses at
-the control period, as an overhead camera gives them.
+"""Identification of the lag model (ilc.lag) from logged trials: commands and measured poses
+at the control period, as an overhead camera gives them. `identify` fits the four lags of
+one trial (tau_v, delay_v, tau_delta, yaw gain; what the laws use today); `identify_trials`
+fits what a real car has besides (steering trim, speed gain and dead band) to every trial
+given at once, and says whether the model predicts well enough to learn from (`predicts_well`).
 
 Data per period j (t_j = j dt, poses p_j = [x, y, theta] measured at t_j, command u_j held
 over [t_j, t_{j+1})):
@@ -22,6 +25,26 @@ sigma^2 the residual variance; NaN for a parameter at a bound; a time constant b
 0), and the model with its open-loop prediction error: the whole trial simulated from the
 measured start (ilc.lag.simulate) against the measured poses, beside the same for the
 kinematic bicycle (no lag), so one sees what the lags explain.
+
+`identify_trials` (several trials, each from its own start) fits the same two separable
+problems with the car's offsets in them (ilc.lag's D and b): speed (tau_v, delay_v, speed
+gain k, dead band c0) on the drive's output D(v_cmd), yaw (tau_delta, g, trim b) on the
+steering lag driven by delta_cmd + b from delta = b at rest (the servo holds its trim while
+the car stands). The residuals of all trials are stacked; standard errors as above.
+
+When a model predicts badly enough to learn from (`predicts_well`): a law that inverts the
+model, G_hat du = e, leaves the error e+ = e - G du = (G_hat - G) du; the step reduces the
+error only if the model's error on the change du is smaller than the change it predicts,
+||(G - G_hat) du|| < ||G_hat du||. Each trial measures that ratio along the input it played,
+taking the change from the car standing at its start (u = 0) to the trial's input:
+
+    rho_k = ||p_k - p_hat_k|| / ||p_hat_k - p_k(0)||     (RMS over the trial, x and y)
+
+with p_hat the model's open-loop prediction of the trial. rho_k >= 1 for some trial: the
+model's error along a change that size is as large as the change, a model-based step of
+that size is not expected to reduce the error, and `predicts_well` is False. The threshold
+is that 1, not a tuned number; rho < 1 is necessary, not sufficient (one direction of
+input, and the car is nonlinear): a law should still guard its steps (ilc.model_ilc).
 """
 
 from __future__ import annotations
@@ -62,9 +85,42 @@ class Identified:
     prediction_error: float
     kinematic_prediction_error: float
     n_periods: int
+    # identify_trials: per trial (in the order given) the open-loop prediction error (m RMS)
+    # and the ratio rho_k of the module docstring, of this model and of the plain bicycle
+    prediction_errors: tuple[float, ...] = ()
+    prediction_ratios: tuple[float, ...] = ()
+    kinematic_prediction_ratios: tuple[float, ...] = ()
+
+    @property
+    def n_trials(self) -> int:
+        """Trials the model was fitted to (1 for `identify`)."""
+        return max(len(self.prediction_errors), 1)
+
+    @property
+    def predicts_well(self) -> bool | None:
+        """rho_k < 1 on every trial (module docstring); None without the predictions."""
+        if not self.prediction_ratios or not all(map(math.isfinite, self.prediction_ratios)):
+            return None
+        return max(self.prediction_ratios) < 1.0
+
+    @property
+    def verdict(self) -> str:
+        """One line: whether the model predicts well enough to learn from, and why."""
+        ok = self.predicts_well
+        if ok is None:
+            return "not judged (no open-loop prediction)"
+        k = int(np.argmax(self.prediction_ratios))
+        rho = self.prediction_ratios[k]
+        worst = f"worst rho = {rho:.3g} (trial {k + 1} of the {self.n_trials} given)"
+        if ok:
+            return f"predicts well: {worst} < 1"
+        return (
+            f"PREDICTS BADLY: {worst} >= 1: its error is as large as the motion it predicts, "
+            "a model-based step is not expected to reduce the error"
+        )
 
     def to_dict(self) -> dict[str, object]:
-        return {
+        out: dict[str, object] = {
             "model": asdict(self.model),
             "stderr": dict(self.stderr),
             "speed_residual": self.speed_residual,
@@ -73,6 +129,16 @@ class Identified:
             "kinematic_prediction_error": self.kinematic_prediction_error,
             "n_periods": self.n_periods,
         }
+        if self.prediction_errors:
+            out |= {
+                "n_trials": self.n_trials,
+                "prediction_errors": list(self.prediction_errors),
+                "prediction_ratios": list(self.prediction_ratios),
+                "kinematic_prediction_ratios": list(self.kinematic_prediction_ratios),
+                "predicts_well": self.predicts_well,
+                "verdict": self.verdict,
+            }
+        return out
 
 
 def period_data(pose: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -147,6 +213,65 @@ def _stderr(x: np.ndarray, lo: list[float], hi: list[float], jac: np.ndarray, re
     except np.linalg.LinAlgError:
         out[free] = math.inf
         return out
+    out[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return out
+
+
+def correlation_length(r: np.ndarray) -> int:
+    """K: the lags over which the residuals r (n,) of one trial are correlated, the last lag
+    of the initial positive sequence of their autocorrelation (Geyer 1992: the sums of
+    adjacent pairs rho_2m + rho_2m+1 stay positive up to it); 0 for white residuals."""
+    r = np.asarray(r, float) - float(np.mean(r))
+    n = len(r)
+    c0 = float(r @ r)
+    if n < 4 or c0 <= 0:
+        return 0
+    spec = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(spec * np.conj(spec))[:n] / c0
+    for m in range(1, n // 2):
+        if acf[2 * m] + acf[2 * m + 1] <= 0:
+            return 2 * m - 1
+    return n // 2
+
+
+def _stderr_hac(
+    x: np.ndarray,
+    lo: list[float],
+    hi: list[float],
+    jac: np.ndarray,
+    resid: np.ndarray,
+    segments: list[int],
+) -> np.ndarray:
+    """Standard errors that hold when the residuals are correlated in time, as a model's
+    structural misfit makes them: the sandwich (J'J)^-1 S (J'J)^-1 with S the Newey-West
+    (1987) estimate of the score's long-run covariance, Bartlett weights over each trial's
+    own correlation length (`correlation_length`; trials are independent of each other),
+    times n / (n - p). For white residuals it is `_stderr`'s sigma^2 (J'J)^-1. A parameter
+    at a bound gets NaN."""
+    x = np.asarray(x, float)
+    free = (x > np.asarray(lo) + 1e-6) & (x < np.asarray(hi) - 1e-6)
+    out = np.full(len(x), math.nan)
+    if not free.any():
+        return out
+    J = jac[:, free]
+    try:
+        bread = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        out[free] = math.inf
+        return out
+    meat = np.zeros((J.shape[1], J.shape[1]))
+    start = 0
+    for n in segments:
+        g = J[start : start + n] * resid[start : start + n, None]  # scores (n, p)
+        k_max = correlation_length(resid[start : start + n])
+        meat += g.T @ g
+        for k in range(1, min(k_max, n - 1) + 1):
+            gk = g[k:].T @ g[:-k]
+            meat += (1.0 - k / (k_max + 1.0)) * (gk + gk.T)
+        start += n
+    n_all = len(resid)
+    dof = n_all / max(n_all - int(free.sum()), 1)
+    cov = bread @ meat @ bread * dof
     out[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return out
 
@@ -257,4 +382,214 @@ def identify(
         prediction_error=rms_pos(model),
         kinematic_prediction_error=rms_pos(LagModel(wheelbase=wheelbase)),
         n_periods=len(vbar),
+    )
+
+
+# Bounds of the car's offsets in identify_trials (generous: a fit at a bound says the data do
+# not fit the model, and the report shows it)
+TRIM_MAX = 0.2  # rad, |b|: 11 deg, a servo horn one spline off (sim.params.CarParams)
+SPEED_GAIN_RANGE = (0.3, 3.0)  # 1, k
+DEAD_BAND_MAX = 0.5  # m/s, c0: the car's top speed is 2.5 m/s
+
+
+@dataclass(frozen=True)
+class LoggedTrial:
+    """One logged trial for `identify_trials`: poses (N, 3) measured at t_j = j dt, the
+    commands (N, 2) [v, omega] sent over [t_j, t_{j+1}) (the last row unused), and the
+    car's speed (m/s) and yaw rate (rad/s) at t = 0 (0, 0: at rest)."""
+
+    pose: np.ndarray
+    command: np.ndarray
+    v0: float = 0.0
+    omega0: float = 0.0
+
+
+def _trial_data(trial: LoggedTrial, wheelbase: float, dt: float) -> dict[str, object]:
+    """The per-period data of one trial (identify's first steps): vbar, wbar, commands in
+    (v, delta), the start's bicycle angle."""
+    pose = np.asarray(trial.pose, float)
+    cmd = np.asarray(trial.command, float)
+    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < MIN_N:
+        raise JetracerError(
+            f"identification needs poses (N, 3) and commands (N, 2) of each trial, N >= "
+            f"{MIN_N}, got {pose.shape} and {cmd.shape}"
+        )
+    finite = np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(cmd), axis=1)
+    n_ok = int(np.argmin(finite)) if not finite.all() else len(pose)
+    if n_ok < MIN_N:
+        raise JetracerError(
+            f"identification needs at least {MIN_N} finite samples from each trial's start, "
+            f"got {n_ok}"
+        )
+    pose, cmd = pose[:n_ok], cmd[:n_ok]
+    vbar, wbar = period_data(pose, dt)
+    v_cmd = cmd[:-1, 0]
+    safe = np.abs(v_cmd) >= V_EPS
+    d_cmd = np.where(safe, np.arctan(cmd[:-1, 1] * wheelbase / np.where(safe, v_cmd, 1.0)), 0.0)
+    v0, w0 = float(trial.v0), float(trial.omega0)
+    d0 = math.atan(w0 * wheelbase / v0) if v0 >= V_EPS else 0.0
+    return {"pose": pose, "vbar": vbar, "wbar": wbar, "v_cmd": v_cmd, "d_cmd": d_cmd,
+            "v0": v0, "d0": d0, "use": vbar > MIN_SPEED_FIT}  # fmt: skip
+
+
+def _distance(pose: np.ndarray) -> np.ndarray:
+    """m, the distance travelled along poses (N, 3) from the first: the sum of the chords."""
+    return np.r_[0.0, np.cumsum(np.hypot(*np.diff(pose[:, :2], axis=0).T))]
+
+
+def _ratio(predicted: np.ndarray, measured: np.ndarray) -> float:
+    """RMS(predicted - measured) / RMS(predicted - predicted[0]): the model's error on a
+    channel over the motion it predicts there (inf when it predicts none)."""
+    moved = float(np.sqrt(np.mean((predicted - predicted[0]) ** 2)))
+    err = float(np.sqrt(np.mean((predicted - measured) ** 2)))
+    return err / moved if moved > 0 else math.inf
+
+
+def _prediction(m: LagModel, d: dict, dt: float) -> tuple[float, float]:
+    """(RMS position error, rho) of the open-loop prediction of one trial's data d
+    (`_trial_data`); rho the larger of the two channels' (module docstring): heading (the
+    steering's effect) and distance travelled (the speed's)."""
+    pose = d["pose"]
+    commands = np.column_stack([d["v_cmd"], d["d_cmd"]])
+    x0 = np.array([*pose[0], d["v0"], d["d0"] + m.steering_offset])
+    states = simulate(m, commands, dt, x0, v_before=d["v0"])
+    err = float(np.sqrt(np.mean(np.sum((states[:, :2] - pose[:, :2]) ** 2, axis=1))))
+    return err, max(_ratio(states[:, 2], pose[:, 2]), _ratio(_distance(states), _distance(pose)))
+
+
+def judge(
+    model: LagModel, trials: list[LoggedTrial] | tuple[LoggedTrial, ...], dt: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(prediction errors, rho) per trial of any lag model on logged trials (module
+    docstring): e.g. a law's current model on the trial it has just seen; a rho >= 1 says
+    the model predicts that trial badly."""
+    out = [_prediction(model, _trial_data(t, model.wheelbase, dt), dt) for t in trials]
+    return tuple(e for e, _ in out), tuple(r for _, r in out)
+
+
+def identify_trials(
+    trials: list[LoggedTrial] | tuple[LoggedTrial, ...],
+    dt: float,
+    wheelbase: float,
+    predict: bool = True,
+) -> Identified:
+    """Fit the whole LagModel (the lags, the yaw gain, the steering trim, the speed gain and
+    dead band) to every trial given at once, with standard errors, each trial's open-loop
+    prediction error and the verdict of the module docstring. See the module docstring."""
+    from scipy.optimize import least_squares
+
+    if not trials:
+        raise JetracerError("identification needs at least one logged trial")
+    data = [_trial_data(t, wheelbase, dt) for t in trials]
+
+    # 1. speed: (tau_v, delay_v, k, c0) on D(v_cmd) = k sign max(|v_cmd| - c0, 0)
+    def speed_resid(p: np.ndarray) -> np.ndarray:
+        tau, delay, k, c0 = p
+        out = []
+        for d in data:
+            v = d["v_cmd"]
+            drive = k * np.sign(v) * np.maximum(np.abs(v) - c0, 0.0)
+            out.append(period_mean_speed(drive, dt, tau, delay, d["v0"]) - d["vbar"])
+        return np.concatenate(out)
+
+    def gain_for(tau: float, delay: float) -> float:  # the best k at c0 = 0 (linear)
+        x = np.concatenate([period_mean_speed(d["v_cmd"], dt, tau, delay, 0.0) for d in data])
+        y = np.concatenate([d["vbar"] for d in data])
+        k = float(x @ y / (x @ x)) if x @ x > 0 else 1.0
+        return min(max(k, SPEED_GAIN_RANGE[0]), SPEED_GAIN_RANGE[1])
+
+    grid = [(t, d) for t in (0.0, 0.05, 0.1, 0.2, 0.4, 0.8) for d in (0.0, 0.02, 0.05, 0.1)]
+    starts = [np.array([t, d, gain_for(t, d), 0.0]) for t, d in grid]
+    best = min(starts, key=lambda p: float(np.sum(speed_resid(p) ** 2)))
+    lo_v = [0.0, 0.0, SPEED_GAIN_RANGE[0], 0.0]
+    hi_v = [TAU_V_MAX, DELAY_V_MAX, SPEED_GAIN_RANGE[1], DEAD_BAND_MAX]
+    fit_v = least_squares(
+        speed_resid, best, bounds=(lo_v, hi_v), x_scale=[0.1, 0.03, 0.1, 0.01], diff_step=1e-4
+    )
+    tau_v, delay_v, speed_gain, dead_band = (float(x) for x in fit_v.x)
+    tau_v, delay_v = (x if x > 1e-6 else 0.0 for x in (tau_v, delay_v))
+    dead_band = dead_band if dead_band > 1e-6 else 0.0
+    se_v = _stderr_hac(fit_v.x, lo_v, hi_v, fit_v.jac, fit_v.fun, [len(d["vbar"]) for d in data])
+    # the fitted speed of every period: the yaw fit's regressor instead of the measured vbar,
+    # whose camera noise would bias the yaw gain low (errors in the variables)
+    start = 0
+    for d in data:
+        n = len(d["vbar"])
+        d["vhat"] = d["vbar"] + fit_v.fun[start : start + n]
+        d["use"] = d["vhat"] > MIN_SPEED_FIT
+        start += n
+
+    # 2. yaw: (tau_delta, g, b): wbar = g vhat mean tan(delta) / L, delta the steering lag
+    # driven by delta_cmd + b from delta(0) = d0 + b
+    def regressors(tau_d: float, b: float) -> list[np.ndarray]:
+        return [
+            d["vhat"] * _mean_tan_delta(d["d_cmd"] + b, dt, tau_d, d["d0"] + b) / wheelbase
+            for d in data
+        ]
+
+    def yaw_resid(p: np.ndarray) -> np.ndarray:
+        xs = regressors(p[0], p[2])
+        return np.concatenate(
+            [p[1] * x[d["use"]] - d["wbar"][d["use"]] for x, d in zip(xs, data, strict=True)]
+        )
+
+    wy = np.concatenate([d["wbar"][d["use"]] for d in data])
+
+    def linear_start(tau_d: float) -> np.ndarray:
+        """(tau_d, g, b) with g, g b by linear least squares on tan(delta + b) ~ tan(delta)
+        + b sec^2(delta), the trim's first order."""
+        t = np.concatenate([x[d["use"]] for x, d in zip(regressors(tau_d, 0.0), data, strict=True)])
+        vl = np.concatenate([d["vhat"][d["use"]] / wheelbase for d in data])
+        tn = t / np.where(vl > 0, vl, 1.0)
+        A = np.column_stack([t, vl * (1.0 + tn**2)])
+        (g, gb), *_ = np.linalg.lstsq(A, wy, rcond=None)
+        g = min(max(float(g), YAW_GAIN_RANGE[0]), YAW_GAIN_RANGE[1])
+        return np.array([tau_d, g, min(max(float(gb) / g, -TRIM_MAX), TRIM_MAX)])
+
+    taus = np.r_[0.0, np.geomspace(0.002, TAU_DELTA_MAX, 24)]
+    start = min((linear_start(t) for t in taus), key=lambda p: float(np.sum(yaw_resid(p) ** 2)))
+    lo_w = [0.0, YAW_GAIN_RANGE[0], -TRIM_MAX]
+    hi_w = [TAU_DELTA_MAX, YAW_GAIN_RANGE[1], TRIM_MAX]
+    fit_w = least_squares(
+        yaw_resid, start, bounds=(lo_w, hi_w), x_scale=[0.01, 0.01, 0.001], diff_step=1e-4
+    )
+    tau_delta = float(fit_w.x[0]) if fit_w.x[0] > 1e-6 else 0.0
+    yaw_gain, trim = float(fit_w.x[1]), float(fit_w.x[2])
+    se_w = _stderr_hac(
+        fit_w.x, lo_w, hi_w, fit_w.jac, fit_w.fun, [int(d["use"].sum()) for d in data]
+    )
+
+    model = LagModel(
+        tau_v, delay_v, tau_delta, yaw_gain, wheelbase,
+        steering_offset=trim, speed_gain=speed_gain, dead_band=dead_band,
+    )  # fmt: skip
+    kinematic = LagModel(wheelbase=wheelbase)
+
+    fitted = [_prediction(model, d, dt) if predict else (math.nan, math.nan) for d in data]
+    plain = [_prediction(kinematic, d, dt) if predict else (math.nan, math.nan) for d in data]
+    n_periods = sum(len(d["vbar"]) for d in data)
+
+    def rms_over_trials(errors: list[tuple[float, float]]) -> float:
+        weights = [len(d["pose"]) for d in data]
+        return float(np.sqrt(np.average([e**2 for e, _ in errors], weights=weights)))
+
+    return Identified(
+        model=model,
+        stderr={
+            "tau_v": float(se_v[0]),
+            "delay_v": float(se_v[1]),
+            "speed_gain": float(se_v[2]),
+            "dead_band": float(se_v[3]),
+            "tau_delta": float(se_w[0]),
+            "yaw_gain": float(se_w[1]),
+            "steering_offset": float(se_w[2]),
+        },
+        speed_residual=float(np.sqrt(np.mean(fit_v.fun**2))),
+        yaw_residual=float(np.sqrt(np.mean(fit_w.fun**2))),
+        prediction_error=rms_over_trials(fitted),
+        kinematic_prediction_error=rms_over_trials(plain),
+        n_periods=n_periods,
+        prediction_errors=tuple(e for e, _ in fitted),
+        prediction_ratios=tuple(r for _, r in fitted),
+        kinematic_prediction_ratios=tuple(r for _, r in plain),
     )

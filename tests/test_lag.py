@@ -129,3 +129,58 @@ def test_trajectory_from_path_commands_drive_the_model_onto_the_path():
 def test_negative_lag_is_a_user_error(field):
     with pytest.raises(JetracerError, match=field):
         LagModel(**{field: -0.1})
+
+
+def test_trim_and_drive_steady_state_by_hand():
+    # A constant command held long after the lags: the speed settles to D(v_cmd) =
+    # k (v_cmd - c0) and the yaw rate to g v tan(delta_cmd + b) / L (the module docstring's
+    # equations at rest, by hand): k 0.9 (1.0 - 0.05) = 0.855 m/s, 0.97 x 0.855 x
+    # tan(0.1 + 0.02) / 0.15.
+    p = LagModel(0.2, 0.0, 0.02, 0.97, L, steering_offset=0.02, speed_gain=0.9, dead_band=0.05)
+    xs = simulate(p, np.tile([1.0, 0.1], (400, 1)), DT, np.zeros(5))
+    assert xs[-1, 3] == pytest.approx(0.9 * 0.95, rel=1e-9)
+    assert xs[-1, 4] == pytest.approx(0.12, rel=1e-9)
+    rate = (xs[-1, 2] - xs[-2, 2]) / DT
+    assert rate == pytest.approx(0.97 * 0.855 * math.tan(0.12) / L, rel=1e-9)
+    # inside the dead band the car does not move; the defaults are the identity, bit for bit
+    still = simulate(p, np.tile([0.04, 0.1], (20, 1)), DT, np.zeros(5))
+    assert np.all(still[:, :2] == 0.0)
+    plain = LagModel(0.2, 0.03, 0.02, 0.97, L)
+    u = _commands()
+    same = LagModel(0.2, 0.03, 0.02, 0.97, L, steering_offset=0.0, speed_gain=1.0, dead_band=0.0)
+    assert np.array_equal(simulate(plain, u, DT, np.zeros(5)), simulate(same, u, DT, np.zeros(5)))
+
+
+def test_linearize_and_discrete_model_with_trim_and_drive():
+    # The offsets enter the Jacobians as lag_rhs and simulate have them (central
+    # differences as in the two tests above; outside the dead band D is linear).
+    p = LagModel(0.2, 0.0, 0.02, 0.98, L, steering_offset=-0.03, speed_gain=1.1, dead_band=0.05)
+    x = np.array([0.3, -0.2, 0.7, 0.9, 0.15])
+    u = np.array([1.1, 0.2])
+    lin = linearize(p, x[None], u[None])
+    h = 1e-6
+    B = np.column_stack(
+        [(lag_rhs(0, x, u + h * e, p) - lag_rhs(0, x, u - h * e, p)) / (2 * h) for e in np.eye(2)]
+    )
+    np.testing.assert_allclose(lin.B[0], B, atol=1e-8)
+    u = _commands()
+    x0 = np.array([0.0, 0.0, 0.3, 0.8, 0.0])
+    xs = simulate(p, u, DT, x0)
+    G = discrete_model(p, xs[:-1], u, DT).lifted()
+    du = 1e-4 * np.random.default_rng(1).standard_normal(u.shape)
+    dy = (simulate(p, u + du, DT, x0, v_before=x0[3])[1:, :3] - xs[1:, :3]).ravel()
+    assert np.linalg.norm(G @ du.ravel() - dy) <= 1e-3 * np.linalg.norm(dy)
+
+
+def test_trajectory_from_path_inverts_the_trim_and_the_drive():
+    # The commands of the inverted model drive the model with offsets onto the path's speed
+    # and steering angle (the same O(dt^2) error as without them: measured 8e-4 m/s).
+    p = LagModel(0.2, 0.0, 0.02, 1.0, L, steering_offset=0.02, speed_gain=0.9, dead_band=0.05)
+    t = np.arange(100) * DT
+    v = 1.0 + 0.3 * np.sin(0.8 * t)
+    w = 0.5 * np.cos(0.5 * t)
+    lags, cmd = trajectory_from_path(p, t, v, w)
+    x0 = np.array([0.0, 0.0, 0.0, v[0], lags[0, 1]])
+    xs = simulate(p, cmd[:-1], DT, x0, v_before=cmd[0, 0])
+    assert np.max(np.abs(xs[5:-5, 3] - v[5:-5])) < 2e-3
+    assert np.max(np.abs(xs[5:-5, 4] - lags[5:-5, 1])) < 2e-3
