@@ -28,23 +28,31 @@ kinematic bicycle (no lag), so one sees what the lags explain.
 
 `identify_trials` (several trials, each from its own start) fits the same two separable
 problems with the car's offsets in them (ilc.lag's D and b): speed (tau_v, delay_v, speed
-gain k, dead band c0) on the drive's output D(v_cmd), yaw (tau_delta, g, trim b) on the
+gain k, dead band c0) on the drive's output D(v_cmd); yaw (tau_delta, g, trim b) on the
 steering lag driven by delta_cmd + b from delta = b at rest (the servo holds its trim while
-the car stands). The residuals of all trials are stacked; standard errors as above.
+the car stands), with the fitted speed of each period as the regressor in place of vbar
+(the camera's noise in vbar would bias g low: errors in the variables). The residuals of
+all trials are stacked. A lag model's misfit on a real car leaves residuals correlated over
+many periods, which makes sigma^2 (J'J)^-1 far too small; the standard errors here are the
+Newey-West (1987) sandwich over each trial's correlation length (`_stderr_hac`).
 
 When a model predicts badly enough to learn from (`predicts_well`): a law that inverts the
 model, G_hat du = e, leaves the error e+ = e - G du = (G_hat - G) du; the step reduces the
 error only if the model's error on the change du is smaller than the change it predicts,
 ||(G - G_hat) du|| < ||G_hat du||. Each trial measures that ratio along the input it played,
-taking the change from the car standing at its start (u = 0) to the trial's input:
+taking the change from the car standing at its start (u = 0) to the trial's input, on each
+input's own channel (the steering turns the car, the speed moves it along):
 
-    rho_k = ||p_k - p_hat_k|| / ||p_hat_k - p_k(0)||     (RMS over the trial, x and y)
+    rho_k = max( RMS(theta_hat - theta) / RMS(theta_hat - theta_hat(0)),
+                 RMS(s_hat - s) / RMS(s_hat) )            (s: distance travelled)
 
-with p_hat the model's open-loop prediction of the trial. rho_k >= 1 for some trial: the
-model's error along a change that size is as large as the change, a model-based step of
-that size is not expected to reduce the error, and `predicts_well` is False. The threshold
-is that 1, not a tuned number; rho < 1 is necessary, not sufficient (one direction of
-input, and the car is nonlinear): a law should still guard its steps (ilc.model_ilc).
+with the hats the model's open-loop prediction of trial k. rho_k >= 1 on some trial: the
+model's error along a change that size is as large as the change, a model-based step is not
+expected to reduce the error, and `predicts_well` is False. The threshold is that 1, not a
+tuned number. rho < 1 is necessary, not sufficient: it looks along one input, the one
+played, and takes the car as linear; a law far from its linearisation (metres off the
+path) can diverge on a model with rho well below 1, so a law must still guard its steps.
+`judge` applies the same test to any model on any logged trials.
 """
 
 from __future__ import annotations
@@ -90,6 +98,8 @@ class Identified:
     prediction_errors: tuple[float, ...] = ()
     prediction_ratios: tuple[float, ...] = ()
     kinematic_prediction_ratios: tuple[float, ...] = ()
+    # parameters the trials cannot tell from another (`_fit_or_hold`), held at 0
+    held: tuple[str, ...] = ()
 
     @property
     def n_trials(self) -> int:
@@ -135,6 +145,7 @@ class Identified:
                 "prediction_errors": list(self.prediction_errors),
                 "prediction_ratios": list(self.prediction_ratios),
                 "kinematic_prediction_ratios": list(self.kinematic_prediction_ratios),
+                "held": list(self.held),
                 "predicts_well": self.predicts_well,
                 "verdict": self.verdict,
             }
@@ -467,6 +478,36 @@ def judge(
     return tuple(e for e, _ in out), tuple(r for _, r in out)
 
 
+def _fit_or_hold(resid, x0, lo, hi, x_scale, segments, held: int):
+    """Bounded least squares of resid from x0 with `_stderr_hac` standard errors; when the
+    data cannot determine parameter `held` (its standard error infinite or wider than its
+    whole range [lo, hi]: a constant steering cannot tell a trim from a yaw gain, one speed
+    cannot tell a dead band from a speed gain) the fit is done again with it held at 0.
+    (x, stderr, residuals, whether it was held)."""
+    from scipy.optimize import least_squares
+
+    fit = least_squares(resid, x0, bounds=(lo, hi), x_scale=x_scale, diff_step=1e-4)
+    se = _stderr_hac(fit.x, lo, hi, fit.jac, fit.fun, segments)
+    if not (se[held] == math.inf or se[held] > hi[held] - lo[held]):
+        return fit.x, se, fit.fun, False
+    keep = [i for i in range(len(x0)) if i != held]
+
+    def full(q: np.ndarray) -> np.ndarray:
+        return np.insert(np.asarray(q, float), held, 0.0)
+
+    sub = least_squares(
+        lambda q: resid(full(q)),
+        np.asarray(x0, float)[keep],
+        bounds=([lo[i] for i in keep], [hi[i] for i in keep]),
+        x_scale=[x_scale[i] for i in keep],
+        diff_step=1e-4,
+    )
+    se_sub = _stderr_hac(
+        sub.x, [lo[i] for i in keep], [hi[i] for i in keep], sub.jac, sub.fun, segments
+    )
+    return full(sub.x), np.insert(se_sub, held, math.nan), sub.fun, True
+
+
 def identify_trials(
     trials: list[LoggedTrial] | tuple[LoggedTrial, ...],
     dt: float,
@@ -476,7 +517,6 @@ def identify_trials(
     """Fit the whole LagModel (the lags, the yaw gain, the steering trim, the speed gain and
     dead band) to every trial given at once, with standard errors, each trial's open-loop
     prediction error and the verdict of the module docstring. See the module docstring."""
-    from scipy.optimize import least_squares
 
     if not trials:
         raise JetracerError("identification needs at least one logged trial")
@@ -503,19 +543,18 @@ def identify_trials(
     best = min(starts, key=lambda p: float(np.sum(speed_resid(p) ** 2)))
     lo_v = [0.0, 0.0, SPEED_GAIN_RANGE[0], 0.0]
     hi_v = [TAU_V_MAX, DELAY_V_MAX, SPEED_GAIN_RANGE[1], DEAD_BAND_MAX]
-    fit_v = least_squares(
-        speed_resid, best, bounds=(lo_v, hi_v), x_scale=[0.1, 0.03, 0.1, 0.01], diff_step=1e-4
+    x_v, se_v, fun_v, hold_v = _fit_or_hold(
+        speed_resid, best, lo_v, hi_v, [0.1, 0.03, 0.1, 0.01], [len(d["vbar"]) for d in data], 3
     )
-    tau_v, delay_v, speed_gain, dead_band = (float(x) for x in fit_v.x)
+    tau_v, delay_v, speed_gain, dead_band = (float(x) for x in x_v)
     tau_v, delay_v = (x if x > 1e-6 else 0.0 for x in (tau_v, delay_v))
     dead_band = dead_band if dead_band > 1e-6 else 0.0
-    se_v = _stderr_hac(fit_v.x, lo_v, hi_v, fit_v.jac, fit_v.fun, [len(d["vbar"]) for d in data])
     # the fitted speed of every period: the yaw fit's regressor instead of the measured vbar,
     # whose camera noise would bias the yaw gain low (errors in the variables)
     start = 0
     for d in data:
         n = len(d["vbar"])
-        d["vhat"] = d["vbar"] + fit_v.fun[start : start + n]
+        d["vhat"] = d["vbar"] + fun_v[start : start + n]
         d["use"] = d["vhat"] > MIN_SPEED_FIT
         start += n
 
@@ -550,14 +589,11 @@ def identify_trials(
     start = min((linear_start(t) for t in taus), key=lambda p: float(np.sum(yaw_resid(p) ** 2)))
     lo_w = [0.0, YAW_GAIN_RANGE[0], -TRIM_MAX]
     hi_w = [TAU_DELTA_MAX, YAW_GAIN_RANGE[1], TRIM_MAX]
-    fit_w = least_squares(
-        yaw_resid, start, bounds=(lo_w, hi_w), x_scale=[0.01, 0.01, 0.001], diff_step=1e-4
+    x_w, se_w, fun_w, hold_w = _fit_or_hold(
+        yaw_resid, start, lo_w, hi_w, [0.01, 0.01, 0.001], [int(d["use"].sum()) for d in data], 2
     )
-    tau_delta = float(fit_w.x[0]) if fit_w.x[0] > 1e-6 else 0.0
-    yaw_gain, trim = float(fit_w.x[1]), float(fit_w.x[2])
-    se_w = _stderr_hac(
-        fit_w.x, lo_w, hi_w, fit_w.jac, fit_w.fun, [int(d["use"].sum()) for d in data]
-    )
+    tau_delta = float(x_w[0]) if x_w[0] > 1e-6 else 0.0
+    yaw_gain, trim = float(x_w[1]), float(x_w[2])
 
     model = LagModel(
         tau_v, delay_v, tau_delta, yaw_gain, wheelbase,
@@ -584,12 +620,13 @@ def identify_trials(
             "yaw_gain": float(se_w[1]),
             "steering_offset": float(se_w[2]),
         },
-        speed_residual=float(np.sqrt(np.mean(fit_v.fun**2))),
-        yaw_residual=float(np.sqrt(np.mean(fit_w.fun**2))),
+        speed_residual=float(np.sqrt(np.mean(fun_v**2))),
+        yaw_residual=float(np.sqrt(np.mean(fun_w**2))),
         prediction_error=rms_over_trials(fitted),
         kinematic_prediction_error=rms_over_trials(plain),
         n_periods=n_periods,
         prediction_errors=tuple(e for e, _ in fitted),
         prediction_ratios=tuple(r for _, r in fitted),
         kinematic_prediction_ratios=tuple(r for _, r in plain),
+        held=tuple(name for name, h in (("dead_band", hold_v), ("steering_offset", hold_w)) if h),
     )

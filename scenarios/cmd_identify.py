@@ -80,7 +80,10 @@ def main(args: argparse.Namespace) -> int:
 
     def pm(name: str, value: float, scale: float, unit: str) -> str:
         err = se[name]
-        tail = "at its bound" if math.isnan(err) else f"+- {scale * err:.2g}"
+        if name in ident.held:
+            tail = "held at 0: these trials cannot tell it apart (vary the command)"
+        else:
+            tail = "at its bound" if math.isnan(err) else f"+- {scale * err:.2g}"
         return f"  {name:<16} {scale * value:10.4g} {unit:<4} {tail}"
 
     named = ", ".join(map(str, picked)) if len(picked) <= 8 else f"{picked[0]}..{picked[-1]}"

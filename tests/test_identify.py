@@ -199,3 +199,21 @@ def test_a_model_of_other_data_predicts_badly():
     wrong = [LoggedTrial(t.pose, t.command * np.array([1.0, -1.0])) for t in _car_trials(car)]
     fit = identify_trials(wrong, DT, L)
     assert fit.predicts_well is False and "PREDICTS BADLY" in fit.verdict
+
+
+def test_what_one_constant_command_cannot_tell_apart_is_held_at_zero():
+    # A steady circle of one constant command, rolling from its start (no transient): the
+    # yaw rate g v tan(delta + b) / L of one delta cannot separate b from g: the trim's
+    # standard error exceeds its whole range, so it is held at 0 and said so (the dead band,
+    # as unknowable from one speed, fits to its bound 0), and the model still predicts the
+    # trial.
+    from ilc.identify import LoggedTrial, identify_trials
+
+    true = LagModel(0.22, 0.0, 0.02, 0.97, L)
+    w = 0.97 * 0.5 * math.tan(0.2) / L
+    u = np.tile([0.5, 0.5 * math.tan(0.2) / L], (150, 1))
+    xs = simulate(true, np.tile([0.5, 0.2], (149, 1)), DT, np.array([0, 0, 0, 0.5, 0.2]))
+    fit = identify_trials([LoggedTrial(xs[:, :3], u, v0=0.5, omega0=w / 0.97)], DT, L)
+    assert fit.held == ("steering_offset",) and math.isnan(fit.stderr["steering_offset"])
+    assert fit.model.steering_offset == 0.0 and fit.model.dead_band == 0.0
+    assert fit.prediction_errors[0] < 1e-6
