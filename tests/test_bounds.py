@@ -19,6 +19,7 @@ def _key_types() -> dict[str, str]:
     keys), read from the dataclass fields that key_table is made of."""
     classes = {f"{name}.": cls for name, cls in config.SECTIONS.items()}
     classes["plant.patches[]."] = config.FrictionPatch
+    classes["plant.car."] = config.CarParams
     types: dict[str, str] = {}
     for f in dataclasses.fields(config.Scenario):
         if f.name not in config.SECTIONS and not f.metadata.get("internal"):

@@ -96,9 +96,13 @@ def test_every_declared_bound_is_applied(key):
         law, cls = next((n, c) for n, c in config.LAW_OPTIONS.items() if name in _names(c))
         override["ilc.law"] = law
     else:
-        cls = {"": config.Scenario, "plant.patches[]": config.FrictionPatch}.get(
-            section
-        ) or config.SECTIONS[section]
+        cls = {
+            "": config.Scenario,
+            "plant.patches[]": config.FrictionPatch,
+            "plant.car": config.CarParams,
+        }.get(section) or config.SECTIONS[section]
+        if section == "plant.car":
+            override["plant.kind"] = "mujoco"
     f = next(f for f in dataclasses.fields(cls) if f.name == name)
     bad = _beyond(bound, "int" in str(f.type))
     value = bad
