@@ -160,3 +160,15 @@ def test_a_heavier_car_is_a_different_car_in_the_lag_model_sense():
     assert m.site("cog").pos[0] == pytest.approx(com, abs=1e-12)
     assert float(np.sum(m.body_mass)) == pytest.approx(2.2)
     assert math.isclose(m.body_inertia[m.body("chassis").id][0], 2 * 0.00267)
+
+
+def test_validate_model_refuses_a_bad_car_in_one_line(tmp_path):
+    for args in (
+        ["--set", "plant.car.steering_trim=5"],
+        ["--set", "plant.friction=0.5"],
+        ["--car", str(tmp_path / "none.toml")],
+    ):
+        r = run_cli("validate-model", *args, "--out", str(tmp_path / "out"))
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "out").exists()
