@@ -53,6 +53,7 @@ COMMANDS = (
     "scenarios.cmd_validate",
     "scenarios.cmd_sweep",
     "scenarios.cmd_identify",
+    "scenarios.cmd_robustness",
 )
 
 
