@@ -27,14 +27,13 @@ a finite pass is e_k(0) = 0 and, for the car, the nonlinear coupling theta -> (x
 
 from __future__ import annotations
 
-import warnings
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-import cvxpy as cp
 import numpy as np
-from scipy.optimize import minimize_scalar
 
+from ilc import conic
 from ilc.errors import JetracerError
 from ilc.model import DLRP, closed_loop_process, open_loop_process
 
@@ -128,6 +127,8 @@ def frequency_test(dlrp: DLRP, omegas: np.ndarray | None = None) -> FrequencyTes
     best, w_best = float(r[i]), float(omegas[i])
     if np.isfinite(best) and 0 < i < len(omegas) - 1:
         lo, hi = np.log10(omegas[i - 1]), np.log10(omegas[i + 1])
+        from scipy.optimize import minimize_scalar  # ~0.5 s to import: only when used
+
         opt = minimize_scalar(
             lambda lw: -float(_rho_G(dlrp, np.array([10.0**lw]))[0]),
             bounds=(lo, hi),
@@ -149,34 +150,12 @@ def frequency_test(dlrp: DLRP, omegas: np.ndarray | None = None) -> FrequencyTes
 #   X_j = [[A'P1 + P1 A, P1 B0, C'P2], [B0'P1, -P2, D0'P2], [P2 C, P2 D0, -P2]] <= -t I,
 #   t I <= P1 <= I, t I <= P2 <= I  (normalisation), maximise t.
 
-_ANALYSIS: dict[tuple[int, int, int], tuple] = {}
 
-
-def _analysis_template(n: int, p: int, J: int) -> tuple:
-    """Compiled (DPP) analysis problem for J DLRPs with n states and p outputs."""
-    key = (n, p, J)
-    if key in _ANALYSIS:
-        return _ANALYSIS[key]
-    P1 = cp.Variable((n, n), symmetric=True)
-    P2 = cp.Variable((p, p), symmetric=True)
-    t = cp.Variable()
-    params, cons = [], []
-    for _ in range(J):
-        A, B0 = cp.Parameter((n, n)), cp.Parameter((n, p))
-        C, D0 = cp.Parameter((p, n)), cp.Parameter((p, p))
-        X = cp.bmat(
-            [
-                [A.T @ P1 + P1 @ A, P1 @ B0, C.T @ P2],
-                [B0.T @ P1, -P2, D0.T @ P2],
-                [P2 @ C, P2 @ D0, -P2],
-            ]
-        )
-        cons.append((X + X.T) / 2 << -t * np.eye(n + 2 * p))
-        params.append((A, B0, C, D0))
-    cons += [P1 >> t * np.eye(n), P2 >> t * np.eye(p), P1 << np.eye(n), P2 << np.eye(p)]
-    tpl = (cp.Problem(cp.Maximize(t), cons), P1, P2, t, params)
-    _ANALYSIS[key] = tpl
-    return tpl
+@functools.cache
+def _analysis_basis(n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates of P1 (n x n) and P2 (p x p): orthonormal bases of the symmetric
+    matrices (ilc.conic.sym_basis)."""
+    return conic.sym_basis(n), conic.sym_basis(p)
 
 
 def _analysis_matrix(d: DLRP, P1: np.ndarray, P2: np.ndarray) -> np.ndarray:
@@ -202,27 +181,59 @@ class LyapunovAnalysis:
 
 
 def lyapunov_analysis(dlrps: Sequence[DLRP], solver: str | None = None) -> LyapunovAnalysis:
-    """Common-Lyapunov analysis LMI over the given closed-loop DLRPs (e.g. a heading grid)."""
+    """Common-Lyapunov analysis LMI over the given closed-loop DLRPs (e.g. a heading grid).
+
+    Decision vector: the coordinates of P1, P2 (sym_basis) and t; every block is linear in
+    them, so the SDP goes to the solver as data (ilc.conic)."""
     if not dlrps:
         raise JetracerError("lyapunov_analysis needs at least one DLRP")
     n, p = dlrps[0].A.shape[0], dlrps[0].D0.shape[0]
-    prob, P1, P2, t, params = _analysis_template(n, p, len(dlrps))
-    for (A, B0, C, D0), d in zip(params, dlrps, strict=True):
-        A.value, B0.value, C.value, D0.value = d.A, d.B0, d.C, d.D0
+    E1, E2 = _analysis_basis(n, p)
+    k1, k2 = len(E1), len(E2)
+    nv = k1 + k2 + 1
+    zero_n, zero_p = np.zeros((n, n)), np.zeros((p, p))
+
+    def at(P1: np.ndarray, P2: np.ndarray, d: DLRP) -> np.ndarray:
+        """The block matrix of the LMI, linear in (P1, P2)."""
+        X = np.block(
+            [
+                [d.A.T @ P1 + P1 @ d.A, P1 @ d.B0, d.C.T @ P2],
+                [d.B0.T @ P1, -P2, d.D0.T @ P2],
+                [P2 @ d.C, P2 @ d.D0, -P2],
+            ]
+        )
+        return (X + X.T) / 2
+
+    cones = []
+    m = n + 2 * p
+    for d in dlrps:  # -X - t I >= 0
+        F = np.zeros((nv, m, m))
+        F[:k1] = [-at(E, zero_p, d) for E in E1]
+        F[k1 : k1 + k2] = [-at(zero_n, E, d) for E in E2]
+        F[-1] = -np.eye(m)
+        cones.append(conic.psd_cone(np.zeros((m, m)), F))
+    for size, sl, E in ((n, slice(0, k1), E1), (p, slice(k1, k1 + k2), E2)):
+        F = np.zeros((nv, size, size))
+        F[sl] = E
+        lower = F.copy()
+        lower[-1] = -np.eye(size)
+        cones.append(conic.psd_cone(np.zeros((size, size)), lower))  # P - t I >= 0
+        cones.append(conic.psd_cone(np.eye(size), -F))  # I - P >= 0
+    c = np.zeros(nv)
+    c[-1] = -1.0
     names = [solver.upper()] if solver else ["CLARABEL", "SCS"]
     status = "not solved"
     for name in names:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver=name, warm_start=False)
-        except cp.error.SolverError:
+            sol = conic.solve(c, cones, name)
+        except conic.SolverFailed:
             continue
-        status = prob.status
-        if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and t.value is not None:
-            P1v, P2v = P1.value, P2.value
+        status = sol.status
+        if status in conic.OK:
+            P1v = np.tensordot(sol.x[:k1], E1, axes=1)
+            P2v = np.tensordot(sol.x[k1 : k1 + k2], E2, axes=1)
             worst = max(np.linalg.eigvalsh(_analysis_matrix(d, P1v, P2v)).max() for d in dlrps)
-            return LyapunovAnalysis(float(t.value), float(worst), name, status)
+            return LyapunovAnalysis(float(sol.x[-1]), float(worst), name, status)
     raise JetracerError(f"the analysis LMI could not be solved ({status}); try solver='SCS'")
 
 

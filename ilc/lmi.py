@@ -63,14 +63,12 @@ invertible. eps is line-searched over EPS_GRID.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
-import scipy.linalg
 
+from ilc import conic
 from ilc.errors import JetracerError
 from ilc.model import DLRP, b_matrix
 
@@ -85,7 +83,6 @@ NORM_BOUND = 1e3
 EPS_GRID = (1.0, 0.3, 3.0, 0.1, 10.0)
 #: solvers tried in order when none is named.
 DEFAULT_SOLVERS = ("CLARABEL", "SCS")
-_OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 # A dual eigenvalue above this fraction of the largest one marks an exposed direction
 # (the noise of interior-point duals here is ~1e-9; the exposed ones are >= 1e-3).
 _EXPOSE_TOL = 1e-4
@@ -200,7 +197,7 @@ class _Var:
 @dataclass(frozen=True)
 class _Block:
     """S(x) = coeff . x, symmetric (d, d). kind 'cone': S >= t I on the face (margin);
-    'upper': S <= I (normalisation)."""
+    'upper': S <= I (normalisation); 'psd': S >= 0 (the gain check's LMIs)."""
 
     name: str
     coeff: np.ndarray  # (nv, d, d)
@@ -339,84 +336,52 @@ class _Solved:
     status: str
 
 
-@dataclass(frozen=True)
-class _Template:
-    """A compiled cvxpy problem over xi with one Parameter per LMI block (DPP), so that
-    problems of the same shape (sectors, eps values) are canonicalised only once."""
-
-    prob: cp.Problem
-    xi: cp.Variable
-    t: cp.Variable
-    params: tuple[cp.Parameter, ...]
-    cone: tuple[object | None, ...]
-
-
-_TEMPLATES: dict[tuple, _Template] = {}
-_MAX_TEMPLATES = 64
-
-
-def _template(sig: tuple[tuple[int, str], ...], r: int) -> _Template:
-    """The margin problem for blocks of sizes and kinds `sig` and r free coordinates."""
-    key = (sig, r)
-    if key in _TEMPLATES:
-        return _TEMPLATES[key]
-    xi = cp.Variable(r)
-    t = cp.Variable()
-    params, cone, cons = [], [], []
-    for d, bkind in sig:
-        P = cp.Parameter((d * d, r))
-        params.append(P)
-        S = cp.reshape(P @ xi, (d, d), order="F")
-        S = (S + S.T) / 2
-        if bkind == "cone":
-            c = S >> t * np.eye(d)
-            cone.append(c)
-        else:
-            c = S << np.eye(d)
-            cone.append(None)
-        cons.append(c)
-    cons.append(cp.norm(xi, 2) <= NORM_BOUND)
-    tpl = _Template(cp.Problem(cp.Maximize(t), cons), xi, t, tuple(params), tuple(cone))
-    if len(_TEMPLATES) >= _MAX_TEMPLATES:
-        _TEMPLATES.pop(next(iter(_TEMPLATES)))
-    _TEMPLATES[key] = tpl
-    return tpl
-
-
 def _margin(system: _System, face: _Face, solvers: Sequence[str]) -> _Solved:
     """max t: S_b >= t I on the face for 'cone' blocks, S_b <= I for 'upper' blocks, with the
-    first solver that returns optimal(_inaccurate); JetracerError otherwise."""
-    live = []  # (block index, G)
+    first solver that returns optimal(_inaccurate); JetracerError otherwise.
+
+    Decision vector (xi, t), xi (r,) the face's coordinates; the problem goes to the solver
+    as data (ilc.conic)."""
+    r = face.T.shape[1]
+    live, cones = [], []  # live: (block index, cone index) of the 'cone' blocks
     for b, blk in enumerate(system.blocks):
         G = _restricted(blk, face, b)
-        if G.shape[0]:
-            live.append((b, G))
-    sig = tuple((int(round(np.sqrt(G.shape[0]))), system.blocks[b].kind) for b, G in live)
-    tpl = _template(sig, face.T.shape[1])
-    for P, (_, G) in zip(tpl.params, live, strict=True):
-        P.value = G
+        if not G.shape[0]:
+            continue
+        d = int(round(np.sqrt(G.shape[0])))
+        F = np.zeros((r + 1, d, d))
+        F[:r] = G.T.reshape(r, d, d)
+        if blk.kind == "cone":  # S - t I >= 0
+            F[r] = -np.eye(d)
+            live.append((b, len(cones)))
+            cones.append(conic.psd_cone(np.zeros((d, d)), F))
+        else:  # I - S >= 0
+            cones.append(conic.psd_cone(np.eye(d), -F))
+    # ||xi|| <= NORM_BOUND
+    A = np.zeros((r + 1, r + 1))
+    A[1:, :r] = np.eye(r)
+    cones.append(conic.Cone("soc", np.r_[NORM_BOUND, np.zeros(r)], A))
+    c = np.zeros(r + 1)
+    c[r] = -1.0
     errors = []
     for name in solvers:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                tpl.prob.solve(solver=name, warm_start=False)
-        except cp.error.SolverError as exc:
+            sol = conic.solve(c, cones, name)
+        except conic.SolverFailed as exc:
             errors.append(f"{name}: {exc}")
             continue
-        if tpl.prob.status in _OK and tpl.xi.value is not None:
+        if sol.status in conic.OK:
             break
-        errors.append(f"{name}: {tpl.prob.status}")
+        errors.append(f"{name}: {sol.status}")
     else:
         raise JetracerError(
             "the SDP solver failed on the LMI design (" + "; ".join(errors) + "); "
             "try another solver (solver='SCS') or fewer vertices"
         )
     duals: list[np.ndarray | None] = [None] * len(system.blocks)
-    for (b, _), c in zip(live, tpl.cone, strict=True):
-        if c is not None and c.dual_value is not None:
-            duals[b] = np.asarray(c.dual_value)
-    return _Solved(float(tpl.t.value), np.asarray(tpl.xi.value), duals, name, tpl.prob.status)
+    for b, i in live:
+        duals[b] = np.asarray(sol.duals[i])
+    return _Solved(float(sol.x[r]), np.asarray(sol.x[:r]), duals, sol.solver, sol.status)
 
 
 def _centre(system: _System, face: _Face, xi0: np.ndarray) -> tuple[np.ndarray, int]:
@@ -593,6 +558,8 @@ def _svd(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     try:
         return np.linalg.svd(M)
     except np.linalg.LinAlgError:
+        import scipy.linalg
+
         return scipy.linalg.svd(M, lapack_driver="gesvd")
 
 
@@ -681,13 +648,19 @@ class LMIResult:
 
 
 def resolve_solvers(solver: str | None) -> tuple[str, ...]:
-    """The cvxpy solvers to try, in order: the named one, or DEFAULT_SOLVERS installed."""
+    """The solvers to try, in order: the named one, or DEFAULT_SOLVERS. Clarabel is used
+    directly (ilc.conic, no cvxpy import); any other name is checked against cvxpy's
+    installed solvers (SCS, the default's fallback, is checked when it is first needed)."""
     if solver is None:
-        return tuple(s for s in DEFAULT_SOLVERS if s in cp.installed_solvers())
+        if conic.clarabel_installed():
+            return DEFAULT_SOLVERS
+        return tuple(s for s in DEFAULT_SOLVERS if s in conic.installed_solvers())
     name = str(solver).upper()
-    if name not in cp.installed_solvers():
+    if name == "CLARABEL" and conic.clarabel_installed():
+        return (name,)
+    if name not in conic.installed_solvers():
         raise JetracerError(
-            f"solver {solver!r} is not installed; installed: {', '.join(cp.installed_solvers())}"
+            f"solver {solver!r} is not installed; installed: {', '.join(conic.installed_solvers())}"
         )
     return (name,)
 
@@ -884,44 +857,62 @@ class GainCheck:
         return bool(self.t > MARGIN_TOL and self.max_eig <= CHECK_TOL)
 
 
+def _gain_check_system(vertices: Sequence[DLRPPlant], K1: np.ndarray, K2: np.ndarray) -> _System:
+    """Lemma 2 with N = K1 Y, M = K2 Z: blocks -LMI_j ('psd', >= 0), Y, Z ('cone', >= t I)
+    and Y, Z <= I ('upper'), linear in the coordinates of Y and Z."""
+    n, _, p = vertices[0].dims
+    variables = [_Var("Y", (n, n), True), _Var("Z", (p, p), True)]
+
+    def blocks(d: dict[str, np.ndarray]) -> list[tuple[str, np.ndarray, str]]:
+        Y, Z = d["Y"], d["Z"]
+        out = [(f"lmi{j}", -lemma2_matrix(v, Y, Z, K1 @ Y, K2 @ Z), "psd") for j, v in
+               enumerate(vertices)]  # fmt: skip
+        out += [("Y", Y, "cone"), ("Z", Z, "cone"), ("Y<=I", Y, "upper"), ("Z<=I", Z, "upper")]
+        return out
+
+    return _build(variables, blocks)
+
+
 def check_gains(
     vertices: Sequence[DLRPPlant], K1: np.ndarray, K2: np.ndarray, solver: str | None = None
 ) -> GainCheck:
     """Lemma 2 with the gains fixed (N = K1 Y, M = K2 Z): is (K1, K2) one of the gain pairs
-    the non-strict LMI allows? See GainCheck."""
+    the non-strict LMI allows? See GainCheck. Decision vector: the coordinates of Y, Z and
+    t; the SDP goes to the solver as data (ilc.conic)."""
     _check_vertices(vertices)
     n, m, p = vertices[0].dims
     K1, K2 = np.asarray(K1, float), np.asarray(K2, float)
-    Y = cp.Variable((n, n), symmetric=True)
-    Z = cp.Variable((p, p), symmetric=True)
-    t = cp.Variable()
-    cons = [Y >> t * np.eye(n), Z >> t * np.eye(p), Y << np.eye(n), Z << np.eye(p)]
-    for v in vertices:
-        N, M = K1 @ Y, K2 @ Z
-        L11 = v.A @ Y + Y @ v.A.T + v.B @ N + N.T @ v.B.T
-        L12 = v.B0 @ Z + v.B @ M
-        L31 = v.C @ Y + v.D @ N
-        L32 = v.D0 @ Z + v.D @ M
-        L = cp.bmat([[L11, L12, L31.T], [L12.T, -Z, L32.T], [L31, L32, -Z]])
-        cons.append((L + L.T) / 2 << 0)
-    prob = cp.Problem(cp.Maximize(t), cons)
+    system = _gain_check_system(vertices, K1, K2)
+    nv = system.nv
+    cones = []
+    for blk in system.blocks:
+        d = blk.coeff.shape[1]
+        F = np.zeros((nv + 1, d, d))
+        F[:nv] = blk.coeff
+        if blk.kind == "upper":  # I - S >= 0
+            cones.append(conic.psd_cone(np.eye(d), -F))
+            continue
+        if blk.kind == "cone":  # S - t I >= 0
+            F[nv] = -np.eye(d)
+        cones.append(conic.psd_cone(np.zeros((d, d)), F))
+    c = np.zeros(nv + 1)
+    c[nv] = -1.0
     status = "not solved"
     for name in resolve_solvers(solver):
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver=name)
-        except cp.error.SolverError:
+            sol = conic.solve(c, cones, name)
+        except conic.SolverFailed:
             continue
-        status = prob.status
-        if status in _OK and Y.value is not None:
-            Yv, Zv = Y.value, Z.value
+        status = sol.status
+        if status in conic.OK:
+            vals = system.unpack(sol.x[:nv])
+            Yv, Zv = vals["Y"], vals["Z"]
             worst = -np.inf
             for v in vertices:
                 L = lemma2_matrix(v, Yv, Zv, K1 @ Yv, K2 @ Zv)
                 L = (L + L.T) / 2
                 worst = max(worst, np.linalg.eigvalsh(L).max() / max(np.abs(L).max(), 1e-300))
-            return GainCheck(float(t.value), float(worst), Yv, Zv)
-        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return GainCheck(float(sol.x[nv]), float(worst), Yv, Zv)
+        if status in (conic.INFEASIBLE, conic.INFEASIBLE_INACCURATE):
             return GainCheck(-np.inf, np.inf, np.zeros((n, n)), np.zeros((p, p)))
     raise JetracerError(f"the Lemma 2 gain check could not be solved ({status})")

@@ -53,7 +53,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ilc.errors import JetracerError
 
@@ -144,6 +143,8 @@ class ChannelVertex:
 
 def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """exp(A h) and int_0^h exp(A s) ds B (Van Loan's block exponential)."""
+    import scipy.linalg  # ~0.3 s to import: only when a design is solved
+
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A, B
@@ -322,31 +323,31 @@ def growth_limit(Lf: np.ndarray, k_max: float) -> float:
 def _solve_k(Lb: np.ndarray, Lf: np.ndarray, k_max: float, solvers: Sequence[str]):
     """min gamma s.t. |1 - k Lb| <= gamma (second-order cones: the norm of
     (1 - k Re Lb, -k Im Lb)), 0 <= k <= k_hi with k_hi = growth_limit(Lf): the SOCP of
-    (J1)-(J2) on the grid, by cvxpy."""
-    import warnings
-
-    import cvxpy as cp
+    (J1)-(J2) on the grid, handed to the solver as data (ilc.conic), x = (k, gamma)."""
+    from ilc import conic
 
     k_hi = growth_limit(Lf, k_max)
     if k_hi <= 0.0:
         return 0.0, float(np.abs(1 - 0 * Lb).max()), "none (k = 0 forced by J2)"
-    k = cp.Variable(nonneg=True)
-    g = cp.Variable()
     n = len(Lb)
-    cons = [cp.SOC(g * np.ones(n), cp.vstack([1 - k * Lb.real, -k * Lb.imag]), axis=0), k <= k_hi]
-    prob = cp.Problem(cp.Minimize(g), cons)
+    # one 3-cone per frequency: (gamma, 1 - k Re L, -k Im L)
+    a = np.tile([0.0, 1.0, 0.0], n)
+    A = np.zeros((n, 3, 2))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 0] = -Lb.real
+    A[:, 2, 0] = -Lb.imag
+    cones = [conic.Cone("soc", a[3 * i : 3 * i + 3], A[i]) for i in range(n)]
+    cones.append(conic.Cone("nonneg", np.array([0.0, k_hi]), np.array([[1.0, 0.0], [-1.0, 0.0]])))
     errors = []
     for name in solvers:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                prob.solve(solver=name)
-        except cp.error.SolverError as exc:
+            sol = conic.solve(np.array([0.0, 1.0]), cones, name)
+        except conic.SolverFailed as exc:
             errors.append(f"{name}: {exc}")
             continue
-        if prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and k.value is not None:
-            return float(np.clip(k.value, 0.0, k_hi)), float(g.value), name
-        errors.append(f"{name}: {prob.status}")
+        if sol.status in conic.OK:
+            return float(np.clip(sol.x[0], 0.0, k_hi)), float(sol.x[1]), name
+        errors.append(f"{name}: {sol.status}")
     raise JetracerError("the design objective's SOCP failed (" + "; ".join(errors) + ")")
 
 
