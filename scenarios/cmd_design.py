@@ -6,6 +6,8 @@
     jetracer-ilc design --sectors 4 --model lag --duration 28   # the MuJoCo car, ellipse_slow
     jetracer-ilc design --sectors 4 --objective centre          # the LMI's analytic centre
 
+A design is solved once and then read from the design cache (sim/design_cache.py; the
+first line on stderr says which); --no-cache solves it again and stores nothing.
 Angles are in radians, in [0, 2pi); every sector needs at least one. The gains are sized
 by the design objective (ilc/objective.py, docs/design_objective.md) for a trial of
 --duration s sampled every --period s on the --model design model; --objective centre
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import TYPE_CHECKING
 
 from ilc.errors import JetracerError
@@ -206,9 +209,9 @@ def run(args: argparse.Namespace) -> int:
     duration = _positive("--duration", args.duration)
     period = _positive("--period", args.period or ("0.06" if args.model == "lag" else "0.02"))
     harmonics = _int_arg("--harmonics", args.harmonics)
-    from ilc.design import design_gains
     from ilc.objective import DesignObjective, LagRange
     from sim.config import MUJOCO_LAG
+    from sim.design_cache import design as cached_design
 
     objective = lag = None
     if args.objective == "contraction":
@@ -221,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
             lag = LagRange(**box)
         else:
             lag = LagRange()
-    design = design_gains(
+    design, outcome = cached_design(
         n,
         vertices_per_sector=m,
         vertex_angles=angles,
@@ -229,7 +232,9 @@ def run(args: argparse.Namespace) -> int:
         solver=args.solver,
         objective=objective,
         lag=lag,
+        use_cache=not args.no_cache,
     )
+    sys.stderr.write(outcome.line() + "\n")
     if args.json:
         print(json.dumps(design.to_dict()))
     else:
@@ -282,4 +287,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         )
     p.add_argument("--solver", default=None, help="cvxpy solver (default CLARABEL, then SCS)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="solve even if the design cache has this design, and do not store it",
+    )
     p.set_defaults(func=run)

@@ -47,6 +47,11 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--no-figures", action="store_true", help="do not render figures")
     p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="solve the design even if the design cache has it, and do not store it",
+    )
+    p.add_argument(
         "--connect",
         nargs="?",
         const="rerun+http://127.0.0.1:9876/proxy",
@@ -93,8 +98,10 @@ def main(args: argparse.Namespace) -> int:
         writer.prestart()  # its imports overlap the design (sim/recording/writer.py)
     from sim.runner import describe, execute, prepare, progress_printer
 
-    prep = prepare(scenario)
+    prep = prepare(scenario, cache=not args.no_cache)
     sys.stderr.write(describe(prep) + "\n")
+    if prep.design_cache is not None:
+        sys.stderr.write(prep.design_cache.line() + "\n")
     for problem in prep.feasibility.problems():
         sys.stderr.write(f"feasibility: {problem}\n")
     summary = execute(

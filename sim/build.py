@@ -95,13 +95,15 @@ def learner(scenario: Scenario) -> KinematicPlant:
 
 
 def gains(
-    scenario: Scenario, samples: ReferenceSamples | None = None
+    scenario: Scenario, samples: ReferenceSamples | None = None, *, cache: bool = True
 ) -> tuple[GainSchedule, dict[str, Any]]:
     """The switched gains of the scenario and a JSON-ready description with certificates.
 
     samples: the reference on the trial grid, whose duration and sampling the design
     objective needs (ilc.objective); built from the scenario when not given. The dict's
-    "start_window" is the rectified start the design model asks for (s)."""
+    "start_window" is the rectified start the design model asks for (s); a designed
+    schedule's dict also has "cache", the sim.design_cache.Outcome (cache False: the
+    design is solved, the cache neither read nor written)."""
     from ilc.certificate import certify_sector
     from ilc.paper import K1_SINGLE, K2_SINGLE, paper_quadrant_gains
     from ilc.sectors import make_partition
@@ -137,8 +139,8 @@ def gains(
             "sectors": sectors,
             "start_window": 0.0,
         }
-    from ilc.design import design_gains
     from ilc.objective import DesignObjective, LagRange, start_window
+    from sim.design_cache import design as cached_design
 
     dc = s.design
     objective = lag = None
@@ -162,30 +164,32 @@ def gains(
         window = start_window(lag, float(speed[0]), float(speed.max()))
         if s.plant.start == "rolling":  # the car starts at the path's speed: nothing to rectify
             window = 0.0
-    design = design_gains(
+    design, outcome = cached_design(
         ilc.sectors,
         vertices_per_sector=ilc.vertices_per_sector,
         vertex_angles=list(ilc.vertex_angles) if ilc.vertex_angles else None,
         lemma=ilc.lemma,
         objective=objective,
         lag=lag,
+        use_cache=cache,
     )
     return design.schedule, {
         "source": f"designed ({dc.objective}, {dc.model} model)",
         **design.to_dict(),
         "start_window": window,
+        "cache": outcome,
     }
 
 
 def law(
-    scenario: Scenario, samples: ReferenceSamples, first_input: np.ndarray
+    scenario: Scenario, samples: ReferenceSamples, first_input: np.ndarray, *, cache: bool = True
 ) -> tuple[LearningLaw, dict[str, Any]]:
     """The scenario's learning law on the reference samples (trial grid) and the JSON-ready
     description of its gains (the LMI design or the paper's, with certificates)."""
     ilc = scenario.ilc
     schedule, design = None, {"source": f"law '{ilc.law}' (no LMI design)"}
     if ilc.law == "dlrp":
-        schedule, design = gains(scenario, samples)
+        schedule, design = gains(scenario, samples, cache=cache)
     built = make_law(
         ilc.law,
         schedule=schedule,

@@ -58,6 +58,7 @@ class Prepared:
     feasibility: Feasibility
     run_id: str
     learner: Plant | None = None  # the kinematic plant that learns in the replay protocols
+    design_cache: Any = None  # sim.design_cache.Outcome of a designed schedule, else None
 
 
 def enforced_limits(s: Scenario) -> tuple[str, ...]:
@@ -72,8 +73,9 @@ def run_id_of(s: Scenario) -> str:
     return f"{s.name}-{s.plant.kind}-{digest}"
 
 
-def prepare(s: Scenario) -> Prepared:
-    """Build and check everything; raises JetracerError before any output exists."""
+def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
+    """Build and check everything; raises JetracerError before any output exists.
+    cache False: the design is solved, not read from or stored in sim.design_cache."""
     vehicle = s.vehicle
     reference = with_run_up(build_reference(s.reference), s.reference.run_up)
     time = time_grid(reference.duration, s.plant.control_period)
@@ -94,7 +96,8 @@ def prepare(s: Scenario) -> Prepared:
             "what the ILC does anyway"
         )
     u1 = first_input(s.initial_input, samples)
-    law, design = build.law(s, samples, u1)
+    law, design = build.law(s, samples, u1, cache=cache)
+    outcome = design.pop("cache", None)  # how the design was obtained is no result of the run
     plant = build.plant(s)
     return Prepared(
         scenario=s,
@@ -108,6 +111,7 @@ def prepare(s: Scenario) -> Prepared:
         feasibility=feas,
         run_id=run_id_of(s),
         learner=build.learner(s) if s.protocol.kind != "in_loop" else None,
+        design_cache=outcome,
     )
 
 

@@ -1,8 +1,11 @@
 """Helpers shared by the tests: the CLI in a subprocess, a scenario run in-process, and
 driving a plant step by step."""
 
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -10,7 +13,18 @@ import numpy as np
 import pytest
 
 from sim import config
+from sim.design_cache import ENV_DIR
 from sim.runner import prepare, run_prepared
+
+# The design cache (sim/design_cache.py) of the whole suite: a fresh folder, never the
+# user's, so no result of the suite depends on designs cached before it ran. Set before any
+# test runs; CLI subprocesses inherit it.
+_CACHE = tempfile.mkdtemp(prefix="jetracer-ilc-test-cache-")
+os.environ[ENV_DIR] = _CACHE
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
