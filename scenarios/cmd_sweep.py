@@ -75,7 +75,8 @@ def main(args: argparse.Namespace) -> int:
         backend.close()
     print(
         f"{result.rows}/{result.planned} rows ({result.ran} run, {result.skipped} resumed, "
-        f"{result.failed} failed) -> {result.table}, {result.report}"
+        f"{result.failed} failed; {result.designs_solved} designs solved) -> {result.table}, "
+        f"{result.report}"
     )
     if result.lost:
         sys.stderr.write(

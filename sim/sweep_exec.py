@@ -70,9 +70,12 @@ def run_one(spec: RunSpec, run_dir: str, recording: bool = False, figures: bool 
     out = Path(run_dir)
     if out.exists():
         shutil.rmtree(out)
-    prep = prepare(spec.scenario)
+    prep = prepare(spec.scenario)  # the design through sim.design_cache: solved once a sweep
     summary = execute(prep, out, recording=recording, figures=figures, progress=None)
-    return row_from_summary(spec, summary, time.perf_counter() - t0)
+    row = row_from_summary(spec, summary, time.perf_counter() - t0)
+    # how the run got its design (sim.design_cache: cached | solved | uncached), not a result
+    row["design"] = prep.design_cache.status if prep.design_cache is not None else None
+    return row
 
 
 def noop(x: Any = None) -> Any:
@@ -314,7 +317,9 @@ def _hms(seconds: float) -> str:
 @dataclass(frozen=True)
 class SweepResult:
     """What a sweep did: runs in the plan, rows now present, runs run / skipped / failed
-    this time, runs lost (no outcome), the table and report paths and the elapsed time (s)."""
+    this time, runs lost (no outcome), the table and report paths and the elapsed time (s).
+    designs_solved: runs of this time that solved their design (the others read it from
+    sim.design_cache, or have none)."""
 
     out: Path
     planned: int
@@ -326,6 +331,7 @@ class SweepResult:
     table: Path
     report: Path
     elapsed: float
+    designs_solved: int = 0
 
 
 def _plan_json(sweep: Sweep, runs: Sequence[RunSpec]) -> dict[str, Any]:
@@ -412,7 +418,7 @@ def run_sweep(
     for spec in todo:
         run_dir = str((out / "runs" / spec.run_id).resolve())
         futures[backend.submit(task, spec, run_dir, recording, figures)] = spec
-    failed = lost = 0
+    failed = lost = solved = 0
     try:
         for future in backend.as_completed(list(futures)):
             spec = futures.pop(future)
@@ -428,6 +434,7 @@ def run_sweep(
             else:
                 row = value
             write_row(rows_dir, row)
+            solved += row.get("design") in ("solved", "uncached")
             if row["status"] == "failed":
                 failed += 1
             if bar is not None:
@@ -455,6 +462,7 @@ def run_sweep(
         table=table_path,
         report=report_path,
         elapsed=elapsed,
+        designs_solved=solved,
     )
 
 

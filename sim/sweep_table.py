@@ -296,6 +296,13 @@ def report_markdown(
             + (f"; sweep elapsed {elapsed:.4g} s" if elapsed is not None else "")
             + ".",
         ]
+    designs = Counter(r["design"] for r in rows if r.get("design"))
+    if designs:
+        lines += [
+            "",
+            f"Designs: {designs['solved'] + designs['uncached']} solved, {designs['cached']} read "
+            "from the design cache (sim/design_cache.py).",
+        ]
     rep = sweep.report
     if rep.heatmap and rows:
         x, y = rep.heatmap
