@@ -10,11 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import paper_ellipse_experiment
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from ilc.trial import TrialData
 from sim.colors import to_rgb8, trial_rgb, trial_rgb8
 from sim.figures import (
     DPI,
+    SURFACE_MAX_COLUMNS,
     error_norm_figure,
     error_surfaces_figure,
     render_figures,
@@ -63,16 +65,56 @@ def test_trajectory_colours_match_recording(run):
     samples, result = run
     fig = trajectories_figure(samples, result.trials)
     ax = fig.axes[0]
-    lines = ax.get_lines()
+    (trials,) = ax.collections[:1]  # every trial in one artist (issue 27)
+    colors = trials.get_colors()
     for k in range(1, N_TRIALS + 1):
         # the recording's colour of trial k (sim.colors) is the figure's colour of trial k
-        assert to_rgb8(lines[k - 1].get_color()) == trial_rgb8(k, N_TRIALS)
-    assert lines[N_TRIALS].get_linestyle() == "--"  # the reference, dashed
-    assert lines[N_TRIALS + 1].get_marker() == "s"  # the start, a square
+        assert to_rgb8(colors[k - 1][:3]) == trial_rgb8(k, N_TRIALS)
+    lines = ax.get_lines()
+    assert lines[0].get_linestyle() == "--"  # the reference, dashed
+    assert lines[1].get_marker() == "s"  # the start, a square
     assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
     assert "Figs. 4 and 8" in ax.get_title()
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert labels == ["trial 1", f"trial {N_TRIALS}", "reference", "start"]
+
+
+def test_trajectories_content_as_one_line_per_trial_drew_it(run):
+    """The figure before issue 27 drew one Line2D per trial (width 0.9, the last 1.6) over
+    the dashed reference and the start square. The collection holds the same: one segment
+    per trial with its finite x-y samples, colour and width; the same data limits (the
+    bounding box of every trial and the reference); two lines besides."""
+    samples, result = run
+    ax = trajectories_figure(samples, result.trials).axes[0]
+    assert len(ax.collections) == 1 and len(ax.get_lines()) == 2
+    lc = ax.collections[0]
+    assert lc.get_rasterized()
+    segs = lc.get_segments()
+    assert len(segs) == N_TRIALS
+    for seg, tr in zip(segs, result.trials, strict=True):
+        np.testing.assert_array_equal(seg, tr.state[:, :2])
+    widths = list(lc.get_linewidths())
+    assert widths == [0.9] * (N_TRIALS - 1) + [1.6]
+    xy = np.vstack([tr.state[:, :2] for tr in result.trials] + [samples.state[:, :2]])
+    np.testing.assert_allclose(ax.dataLim.min, xy.min(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ax.dataLim.max, xy.max(axis=0), rtol=0, atol=1e-12)
+
+
+def test_error_surfaces_one_surface_per_channel_rasterised(run):
+    """Figs. 6 and 10: per channel one surface over (time, trial) of e_c, rasterised; its z
+    range that of the error (the thinned columns include both ends of the trial)."""
+    _, result = run
+    fig = error_surfaces_figure(result.trials)
+    FigureCanvasAgg(fig).draw()  # a 3D collection makes its 2D paths when drawn
+    err = np.stack([tr.error for tr in result.trials])
+    for c, ax in enumerate(fig.axes):
+        (surf,) = ax.collections
+        assert surf.get_rasterized()
+        m = len(result.trials[0].time)
+        cols = min(m, SURFACE_MAX_COLUMNS)
+        assert len(surf.get_paths()) == (N_TRIALS - 1) * (cols - 1)
+        z_lo, z_hi = ax.get_zlim()
+        assert z_lo <= err[:, :, c].min() and err[:, :, c].max() <= z_hi
 
 
 def test_switching_shows_sector_of_final_trial(run):

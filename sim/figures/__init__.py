@@ -23,8 +23,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
+from matplotlib.collections import LineCollection
 from matplotlib.colors import BoundaryNorm, ListedColormap, Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from ilc.trial import TrialData
@@ -67,23 +69,37 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def trajectories_figure(reference: ReferenceSamples, trials: Sequence[TrialData]) -> Figure:
     """Figs. 4 and 8: the x-y path of every trial, colour-graded first -> last, over the
-    dashed reference; the common start s_ref(0) marked with a square."""
+    dashed reference; the common start s_ref(0) marked with a square.
+
+    The trials are one LineCollection (one artist, whatever the number of trials; segment
+    k-1 is trial k, the last drawn thicker), rasterised: a vector path of 50 trials x 467
+    samples buys nothing in a PNG and costs drawing time."""
     n = len(trials)
     fig = Figure(figsize=(7.0, 5.6), layout="constrained")
     ax = fig.add_subplot()
-    for k, tr in enumerate(trials, start=1):
+    paths = []
+    for tr in trials:
         ok = np.all(np.isfinite(tr.state[:, :2]), axis=1)
-        label = f"trial {k}" if k in (1, n) else None
-        lw = 1.6 if k == n else 0.9
-        ax.plot(tr.state[ok, 0], tr.state[ok, 1], color=trial_rgb(k, n), lw=lw, label=label)
+        paths.append(tr.state[ok, :2])
+    colors = [trial_rgb(k, n) for k in range(1, n + 1)]
+    widths = [1.6 if k == n else 0.9 for k in range(1, n + 1)]
+    lc = LineCollection(paths, colors=colors, linewidths=widths, gid="trials", rasterized=True)
+    ax.add_collection(lc)
+    ax.autoscale_view()
+    # legend entries of the first and the last trial (the collection has no per-trial label)
+    handles = [Line2D([], [], color=colors[0], lw=widths[0], label="trial 1")]
+    if n > 1:
+        handles.append(Line2D([], [], color=colors[-1], lw=widths[-1], label=f"trial {n}"))
     ref = reference.state
-    ax.plot(ref[:, 0], ref[:, 1], label="reference", **REFERENCE_STYLE)
-    ax.plot(ref[0, 0], ref[0, 1], "s", ms=9, mfc="none", mec="black", mew=1.6, label="start")
+    handles += ax.plot(ref[:, 0], ref[:, 1], label="reference", **REFERENCE_STYLE)
+    handles += ax.plot(
+        ref[0, 0], ref[0, 1], "s", ms=9, mfc="none", mec="black", mew=1.6, label="start"
+    )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(handles=handles, loc="best", fontsize=8)
     ax.set_title(f"Trajectories, trials 1-{n} (cf. paper Figs. 4 and 8)")
     _colorbar(fig, ax, n)
     return fig
@@ -142,15 +158,19 @@ def error_surfaces_figure(trials: Sequence[TrialData]) -> Figure:
     t = trials[0].time[idx]
     err = np.stack([tr.error[idx] for tr in trials])  # (trial, time, channel)
     T, K = np.meshgrid(t, np.arange(1, n + 1))
-    fig = Figure(figsize=(15.0, 4.8), layout="constrained")
+    # fixed margins: the constrained layout measures 3D axes by drawing their surfaces,
+    # which doubled the figure's cost (0.3 s of 0.6 s at 50 trials)
+    fig = Figure(figsize=(15.0, 4.8))
+    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.04, top=0.86, wspace=0.12)
     titles = (("e_x", "m"), ("e_y", "m"), ("e_theta", "rad"))
     for c, (name, unit) in enumerate(titles):
         ax = fig.add_subplot(1, 3, c + 1, projection="3d")
         Z = err[:, :, c]
         if n > 1:
             ax.plot_surface(
-                T, K, Z, cmap="viridis", linewidth=0, antialiased=True, rstride=1, cstride=1
-            )
+                T, K, Z, cmap="viridis", linewidth=0, antialiased=True, rstride=1, cstride=1,
+                rasterized=True,
+            )  # fmt: skip
         else:
             ax.plot(t, np.ones_like(t), Z[0], color=trial_rgb(1, 1))
         ax.set_xlabel("time t (s)")
