@@ -24,7 +24,7 @@ from ilc.objective import (
     channel_gains,
     sector_channels,
 )
-from ilc.sectors import SectorPartition, make_partition
+from ilc.sectors import Sector, SectorPartition, make_partition
 from ilc.update import GainSchedule
 
 #: decimals of the floats in to_dict() (absorbs solver noise: results are reproducible).
@@ -209,47 +209,59 @@ def design_gains(
         vertices_per_sector,
         None if vertex_angles is None else list(vertex_angles),
     )
-    out = []
-    for sec in partition.sectors:
-        try:
-            res = synthesize(ilc_vertices(sec.vertices), lemma=lemma, solver=solver)
-        except JetracerError as exc:
-            raise JetracerError(
-                f"sector {sec.index} [{sec.lo:.4f}, {sec.hi:.4f}) rad: {exc}"
-            ) from None
-        K1, K2, channels, lead, check = res.K1, res.K2, None, None, None
-        if objective is not None:
-            K1, K2, channels, lead, check = _objective_gains(
-                res, sec, objective, lag if lag is not None else LagRange(), solver
-            )
-        cert = (
-            certify_sector(K1, K2, sec.lo, sec.hi, sec.vertices, solver=solver) if certify else None
-        )
-        out.append(
-            SectorDesign(
-                index=sec.index,
-                lo=sec.lo,
-                hi=sec.hi,
-                vertices=sec.vertices,
-                K1=K1,
-                K2=K2,
-                margin=res.margin,
-                strictly_feasible=res.strictly_feasible,
-                certificate=cert,
-                solver=res.solver,
-                status=res.status,
-                lmi=res,
-                channels=channels,
-                lead=lead,
-                gain_check=check,
-            )
-        )
+    import scipy.linalg  # noqa: F401  (loaded before one_blas_thread looks up the BLAS)
+
+    from ilc.noilc import one_blas_thread
+
+    with one_blas_thread():
+        # small matrices only: a second BLAS thread never helps and, on a busy machine,
+        # its wake-ups doubled the design's time (0.78 s against 0.44 s)
+        out = [_design_sector(sec, lemma, solver, certify, objective, lag) for sec in
+               partition.sectors]  # fmt: skip
     return Design(
         lemma=int(lemma),
         partition=partition,
         sectors=tuple(out),
         objective=objective,
         lag=(lag if lag is not None else LagRange()) if objective is not None else None,
+    )
+
+
+def _design_sector(
+    sec: Sector,
+    lemma: int,
+    solver: str | None,
+    certify: bool,
+    objective: DesignObjective | None,
+    lag: LagRange | None,
+) -> SectorDesign:
+    """One sector of design_gains."""
+    try:
+        res = synthesize(ilc_vertices(sec.vertices), lemma=lemma, solver=solver)
+    except JetracerError as exc:
+        raise JetracerError(f"sector {sec.index} [{sec.lo:.4f}, {sec.hi:.4f}) rad: {exc}") from None
+    K1, K2, channels, lead, check = res.K1, res.K2, None, None, None
+    if objective is not None:
+        K1, K2, channels, lead, check = _objective_gains(
+            res, sec, objective, lag if lag is not None else LagRange(), solver
+        )
+    cert = certify_sector(K1, K2, sec.lo, sec.hi, sec.vertices, solver=solver) if certify else None
+    return SectorDesign(
+        index=sec.index,
+        lo=sec.lo,
+        hi=sec.hi,
+        vertices=sec.vertices,
+        K1=K1,
+        K2=K2,
+        margin=res.margin,
+        strictly_feasible=res.strictly_feasible,
+        certificate=cert,
+        solver=res.solver,
+        status=res.status,
+        lmi=res,
+        channels=channels,
+        lead=lead,
+        gain_check=check,
     )
 
 
