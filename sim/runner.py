@@ -207,13 +207,24 @@ def execute(
         s.ilc.trials,
         force=force,
     )
+    workers = None
+    if figures and "matplotlib" not in sys.modules:
+        # the figures drawn by processes that import matplotlib while the trials run (a
+        # process that has it loaded already draws them itself); sim/figures/worker.py
+        from sim.figures.worker import FigureWorkers
+
+        workers = FigureWorkers()
     try:
-        return _execute(prep, writer, recording, figures, connect, progress, dict(extra or {}))
+        return _execute(
+            prep, writer, recording, figures, connect, progress, dict(extra or {}), workers
+        )
     finally:
         writer.close()
+        if workers is not None:
+            workers.close()
 
 
-def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict:
+def _execute(prep, writer, recording, figures, connect, progress, extra, workers=None) -> dict:
     s, out = prep.scenario, writer.out
     recorder = None
     trials: list[TrialData] = []
@@ -263,7 +274,9 @@ def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict
             }
     except KeyboardInterrupt:  # SIGINT, and SIGTERM through scenarios.cli's handler
         reason = f"interrupted after {len(writer.metrics)} trials"
-        _finish(prep, writer, trials, "interrupted", reason, t_start, recorder, figures, extra)
+        _finish(
+            prep, writer, trials, "interrupted", reason, t_start, recorder, figures, extra, workers
+        )
         raise
     except OSError as exc:  # disk full, folder removed: keep what can still be kept
         reason = f"stopped after {len(writer.metrics)} trials: {exc.strerror or exc}"
@@ -272,7 +285,7 @@ def _execute(prep, writer, recording, figures, connect, progress, extra) -> dict
         except OSError:
             pass
         raise
-    return _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra)
+    return _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra, workers)
 
 
 def run_prepared(
@@ -323,15 +336,20 @@ def start_motion(prep: Prepared) -> StartMotion | None:
     return StartMotion(v=v, omega=w, delta=delta)
 
 
-def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, extra):
+def _finish(
+    prep, writer, trials, status, reason, t_start, recorder, figures, extra, figure_workers=None
+):
     if recorder is not None:
         # a writer process finishes the file while the figures and the summary are made;
         # the run waits for it last (a failed writer is reported after summary.json)
         recorder.close(wait=False)
+    # the summary on disk first (a sweep or a user reads the results), then the figures
+    summary = writer.finish(status, reason, _time.perf_counter() - t_start, extra)
     if figures and trials:
         from sim.figures import render_figures
 
-        render_figures(
+        render = render_figures if figure_workers is None else figure_workers.render
+        render(
             writer.out / "figures",
             prep.samples,
             trials,
@@ -339,7 +357,6 @@ def _finish(prep, writer, trials, status, reason, t_start, recorder, figures, ex
             1 if prep.law.schedule is None else prep.law.schedule.n_sectors,
             vehicle=prep.vehicle,
         )
-    summary = writer.finish(status, reason, _time.perf_counter() - t_start, extra)
     if recorder is not None:
         recorder.wait()
     return summary

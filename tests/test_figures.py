@@ -186,3 +186,18 @@ def test_no_trials_writes_nothing(run, tmp_path):
     out = tmp_path / "none"
     assert render_figures(out, samples, [], [], 4) == []
     assert not out.exists() or not any(out.iterdir())  # no file (the folder may be made)
+
+
+def test_worker_processes_draw_the_same_files(run, tmp_path):
+    """sim.figures.worker: the figures shared among worker processes are the same PNGs,
+    byte for byte, as drawn in the run's process, returned in the same order."""
+    from sim.figures.worker import FigureWorkers
+    from sim.vehicle import VehicleParams
+
+    samples, result = run
+    args = (samples, result.trials, result.metrics, 4)
+    here = render_figures(tmp_path / "here", *args, vehicle=VehicleParams())
+    there = FigureWorkers().render(tmp_path / "there", *args, vehicle=VehicleParams())
+    assert [p.name for p in there] == [p.name for p in here] == [*NAMES, "inputs.png"]
+    for a, b in zip(here, there, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name

@@ -267,6 +267,16 @@ def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure
     return fig
 
 
+#: the run's figures, in the order render_figures returns them.
+FIGURE_NAMES = (
+    "fig04_08_trajectories.png",
+    "fig05_09_switching.png",
+    "fig06_10_error_surfaces.png",
+    "fig07_11_error_norm.png",
+    "inputs.png",
+)
+
+
 def render_figures(
     out_dir: Path,
     reference: ReferenceSamples,
@@ -274,9 +284,11 @@ def render_figures(
     metrics: Sequence[dict],
     n_sectors: int,
     vehicle: VehicleParams | None = None,
+    only: Sequence[str] | None = None,
 ) -> list[Path]:
     """Write the paper's figures for a run into out_dir (created), and with `vehicle`
-    (the car's limits) the inputs figure; returns the PNG paths.
+    (the car's limits) the inputs figure; returns the PNG paths. only: the names (of
+    FIGURE_NAMES) to draw, default all (sim.figures.worker draws shares of them).
 
     The switching figure is left out when the final trial has no sector record and the
     law has more than one sector.
@@ -285,16 +297,23 @@ def render_figures(
     out.mkdir(parents=True, exist_ok=True)
     if not trials:
         return []
-    figures = {
-        "fig04_08_trajectories.png": trajectories_figure(reference, trials),
-        "fig05_09_switching.png": switching_figure(
+    makers = {
+        "fig04_08_trajectories.png": lambda: trajectories_figure(reference, trials),
+        "fig05_09_switching.png": lambda: switching_figure(
             reference, trials[-1], len(trials), max(int(n_sectors), 1)
         ),
-        "fig06_10_error_surfaces.png": error_surfaces_figure(trials),
-        "fig07_11_error_norm.png": error_norm_figure(metrics),
-        "inputs.png": None if vehicle is None else inputs_figure(trials, vehicle),
+        "fig06_10_error_surfaces.png": lambda: error_surfaces_figure(trials),
+        "fig07_11_error_norm.png": lambda: error_norm_figure(metrics),
+        "inputs.png": lambda: None if vehicle is None else inputs_figure(trials, vehicle),
     }
-    return [_save(fig, out / name) for name, fig in figures.items() if fig is not None]
+    paths = []
+    for name in FIGURE_NAMES:
+        if only is not None and name not in only:
+            continue
+        fig = makers[name]()
+        if fig is not None:
+            paths.append(_save(fig, out / name))
+    return paths
 
 
 def comparison_figure(rows: Sequence[dict]) -> Figure:
