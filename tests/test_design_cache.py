@@ -168,3 +168,37 @@ def test_design_and_run_say_whether_the_design_was_cached(cache, tmp_path):
     s1, s2 = (json.loads((tmp_path / r / "summary.json").read_text()) for r in ("r1", "r2"))
     assert s1["certificate"] == s2["certificate"]  # the run's record is the same either way
     assert s1["trials"][0]["rms_error"] == s2["trials"][0]["rms_error"]
+
+
+SWEEP = """name = "four-designs"
+base = "ellipse"
+[set]
+"plant.integrator" = "fixed"
+"ilc.trials" = 1
+[grid]
+"plant.friction" = [0.5, 0.9]
+"reference.duration" = [6.0, 8.0, 10.0, 12.0]
+"""
+
+
+def test_a_sweep_solves_each_distinct_design_once(cache, tmp_path):
+    """8 runs, 2 frictions x 4 trial lengths: the friction is no input of the design, the
+    length is (the objective's duration), so 4 designs; 2 workers share the cache folder."""
+    from sim import sweep as sw
+    from sim.sweep_exec import LocalPool, run_sweep
+
+    path = tmp_path / "sweep.toml"
+    path.write_text(SWEEP)
+    spec = sw.load_sweep(path)
+    runs = sw.plan(spec)
+    backend = LocalPool(2)
+    try:
+        res = run_sweep(spec, runs, tmp_path / "out", backend, progress=False)
+    finally:
+        backend.close()
+    assert res.failed == 0 and res.rows == 8
+    assert res.designs_solved == 4
+    rows = [json.loads(p.read_text()) for p in sorted((res.out / "rows").glob("*.json"))]
+    assert sorted(r["design"] for r in rows) == ["cached"] * 4 + ["solved"] * 4
+    assert "Designs: 4 solved, 4 read from the design cache" in res.report.read_text()
+    assert len(list(cache.glob("*.json"))) == 4
