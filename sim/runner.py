@@ -210,8 +210,8 @@ def execute(
     workers = None
     if figures and "matplotlib" not in sys.modules:
         # the figures drawn by processes that import matplotlib while the trials run (a
-        # process that has it loaded already draws them itself); sim/figures/worker.py
-        from sim.figures.worker import FigureWorkers
+        # process that has it loaded already draws them itself); sim/figure_workers.py
+        from sim.figure_workers import FigureWorkers
 
         workers = FigureWorkers()
     try:
@@ -346,9 +346,10 @@ def _finish(
     # the summary on disk first (a sweep or a user reads the results), then the figures
     summary = writer.finish(status, reason, _time.perf_counter() - t_start, extra)
     if figures and trials:
-        from sim.figures import render_figures
-
-        render = render_figures if figure_workers is None else figure_workers.render
+        if figure_workers is not None:
+            render = figure_workers.render
+        else:
+            from sim.figures import render_figures as render
         render(
             writer.out / "figures",
             prep.samples,

@@ -189,11 +189,16 @@ def test_no_trials_writes_nothing(run, tmp_path):
 
 
 def test_worker_processes_draw_the_same_files(run, tmp_path):
-    """sim.figures.worker: the figures shared among worker processes are the same PNGs,
+    """sim.figure_workers: the figures shared among worker processes are the same PNGs,
     byte for byte, as drawn in the run's process, returned in the same order."""
-    from sim.figures.worker import FigureWorkers
+    from sim import figure_workers, figures
+    from sim.figure_workers import FigureWorkers
     from sim.vehicle import VehicleParams
 
+    assert figure_workers.FIGURE_NAMES == figures.FIGURE_NAMES
+    assert sorted(n for share in figure_workers.SHARES for n in share) == sorted(
+        figures.FIGURE_NAMES
+    )
     samples, result = run
     args = (samples, result.trials, result.metrics, 4)
     here = render_figures(tmp_path / "here", *args, vehicle=VehicleParams())

@@ -267,7 +267,8 @@ def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure
     return fig
 
 
-#: the run's figures, in the order render_figures returns them.
+#: the run's figures, in the order render_figures writes them (sim.figure_workers shares
+#: them among its processes by these names).
 FIGURE_NAMES = (
     "fig04_08_trajectories.png",
     "fig05_09_switching.png",
@@ -275,6 +276,14 @@ FIGURE_NAMES = (
     "fig07_11_error_norm.png",
     "inputs.png",
 )
+
+
+def warm_up() -> None:
+    """Draw a throw-away 3D figure: fonts and mplot3d loaded (sim/figure_workers.py does
+    this while the trials run)."""
+    fig = Figure(figsize=(1.0, 1.0), layout="constrained")
+    fig.add_subplot(projection="3d").set_title("warm-up")
+    FigureCanvasAgg(fig).draw()
 
 
 def render_figures(
@@ -288,7 +297,7 @@ def render_figures(
 ) -> list[Path]:
     """Write the paper's figures for a run into out_dir (created), and with `vehicle`
     (the car's limits) the inputs figure; returns the PNG paths. only: the names (of
-    FIGURE_NAMES) to draw, default all (sim.figures.worker draws shares of them).
+    FIGURE_NAMES) to draw, default all (sim.figure_workers draws shares of them).
 
     The switching figure is left out when the final trial has no sector record and the
     law has more than one sector.

@@ -2,7 +2,7 @@
 
 Importing matplotlib and laying out the first text cost ~0.8 s, drawing the five figures
 of a 50-trial run ~1 s: a run that drew them itself after its last trial paid both. A
-`FigureWorkers` starts WORKERS processes (`python -m sim.figures.worker`) when the run
+`FigureWorkers` starts WORKERS processes (`python -m sim.figure_workers`) when the run
 starts; each imports matplotlib and draws a throw-away figure (fonts loaded) while the
 trials run, then waits. `render` hands each its share of the figures (the trials pickled
 into a pipe) and waits for the paths: the figures are drawn side by side on the machine's
@@ -15,19 +15,33 @@ sim.figures.render_figures, the worker answers ("ok", paths) or ("error", except
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import struct
 import subprocess
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, BinaryIO
 
 _HEADER = struct.Struct("<Q")
-_ROOT = Path(__file__).resolve().parents[2]  # the directory holding the `sim` package
+#: the run's figures in the order sim.figures.FIGURE_NAMES gives them (named here too: the
+#: run imports this module and must not load matplotlib; tests/test_figures.py checks both)
+FIGURE_NAMES = (
+    "fig04_08_trajectories.png",
+    "fig05_09_switching.png",
+    "fig06_10_error_surfaces.png",
+    "fig07_11_error_norm.png",
+    "inputs.png",
+)
+_ROOT = Path(__file__).resolve().parents[1]  # the directory holding the `sim` package
 #: worker processes (the machines this rig runs on have 2 cores and more).
 WORKERS = 2
+NICE = 0  # the workers' scheduling priority below the run's (os.nice increment)
+#: the extras of a trial that sim.figures reads.
+FIGURE_EXTRAS = ("sector", "applied_input", "saturated")
 #: the figures of each worker: the error surfaces alone cost about what the others do.
 SHARES = (
     ("fig06_10_error_surfaces.png", "fig05_09_switching.png"),
@@ -62,7 +76,7 @@ class FigureWorkers:
         for _ in range(workers):
             try:
                 proc = subprocess.Popen(
-                    [sys.executable, "-m", "sim.figures.worker"],
+                    [sys.executable, "-m", "sim.figure_workers"],
                     stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE,
                     env=env,
@@ -83,10 +97,14 @@ class FigureWorkers:
     ) -> list[Path]:
         """sim.figures.render_figures, the figures shared among the workers; the paths in
         render_figures' order."""
-        from sim.figures import FIGURE_NAMES, render_figures
-
         Path(out_dir).mkdir(parents=True, exist_ok=True)
-        args = (out_dir, reference, list(trials), list(metrics), n_sectors)
+        # only what the figures draw goes through the pipes (a MuJoCo trial has ~40
+        # channels of extras; the figures read three)
+        slim = [
+            dataclasses.replace(t, extras={k: t.extras[k] for k in FIGURE_EXTRAS if k in t.extras})
+            for t in trials
+        ]
+        args = (out_dir, reference, slim, list(metrics), n_sectors)
         kwargs = {"vehicle": vehicle}
         sent, mine = [], []
         for proc, share in zip(self.procs, SHARES, strict=False):
@@ -111,13 +129,17 @@ class FigureWorkers:
                 raise value
             paths += value
         if mine:
+            from sim.figures import render_figures
+
             paths += render_figures(*args, only=mine, **kwargs)
         self.close()
         order = {name: i for i, name in enumerate(FIGURE_NAMES)}
         return sorted(paths, key=lambda p: order[Path(p).name])
 
     def close(self) -> None:
-        """End the workers (idle ones exit when their pipe closes)."""
+        """End the workers: an idle one exits when its pipe closes, one that has answered
+        exits by itself; each is reaped by a thread, so the run does not wait for their
+        interpreters to shut down."""
         for proc in self.procs:
             if proc is None:
                 continue
@@ -126,27 +148,29 @@ class FigureWorkers:
                     fh.close()
                 except OSError:
                     pass
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            threading.Thread(target=_reap, args=(proc,), daemon=True).start()
         self.procs = []
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def main() -> int:
     """The worker: import, warm up, draw one share of figures, answer, exit."""
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # nothing else may write into the answer pipe
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
+    try:
+        os.nice(NICE)  # its imports take the cores the trials leave free, not theirs
+    except OSError:
+        pass
     import sim.figures as figures
 
-    warm = Figure(figsize=(1, 1), layout="constrained")
-    ax = warm.add_subplot(projection="3d")
-    ax.set_title("warm-up")
-    FigureCanvasAgg(warm).draw()  # fonts and the 3D toolkit loaded before the trials end
+    figures.warm_up()  # fonts and the 3D toolkit loaded before the trials end
     try:
         names, args, kwargs = _recv(stdin)
     except EOFError:
