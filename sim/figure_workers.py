@@ -39,7 +39,6 @@ FIGURE_NAMES = (
 _ROOT = Path(__file__).resolve().parents[1]  # the directory holding the `sim` package
 #: worker processes (the machines this rig runs on have 2 cores and more).
 WORKERS = 2
-NICE = 0  # the workers' scheduling priority below the run's (os.nice increment)
 #: the extras of a trial that sim.figures reads.
 FIGURE_EXTRAS = ("sector", "applied_input", "saturated")
 #: the figures of each worker: the error surfaces alone cost about what the others do.
@@ -164,10 +163,6 @@ def main() -> int:
     """The worker: import, warm up, draw one share of figures, answer, exit."""
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # nothing else may write into the answer pipe
-    try:
-        os.nice(NICE)  # its imports take the cores the trials leave free, not theirs
-    except OSError:
-        pass
     import sim.figures as figures
 
     figures.warm_up()  # fonts and the 3D toolkit loaded before the trials end
