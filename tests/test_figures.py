@@ -162,9 +162,10 @@ def test_one_trial_and_failed_trial(run, tmp_path):
     paths = render_figures(tmp_path / "f", samples, [result.trials[0], broken], metrics, 4)
     assert [p.name for p in paths] == NAMES
     # the failed trial is drawn up to where it stopped: its 60 finite samples, exactly
-    lines = trajectories_figure(samples, [result.trials[0], broken]).axes[0].get_lines()
-    np.testing.assert_array_equal(lines[0].get_xydata(), result.trials[0].state[:, :2])
-    np.testing.assert_array_equal(lines[1].get_xydata(), state[:60, :2])
+    segs = trajectories_figure(samples, [result.trials[0], broken]).axes[0].collections[0]
+    segs = segs.get_segments()  # one segment per trial (one LineCollection)
+    np.testing.assert_array_equal(segs[0], result.trials[0].state[:, :2])
+    np.testing.assert_array_equal(segs[1], state[:60, :2])
     # and the error norm shows trial 1's rms and a gap (nan) for trial 2
     rms_line = error_norm_figure(metrics).axes[0].get_lines()[1]
     np.testing.assert_array_equal(rms_line.get_xdata(), [1.0, 2.0])
