@@ -70,6 +70,8 @@ def run_one(spec: RunSpec, run_dir: str, recording: bool = False, figures: bool 
     out = Path(run_dir)
     if out.exists():
         shutil.rmtree(out)
+    if figures:  # a sweep's worker draws its figures itself: the cores are the sweep's
+        import sim.figures  # noqa: F401  (loaded: sim.runner then starts no figure workers)
     prep = prepare(spec.scenario)  # the design through sim.design_cache: solved once a sweep
     summary = execute(prep, out, recording=recording, figures=figures, progress=None)
     row = row_from_summary(spec, summary, time.perf_counter() - t0)
