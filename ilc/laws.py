@@ -37,6 +37,7 @@ from ilc.update import (
     LawBase,
     LearningLaw,
     _UniformTable,
+    seen_state,
 )
 
 if TYPE_CHECKING:  # ilc.noilc imports cvxpy: loaded only when a norm-optimal law is built
@@ -207,7 +208,7 @@ class ArimotoLaw(LawBase):
         if not np.any(self.feedback):
             return FeedforwardController(prev.time, ff)
         _, _, K = self.gains(reference)
-        return FeedbackILCController(prev.time, ff, prev.state, K)
+        return FeedbackILCController(prev.time, ff, seen_state(prev), K)
 
 
 @dataclass(frozen=True)

@@ -291,3 +291,37 @@ def learned_feedforward(
             raise JetracerError("learning project_inputs needs the vehicle limits; none given")
         ff = project(ff, vehicle.v_min, vehicle.v_max, vehicle.delta_max, vehicle.wheelbase)
     return ff
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The measurement a law learns through (sim.measurement's camera, as the law needs
+    it): per-frame noise std of x and y (m) and of theta (rad), frame period (s), latency
+    (s) and the share of frames lost. Derived from the scenario's [measurement]; not a key
+    of its own."""
+
+    noise_xy: float  # m, std per frame
+    noise_theta: float  # rad, std per frame
+    period: float  # s
+    latency: float = 0.0  # s
+    drop_rate: float = 0.0  # 1
+
+    def channel_noise(self) -> np.ndarray:
+        """(2,) the non-repeating error variance each learned channel sees in the trial's
+        mean square: 2 s_xy^2 for the speed channel (x and y), s_theta^2 for the yaw
+        channel (theta)."""
+        return np.array([2.0 * self.noise_xy**2, self.noise_theta**2])
+
+
+def noise_ratio_gain(error: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """(2,) learning-gain factors g = max(0, 1 - R / Sigma) per learned channel (eq. G):
+    R the camera's non-repeating error variance (CameraModel.channel_noise), Sigma the
+    measured error's mean square over the trial, position (x, y) for the speed channel,
+    theta for the yaw channel. (Mishra and Alleyne, ACC 2010: the gain that minimises the
+    trial's error covariance falls with the share of it that does not repeat.)"""
+    e = np.asarray(error, float)
+    sigma = np.array([np.mean(e[:, 0] ** 2 + e[:, 1] ** 2), np.mean(e[:, 2] ** 2)])
+    noise = camera.channel_noise()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(sigma > 0, 1.0 - noise / sigma, 0.0)
+    return np.clip(g, 0.0, 1.0)

@@ -15,7 +15,14 @@ from typing import Literal, Protocol, runtime_checkable
 import numpy as np
 
 from ilc.errors import JetracerError
-from ilc.options import LearningOptions, VehicleLike, learned_feedforward, start_rectification
+from ilc.options import (
+    CameraModel,
+    LearningOptions,
+    VehicleLike,
+    learned_feedforward,
+    noise_ratio_gain,
+    start_rectification,
+)
 from ilc.sectors import sector_index, sector_of
 from ilc.trial import TrialData, error_derivative
 
@@ -124,6 +131,15 @@ class LearningLaw(Protocol):
     def settled(self) -> str | None:
         """Why the law stopped learning and replays its best trial, or None while it learns."""
         ...
+
+
+def seen_state(trial: TrialData) -> np.ndarray:
+    """(S, 3) the pose the trial's controller saw at each sample: `extras["seen_pose"]`
+    where the pose was measured by a camera (whose log, time-aligned, is the trial's state;
+    sim.measurement), else the state itself. Current-trial feedback compares the running
+    trial's pose with this one, both seen the same way (the same latency and hold)."""
+    seen = trial.extras.get("seen_pose")
+    return trial.state if seen is None else seen
 
 
 class _UniformTable:
@@ -283,6 +299,7 @@ class DLRPLaw(LawBase):
     options: LearningOptions = LearningOptions()
     first_input: np.ndarray | None = None
     vehicle: VehicleLike | None = None
+    camera: CameraModel | None = None
 
     def __post_init__(self) -> None:
         if self.options.start_window is None:  # no design asked for a rectified start
@@ -303,18 +320,21 @@ class DLRPLaw(LawBase):
             error = error + start_rectification(prev.time, reference, self.options.start_window)
         edot = error_derivative(error, prev.time)
         leads = self.schedule.lead
+        K2 = self.schedule.K2
+        if self.camera is not None:  # eq. (G): each channel's gain by its share that repeats
+            K2 = K2 * noise_ratio_gain(prev.error, self.camera)[None, :, None]
         if self.options.active or leads is not None:
             return learned_feedforward(
                 prev.input,
                 edot,
-                self.schedule.K2,
+                K2,
                 prev.time,
                 self.options,
                 self.first_input,
                 leads=leads,
                 vehicle=self.vehicle,
             )
-        return prev.input[None] + np.einsum("sij,tj->sti", self.schedule.K2, edot)
+        return prev.input[None] + np.einsum("sij,tj->sti", K2, edot)
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Sector in force at each sample (S,) for a trial's state and reference (S, 3)."""
@@ -326,7 +346,7 @@ class DLRPLaw(LawBase):
             self.schedule,
             prev.time,
             self.feedforward(prev, reference),
-            prev.state,
+            seen_state(prev),
             self.schedule_on,
             reference[:, 2],
         )

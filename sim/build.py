@@ -19,7 +19,8 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.laws import make_law
-from ilc.update import GainSchedule, LearningLaw
+from ilc.options import CameraModel
+from ilc.update import DLRPLaw, GainSchedule, LearningLaw
 from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
@@ -40,6 +41,16 @@ def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
         return None
     rng = np.random.default_rng(scenario.seed)
     return tuple(float(x) for x in rng.uniform(fr[0], fr[1], scenario.ilc.trials))
+
+
+def design_friction(scenario: Scenario) -> float:
+    """The floor mu that what is sized once for the whole run is sized for (the reference's
+    lateral-acceleration check, noilc_box's launch cap): plant.friction, or where the
+    floor changes per trial (plant.friction_random's draws, plant.friction_per_trial) the
+    worst (lowest) of the trials' values, so every trial's floor holds what the run was
+    sized for."""
+    per_trial = friction_draws(scenario) or scenario.plant.friction_per_trial
+    return scenario.plant.friction if not per_trial else float(min(per_trial))
 
 
 def plant_params(scenario: Scenario) -> PlantParams:
@@ -155,8 +166,12 @@ def gains(
             harmonics=dc.harmonics,
             decay_per_trial=dc.decay_per_trial,
         )
-        # a camera's latency delays the pose the update and K1 see (ilc.objective.LagRange)
-        latency = s.measurement.latency if s.measurement.enabled else 0.0
+        # The update learns from the camera's log, time-aligned to the frames' capture
+        # (sim.measurement.logged_trial): no latency in the learning. Only the current-trial
+        # feedback K1 sees the late pose, and its loop is far slower than a latency (its
+        # bandwidth, a decay rate of decay_per_trial per trial, times the latency is ~1e-3
+        # rad of phase): the design models none.
+        latency = 0.0
         lag = LagRange(dc.tau_v, dc.delay_v, dc.tau_delta, dc.yaw_gain, (latency, latency))
         speed = np.abs(samples.speed)
         window = start_window(lag, float(speed[0]), float(speed.max()))
@@ -198,9 +213,17 @@ def law(
         start_window=design.get("start_window", 0.0),
         model=ilc.model,
         start_speed=float(samples.speed[0]) if scenario.plant.start == "rolling" else 0.0,
-        friction=scenario.plant.friction,
+        friction=design_friction(scenario),
     )
+    if scenario.measurement.enabled and isinstance(built, DLRPLaw):
+        built = dataclasses.replace(built, camera=camera_model(scenario))
     return built, design
+
+
+def camera_model(scenario: Scenario) -> CameraModel:
+    """The scenario's camera as a law takes it (ilc.options.CameraModel)."""
+    m = scenario.measurement
+    return CameraModel(m.noise_xy, m.noise_theta, m.period, m.latency, m.drop_rate)
 
 
 def recorder(

@@ -112,6 +112,22 @@ _SIGNALS: tuple[Signal, ...] = (
         "other",
         "the pose the plant reached, x, y, theta, behind a camera measurement",
     ),
+    Signal(
+        "seen_pose",
+        (3,),
+        tuple(f"seen_pose_{i}" for i in range(3)),
+        _POSE_UNITS,
+        "other",
+        "the pose the controller saw: the newest camera frame received, held, unwrapped",
+    ),
+    Signal(
+        "camera_pose",
+        (3,),
+        tuple(f"camera_pose_{i}" for i in range(3)),
+        _POSE_UNITS,
+        "other",
+        "the tracker's log: the frame captured at the sample, theta wrapped; NaN if lost",
+    ),
 )
 SIGNALS: Mapping[str, Signal] = {s.key: s for s in _SIGNALS}
 

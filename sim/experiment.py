@@ -4,17 +4,32 @@ Every trial starts on the reference (x_k(0) = s_ref(0), docs/theory.md §7). Tri
 the initial input; after each trial the error e_k (theta unwrapped), its derivative and the
 learning law give the controller of the next trial.
 
-Status of a run (the rule, applied after the last trial):
+A plant seen through a camera (sim.measurement) reports the tracker's log beside the pose
+its controller saw; the law learns from the trial as the lab has it afterwards
+(sim.measurement.logged_trial: state = the camera log, time-aligned, theta unwrapped by
+the rig), and the metrics come twice: rms_error, max_error, rms_position_error,
+final_error on that measured pose, and the same with the suffix _true on the pose the
+simulated car reached (what a lab cannot see).
+
+A trial that fails (the plant diverged, the car flipped) is judged over the whole trial
+grid with the car held where the failure left it (its last finite pose to the end): a
+failure at t = 0.02 s reports the error of a car that stopped there, not the RMS of the
+few samples before it. The failure itself is in the metrics' "failed" and the status.
+
+Status of a run (the rule, applied after the last trial), on rms_error_true where the
+trials have it (a camera run: the camera's noise is no tracking error), else rms_error;
+the reason names the metric:
 - "failed": a trial could not finish (plant divergence, flipped car); finished trials kept.
-- "diverged": a non-finite error, or the last trial's rms_error above the first trial's
+- "diverged": a non-finite error, or the last trial's error above the first trial's
   (unless the law settled on its best trial: then "stalled", below).
-- "converged": the last trial's rms_error at or below `tolerance`.
+- "converged": the last trial's error at or below `tolerance`.
 - "stalled": otherwise (bounded, but not below the tolerance); a law that settled on its
   best trial (LearningLaw.settled: its trust region spent) says so in the reason.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +38,7 @@ import numpy as np
 
 from ilc.trial import TrialData, tracking_error, trial_metrics
 from ilc.update import LearningLaw, TrialController
+from sim.measurement import logged_trial
 from sim.metrics import mismatch_metrics
 from sim.plant import (
     Plant,
@@ -233,26 +249,29 @@ def run_experiment(
         t0 = _time.perf_counter()
         learned = run_trial(plant, controller, time, reference, trial=k, start=start)
         trial = learned if report is None or learned.failed else report(k, learned)
+        # through a camera: the trial as the lab's log has it (no-op without a camera)
+        learned, trial = logged_trial(learned, reference), logged_trial(trial, reference)
         sector = law.active_sector(trial.state, reference)
         if sector is not None:
             trial.extras["sector"] = sector.astype(float)
-        m = {"trial": k, **_safe_metrics(trial)}
+        judged = _held(trial, reference)
+        m = {"trial": k, **trial_metrics(judged)}
         if trial is not learned:
-            lm = _safe_metrics(learned)
+            lm = trial_metrics(_held(learned, reference))
             m["learning_rms_error"] = lm["rms_error"]
             m["learning_rms_position_error"] = lm["rms_position_error"]
         on_path = time >= path_from - 1e-9
-        if on_path.all() and trial.failed is None and np.isfinite(trial.error).all():
+        if on_path.all():
             # no run-up: the path is the whole trial (the same norms, the same mean)
             m["rms_position_error_path"] = m["rms_position_error"]
         else:
-            m["rms_position_error_path"] = _path_error(trial, reference, on_path)
+            m["rms_position_error_path"] = _path_error(judged, reference, on_path)
         m["wall_time"] = _time.perf_counter() - t0
         m.update(mismatch_metrics(trial))
         true = trial.extras.get("true_pose")
-        if true is not None:  # a camera-measured plant: the position error it does not see
-            pos = np.linalg.norm(reference[:, :2] - true[:, :2], axis=1)
-            m["rms_position_error_true"] = float(np.sqrt(np.nanmean(pos**2)))
+        if true is not None:  # a camera-measured plant: the errors it does not see
+            exact = _held(_with_state(trial, true, reference), reference)
+            m.update({f"{key}_true": v for key, v in trial_metrics(exact).items()})
         if "saturated" in trial.extras:  # a 0/1 flag: the mean of the samples measured
             sat = trial.extras["saturated"]
             seen = sat[~np.isnan(sat)]
@@ -269,7 +288,9 @@ def run_experiment(
         if k < n_trials:
             controller = law.controller(learned, reference)
     status, reason = classify(metrics, tolerance, law.settled)
-    return ExperimentResult(tuple(trials), tuple(metrics), status, reason)
+    return ExperimentResult(
+        tuple(trials), tuple(metrics), status, reason, {"status_metric": status_metric(metrics)}
+    )
 
 
 def _path_error(trial: TrialData, reference: np.ndarray, on_path: np.ndarray) -> float:
@@ -279,19 +300,30 @@ def _path_error(trial: TrialData, reference: np.ndarray, on_path: np.ndarray) ->
     return float(np.sqrt(np.mean(pos**2))) if pos.size else float("nan")
 
 
-def _safe_metrics(trial: TrialData) -> dict[str, float]:
-    if trial.failed or not np.all(np.isfinite(trial.error)):
-        finite = np.all(np.isfinite(trial.error), axis=1)
-        if not finite.any():
-            return {
-                k: float("nan")
-                for k in ("rms_error", "max_error", "rms_position_error", "final_error")
-            }
-        part = TrialData(
-            trial.time[finite], trial.state[finite], trial.input[finite], trial.error[finite]
-        )
-        return trial_metrics(part)
-    return trial_metrics(trial)
+def _held(trial: TrialData, reference: np.ndarray) -> TrialData:
+    """The trial as its metrics judge it (module docstring): a trial with non-finite poses
+    (failed) with its last finite pose held to the end and the error recomputed; NaN if it
+    has none. A complete trial as it is."""
+    state = trial.state
+    finite = np.all(np.isfinite(state), axis=1)
+    if finite.all():
+        return trial if np.isfinite(trial.error).all() else _with_state(trial, state, reference)
+    if not finite.any():
+        return _with_state(trial, np.full_like(state, np.nan), reference)
+    # index of the newest finite row at each sample (rows before the first finite: that one)
+    last = np.maximum.accumulate(np.where(finite, np.arange(len(state)), -1))
+    last[last < 0] = int(np.argmax(finite))
+    return _with_state(trial, state[last], reference)
+
+
+def _with_state(trial: TrialData, state: np.ndarray, reference: np.ndarray) -> TrialData:
+    return dataclasses.replace(trial, state=state, error=tracking_error(reference, state))
+
+
+def status_metric(metrics: list[dict]) -> str:
+    """The metric the status is judged on: rms_error_true where every trial has it (the
+    simulator knows the true pose behind a camera), else rms_error."""
+    return "rms_error_true" if all("rms_error_true" in m for m in metrics) else "rms_error"
 
 
 def classify(metrics: list[dict], tolerance: float, settled: str | None = None) -> tuple[str, str]:
@@ -300,13 +332,15 @@ def classify(metrics: list[dict], tolerance: float, settled: str | None = None) 
     last = metrics[-1]
     if last.get("failed"):
         return "failed", f"trial {last['trial']} failed: {last['failed']}"
-    rms = np.array([m["rms_error"] for m in metrics])
+    key = status_metric(metrics)
+    name = key + (" (true pose)" if key == "rms_error_true" else "")
+    rms = np.array([m[key] for m in metrics])
     if not np.all(np.isfinite(rms)):
-        return "diverged", "non-finite error"
+        return "diverged", f"non-finite {name}"
     if settled and rms[-1] > tolerance:  # replaying its best trial: bounded, says why
-        return "stalled", f"{settled}; rms_error {rms[-1]:.3g} above tolerance {tolerance:.3g}"
+        return "stalled", f"{settled}; {name} {rms[-1]:.3g} above tolerance {tolerance:.3g}"
     if rms[-1] > rms[0]:
-        return "diverged", f"rms_error grew from {rms[0]:.3g} (trial 1) to {rms[-1]:.3g}"
+        return "diverged", f"{name} grew from {rms[0]:.3g} (trial 1) to {rms[-1]:.3g}"
     if rms[-1] <= tolerance:
-        return "converged", f"rms_error {rms[-1]:.3g} <= tolerance {tolerance:.3g}"
-    return "stalled", f"rms_error {rms[-1]:.3g} above tolerance {tolerance:.3g}"
+        return "converged", f"{name} {rms[-1]:.3g} <= tolerance {tolerance:.3g}"
+    return "stalled", f"{name} {rms[-1]:.3g} above tolerance {tolerance:.3g}"

@@ -5,30 +5,66 @@
 - frames are captured at c_m = m P (m integer, P = `period`); frame m shows the true pose
   at c_m, linearly interpolated between the control samples around it (theta on the
   unwrapped heading the wrapped plant reports); before t = 0 the car stands at pose0;
+- frame m carries noise n_m ~ N(0, diag(s_xy^2, s_xy^2, s_theta^2)), drawn in frame order
+  from numpy's PCG64 seeded by SeedSequence((seed, trial, STREAM)): the same run gives the
+  same noise, every trial gets its own;
+- frame m is lost with probability `drop_rate`, drawn in frame order from its own stream
+  SeedSequence((seed, trial, DROP_STREAM)), so the noise of the frames that arrive does not
+  depend on the drop rate;
+- the tracker reports theta wrapped into (-pi, pi] (`theta = "wrapped"`, a lab tracker's
+  atan2) or as it is (`"continuous"`);
 - frame m arrives at c_m + tau (tau = `latency`); at control time t_j = j dt the controller
   sees the newest frame that has arrived, m_j = floor((t_j - tau) / P) (1e-9 slack for the
   float grid), held until the next one arrives (zero-order hold of frames), so the age of
-  what it sees is t_j - c_{m_j}, in [tau, tau + P);
-- frame m carries noise n_m ~ N(0, diag(s_xy^2, s_xy^2, s_theta^2)), drawn in frame order
-  from numpy's PCG64 seeded by SeedSequence((seed, trial, STREAM)): the same run gives the
-  same noise, every trial gets its own.
+  what it sees is t_j - c_{m_j}, in [tau, tau + P) with no frame lost. A lost frame leaves
+  the previous one held (the rig's pose is the newest frame it received; before any, the
+  start pose it placed the car at).
 
-StepResult.pose is the measured pose, what the learner stores and the error e_k is made of
-(what the robot's learner sees); extras keep the wrapped plant's channels and add
-"true_pose" (3,), the pose the plant actually reached at t_j.
+The rig unwraps theta itself, frame by frame as they arrive: a reading w becomes the
+2 pi branch nearest the heading the rig last had, w + 2 pi round((theta_last - w) / 2 pi)
+(the car turns far less than pi between two frames), starting from the start pose.
+
+StepResult.pose is that rig pose, what the controller of the running trial sees; extras
+keep the wrapped plant's channels and add "true_pose" (3,), the pose the plant actually
+reached at t_j, "seen_pose" (3,), the rig pose again (kept when the experiment replaces
+the trial's state by the camera log), and "camera_pose" (3,), the tracker's log: the frame
+captured in (t_j - dt, t_j] as the tracker reports it (theta wrapped), NaN where that
+frame was lost or no frame was captured.
+
+`logged_trial` turns a trial into the lab's view after the trial: state = the camera log
+on the trial grid (theta unwrapped from the start pose on, lost frames linearly
+interpolated between the frames around them, the ends held), time-aligned to the capture
+instants (no latency: a lab's tracker stamps each frame with its capture time), exact at
+the frames when P is a multiple of dt, at most dt off otherwise.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.trial import TrialData, tracking_error
 from sim.params import MeasurementParams
 from sim.plant import Plant, StartMotion, StepResult, World
 
 STREAM = 0x6D656173  # "meas": keeps these draws apart from other users of the run seed
+DROP_STREAM = 0x64726F70  # "drop": the lost frames, apart from the noise
+TWO_PI = 2.0 * math.pi
+_NAN3 = np.full(3, np.nan)
+
+
+def wrap_angle(theta: float) -> float:
+    """theta wrapped into (-pi, pi], as a tracker's atan2 reports it."""
+    w = math.remainder(theta, TWO_PI)
+    return math.pi if w == -math.pi else w
+
+
+def unwrap_near(theta: float, last: float) -> float:
+    """The 2 pi branch of theta nearest `last` (rad); theta itself when it is on it."""
+    return theta + TWO_PI * round((last - theta) / TWO_PI)
 
 
 class MeasuredPlant:
@@ -44,7 +80,7 @@ class MeasuredPlant:
         self.seed = seed
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
-        self.channels = (*plant.channels, "true_pose")
+        self.channels = (*plant.channels, "true_pose", "seen_pose", "camera_pose")
         if self.measurement.period < self.control_period - 1e-9:
             raise JetracerError(
                 f"measurement.period {self.measurement.period} s is shorter than the control "
@@ -53,10 +89,15 @@ class MeasuredPlant:
         self._std = np.array(
             [self.measurement.noise_xy, self.measurement.noise_xy, self.measurement.noise_theta]
         )
+        self._wrap = self.measurement.theta == "wrapped"
         self._true: list[np.ndarray] = []
         self._rng = np.random.default_rng()
+        self._drop_rng = np.random.default_rng()
         self._noise: list[np.ndarray] = []
+        self._lost: list[bool] = []
         self._first_frame = 0
+        self._last_frame = 0
+        self._seen = np.zeros(3)
 
     def __getattr__(self, name: str):
         # Descriptive attributes of the wrapped plant (model_path, vehicle, ...) stay visible.
@@ -73,8 +114,13 @@ class MeasuredPlant:
         res = self.plant.reset(pose0, trial, motion)
         self._true = [np.asarray(res.pose, float).copy()]
         self._rng = np.random.default_rng([self.seed, int(trial), STREAM])
+        self._drop_rng = np.random.default_rng([self.seed, int(trial), DROP_STREAM])
         self._noise = []
+        self._lost = []
         self._first_frame = self._frame_at(0)
+        # the rig's pose before its first frame: where it placed the car
+        self._seen = self._true[0].copy()
+        self._last_frame = self._first_frame - 1
         return self._measured(res)
 
     def step(self, u: np.ndarray) -> StepResult:
@@ -105,15 +151,83 @@ class MeasuredPlant:
             self._noise.append(self._rng.standard_normal(3) * self._std)
         return self._noise[k]
 
+    def _frame_lost(self, m: int) -> bool:
+        """Whether frame m is lost, drawn in frame order from the trial's first frame on."""
+        rate = self.measurement.drop_rate
+        if rate == 0.0:
+            return False
+        k = m - self._first_frame
+        while len(self._lost) <= k:
+            self._lost.append(bool(self._drop_rng.random() < rate))
+        return self._lost[k]
+
+    def _reading(self, m: int) -> np.ndarray:
+        """Frame m as the tracker reports it (theta wrapped when the tracker wraps)."""
+        pose = self._true_at(m * self.measurement.period) + self._frame_noise(m)
+        if self._wrap:
+            pose = np.array([pose[0], pose[1], wrap_angle(float(pose[2]))])
+        return pose
+
     def _measured(self, res: StepResult) -> StepResult:
         j = len(self._true) - 1
         m = self._frame_at(j)
-        pose = self._true_at(m * self.measurement.period) + self._frame_noise(m)
-        extras = {**res.extras, "true_pose": self._true[j].copy()}
+        for i in range(self._last_frame + 1, m + 1):  # the frames arrived since the last step
+            if self._frame_lost(i):
+                continue
+            r = self._reading(i)
+            theta = unwrap_near(float(r[2]), float(self._seen[2])) if self._wrap else r[2]
+            self._seen = np.array([r[0], r[1], theta])
+        self._last_frame = max(self._last_frame, m)
+        # the tracker's log at t_j: the frame captured in (t_j - dt, t_j]
+        p, dt = self.measurement.period, self.control_period
+        t = j * dt
+        c = math.floor(t / p + 1e-9)
+        logged = _NAN3
+        if c >= 0 and t - c * p < dt - 1e-9 and not self._frame_lost(c):
+            logged = self._reading(c)
+        extras = {
+            **res.extras,
+            "true_pose": self._true[j].copy(),
+            "seen_pose": self._seen.copy(),
+            "camera_pose": np.array(logged, float),
+        }
         return StepResult(
-            pose=np.array(pose, float),
+            pose=self._seen.copy(),
             applied=res.applied,
             saturated=res.saturated,
             extras=extras,
             failed=res.failed,
         )
+
+
+def camera_log_pose(camera_pose: np.ndarray, pose0: np.ndarray) -> np.ndarray:
+    """The tracker's log (S, 3) (NaN rows: no frame) on the trial grid as the rig uses it:
+    theta unwrapped frame by frame from the start pose pose0 (3,) on, the rows without a
+    frame linearly interpolated between the frames around them, held before the first and
+    after the last (pose0 throughout if no frame came)."""
+    log = np.asarray(camera_pose, float)
+    have = np.flatnonzero(np.all(np.isfinite(log), axis=1))
+    if have.size == 0:
+        return np.tile(np.asarray(pose0, float), (len(log), 1))
+    got = log[have].copy()
+    last = float(pose0[2])
+    for i in range(len(got)):  # the tracker's theta, unwrapped against the previous frame
+        last = got[i, 2] = unwrap_near(float(got[i, 2]), last)
+    if have.size == len(log):
+        return got
+    idx = np.arange(len(log))
+    return np.column_stack([np.interp(idx, have, got[:, c]) for c in range(3)])
+
+
+def logged_trial(trial: TrialData, reference: np.ndarray) -> TrialData:
+    """A trial through the camera as the lab has it after the trial (module docstring):
+    state = the camera log on the grid, error against the reference from it; the pose the
+    controller saw stays in extras["seen_pose"]. A trial without a camera log as it is.
+    Past a failure the state stays NaN, as the plant left it."""
+    log = trial.extras.get("camera_pose")
+    if log is None:
+        return trial
+    state = camera_log_pose(log, reference[0])
+    if trial.failed:
+        state[~np.all(np.isfinite(trial.state), axis=1)] = np.nan
+    return dataclasses.replace(trial, state=state, error=tracking_error(reference, state))

@@ -37,6 +37,7 @@ PLANT_KINDS = ("kinematic", "mujoco")
 # the robot's control loop (60 ms, the paper's Sec. 6), which the MuJoCo car reproduces.
 DEFAULT_CONTROL_PERIOD = {"kinematic": 0.02, "mujoco": 0.06}
 TYRE_MODELS = ("native", "dugoff")
+THETA_REPORTS = ("wrapped", "continuous")  # measurement.theta
 # Physical bounds shared by several keys (ilc.fields.Bound)
 _MU = Bound(1e-3, 10.0, "sliding friction: ice is about 0.05, rubber on grip tape about 1.5")
 _XY = Bound(-1e4, 1e4, "m: the MuJoCo floor is 20 m wide")
@@ -538,6 +539,22 @@ class MeasurementParams:
         "at t = 0, arrives at t = latency, and before it the car is seen at its start pose)",
         ge=0.0,
         bound=SHORTER_THAN_TRIAL,
+    )
+    drop_rate: float = param(
+        0.0,
+        "1",
+        "probability that a frame is lost (each frame on its own, seeded draws); the rig "
+        "holds the last frame it has",
+        ge=0.0,
+        lt=1.0,
+        bound=Bound(0.0, 1.0, "a share of the frames; 1 would lose them all"),
+    )
+    theta: str = param(
+        "wrapped",
+        "",
+        "how the tracker reports theta: wrapped into (-pi, pi] as a lab's tracker does (the "
+        "rig unwraps it), or continuous",
+        choices=THETA_REPORTS,
     )
 
     def __post_init__(self) -> None:

@@ -81,7 +81,7 @@ def prepare(s: Scenario) -> Prepared:
     feas = check_reference(
         samples,
         vehicle,
-        s.plant.friction,
+        build.design_friction(s),  # the worst of a friction_random draw
         enforced_limits(s),
         run_up=s.reference.run_up,
         patches=tuple(s.plant.patches) if s.plant.kind == "mujoco" else (),
@@ -120,6 +120,26 @@ def setup(prep: Prepared) -> dict[str, Any]:
         "model": s.ilc.model,
         "start": s.plant.start,
         "run_up": s.reference.run_up,
+        "metrics": metrics_poses(s),
+    }
+
+
+def metrics_poses(s: Scenario) -> dict[str, str]:
+    """Which pose each family of metrics is computed on, and the one the status is judged
+    on (sim.experiment): through a camera both the measured and the true pose."""
+    if not s.measurement.enabled:
+        return {
+            "measured": "rms_error, max_error, rms_position_error, final_error: the exact "
+            "pose the plant reports",
+            "status": "rms_error",
+        }
+    return {
+        "measured": "rms_error, max_error, rms_position_error, final_error: the camera's "
+        "log, time-aligned to the frames' capture, lost frames interpolated (what the law "
+        "learns from)",
+        "true": "rms_error_true, max_error_true, rms_position_error_true, final_error_true: "
+        "the pose the simulated car reached",
+        "status": "rms_error_true",
     }
 
 

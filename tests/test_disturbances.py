@@ -116,3 +116,33 @@ def test_speed_raises_slip_and_mismatch():
     # pinned to 1e-3 each as above.
     assert slow["kinematic_residual_rms"] == pytest.approx(0.036192, rel=1e-3)
     assert fast["kinematic_residual_rms"] == pytest.approx(0.35505, rel=1e-3)
+
+
+def test_what_depends_on_mu_is_sized_for_the_worst_draw():
+    # With plant.friction_random the run-wide settings that depend on mu take the lowest
+    # of the trials' draws: the reference's lateral-acceleration limit mu g and
+    # noilc_box's launch cap 0.5 mu g (ilc/laws.py), here with mu = min(draws) < the
+    # nominal plant.friction = 1.
+    from sim.build import design_friction
+
+    s = config.load(
+        "ellipse",
+        {
+            "plant.kind": "mujoco",
+            "plant.friction_random": [0.3, 0.9],
+            "ilc.law": "noilc_box",
+            "ilc.model": "lag",
+            "ilc.trials": 5,
+        },
+    )
+    worst = min(friction_draws(s))
+    assert design_friction(s) == worst and worst < s.plant.friction
+    prep = prepare(s)
+    assert prep.law.safeguards.launch_accel == pytest.approx(0.5 * worst * 9.81, rel=1e-15)
+    lateral = prep.feasibility.to_dict()["checks"]["lateral_accel"]
+    assert lateral["limit"] == pytest.approx(worst * 9.81, rel=1e-12)
+    per_trial = config.load(
+        "ellipse", {"plant.kind": "mujoco", "plant.friction_per_trial": [0.8, 0.4, 0.7]}
+    )
+    assert design_friction(per_trial) == 0.4
+    assert design_friction(config.load("ellipse")) == 1.0

@@ -170,3 +170,65 @@ def test_status_rule():
     assert classify([*m, {"trial": 3, "rms_error": 2.0}], 1e-2)[0] == "diverged"
     assert classify([*m, {"trial": 3, "rms_error": float("nan")}], 1e-2)[0] == "diverged"
     assert classify([*m, {"trial": 3, "rms_error": 0.1, "failed": "x"}], 1e-2)[0] == "failed"
+
+
+class _FailsAtFirstStep:
+    """A kinematic car whose first step fails (NaN pose), as a diverging plant reports it."""
+
+    def __init__(self) -> None:
+        from sim.kinematic import KinematicPlant
+        from sim.params import PlantParams
+
+        self.inner = KinematicPlant(params=PlantParams(control_period=0.02, integrator="fixed"))
+        self.name, self.control_period = "fails", 0.02
+        self.channels = self.inner.channels
+
+    def world(self):
+        return self.inner.world()
+
+    def reset(self, pose0, trial, motion=None):
+        return self.inner.reset(pose0, trial)
+
+    def step(self, u):
+        import dataclasses as dc
+
+        res = self.inner.step(u)
+        return dc.replace(res, pose=np.full(3, np.nan), failed="diverged (test)")
+
+
+def test_a_failed_trial_is_judged_with_the_car_held_where_it_failed():
+    # The reference x = t along the x axis; the car fails on its first step (t = 0.02 s).
+    # Held at its start pose (0, 0, 0) to the end, its error is (t_j, 0, 0): the RMS over
+    # the grid t_j = 0.02 j, j = 0..99, is 0.02 sqrt(sum j^2 / 100) = 0.02 sqrt(3283.5)
+    # = 1.14604 m (sum j^2 = 99 100 199 / 6 = 328350), where the finite samples alone
+    # (t = 0 only) gave 0.0.
+    from ilc.update import DLRPLaw, GainSchedule
+    from sim.experiment import run_experiment
+
+    time = np.arange(100) * 0.02
+    ref = np.column_stack([time, np.zeros(100), np.zeros(100)])
+    law = DLRPLaw(GainSchedule(np.zeros((2, 3)), np.zeros((2, 3))))
+    with np.errstate(invalid="ignore"):  # as the runner runs it: NaN rows past the failure
+        res = run_experiment(_FailsAtFirstStep(), law, time, ref, np.tile([1.0, 0.0], (100, 1)), 3)
+    m = res.metrics[0]
+    expected = 0.02 * np.sqrt(328350 / 100)
+    assert m["rms_position_error"] == pytest.approx(expected, rel=1e-12)
+    assert m["rms_error"] == pytest.approx(expected, rel=1e-12)  # theta error 0
+    assert m["final_error"] == pytest.approx(1.98, rel=1e-12)
+    assert m["failed"] == "diverged (test) at t = 0.020 s"
+    assert res.status == "failed" and len(res.metrics) == 1
+
+
+def test_status_is_judged_on_the_true_pose_where_the_trials_have_it():
+    # A camera's noise is no tracking error: a run whose true error is at the tolerance is
+    # "converged" however noisy its measured error, and the reason names the metric.
+    m = [
+        {"trial": 1, "rms_error": 1.0, "rms_error_true": 1.0},
+        {"trial": 2, "rms_error": 0.05, "rms_error_true": 0.004},
+    ]
+    status, reason = classify(m, 1e-2)
+    assert status == "converged" and reason.startswith("rms_error_true (true pose) 0.004")
+    assert (
+        classify([{k: v for k, v in r.items() if k != "rms_error_true"} for r in m], 1e-2)[0]
+        == "stalled"
+    )

@@ -122,8 +122,9 @@ def test_all_off_gives_the_wrapped_plants_pose_exactly():
     ref, _, ref_extras = _drive(plain, u, 300, pose0=(2.0, 0.5, 1.0))
     np.testing.assert_array_equal(meas, ref)
     np.testing.assert_array_equal(true, ref)
-    # The wrapped plant's extras are kept, "true_pose" added, the same names every step.
-    assert all(set(e) == {"delta", "true_pose"} for e in extras)
+    # The wrapped plant's extras are kept, "true_pose", "seen_pose" and the tracker's log
+    # "camera_pose" added, the same names every step.
+    assert all(set(e) == {"delta", "true_pose", "seen_pose", "camera_pose"} for e in extras)
     np.testing.assert_array_equal([e["delta"] for e in extras], [e["delta"] for e in ref_extras])
 
 
@@ -143,21 +144,30 @@ def test_run_trial_uses_the_camera_even_on_an_rk45_plant():
     np.testing.assert_allclose(trial.error[:, 0], time - capture, atol=1e-12)
 
 
-def test_experiment_reports_the_true_error_beside_the_measured_one():
-    # Trial 1 drives the reference exactly; the camera's 0.1 s latency makes the measured
-    # error v * lag > 0 while the true position error is 0 (to the arcs' rounding).
+def test_experiment_learns_from_the_time_aligned_log_and_reports_both_poses():
+    # Trial 1 drives the reference exactly (x = t at 1 m/s). The controller saw the pose
+    # 0.1 s late and held over 0.06 s frames (kept as seen_pose); the trial the law learns
+    # from and the measured metrics are the tracker's log at the capture times, frames every
+    # third sample, linearly interpolated between them: exact on a line, so the measured
+    # error is 0 like the true one, and the late pose's lag v (t - c_j) stays out of it.
     time = np.arange(100) * DT
     ref = np.column_stack([time, np.zeros_like(time), np.zeros_like(time)])
     cam = MeasuredPlant(_kinematic(), MeasurementParams(latency=0.1))
     law = DLRPLaw(GainSchedule(np.zeros((2, 3)), np.zeros((2, 3))))
     res = run_experiment(cam, law, time, ref, np.tile([1.0, 0.0], (100, 1)), n_trials=1)
-    m = res.metrics[0]
-    assert m["rms_position_error_true"] < 1e-12
+    m, trial = res.metrics[0], res.trials[0]
+    assert m["rms_position_error_true"] < 1e-12 and m["rms_error_true"] < 1e-12
+    assert m["rms_position_error"] < 1e-12
     capture = np.maximum(0.06 * np.floor((time - 0.1) / 0.06 + 1e-9), 0.0)
-    expected = np.sqrt(np.mean((time - capture) ** 2))
-    assert m["rms_position_error"] == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(trial.extras["seen_pose"][:, 0], capture, atol=1e-12)
+    np.testing.assert_allclose(trial.state[:, 0], time, atol=1e-12)
+    # the log has a frame at every third sample only (P = 3 dt), NaN between
+    logged = np.isfinite(trial.extras["camera_pose"][:, 0])
+    np.testing.assert_array_equal(logged, np.arange(100) % 3 == 0)
+    assert res.extras["status_metric"] == "rms_error_true"
     plain = run_experiment(_kinematic(), law, time, ref, np.tile([1.0, 0.0], (100, 1)), 1)
     assert "rms_position_error_true" not in plain.metrics[0]
+    assert plain.extras["status_metric"] == "rms_error"
 
 
 def test_scenario_measurement_section():
@@ -196,3 +206,57 @@ def test_scenario_measurement_section():
 def test_bad_measurement_values_name_the_key(over, match):
     with pytest.raises(JetracerError, match=match):
         config.load("ellipse", over)
+
+
+def test_lost_frames_are_seeded_per_frame_and_the_rig_holds_the_last_one():
+    # A car standing still at pose0, a frame every sample, 30 % of them lost. Each frame is
+    # lost on its own draw: over N = 3000 frames the count of lost ones is binomial(N, 0.3),
+    # within 5 standard deviations of N p (a 6e-7 chance each side for a correct draw).
+    kw = {"period": DT, "noise_xy": 0.004, "noise_theta": 0.02}
+    n = 3000
+    cam = MeasuredPlant(_kinematic(), MeasurementParams(**kw, drop_rate=0.3), seed=5)
+    meas, true, extras = _drive(cam, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5))
+    log = np.array([e["camera_pose"] for e in extras])
+    lost = ~np.isfinite(log[:, 0])
+    sd = math.sqrt(n * 0.3 * 0.7)
+    assert abs(lost.sum() - 0.3 * (n + 1)) < 5 * sd, lost.sum()
+    # The frames that arrive carry the same noise as without losses (their own stream).
+    full = MeasuredPlant(_kinematic(), MeasurementParams(**kw), seed=5)
+    meas_full, _, extras_full = _drive(full, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5))
+    log_full = np.array([e["camera_pose"] for e in extras_full])
+    np.testing.assert_array_equal(log[~lost], log_full[~lost])
+    # With latency 0 the controller sees frame j at t_j, or the newest frame before it that
+    # arrived (before any, the start pose the rig placed the car at): the log filled forward.
+    idx = np.where(~lost, np.arange(n + 1), -1)
+    last = np.maximum.accumulate(idx)
+    start = np.array([1.0, -2.0, 0.5])
+    filled = np.where((last >= 0)[:, None], log[np.maximum(last, 0)], start)
+    np.testing.assert_array_equal(meas, filled)
+    # The same seed gives the same losses; another trial others.
+    again = MeasuredPlant(_kinematic(), MeasurementParams(**kw, drop_rate=0.3), seed=5)
+    np.testing.assert_array_equal(
+        _drive(again, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5))[0], meas
+    )
+    other = _drive(again, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5), trial=2)[2]
+    lost2 = ~np.isfinite(np.array([e["camera_pose"][0] for e in other]))
+    assert (lost2 != lost).sum() > 0.3 * n  # independent draws: 42 % differ on average
+
+
+def test_theta_is_reported_wrapped_and_the_rig_unwraps_it():
+    # Three turns on a circle (omega = 2 rad/s for 9.4 s): the tracker's theta stays in
+    # (-pi, pi]; the pose the controller sees and the log the law learns from are the true
+    # heading, continuous, to the arcs' rounding (noise off, latency 0, a frame per sample).
+    n = 470
+    cam = MeasuredPlant(_kinematic(), MeasurementParams(period=DT))
+    meas, true, extras = _drive(cam, lambda t: (0.5, 2.0), n, pose0=(0.0, 0.0, 3.0))
+    log = np.array([e["camera_pose"] for e in extras])
+    assert np.all(log[:, 2] > -math.pi) and np.all(log[:, 2] <= math.pi)
+    assert true[-1, 2] > 3.0 + 6 * math.pi - 0.5  # three whole turns
+    np.testing.assert_allclose(meas, true, rtol=0, atol=1e-12)
+    from sim.measurement import camera_log_pose
+
+    np.testing.assert_allclose(camera_log_pose(log, true[0]), true, rtol=0, atol=1e-12)
+    # theta = "continuous" reports it as it is
+    plain = MeasuredPlant(_kinematic(), MeasurementParams(period=DT, theta="continuous"))
+    _, _, ex = _drive(plain, lambda t: (0.5, 2.0), n, pose0=(0.0, 0.0, 3.0))
+    np.testing.assert_array_equal(np.array([e["camera_pose"] for e in ex]), true)

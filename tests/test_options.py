@@ -344,16 +344,15 @@ def test_projection_stops_wind_up_when_a_limit_binds():
     assert excess[False] > 1.0 and excess[True] <= 1e-12, excess
 
 
-def test_phase_lead_compensates_camera_latency():
+def test_camera_latency_does_not_reach_the_update():
     # The robot's loop: 60 ms control and camera frames, the ellipse at robot speed
-    # (ellipse_slow, T = 28 s). 60 ms of latency makes the D-type update act on a stale
-    # error: measured, it diverges (rms 4.3 at trial 30); a lead of the same 60 ms brings
-    # trial 30 to 3.4e-2 (true position error 2.8e-2 m).
-    over = {
-        "plant.control_period": 0.06,
-        "measurement.enabled": True,
-        "measurement.latency": 0.06,
-    }
+    # (ellipse_slow, T = 28 s). A lab's tracker stamps each frame with its capture time, and
+    # the rig learns from that log (sim.measurement.logged_trial), so 60 ms of latency
+    # reaches only the current-trial feedback K1 (which sees the late pose), not the D-type
+    # update: trial 30 matches the same camera without latency, 8.46e-3 against 8.62e-3
+    # measured (2 %; 5 % allowed). Learning from the late pose as the controller saw it, the
+    # same run diverged (rms 4.3 at trial 30, before the log was time-aligned).
+    over = {"plant.control_period": 0.06, "measurement.enabled": True}
 
     def last(extra):
         prep = prepare(config.load("ellipse_slow", {**BASE, **over, **extra}))
@@ -362,6 +361,30 @@ def test_phase_lead_compensates_camera_latency():
         )
         return res.metrics[-1]
 
-    lagging, led = last({}), last({"learning.phase_lead": 0.06})
-    assert lagging["rms_error"] > 1.0, lagging["rms_error"]
-    assert led["rms_error"] < 5e-2 and led["rms_position_error_true"] < 4e-2, led
+    late, prompt = last({"measurement.latency": 0.06}), last({"measurement.latency": 0.0})
+    assert late["rms_error_true"] == pytest.approx(prompt["rms_error_true"], rel=5e-2)
+    assert late["rms_error_true"] < 1e-2, late
+
+
+def test_noise_ratio_gain_is_the_share_of_the_error_that_repeats():
+    # Eq. (G), Mishra and Alleyne (ACC 2010): g = 1 - R / Sigma per learned channel. An
+    # error of constant 4 cm in x (Sigma_pos = 1.6e-3 m^2) and 0.02 rad in theta
+    # (Sigma_theta = 4e-4 rad^2) through a camera of 2 mm and 0.01 rad: R_pos = 2 (2e-3)^2
+    # = 8e-6, R_theta = 1e-4, so g = (1 - 8e-6 / 1.6e-3, 1 - 1e-4 / 4e-4) = (0.995, 0.75);
+    # an error below the noise learns nothing (g = 0).
+    from ilc.options import CameraModel, noise_ratio_gain
+
+    cam = CameraModel(noise_xy=0.002, noise_theta=0.01, period=0.06)
+    e = np.tile([0.04, 0.0, 0.02], (100, 1))
+    np.testing.assert_allclose(noise_ratio_gain(e, cam), [0.995, 0.75], rtol=1e-12)
+    np.testing.assert_array_equal(noise_ratio_gain(np.full((100, 3), 1e-3), cam), [0.0, 0.0])
+    # DLRP through that camera: K2's rows (v, omega) scaled by g, K1 untouched.
+    K1 = np.array([[-0.1, -0.1, 0.0], [0.0, 0.0, -0.2]])
+    K2 = np.array([[0.8, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    time = np.arange(100) * 0.06
+    err = np.column_stack([0.04 * np.sin(time), 0.03 * np.cos(time), 0.02 * np.sin(2 * time)])
+    prev = TrialData(time, np.zeros((100, 3)), np.ones((100, 2)), err)
+    g = noise_ratio_gain(err, cam)
+    plain = DLRPLaw(GainSchedule(K1, K2 * g[:, None]))
+    seen = DLRPLaw(GainSchedule(K1, K2), camera=cam)
+    np.testing.assert_array_equal(seen.feedforward(prev), plain.feedforward(prev))
