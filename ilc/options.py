@@ -313,6 +313,14 @@ class CameraModel:
         return np.array([2.0 * self.noise_xy**2, self.noise_theta**2])
 
 
+def camera_q_cutoff(camera: CameraModel) -> float | None:
+    """The Q-filter cutoff (Hz) a noisy camera asks for, 1 / (8 P) for frames every P s
+    (eq. C); None for a camera without noise (nothing to filter: the paper's law)."""
+    if camera.noise_xy == 0.0 and camera.noise_theta == 0.0:
+        return None
+    return 1.0 / (8.0 * camera.period)
+
+
 def noise_ratio_gain(error: np.ndarray, camera: CameraModel) -> np.ndarray:
     """(2,) learning-gain factors g = max(0, 1 - R / Sigma) per learned channel (eq. G):
     R the camera's non-repeating error variance (CameraModel.channel_noise), Sigma the

@@ -19,7 +19,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.laws import make_law
-from ilc.options import CameraModel
+from ilc.options import CameraModel, camera_q_cutoff
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
 from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant
@@ -216,7 +216,14 @@ def law(
         friction=design_friction(scenario),
     )
     if scenario.measurement.enabled and isinstance(built, DLRPLaw):
-        built = dataclasses.replace(built, camera=camera_model(scenario))
+        # the camera's model, and the Q-filter its noise and frame period ask for
+        # (ilc/options.py eq. C) unless [ilc.options] sets one
+        camera = camera_model(scenario)
+        opts = built.options
+        cutoff = camera_q_cutoff(camera)
+        if opts.q_filter_cutoff_hz is None and cutoff is not None:
+            opts = dataclasses.replace(opts, q_filter_cutoff_hz=cutoff)
+        built = dataclasses.replace(built, camera=camera, options=opts)
     return built, design
 
 

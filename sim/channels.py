@@ -126,7 +126,10 @@ _SIGNALS: tuple[Signal, ...] = (
         tuple(f"camera_pose_{i}" for i in range(3)),
         _POSE_UNITS,
         "other",
-        "the tracker's log: the frame captured at the sample, theta wrapped; NaN if lost",
+        "the tracker's log: the frame captured at the sample, theta wrapped (held if none)",
+    ),
+    _scalar(
+        "camera_frame", "1", "other", "1 where the tracker logged a frame at the sample, else 0"
     ),
 )
 SIGNALS: Mapping[str, Signal] = {s.key: s for s in _SIGNALS}

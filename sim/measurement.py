@@ -27,9 +27,10 @@ The rig unwraps theta itself, frame by frame as they arrive: a reading w becomes
 StepResult.pose is that rig pose, what the controller of the running trial sees; extras
 keep the wrapped plant's channels and add "true_pose" (3,), the pose the plant actually
 reached at t_j, "seen_pose" (3,), the rig pose again (kept when the experiment replaces
-the trial's state by the camera log), and "camera_pose" (3,), the tracker's log: the frame
-captured in (t_j - dt, t_j] as the tracker reports it (theta wrapped), NaN where that
-frame was lost or no frame was captured.
+the trial's state by the camera log), and the tracker's log: "camera_frame" 1 where a frame
+captured in (t_j - dt, t_j] arrived (0 where it was lost or none was captured) and
+"camera_pose" (3,) that frame as the tracker reports it (theta wrapped), the previous one
+held where there is none (the channels a plant reports stay finite, sim.check).
 
 `logged_trial` turns a trial into the lab's view after the trial: state = the camera log
 on the trial grid (theta unwrapped from the start pose on, lost frames linearly
@@ -53,7 +54,6 @@ from sim.plant import Plant, StartMotion, StepResult, World
 STREAM = 0x6D656173  # "meas": keeps these draws apart from other users of the run seed
 DROP_STREAM = 0x64726F70  # "drop": the lost frames, apart from the noise
 TWO_PI = 2.0 * math.pi
-_NAN3 = np.full(3, np.nan)
 
 
 def wrap_angle(theta: float) -> float:
@@ -80,7 +80,7 @@ class MeasuredPlant:
         self.seed = seed
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
-        self.channels = (*plant.channels, "true_pose", "seen_pose", "camera_pose")
+        self.channels = (*plant.channels, "true_pose", "seen_pose", "camera_pose", "camera_frame")
         if self.measurement.period < self.control_period - 1e-9:
             raise JetracerError(
                 f"measurement.period {self.measurement.period} s is shorter than the control "
@@ -98,6 +98,7 @@ class MeasuredPlant:
         self._first_frame = 0
         self._last_frame = 0
         self._seen = np.zeros(3)
+        self._logged = np.zeros(3)
 
     def __getattr__(self, name: str):
         # Descriptive attributes of the wrapped plant (model_path, vehicle, ...) stay visible.
@@ -120,6 +121,7 @@ class MeasuredPlant:
         self._first_frame = self._frame_at(0)
         # the rig's pose before its first frame: where it placed the car
         self._seen = self._true[0].copy()
+        self._logged = self._true[0].copy()
         self._last_frame = self._first_frame - 1
         return self._measured(res)
 
@@ -182,14 +184,15 @@ class MeasuredPlant:
         p, dt = self.measurement.period, self.control_period
         t = j * dt
         c = math.floor(t / p + 1e-9)
-        logged = _NAN3
-        if c >= 0 and t - c * p < dt - 1e-9 and not self._frame_lost(c):
-            logged = self._reading(c)
+        frame = c >= 0 and t - c * p < dt - 1e-9 and not self._frame_lost(c)
+        if frame:
+            self._logged = np.array(self._reading(c), float)
         extras = {
             **res.extras,
             "true_pose": self._true[j].copy(),
             "seen_pose": self._seen.copy(),
-            "camera_pose": np.array(logged, float),
+            "camera_pose": self._logged.copy(),
+            "camera_frame": 1.0 if frame else 0.0,
         }
         return StepResult(
             pose=self._seen.copy(),
@@ -200,13 +203,16 @@ class MeasuredPlant:
         )
 
 
-def camera_log_pose(camera_pose: np.ndarray, pose0: np.ndarray) -> np.ndarray:
-    """The tracker's log (S, 3) (NaN rows: no frame) on the trial grid as the rig uses it:
-    theta unwrapped frame by frame from the start pose pose0 (3,) on, the rows without a
-    frame linearly interpolated between the frames around them, held before the first and
-    after the last (pose0 throughout if no frame came)."""
+def camera_log_pose(
+    camera_pose: np.ndarray, camera_frame: np.ndarray, pose0: np.ndarray
+) -> np.ndarray:
+    """The tracker's log (S, 3) on the trial grid as the rig uses it, the rows with
+    camera_frame (S,) = 1 (NaN where a failed trial ended counts as none): theta unwrapped
+    frame by frame from the start pose pose0 (3,) on, the rows without a frame linearly
+    interpolated between the frames around them, held before the first and after the last
+    (pose0 throughout if no frame came)."""
     log = np.asarray(camera_pose, float)
-    have = np.flatnonzero(np.all(np.isfinite(log), axis=1))
+    have = np.flatnonzero((np.asarray(camera_frame) == 1.0) & np.all(np.isfinite(log), axis=1))
     if have.size == 0:
         return np.tile(np.asarray(pose0, float), (len(log), 1))
     got = log[have].copy()
@@ -224,10 +230,10 @@ def logged_trial(trial: TrialData, reference: np.ndarray) -> TrialData:
     state = the camera log on the grid, error against the reference from it; the pose the
     controller saw stays in extras["seen_pose"]. A trial without a camera log as it is.
     Past a failure the state stays NaN, as the plant left it."""
-    log = trial.extras.get("camera_pose")
-    if log is None:
+    log, frames = trial.extras.get("camera_pose"), trial.extras.get("camera_frame")
+    if log is None or frames is None:
         return trial
-    state = camera_log_pose(log, reference[0])
+    state = camera_log_pose(log, frames, reference[0])
     if trial.failed:
         state[~np.all(np.isfinite(trial.state), axis=1)] = np.nan
     return dataclasses.replace(trial, state=state, error=tracking_error(reference, state))

@@ -121,6 +121,20 @@ def setup(prep: Prepared) -> dict[str, Any]:
         "start": s.plant.start,
         "run_up": s.reference.run_up,
         "metrics": metrics_poses(s),
+        "camera_law": camera_law(prep),
+    }
+
+
+def camera_law(prep: Prepared) -> dict[str, Any] | None:
+    """What the dlrp law derived from the camera (ilc/options.py eqs. C, G), or None."""
+    camera = getattr(prep.law, "camera", None)
+    if camera is None:
+        return None
+    return {
+        "q_filter_cutoff_hz": prep.law.options.q_filter_cutoff_hz,
+        "q_filter_order": prep.law.options.q_filter_order,
+        "gain": "K2 rows scaled by max(0, 1 - R / Sigma) per channel (eq. G)",
+        "noise_variance": camera.channel_noise().tolist(),
     }
 
 

@@ -124,7 +124,8 @@ def test_all_off_gives_the_wrapped_plants_pose_exactly():
     np.testing.assert_array_equal(true, ref)
     # The wrapped plant's extras are kept, "true_pose", "seen_pose" and the tracker's log
     # "camera_pose" added, the same names every step.
-    assert all(set(e) == {"delta", "true_pose", "seen_pose", "camera_pose"} for e in extras)
+    names = {"delta", "true_pose", "seen_pose", "camera_pose", "camera_frame"}
+    assert all(set(e) == names for e in extras)
     np.testing.assert_array_equal([e["delta"] for e in extras], [e["delta"] for e in ref_extras])
 
 
@@ -161,8 +162,8 @@ def test_experiment_learns_from_the_time_aligned_log_and_reports_both_poses():
     capture = np.maximum(0.06 * np.floor((time - 0.1) / 0.06 + 1e-9), 0.0)
     np.testing.assert_allclose(trial.extras["seen_pose"][:, 0], capture, atol=1e-12)
     np.testing.assert_allclose(trial.state[:, 0], time, atol=1e-12)
-    # the log has a frame at every third sample only (P = 3 dt), NaN between
-    logged = np.isfinite(trial.extras["camera_pose"][:, 0])
+    # the log has a frame at every third sample only (P = 3 dt)
+    logged = trial.extras["camera_frame"] == 1.0
     np.testing.assert_array_equal(logged, np.arange(100) % 3 == 0)
     assert res.extras["status_metric"] == "rms_error_true"
     plain = run_experiment(_kinematic(), law, time, ref, np.tile([1.0, 0.0], (100, 1)), 1)
@@ -217,7 +218,7 @@ def test_lost_frames_are_seeded_per_frame_and_the_rig_holds_the_last_one():
     cam = MeasuredPlant(_kinematic(), MeasurementParams(**kw, drop_rate=0.3), seed=5)
     meas, true, extras = _drive(cam, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5))
     log = np.array([e["camera_pose"] for e in extras])
-    lost = ~np.isfinite(log[:, 0])
+    lost = np.array([e["camera_frame"] for e in extras]) == 0.0
     sd = math.sqrt(n * 0.3 * 0.7)
     assert abs(lost.sum() - 0.3 * (n + 1)) < 5 * sd, lost.sum()
     # The frames that arrive carry the same noise as without losses (their own stream).
@@ -238,7 +239,7 @@ def test_lost_frames_are_seeded_per_frame_and_the_rig_holds_the_last_one():
         _drive(again, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5))[0], meas
     )
     other = _drive(again, lambda t: (0.0, 0.0), n, pose0=(1.0, -2.0, 0.5), trial=2)[2]
-    lost2 = ~np.isfinite(np.array([e["camera_pose"][0] for e in other]))
+    lost2 = np.array([e["camera_frame"] for e in other]) == 0.0
     assert (lost2 != lost).sum() > 0.3 * n  # independent draws: 42 % differ on average
 
 
@@ -255,8 +256,34 @@ def test_theta_is_reported_wrapped_and_the_rig_unwraps_it():
     np.testing.assert_allclose(meas, true, rtol=0, atol=1e-12)
     from sim.measurement import camera_log_pose
 
-    np.testing.assert_allclose(camera_log_pose(log, true[0]), true, rtol=0, atol=1e-12)
+    frames = np.array([e["camera_frame"] for e in extras])
+    assert np.all(frames == 1.0)
+    np.testing.assert_allclose(camera_log_pose(log, frames, true[0]), true, rtol=0, atol=1e-12)
     # theta = "continuous" reports it as it is
     plain = MeasuredPlant(_kinematic(), MeasurementParams(period=DT, theta="continuous"))
     _, _, ex = _drive(plain, lambda t: (0.5, 2.0), n, pose0=(0.0, 0.0, 3.0))
     np.testing.assert_array_equal(np.array([e["camera_pose"] for e in ex]), true)
+
+
+def test_summary_names_the_poses_and_what_dlrp_derived_from_the_camera():
+    # summary.json's and the recording's `setup` (sim.runner.setup): which pose each metric
+    # family is on, the status metric, and the Q-filter cutoff 1 / (8 P) = 1 / 0.48 Hz
+    # (ilc/options.py eq. C) for 60 ms frames with noise.
+    from sim.runner import prepare, setup
+
+    over = {
+        "plant.integrator": "fixed",
+        "plant.control_period": 0.06,
+        "ilc.gains": "paper",
+        "measurement.enabled": True,
+        "measurement.noise_xy": 0.002,
+    }
+    su = setup(prepare(config.load("ellipse", over)))
+    assert su["metrics"]["status"] == "rms_error_true" and "true" in su["metrics"]
+    assert su["camera_law"]["q_filter_cutoff_hz"] == pytest.approx(1 / 0.48, rel=1e-15)
+    assert su["camera_law"]["noise_variance"] == pytest.approx([8e-6, 0.0], rel=1e-12)
+    plain = setup(prepare(config.load("ellipse", {"ilc.gains": "paper"})))
+    assert plain["metrics"]["status"] == "rms_error" and plain["camera_law"] is None
+    # without noise the camera asks for no filter: the paper's law
+    quiet = prepare(config.load("ellipse", {**over, "measurement.noise_xy": 0.0}))
+    assert quiet.law.options.q_filter_cutoff_hz is None
