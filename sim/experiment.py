@@ -248,15 +248,17 @@ def run_experiment(
     for k in range(1, n_trials + 1):
         t0 = _time.perf_counter()
         learned = run_trial(plant, controller, time, reference, trial=k, start=start)
-        trial = learned if report is None or learned.failed else report(k, learned)
+        replayed = report is not None and not learned.failed
+        trial = report(k, learned) if replayed else learned
         # through a camera: the trial as the lab's log has it (no-op without a camera)
-        learned, trial = logged_trial(learned, reference), logged_trial(trial, reference)
+        learned = logged_trial(learned, reference)
+        trial = logged_trial(trial, reference) if replayed else learned
         sector = law.active_sector(trial.state, reference)
         if sector is not None:
             trial.extras["sector"] = sector.astype(float)
         judged = _held(trial, reference)
         m = {"trial": k, **trial_metrics(judged)}
-        if trial is not learned:
+        if replayed:
             lm = trial_metrics(_held(learned, reference))
             m["learning_rms_error"] = lm["rms_error"]
             m["learning_rms_position_error"] = lm["rms_position_error"]

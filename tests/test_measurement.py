@@ -166,6 +166,7 @@ def test_experiment_learns_from_the_time_aligned_log_and_reports_both_poses():
     logged = trial.extras["camera_frame"] == 1.0
     np.testing.assert_array_equal(logged, np.arange(100) % 3 == 0)
     assert res.extras["status_metric"] == "rms_error_true"
+    assert "learning_rms_error" not in m  # in the loop the learned trial is the reported one
     plain = run_experiment(_kinematic(), law, time, ref, np.tile([1.0, 0.0], (100, 1)), 1)
     assert "rms_position_error_true" not in plain.metrics[0]
     assert plain.extras["status_metric"] == "rms_error"
