@@ -253,9 +253,11 @@ def run_experiment(
         # through a camera: the trial as the lab's log has it (no-op without a camera)
         learned = logged_trial(learned, reference)
         trial = logged_trial(trial, reference) if replayed else learned
-        sector = law.active_sector(trial.state, reference)
+        measured = np.all(np.isfinite(trial.state), axis=1)
+        with np.errstate(invalid="ignore"):  # NaN headings past a failure: no sector there
+            sector = law.active_sector(trial.state, reference)
         if sector is not None:
-            trial.extras["sector"] = sector.astype(float)
+            trial.extras["sector"] = np.where(measured, sector.astype(float), np.nan)
         judged = _held(trial, reference)
         m = {"trial": k, **trial_metrics(judged)}
         if replayed:

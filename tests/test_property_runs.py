@@ -324,15 +324,9 @@ def test_random_mujoco_scenarios_run_finite_or_fail_cleanly(overrides):
     _run("mujoco", overrides)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug: a failed trial's `sector` channel holds -2^63 past the failure, not NaN: "
-    "sim/experiment.py run_experiment stores law.active_sector(trial.state) of the NaN "
-    "states, and ilc/sectors.py sector_index casts NaN to int (RuntimeWarning: invalid "
-    "value encountered in cast)",
-)
 def test_failed_trial_sector_channel_is_nan_past_the_failure():
-    # Found by the MuJoCo property test: a 50 kg payload 1 m to the left of the car (within
+    # Found by the MuJoCo property test (a strict xfail until sim/experiment.py set the
+    # sector NaN where the state is): a 50 kg payload 1 m to the left of the car (within
     # the documented payload bounds) tips it at t = 0. The trial fails (clean, status
     # "failed"); every other channel past the last measured sample is NaN
     # (sim/experiment.py run_trial), the sector channel must be too.
