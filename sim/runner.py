@@ -388,8 +388,10 @@ def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
         line = (
             f"trial {k:3d}/{n}  rms_error {m['rms_error']:.3e}  "
             f"rms_position {m['rms_position_error']:.3e} m  "
-            f"{wall:.2f} s (plant {m['wall_time']:.2f} s)"
         )
+        if "rms_position_error_true" in m:  # through a camera: the true pose beside it
+            line += f"(true {m['rms_position_error_true']:.3e} m)  "
+        line += f"{wall:.2f} s (plant {m['wall_time']:.2f} s)"
         if m.get("failed"):
             line += f"  FAILED: {m['failed']}"
         stream.write(line + "\n")
