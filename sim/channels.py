@@ -112,6 +112,25 @@ _SIGNALS: tuple[Signal, ...] = (
         "other",
         "the pose the plant reached, x, y, theta, behind a camera measurement",
     ),
+    Signal(
+        "seen_pose",
+        (3,),
+        tuple(f"seen_pose_{i}" for i in range(3)),
+        _POSE_UNITS,
+        "other",
+        "the pose the controller saw: the newest camera frame received, held, unwrapped",
+    ),
+    Signal(
+        "camera_pose",
+        (3,),
+        tuple(f"camera_pose_{i}" for i in range(3)),
+        _POSE_UNITS,
+        "other",
+        "the tracker's log: the frame captured at the sample, theta wrapped (held if none)",
+    ),
+    _scalar(
+        "camera_frame", "1", "other", "1 where the tracker logged a frame at the sample, else 0"
+    ),
 )
 SIGNALS: Mapping[str, Signal] = {s.key: s for s in _SIGNALS}
 

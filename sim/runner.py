@@ -83,7 +83,7 @@ def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
     feas = check_reference(
         samples,
         vehicle,
-        s.plant.friction,
+        build.design_friction(s),  # the worst of a friction_random draw
         enforced_limits(s),
         run_up=s.reference.run_up,
         patches=tuple(s.plant.patches) if s.plant.kind == "mujoco" else (),
@@ -124,6 +124,40 @@ def setup(prep: Prepared) -> dict[str, Any]:
         "model": s.ilc.model,
         "start": s.plant.start,
         "run_up": s.reference.run_up,
+        "metrics": metrics_poses(s),
+        "camera_law": camera_law(prep),
+    }
+
+
+def camera_law(prep: Prepared) -> dict[str, Any] | None:
+    """What the dlrp law derived from the camera (ilc/options.py eqs. C, G), or None."""
+    camera = getattr(prep.law, "camera", None)
+    if camera is None:
+        return None
+    return {
+        "q_filter_cutoff_hz": prep.law.options.q_filter_cutoff_hz,
+        "q_filter_order": prep.law.options.q_filter_order,
+        "gain": "K2 rows scaled by max(0, 1 - R / Sigma) per channel (eq. G)",
+        "noise_variance": camera.channel_noise().tolist(),
+    }
+
+
+def metrics_poses(s: Scenario) -> dict[str, str]:
+    """Which pose each family of metrics is computed on, and the one the status is judged
+    on (sim.experiment): through a camera both the measured and the true pose."""
+    if not s.measurement.enabled:
+        return {
+            "measured": "rms_error, max_error, rms_position_error, final_error: the exact "
+            "pose the plant reports",
+            "status": "rms_error",
+        }
+    return {
+        "measured": "rms_error, max_error, rms_position_error, final_error: the camera's "
+        "log, time-aligned to the frames' capture, lost frames interpolated (what the law "
+        "learns from)",
+        "true": "rms_error_true, max_error_true, rms_position_error_true, final_error_true: "
+        "the pose the simulated car reached",
+        "status": "rms_error_true",
     }
 
 
@@ -376,8 +410,10 @@ def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
         line = (
             f"trial {k:3d}/{n}  rms_error {m['rms_error']:.3e}  "
             f"rms_position {m['rms_position_error']:.3e} m  "
-            f"{wall:.2f} s (plant {m['wall_time']:.2f} s)"
         )
+        if "rms_position_error_true" in m:  # through a camera: the true pose beside it
+            line += f"(true {m['rms_position_error_true']:.3e} m)  "
+        line += f"{wall:.2f} s (plant {m['wall_time']:.2f} s)"
         if m.get("failed"):
             line += f"  FAILED: {m['failed']}"
         stream.write(line + "\n")
