@@ -284,17 +284,20 @@ class BoxNOILCLaw(LawBase):
         s.trials += 1
         L = self.model.wheelbase
         flown = inputs_to_commands(prev.input, L)
+        restart = None  # the identified model's own commands: trial 2's step from trial 1
         if s.G is None:
             model = self.model
             if self.identify:
-                from ilc.identify import identify
+                from ilc.identify import LoggedTrial, identify_trials
 
                 applied = prev.extras.get("applied_input", prev.input)
                 v0 = self.start_speed
                 w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
-                fit = identify(prev.state, applied, self.dt, L, v0, w0, predict=False)
+                logged = LoggedTrial(np.asarray(prev.state), np.asarray(applied), v0, w0)
+                fit = identify_trials([logged], self.dt, L, predict=False)
                 model = fit.model
                 s.fit_pose, s.fit_command = np.array(prev.state), np.array(applied)
+                restart = self.clip(self.reference_commands(model))
             self._build(model)
         if s.settled:  # the trust region is spent: replay the best trial
             return self.clip(np.array(s.best_commands, float))
@@ -302,6 +305,8 @@ class BoxNOILCLaw(LawBase):
         sg = self.safeguards
         if np.isfinite(rms) and rms <= sg.reject_ratio * s.best_rms:
             dc = self.step_from(prev, flown)
+            if restart is not None and self._restart_predicts_better(prev, flown, dc, restart):
+                dc = (restart - flown)[:-1]
             if rms < s.best_rms:
                 s.best_rms, s.best_commands, s.best_step = rms, flown.copy(), dc
                 s.best_trial, s.cap = s.trials, 1.0
@@ -325,6 +330,34 @@ class BoxNOILCLaw(LawBase):
         c[:-1] += s.step * dc
         c[-1] = c[-2]
         return self.clip(c)
+
+    def _restart_predicts_better(
+        self, prev: TrialData, flown: np.ndarray, dc: np.ndarray, restart: np.ndarray
+    ) -> bool:
+        """Whether trial 2 should fly the identified model's own commands (`restart`) rather
+        than the step `dc` from trial 1: the one whose next trial the identified model
+        predicts closer to the reference. The prediction is ILC's: trial 1's measured pose
+        plus what the model says the change of commands does (the model's residual on
+        trial 1 repeats). A model with a steering trim or a speed gain that trial 1's
+        commands did not know moves the car far from the linearisation the step is taken
+        on; its own commands then start the learning near the path."""
+        from ilc.lag import simulate, steering_angle
+
+        model, dt = self._s.model, self.dt
+        v0 = self.start_speed
+        w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
+        d0 = float(steering_angle(np.array([v0]), np.array([w0]), model)[0]) if v0 > 0 else 0.0
+        pose0 = np.asarray(prev.state[0], float)
+        x0 = np.array([pose0[0], pose0[1], pose0[2], v0, d0])
+        base = simulate(model, flown[:-1], dt, x0)[:, :3]
+        step = self.clip(np.vstack([flown[:-1] + dc, flown[-1:] + dc[-1:]]))
+
+        def predicted_rms(c: np.ndarray) -> float:
+            pose = np.asarray(prev.state, float) + simulate(model, c[:-1], dt, x0)[:, :3] - base
+            e = pose[:, :2] - self.reference_state[:, :2]
+            return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+        return predicted_rms(restart) < predicted_rms(step)
 
     def first_controller(self, time, first_input, reference) -> FeedforwardController:
         del first_input, reference  # trial 1 plays the model's own reference commands

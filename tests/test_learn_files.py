@@ -190,37 +190,39 @@ def test_wet_tip_at_paper_speed_settles_on_its_best_trial():
     grow back past that until a new best; a rejection at the smallest step (1/16) leaves
     no step to try, so the law replays its best trial's commands from then on. On the
     deterministic car that trial comes back bit for bit, and the run says why it stopped."""
-    prep, res = _run("ellipse", {**WET_TIP, "ilc.trials": 13})
+    prep, res = _run("ellipse", {**WET_TIP, "ilc.trials": 20})
     pos = np.array([m["rms_position_error"] for m in res.metrics])
-    best = int(np.argmin(pos[:10]))  # 0-based
+    best = int(np.argmin(pos[:17]))  # 0-based
     assert res.status == "stalled"
     assert f"settled on trial {best + 1}" in res.reason, res.reason
     assert "smallest step 0.0625" in res.reason
-    assert prep.law.settled is not None and prep.law.rejected_trials[-1] == 10
-    for k in (10, 11, 12):  # trials 11-13 replay the best trial's commands: its trial
+    assert prep.law.settled is not None and prep.law.rejected_trials[-1] == 17
+    for k in (17, 18, 19):  # trials 18-20 replay the best trial's commands: its trial
         # again, to the rounding of the commands' (v, delta) -> (v, omega) round trip
         # (measured 5.3e-15 m)
         np.testing.assert_allclose(res.trials[k].state, res.trials[best].state, atol=1e-12)
-    # The cycle of the old rule is gone: no trial after the best above 1.2x it but the
-    # rejected ones (measured: best 64.14 cm at trial 7, whole-trial RMS).
-    np.testing.assert_allclose(pos[best], 0.6414, atol=5e-5)
+    # The cycle of the old rule is gone (it alternated 82.35 / 120.47 cm for ever). Measured:
+    # best 12.02 cm at trial 12 (whole-trial RMS), from 109.7 cm at trial 1; the model's
+    # restart at trial 2 (its own commands once identified) and the steps after it.
+    np.testing.assert_allclose(pos[best], 0.1202, atol=5e-5)
+    assert best + 1 == 12
 
 
 def test_learn_says_the_law_settled(tmp_path):
     """The same wet tip through files: turn by turn the state carries the best trial and
     the step, so the file loop settles too and `learn` reports it (the trust region never
     acted when every turn built a fresh law)."""
-    over = {**WET_TIP, "ilc.trials": 12}
+    over = {**WET_TIP, "ilc.trials": 18}
     scenario = config.load("ellipse", over)
     replay = config.load("ellipse", {**over, **replay_overrides()})
     prep = prepare(replay)
     log, res = None, None
-    for k in range(1, 13):
+    for k in range(1, 19):
         sched = tmp_path / f"s{k}.csv"
         res = learn_scenario(scenario, sched, trial_log=log)
         trial = run_prepared(with_schedule(prep, sched)[0], keep_trials=True).trials[0]
         log = write_log(tmp_path / f"log{k}.csv", trial.time, trial.state)
-    assert res.settled is not None and "settled on trial 7" in res.settled, res.settled
+    assert res.settled is not None and "settled on trial 12" in res.settled, res.settled
 
 
 def _run(name, overrides):
