@@ -97,9 +97,9 @@ def main(args: argparse.Namespace) -> int:
     from sim.validate import validate_model, validation_steps
 
     if args.out is not None:
-        from sim.rundir import check_writable
+        from scenarios.guard import check_creatable
 
-        check_writable(args.out)  # before the computation, not after it
+        check_creatable(args.out)  # before the computation, not after it (/proc included)
     model = None if args.model is None else str(args.model)
     params = PlantParams(kind="mujoco", model=model, car=_car(args.car, args.car_set))
     tyre = TyreParams(model="dugoff") if args.tyre else None

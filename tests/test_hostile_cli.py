@@ -225,6 +225,9 @@ def test_out_where_nothing_can_be_written(run_dir, tmp_path, capsys):
     assert not Path("/proc/x.csv").exists()
     argv = ["run", "ellipse", *SMALL, *QUIET, "--out", "/proc/jetracer"]
     _refused(capsys, argv, "--out /proc/jetracer", "cannot write")  # before the design
+    # validate-model checks its folder before its minutes of circles, not after them
+    _refused(capsys, ["validate-model", "--out", "/proc/v"], "--out /proc/v", "cannot write")
+    assert not Path("/proc/v").exists()
 
 
 def _free_port() -> int:
