@@ -306,6 +306,14 @@ def _execute(prep, writer, recording, figures, connect, progress, extra, workers
                 "status_reason": rep.reason,
                 "trials": list(rep.metrics),
             }
+    except JetracerError as exc:
+        # the law could not go on from a stored trial (a lag fit it cannot make): the run
+        # ends there, failed and saying why, with every finished trial kept; an error
+        # before the first trial is the scenario's and leaves as it came
+        if not writer.metrics:
+            raise
+        status = "failed"
+        reason = f"stopped after trial {len(writer.metrics)}: {exc}"
     except KeyboardInterrupt:  # SIGINT, and SIGTERM through scenarios.cli's handler
         reason = f"interrupted after {len(writer.metrics)} trials"
         _finish(
