@@ -103,9 +103,11 @@ def test_lissajous_unicycle_converges_like_fig11():
     assert_doc_row("lissajous (T = 2 pi, unicycle, RK45)", liss)
     rms = _rms(liss)
     # Fig. 11 (the unicycle: the JetRacer cannot steer the loop tips, NOTES fact 5):
-    # 3.546 at trial 1 (u_1 of Sec. 5.2), 7.22e-5 at trial 30 measured (RK45, 15 %).
+    # 3.546 at trial 1 (u_1 of Sec. 5.2), 6.42e-5 at trial 30 measured (RK45). 15 %: the
+    # error sits at RK45's own floor, where gains that differ by 1e-11 (the design solved
+    # through cvxpy, then handed to Clarabel directly) moved it from 7.22e-5 to 6.42e-5.
     assert rms[0] == pytest.approx(3.546, rel=1e-3)
-    assert rms[-1] == pytest.approx(7.22e-5, rel=0.15)
+    assert rms[-1] == pytest.approx(6.42e-5, rel=0.15)
 
 
 def test_fixed_step_matches_rk45_convergence(ellipse_rk45):

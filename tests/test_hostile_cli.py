@@ -145,10 +145,14 @@ def _replay_mujoco(tmp_path, name: str, csv: Path, *extra: str) -> dict:
 def test_replay_plays_the_friction_of_the_trial_it_replays(tmp_path, capsys):
     t = _grid("ellipse_robot", SHORT)
     csv = _schedule(tmp_path / "s.csv", t, v=0.4, delta=0.3)
-    # trial 2 of friction_per_trial [1.0, 0.02] is the floor of mu 0.02
+    # trial 2 of friction_per_trial [1.0, 0.02] is the floor of mu 0.02, on which the
+    # reference check (at the trial's friction) finds the ellipse infeasible: it is played
+    # anyway (allow_infeasible), to see the car slide
+    ice_ok = ("--set", "allow_infeasible=true")
     two = _replay_mujoco(tmp_path, "t2", csv, "--trial", "2", "--set",
-                         "plant.friction_per_trial=[1.0, 0.02]")  # fmt: skip
-    ice = _replay_mujoco(tmp_path, "ice", csv, "--set", "plant.friction_per_trial=[0.02]")
+                         "plant.friction_per_trial=[1.0, 0.02]", *ice_ok)  # fmt: skip
+    ice = _replay_mujoco(tmp_path, "ice", csv, "--set", "plant.friction_per_trial=[0.02]",
+                         *ice_ok)  # fmt: skip
     one = _replay_mujoco(tmp_path, "t1", csv, "--set", "plant.friction_per_trial=[1.0, 0.02]")
     np.testing.assert_array_equal(two["state"], ice["state"])  # the same floor, bit for bit
     # and not trial 1's: the turn needs v^2 tan(delta) / L = 0.16 * 0.309 / 0.15 = 0.33

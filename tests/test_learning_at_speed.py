@@ -52,7 +52,7 @@ def test_default_law_on_the_car_is_noilc_box_on_the_identified_lag_model():
 
 
 def test_from_rest_below_5_cm_by_trial_4():
-    # Issue 12: from rest below 5 cm by trial 4. Measured 2.93 cm (trial 1: 94.2 cm, the
+    # Issue 12: from rest below 5 cm by trial 4. Measured 2.94 cm (trial 1: 94.2 cm, the
     # kinematic commands flown from rest).
     err, _ = _path_errors({"ilc.trials": 4})
     assert err[3] < 0.05
@@ -62,10 +62,11 @@ def test_from_rest_below_5_cm_by_trial_4():
 
 
 def test_run_up_below_1_cm_on_the_path_by_trial_5():
-    # Issue 12: with a 1 s run-up below 1 cm on the path by trial 5. Measured 0.64 cm.
+    # Issue 12: with a 1 s run-up below 1 cm on the path by trial 5. Measured 0.14 cm (0.64
+    # before noilc_box flew trial 2 from its identified model's own commands).
     err, prep = _path_errors({"ilc.trials": 5, "reference.run_up": 1.0})
     assert err[4] < 0.01
-    assert err[4] == pytest.approx(0.0064, rel=0.1)
+    assert err[4] == pytest.approx(0.0014, rel=0.1)
     assert_doc_targets_row("ellipse, 1 s run-up: trial 5 (path)", err)
     # the law identified the car's speed lag from trial 1 (validate-model's step: 0.236 s)
     assert prep.law.identified.tau_v == pytest.approx(0.236, rel=0.15)
@@ -73,10 +74,10 @@ def test_run_up_below_1_cm_on_the_path_by_trial_5():
 
 def test_rolling_start_learns_to_millimetres():
     # Issue 12's measurement beside the rig: with a rolling start noilc reaches ~4 mm on the
-    # car; the default law measured 3.3 mm by trial 4.
+    # car; the default law measured 1.65 mm by trial 4.
     err, _ = _path_errors({"ilc.trials": 4, "plant.start": "rolling"})
     assert err[3] < 0.004
-    assert err[3] == pytest.approx(0.0033, rel=0.1)
+    assert err[3] == pytest.approx(0.00165, rel=0.1)
 
 
 def test_the_wet_tip_at_paper_speed_asks_twice_the_grip_it_has():
