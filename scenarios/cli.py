@@ -54,6 +54,8 @@ COMMANDS = (
     "scenarios.cmd_sweep",
     "scenarios.cmd_identify",
     "scenarios.cmd_robustness",
+    "scenarios.cmd_fit_car",
+    "scenarios.cmd_calibrate",
 )
 
 

@@ -1,0 +1,488 @@
+"""A twin of the user's car: fit the MuJoCo car's physical parameters to logged trials
+(`jetracer-ilc fit-car`).
+
+Each logged trial is a camera log (t, x, y, theta: sim.robot_loop.load_log; frames may be
+missing, theta wrapped) of a schedule played open loop from rest (sim.schedule's CSV). The
+MuJoCo car plays the same schedule from the log's start pose, and the car's parameters
+minimise the weighted pose error at the log's frames (scipy.optimize.least_squares, trust
+region, Jacobian by central differences of whole simulated trials):
+
+    r = [(x_sim - x_log) / SIGMA_XY, (y_sim - y_log) / SIGMA_XY, wrap(th_sim - th_log) / SIGMA_TH]
+
+SIGMA_XY = 2 mm and SIGMA_TH = 0.01 rad weigh metres against radians as a camera of that
+noise does. Besides the car, each trial has its start pose offset (dx, dy, dtheta: the car
+placed on the floor is not exactly the log's first frame): a rigid motion of the simulated
+path (the floor is flat and uniform, so the MuJoCo trial moved by it is the trial started
+there), applied after the simulation with its exact derivative, so it costs no trials.
+
+What the poses can tell apart: the speed lag tau_v ~ m r^2 / (2 motor_kv) depends on chassis
+mass and motor gain only through their ratio, the steering lag on servo_damping / servo_kp
+only, so of each pair one is fitted (motor_kv, servo_damping) and the other held at the
+model's value; steering_trim is fitted; tyre_friction only where the logs reach the grip
+limit. Whether they do is decided from the data: at the solution, cov = s^2 (J'J)^-1 (s^2
+the residual variance, J the weighted Jacobian); a parameter whose standard error exceeds
+HOLD_FRACTION of its scale (its value; for the trim, TRIM_SCALE), or whose correlation with
+another fitted parameter exceeds MAX_CORRELATION, is held at the model's value (the worst
+one first) and the fit repeated; the report says which were held and why.
+
+Axes: frames (N,) of a log; fitted parameters (P,) in FITTED order, then 3 per trial.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ilc.errors import JetracerError
+
+SIGMA_XY = 0.002  # m, camera position noise the residual is weighed by
+SIGMA_TH = 0.01  # rad, camera heading noise
+#: the car keys the fit may change, in order; the others keep the scenario's / model's value
+FITTED = ("motor_kv", "servo_damping", "steering_trim", "tyre_friction")
+#: why the partner of each pair is held: the poses see only the ratio
+PAIRED = {
+    "chassis_mass": "the speed lag sees only m / motor_kv: motor_kv is fitted for both",
+    "servo_kp": "the steering lag sees only servo_damping / servo_kp: servo_damping is fitted",
+}
+HOLD_FRACTION = 0.25  # a parameter with a standard error above this x its scale is held
+MAX_CORRELATION = 0.99  # ... or with |correlation| above this with another fitted one
+TRIM_SCALE = 0.02  # rad, the trim's scale (it may be 0): held if its s.e. > 5 mrad
+#: scaled parameter z: value = z * unit (unit = the model's value; for the trim 0.01 rad)
+TRIM_UNIT = 0.01
+#: bounds of z (x the model's value; the trim in units of TRIM_UNIT: +-0.2 rad)
+Z_BOUNDS = {
+    "motor_kv": (0.2, 5.0),
+    "servo_damping": (0.02, 20.0),
+    "steering_trim": (-20.0, 20.0),
+    "tyre_friction": (0.05, 5.0),
+}
+MAX_ITERATIONS = 30  # trust-region steps per fit (each one Jacobian: 2 trials per key)
+FD_STEP = 1e-2  # central-difference step in z (1 % of a gain, 0.1 mrad of trim)
+POSE_UNIT = (0.01, 0.01, 0.01)  # m, m, rad: scale of the start-pose offsets
+
+
+@dataclasses.dataclass(frozen=True)
+class LoggedTrial:
+    """One logged trial: its camera frames inside the played trial, t (N,) s, pose (N, 3)
+    [x, y, theta] (theta unwrapped), the schedule held on the plant's grid time (S,), u
+    (S, 2) [v, omega], and where they came from."""
+
+    log: Path
+    schedule: Path
+    t: np.ndarray
+    pose: np.ndarray
+    time: np.ndarray
+    u: np.ndarray
+
+    @property
+    def start(self) -> np.ndarray:
+        """The log's pose at t = 0 (linear between its first frames), [x, y, theta]."""
+        return np.array([np.interp(0.0, self.t, self.pose[:, i]) for i in range(3)])
+
+
+def load_trial(log: Path, schedule: Path, control_period: float, wheelbase: float) -> LoggedTrial:
+    """A log and the schedule it played; the log must cover the trial (sim.robot_loop's
+    checks: no gap over MAX_GAP, both ends covered)."""
+    from sim.references import time_grid
+    from sim.robot_loop import MAX_GAP, load_log, played_input, resample_log
+    from sim.schedule import load_schedule
+
+    sched = load_schedule(schedule)
+    period = float(sched.time[-1] - sched.time[-2])
+    duration = float(sched.time[-1]) + period
+    time = time_grid(round(duration / control_period) * control_period, control_period)
+    u = played_input(sched, time, wheelbase, str(schedule))
+    t_log, pose_log = load_log(log)
+    resample_log(t_log, pose_log, time, float(pose_log[0, 2]), MAX_GAP, f"trial log {log}")
+    inside = (t_log >= 0.0) & (t_log <= time[-1])
+    pose = pose_log.copy()
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    return LoggedTrial(Path(log), Path(schedule), t_log[inside], pose[inside], time, u)
+
+
+class CarModel:
+    """The scenario's MuJoCo car with some keys changed: plays a trial's schedule."""
+
+    def __init__(self, scenario) -> None:
+        from sim import build
+        from sim.mujoco_plant import MujocoPlant
+
+        if scenario.plant.kind != "mujoco":
+            raise JetracerError(
+                f"scenario {scenario.name} has plant.kind = {scenario.plant.kind!r}: the twin "
+                "is the MuJoCo car; give a MuJoCo scenario (e.g. ellipse_robot)"
+            )
+        self.vehicle = scenario.vehicle
+        self.params = build.plant_params(scenario)
+        self.tyre = scenario.tyre
+        self.base = self.params.car.given if self.params.car is not None else {}
+        self._plant = MujocoPlant
+        nominal = MujocoPlant(self.vehicle, self.params, self.tyre)
+        #: every car key as the scenario's car has it (model file's values where not set)
+        self.values = dataclasses.asdict(nominal.car)
+        self.control_period = nominal.control_period
+        self.simulations = 0
+
+    def car(self, changes: dict[str, float]) -> dict[str, float]:
+        """The car keys of the scenario's car with `changes` (what a car file holds)."""
+        return {**self.base, **{k: float(v) for k, v in changes.items()}}
+
+    def play(self, trial: LoggedTrial, changes: dict[str, float]) -> np.ndarray:
+        """Poses (S, 3) of the car with `changes` playing the trial's schedule from rest at
+        the log's start pose; a failed trial (the car flipped) holds its last pose."""
+        from ilc.update import FeedforwardController
+        from sim.params import CarParams
+
+        params = dataclasses.replace(self.params, car=CarParams(**self.car(changes)))
+        plant = self._plant(self.vehicle, params, self.tyre)
+        played = plant.play(FeedforwardController(trial.time, trial.u), trial.time, trial.start, 1)
+        self.simulations += 1
+        pose = np.asarray(played.pose, float)
+        if len(pose) < len(trial.time):
+            pose = np.vstack([pose, np.repeat(pose[-1:], len(trial.time) - len(pose), axis=0)])
+        return pose
+
+
+def _at_frames(trial: LoggedTrial, pose: np.ndarray) -> np.ndarray:
+    """The simulated poses (S, 3) at the log's frame times (N, 3), linear between samples."""
+    return np.column_stack([np.interp(trial.t, trial.time, pose[:, i]) for i in range(3)])
+
+
+def _moved(trial: LoggedTrial, sim: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The simulated frames moved rigidly by offset (dx, dy, dth) about the start pose, and
+    the derivatives of x, y w.r.t. dth (N,) each."""
+    x0, y0, _ = trial.start
+    dx, dy, dth = offset
+    c, s = math.cos(dth), math.sin(dth)
+    px, py = sim[:, 0] - x0, sim[:, 1] - y0
+    moved = np.column_stack([x0 + dx + c * px - s * py, y0 + dy + s * px + c * py, sim[:, 2] + dth])
+    return moved, -s * px - c * py, c * px - s * py
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def pose_errors(trial: LoggedTrial, frames: np.ndarray) -> tuple[float, float]:
+    """RMS position error (m) and RMS heading error (rad) of poses at the log's frames."""
+    d = frames - trial.pose
+    return (
+        float(np.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2))),
+        float(np.sqrt(np.mean(_wrap(d[:, 2]) ** 2))),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """One car key: its value, standard error (nan where held) and whether it was fitted."""
+
+    key: str
+    value: float
+    stderr: float
+    fitted: bool
+    why: str
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """A fitted twin: the estimates (FITTED order), the car keys to write, the correlation
+    matrix of the fitted ones, per-trial RMS errors (position m, heading rad), the holdout's
+    (None without one), the simulations run and the wall time (s)."""
+
+    estimates: tuple[Estimate, ...]
+    car: dict[str, float]
+    correlation: np.ndarray
+    fitted_keys: tuple[str, ...]
+    residuals: tuple[tuple[float, float], ...]
+    residual_sigma: float
+    holdout: dict[str, float] | None
+    simulations: int
+    wall_time: float
+    held_pairs: dict[str, str]
+
+    def estimate(self, key: str) -> Estimate:
+        return next(e for e in self.estimates if e.key == key)
+
+
+class _Problem:
+    """The least-squares problem over the keys `keys` (scaled z) and each trial's start
+    offsets; simulations cached by z."""
+
+    def __init__(self, model: CarModel, trials: Sequence[LoggedTrial], keys: Sequence[str]):
+        self.model, self.trials, self.keys = model, list(trials), tuple(keys)
+        self.unit = np.array([TRIM_UNIT if k == "steering_trim" else model.values[k] for k in keys])
+        self._cache: dict[bytes, list[np.ndarray]] = {}
+
+    def changes(self, z: np.ndarray) -> dict[str, float]:
+        return dict(zip(self.keys, (z * self.unit).tolist(), strict=True))
+
+    def sims(self, z: np.ndarray) -> list[np.ndarray]:
+        key = np.asarray(z, float).tobytes()
+        if key not in self._cache:
+            ch = self.changes(z)
+            self._cache[key] = [_at_frames(tr, self.model.play(tr, ch)) for tr in self.trials]
+            if len(self._cache) > 64:
+                self._cache.pop(next(iter(self._cache)))
+        return self._cache[key]
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        p = len(self.keys)
+        offs = [x[p + 3 * i : p + 3 * i + 3] * POSE_UNIT for i in range(len(self.trials))]
+        return x[:p], offs
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        z, offs = self.split(x)
+        out = []
+        for tr, sim, off in zip(self.trials, self.sims(z), offs, strict=True):
+            moved, _, _ = _moved(tr, sim, off)
+            d = moved - tr.pose
+            out.append(np.column_stack([d[:, :2] / SIGMA_XY, _wrap(d[:, 2]) / SIGMA_TH]).ravel())
+        return np.concatenate(out)
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        z, offs = self.split(x)
+        p = len(self.keys)
+        cols = []
+        for i in range(p):
+            zp, zm = z.copy(), z.copy()
+            zp[i] += FD_STEP
+            zm[i] -= FD_STEP
+            xp, xm = x.copy(), x.copy()
+            xp[:p], xm[:p] = zp, zm
+            cols.append((self.residual(xp) - self.residual(xm)) / (2 * FD_STEP))
+        n_rows = [3 * len(tr.t) for tr in self.trials]
+        J = np.zeros((sum(n_rows), p + 3 * len(self.trials)))
+        if p:
+            J[:, :p] = np.column_stack(cols)
+        row = 0
+        for i, (tr, sim, off) in enumerate(zip(self.trials, self.sims(z), offs, strict=True)):
+            _, dxdth, dydth = _moved(tr, sim, off)
+            n = len(tr.t)
+            c = p + 3 * i
+            block = np.zeros((n, 3, 3))
+            block[:, 0, 0] = POSE_UNIT[0] / SIGMA_XY
+            block[:, 1, 1] = POSE_UNIT[1] / SIGMA_XY
+            block[:, 0, 2] = dxdth * POSE_UNIT[2] / SIGMA_XY
+            block[:, 1, 2] = dydth * POSE_UNIT[2] / SIGMA_XY
+            block[:, 2, 2] = POSE_UNIT[2] / SIGMA_TH
+            J[row : row + 3 * n, c : c + 3] = block.reshape(3 * n, 3)
+            row += 3 * n
+        return J
+
+
+def _covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, float]:
+    """cov = s^2 (J'J)^-1 by the SVD of J, s^2 = r'r / (rows - columns). A direction J does
+    not see (singular value below 1e-10 of the largest) has infinite variance: the
+    parameters with weight in it get an infinite variance, the rest the pseudo-inverse's."""
+    dof = max(J.shape[0] - J.shape[1], 1)
+    s2 = float(r @ r) / dof
+    _, sv, vt = np.linalg.svd(J, full_matrices=False)
+    seen = sv > 1e-10 * sv.max()
+    cov = (vt[seen].T / sv[seen] ** 2) @ vt[seen]
+    blind = np.any(np.abs(vt[~seen]) > 1e-6, axis=0)
+    cov[blind, :] = cov[:, blind] = np.nan
+    cov[blind, blind] = np.inf
+    return s2 * cov, s2
+
+
+def _verdict(
+    keys: Sequence[str],
+    z: np.ndarray,
+    unit: np.ndarray,
+    J: np.ndarray,
+    r: np.ndarray,
+    noise_only: bool = False,
+) -> tuple[np.ndarray, np.ndarray, int | None, str, float]:
+    """Standard errors (P,) (the keys' units) and correlations (P, P) of the fitted keys at
+    scaled values z (value = z * unit; J is w.r.t. z and the start offsets), the index of the
+    one to hold (None: all resolved) and why, and s^2. noise_only: s^2 = 1, the camera's
+    noise alone (the residual is weighed by it)."""
+    cov, s2 = _covariance(J, r)
+    if noise_only:
+        cov, s2 = cov / s2, 1.0
+    p = len(keys)
+    var = np.diag(cov)[:p]
+    se = np.sqrt(var) * unit
+    values = z * unit
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov[:p, :p] / np.sqrt(np.outer(var, var))
+    scale = np.array(
+        [TRIM_SCALE if k == "steering_trim" else abs(v) for k, v in zip(keys, values, strict=True)]
+    )
+    ratio = np.where(np.isfinite(se), se / scale, np.inf)
+    if p and ratio.max() > HOLD_FRACTION:
+        w = int(np.argmax(ratio))
+        if not np.isfinite(se[w]):
+            return se, corr, w, "the logged poses do not depend on it", s2
+        where = "at the model's value, from the camera noise alone" if noise_only else ""
+        why = f"standard error {se[w]:.3g} > {HOLD_FRACTION:g} x {scale[w]:.3g} {where}"
+        return se, corr, w, why.strip(), s2
+    if p > 1:
+        off = np.abs(np.nan_to_num(corr, nan=1.0)) - np.eye(p)
+        if off.max() > MAX_CORRELATION:
+            i, j = np.unravel_index(int(np.argmax(off)), off.shape)
+            w = int(i if ratio[i] >= ratio[j] else j)
+            other = keys[int(j if w == i else i)]
+            return (
+                se,
+                corr,
+                w,
+                f"correlation {off[i, j]:.3f} with {other} (> {MAX_CORRELATION})",
+                s2,
+            )
+    return se, corr, None, "", s2
+
+
+def fit_car(
+    scenario,
+    trials: Sequence[LoggedTrial],
+    holdout: LoggedTrial | None = None,
+    candidates: Sequence[str] = FITTED,
+) -> FitResult:
+    """Fit `candidates` (car keys, FITTED order) of the scenario's MuJoCo car to the logged
+    trials; hold the ones the data cannot resolve (module docstring) and predict the
+    holdout."""
+    from scipy.optimize import least_squares
+
+    t0 = _time.perf_counter()
+    model = CarModel(scenario)
+    keys = [k for k in FITTED if k in candidates]
+    held: dict[str, str] = {}
+    z0 = {k: (model.values[k] / TRIM_UNIT if k == "steering_trim" else 1.0) for k in keys}
+    # Screen at the start: columns whose standard error the camera's noise alone (s = 1 in
+    # the weighted residual) leaves above HOLD_FRACTION of the scale are held before the
+    # fit (a flat direction only makes the trust region wander); J is computed once.
+    prob = _Problem(model, trials, keys)
+    x0 = np.r_[[z0[k] for k in keys], np.zeros(3 * len(trials))]
+    J0, r0 = prob.jacobian(x0), prob.residual(x0)
+    cols = list(range(len(keys)))
+    while cols:
+        sub = cols + list(range(len(keys), J0.shape[1]))
+        sel = [keys[i] for i in cols]
+        verdict = _verdict(sel, x0[cols], prob.unit[cols], J0[:, sub], r0, noise_only=True)
+        if verdict[2] is None:
+            break
+        held[sel[verdict[2]]] = verdict[3]
+        cols.pop(verdict[2])
+    keys = [keys[i] for i in cols]
+    while True:
+        prob = _Problem(model, trials, keys)
+        p = len(keys)
+        x0 = np.r_[[z0[k] for k in keys], np.zeros(3 * len(trials))]
+        lo = np.r_[[Z_BOUNDS[k][0] for k in keys], np.full(3 * len(trials), -np.inf)]
+        hi = np.r_[[Z_BOUNDS[k][1] for k in keys], np.full(3 * len(trials), np.inf)]
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        sol = least_squares(
+            prob.residual, x0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
+            x_scale=1.0, xtol=1e-4, ftol=1e-6, max_nfev=MAX_ITERATIONS,
+        )  # fmt: skip
+        z = sol.x[:p]
+        J = prob.jacobian(sol.x)
+        se, corr, worst, why, s2 = _verdict(keys, z, prob.unit, J, sol.fun)
+        if worst is None:
+            break
+        held[keys[worst]] = why
+        z0 = {k: float(zi) for k, zi in zip(keys, z, strict=True) if k != keys[worst]}
+        keys = [k for k in keys if k != keys[worst]]
+    changes = prob.changes(z)
+    residuals = []
+    z_, offs = prob.split(sol.x)
+    for tr, sim, off in zip(trials, prob.sims(z_), offs, strict=True):
+        residuals.append(pose_errors(tr, _moved(tr, sim, off)[0]))
+    estimates = []
+    fitted_se = dict(zip(keys, se.tolist(), strict=True))
+    for k in FITTED:
+        if k in changes:
+            estimates.append(Estimate(k, changes[k], fitted_se[k], True, ""))
+        else:
+            why = held.get(k, "not a candidate of this fit")
+            estimates.append(Estimate(k, float(model.values[k]), math.nan, False, why))
+    pred = predict(model, changes, holdout) if holdout is not None else None
+    return FitResult(
+        estimates=tuple(estimates),
+        car=model.car(changes),
+        correlation=corr,
+        fitted_keys=tuple(keys),
+        residuals=tuple(residuals),
+        residual_sigma=math.sqrt(s2),
+        holdout=pred,
+        simulations=model.simulations,
+        wall_time=_time.perf_counter() - t0,
+        held_pairs=dict(PAIRED),
+    )
+
+
+def predict(model: CarModel, changes: dict[str, float], trial: LoggedTrial) -> dict[str, float]:
+    """The twin's error on a trial it was not fitted to: RMS position (m) and heading (rad)
+    error from the log's start frame as it is, and with only the start pose fitted (3
+    numbers, the car fixed: where the car was put on the floor is not the car)."""
+    from scipy.optimize import least_squares
+
+    sim = _at_frames(trial, model.play(trial, changes))
+
+    def res(off: np.ndarray) -> np.ndarray:
+        d = _moved(trial, sim, off * POSE_UNIT)[0] - trial.pose
+        return np.column_stack([d[:, :2] / SIGMA_XY, _wrap(d[:, 2]) / SIGMA_TH]).ravel()
+
+    off = least_squares(res, np.zeros(3), method="lm").x * POSE_UNIT
+    raw = pose_errors(trial, sim)
+    aligned = pose_errors(trial, _moved(trial, sim, off)[0])
+    return {
+        "position_rms": aligned[0],
+        "heading_rms": aligned[1],
+        "position_rms_log_start": raw[0],
+        "heading_rms_log_start": raw[1],
+    }
+
+
+def car_toml(result: FitResult, command: str) -> str:
+    """The car file: the plant.car keys of the twin (those of the scenario's car, the fitted
+    ones replaced), with the fit's report as comments."""
+    lines = [
+        "# A twin of a logged car: jetracer-ilc fit-car (sim/fit_car.py).",
+        f"# {command}",
+        '# Use: --set plant.car="THIS_FILE" (or plant.car = "THIS_FILE" in a scenario).',
+        "# Estimates (value +- standard error; held keys keep the model's value):",
+    ]
+    for e in result.estimates:
+        if e.fitted:
+            lines.append(f"#   {e.key} = {e.value:.6g} +- {e.stderr:.2g}")
+        else:
+            lines.append(f"#   {e.key} held at {e.value:.6g}: {e.why}")
+    for k, why in result.held_pairs.items():
+        lines.append(f"#   {k} held: {why}")
+    for i, (pos, th) in enumerate(result.residuals, 1):
+        lines.append(f"# fit residual, trial {i}: {100 * pos:.2f} cm RMS, {th:.4f} rad RMS")
+    if result.holdout is not None:
+        h = result.holdout
+        lines.append(
+            f"# held-out trial: {100 * h['position_rms']:.2f} cm RMS (start pose fitted), "
+            f"{100 * h['position_rms_log_start']:.2f} cm from the log's first frame"
+        )
+    lines += [f"{k} = {v!r}" for k, v in result.car.items()]
+    return "\n".join(lines) + "\n"
+
+
+def summary_lines(result: FitResult) -> list[str]:
+    """The fit's report for the terminal."""
+    out = []
+    for e in result.estimates:
+        if e.fitted:
+            out.append(f"  {e.key:14s} {e.value:.6g} +- {e.stderr:.2g}")
+        else:
+            out.append(f"  {e.key:14s} held at {e.value:.6g} ({e.why})")
+    for i, (pos, th) in enumerate(result.residuals, 1):
+        out.append(f"  fit residual, trial {i}: {100 * pos:.2f} cm RMS position, {th:.4f} rad")
+    if result.holdout is not None:
+        h = result.holdout
+        out.append(
+            f"  held-out trial: {100 * h['position_rms']:.2f} cm RMS position (start pose "
+            f"fitted), {100 * h['position_rms_log_start']:.2f} cm from its first frame"
+        )
+    out.append(f"  {result.simulations} simulated trials, {result.wall_time:.1f} s")
+    return out

@@ -1,0 +1,192 @@
+"""`jetracer-ilc fit-car` and `calibrate` (issue 24 items 1, 2, 5): the MuJoCo car fitted to
+camera logs of a stand-in car whose parameters the test sets and the fit does not know.
+
+The stand-in: the MuJoCo car with a steering trim of 0.02 rad, motor gain -13 % and chassis
++35 % (issue 24's car), played through the rig's own replay path (sim.robot_loop.with_schedule
+on the scenario with the car's keys) or its plant, and logged through a camera written here
+from the true pose with a seeded rng: noise 2 mm / 0.01 rad, 5 % of the frames dropped,
+theta wrapped to (-pi, pi]. What is checked against the truth the test set:
+
+- the trim: within 3 mrad of 0.02 rad and within 3 of its reported standard errors;
+- the speed lag tau_v = (M r^2 + I_spin) / (2 kv) (docs/scenarios.md "The car"; M the whole
+  car, I_spin the wheels' spin inertia): mass and motor gain are seen only through it, so
+  the fitted motor_kv (mass held) is judged by the lag it gives, within 10 % of the truth's;
+- the twin from one logged trial of ellipse_robot's first schedule predicts a held-out
+  trial of another schedule (the file loop's second) within 3 cm RMS (issue 24);
+- bad input: one line, exit 2, nothing written.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from ilc.update import FeedforwardController
+from sim import build, config
+from sim.calibration import MARGIN, calibration_runs
+from sim.fit_car import fit_car, load_trial
+from sim.robot_loop import (
+    learn_scenario,
+    played_input,
+    replay_overrides,
+    with_schedule,
+    write_log,
+)
+from sim.runner import prepare, run_prepared
+from sim.schedule import load_schedule
+
+MODEL_KV, MODEL_CHASSIS = 0.003, 1.0  # sim/models/jetracer.xml
+TRUTH = {
+    "plant.car.steering_trim": 0.02,
+    "plant.car.motor_kv": 0.87 * MODEL_KV,
+    "plant.car.chassis_mass": 1.35 * MODEL_CHASSIS,
+}
+
+
+def camera(path, t, pose, seed):
+    """A camera log of the true poses: N(0, 2 mm) on x, y, N(0, 0.01 rad) on theta, 5 % of
+    frames dropped (never the first), theta wrapped (write_log)."""
+    rng = np.random.default_rng(seed)
+    keep = rng.random(len(t)) >= 0.05
+    keep[0] = True
+    noisy = pose + rng.normal(0.0, 1.0, pose.shape) * [0.002, 0.002, 0.01]
+    return write_log(path, np.asarray(t)[keep], noisy[keep])
+
+
+def speed_lag(car: dict[str, float]) -> float:
+    """tau_v (s) of the MuJoCo car with these plant.car keys: (M r^2 + sum I_spin) / (2 kv),
+    M and the spin inertias read from the compiled model (as validate-model predicts it)."""
+    over = {f"plant.car.{k}": v for k, v in car.items()}
+    plant = build.true_plant(config.load("ellipse_robot", over))
+    m = plant.model
+    spin = sum(
+        float(m.dof_armature[m.joint(f"spin_{w}").dofadr[0]])
+        + float(m.body_inertia[m.joint(f"spin_{w}").bodyid[0], 1])
+        for w in ("fl", "fr", "rl", "rr")
+    )
+    r = plant.wheel_radius
+    return (float(np.sum(m.body_mass)) * r * r + spin) / (2.0 * plant.car.motor_kv)
+
+
+TRUE_CAR = {k.removeprefix("plant.car."): v for k, v in TRUTH.items()}
+
+
+@pytest.fixture(scope="module")
+def calibration_logs(tmp_path_factory):
+    """The calibrate schedules (CLI) played on the stand-in car's plant from their start
+    poses, each logged by the camera."""
+    d = tmp_path_factory.mktemp("cal")
+    r = run_cli("calibrate", "--out", str(d / "cal"))
+    assert r.returncode == 0, r.stderr
+    plant = build.true_plant(config.load("ellipse_robot", TRUTH))
+    scenario = config.load("ellipse_robot")
+    runs = calibration_runs(scenario.vehicle, 0.06)
+    pairs = []
+    for i, run in enumerate(runs):
+        sched = d / "cal" / f"{run.name}.csv"
+        s = load_schedule(sched)
+        time = 0.06 * np.arange(len(s.time) + 1)
+        u = played_input(s, time, scenario.vehicle.wheelbase, str(sched))
+        played = plant.play(FeedforwardController(time, u), time, run.start, 1)
+        assert played.failed is None
+        pairs.append((camera(d / f"log_{run.name}.csv", time, played.pose, 10 + i), sched))
+    return pairs
+
+
+def test_calibrate_then_fit_finds_trim_and_speed_lag(calibration_logs):
+    scenario = config.load("ellipse_robot")
+    L = scenario.vehicle.wheelbase
+    trials = [load_trial(log, s, 0.06, L) for log, s in calibration_logs]
+    res = fit_car(scenario, trials)
+    trim = res.estimate("steering_trim")
+    assert trim.fitted
+    # issue 24: trim within 0.003 rad, inside its reported uncertainty (3 sigma)
+    assert abs(trim.value - 0.02) < 0.003
+    assert abs(trim.value - 0.02) < 3 * trim.stderr
+    kv = res.estimate("motor_kv")
+    assert kv.fitted
+    tau_true, tau_twin = speed_lag(TRUE_CAR), speed_lag(res.car)
+    # issue 24: speed lag within 10 % (mass and kv only as their ratio: the lag is judged)
+    assert abs(tau_twin / tau_true - 1.0) < 0.10
+    assert "chassis_mass" in res.held_pairs
+
+
+def test_calibrate_schedules_stay_on_the_floor_and_within_limits():
+    scenario = config.load("ellipse_robot")
+    veh = scenario.vehicle
+    for floor in ((4.0, 3.0), (2.5, 2.0)):
+        for run in calibration_runs(veh, 0.06, floor):
+            x, y = run.path[:, 0], run.path[:, 1]
+            assert x.min() >= MARGIN - 1e-9 and x.max() <= floor[0] - MARGIN + 1e-9
+            assert y.min() >= MARGIN - 1e-9 and y.max() <= floor[1] - MARGIN + 1e-9
+            assert run.schedule.v.max() <= veh.speed_max
+            assert np.abs(run.schedule.delta).max() <= veh.delta_max
+            assert run.schedule.v[-1] == 0.0  # ends at rest
+    # a circle of radius L / tan(0.6 delta_max) (0.46 m) + 2 x 0.3 m margin needs 1.52 m
+    r = run_cli("calibrate", "--out", "/nonexistent-never-written", "--floor", "1.5x1.5")
+    assert r.returncode == 2 and "larger --floor" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def ellipse_logs(tmp_path_factory):
+    """ellipse_robot's first schedule (learn) and the file loop's second (learn --trial),
+    each replayed on the stand-in car and logged."""
+    d = tmp_path_factory.mktemp("ell")
+    s = config.load("ellipse_robot")
+    state = d / "state.npz"
+    s1 = d / "s1.csv"
+    learn_scenario(s, s1, state_path=state)
+    stand_in = config.load(
+        "ellipse_robot", {**TRUTH, **replay_overrides(), "measurement.enabled": False}
+    )
+
+    def play(sched, seed):
+        prep, _ = with_schedule(prepare(stand_in), sched)
+        tr = run_prepared(prep).trials[-1]
+        return camera(d / f"log_{sched.stem}.csv", tr.time, tr.state, seed)
+
+    log1 = play(s1, 1)
+    s2 = d / "s2.csv"
+    learn_scenario(s, s2, trial_log=log1, state_path=state)
+    return d, (log1, s1), (play(s2, 2), s2)
+
+
+def test_twin_from_one_ellipse_trial_predicts_another(ellipse_logs):
+    d, (log1, s1), (log2, s2) = ellipse_logs
+    out = d / "twin.toml"
+    r = run_cli(
+        "fit-car", str(log1), "--schedule", str(s1), "--holdout", str(log2),
+        "--holdout-schedule", str(s2), "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    line = next(ln for ln in r.stdout.splitlines() if "held-out trial" in ln)
+    held_out_cm = float(line.split(":")[1].split("cm")[0])
+    assert held_out_cm < 3.0  # issue 24: within 3 cm RMS
+    twin = config.read_car_file(str(out))
+    assert abs(twin["steering_trim"] - 0.02) < 0.003
+    # the car file is a car any scenario takes
+    s = config.load("ellipse_robot", {"plant.car": str(out)})
+    assert s.plant.car.steering_trim == twin["steering_trim"]
+
+
+def test_fit_car_bad_input_one_line_nothing_written(ellipse_logs, tmp_path):
+    d, (log1, s1), _ = ellipse_logs
+    before = log1.read_bytes()
+    cases = [
+        (["--schedule", str(s1), "--out", str(log1)], "is an input"),  # would overwrite the log
+        (["--out", str(tmp_path / "a.toml")], "--schedule"),  # no schedule
+        (["--schedule", str(s1), "--schedule", str(s1), "--out", str(tmp_path / "b.toml")],
+         "give each LOG its schedule"),
+        (["--schedule", str(tmp_path / "none.csv"), "--out", str(tmp_path / "c.toml")],
+         "not found"),
+        (["--schedule", str(s1), "--holdout", str(log1), "--out", str(tmp_path / "d.toml")],
+         "go together"),
+    ]  # fmt: skip
+    for extra, message in cases:
+        r = run_cli("fit-car", str(log1), *extra)
+        assert r.returncode == 2, (extra, r.stderr)
+        assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert log1.read_bytes() == before
+    assert not list(tmp_path.iterdir())
