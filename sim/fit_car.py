@@ -484,5 +484,13 @@ def summary_lines(result: FitResult) -> list[str]:
             f"  held-out trial: {100 * h['position_rms']:.2f} cm RMS position (start pose "
             f"fitted), {100 * h['position_rms_log_start']:.2f} cm from its first frame"
         )
+    k = result.fitted_keys
+    pairs = [
+        f"{k[i]}/{k[j]} {result.correlation[i, j]:+.2f}"
+        for i in range(len(k))
+        for j in range(i + 1, len(k))
+    ]
+    if pairs:
+        out.append("  correlations: " + ", ".join(pairs))
     out.append(f"  {result.simulations} simulated trials, {result.wall_time:.1f} s")
     return out
