@@ -4,6 +4,7 @@ logged car (sim/fit_car.py)."""
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -42,6 +43,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override a scenario key (as for run)")  # fmt: skip
     p.add_argument("--holdout", type=Path, help="a log left out of the fit, to predict")
     p.add_argument("--holdout-schedule", type=Path, help="the schedule the --holdout log played")
+    p.add_argument(
+        "--max-gap",
+        type=float,
+        default=0.3,
+        help="s, longest run of dropped frames a log may have (default %(default)s)",
+    )
     p.add_argument("--out", type=Path, required=True, help="car file to write (TOML)")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.set_defaults(func=main)
@@ -105,6 +112,10 @@ def main(args: argparse.Namespace) -> int:
         raise JetracerError(f"--out {out} exists; --force replaces it")
     if not out.parent.is_dir():
         raise JetracerError(f"--out {out}: folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK | os.X_OK):
+        raise JetracerError(
+            f"--out {out}: cannot write into {out.parent} (read-only or no permission)"
+        )
     overrides = dict(config.parse_assignment(a) for a in args.set)
     scenario = config.load(args.scenario, overrides)
     if scenario.plant.kind != "mujoco":
@@ -113,10 +124,12 @@ def main(args: argparse.Namespace) -> int:
             "MuJoCo car; give a MuJoCo scenario (e.g. ellipse_robot) or --set plant.kind=mujoco"
         )
     period, L = float(scenario.plant.control_period), scenario.vehicle.wheelbase
-    trials = [load_trial(lg, s, period, L) for lg, s in zip(args.logs, args.schedule, strict=True)]
+    gap = args.max_gap
+    pairs = zip(args.logs, args.schedule, strict=True)
+    trials = [load_trial(lg, s, period, L, gap) for lg, s in pairs]
     holdout = None
     if args.holdout is not None:
-        holdout = load_trial(args.holdout, args.holdout_schedule, period, L)
+        holdout = load_trial(args.holdout, args.holdout_schedule, period, L, gap)
     result = fit_car(scenario, trials, holdout)
     command = "jetracer-ilc fit-car " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     atomic_write(out, lambda fh: fh.write(car_toml(result, command)))

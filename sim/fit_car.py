@@ -85,11 +85,13 @@ class LoggedTrial:
         return np.array([np.interp(0.0, self.t, self.pose[:, i]) for i in range(3)])
 
 
-def load_trial(log: Path, schedule: Path, control_period: float, wheelbase: float) -> LoggedTrial:
+def load_trial(
+    log: Path, schedule: Path, control_period: float, wheelbase: float, max_gap: float = 0.3
+) -> LoggedTrial:
     """A log and the schedule it played; the log must cover the trial (sim.robot_loop's
-    checks: no gap over MAX_GAP, both ends covered)."""
+    checks: no gap over max_gap s, both ends covered)."""
     from sim.references import time_grid
-    from sim.robot_loop import MAX_GAP, load_log, played_input, resample_log
+    from sim.robot_loop import load_log, played_input, resample_log
     from sim.schedule import load_schedule
 
     sched = load_schedule(schedule)
@@ -98,7 +100,7 @@ def load_trial(log: Path, schedule: Path, control_period: float, wheelbase: floa
     time = time_grid(round(duration / control_period) * control_period, control_period)
     u = played_input(sched, time, wheelbase, str(schedule))
     t_log, pose_log = load_log(log)
-    resample_log(t_log, pose_log, time, float(pose_log[0, 2]), MAX_GAP, f"trial log {log}")
+    resample_log(t_log, pose_log, time, float(pose_log[0, 2]), max_gap, f"trial log {log}")
     inside = (t_log >= 0.0) & (t_log <= time[-1])
     pose = pose_log.copy()
     pose[:, 2] = np.unwrap(pose[:, 2])

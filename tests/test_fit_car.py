@@ -164,6 +164,11 @@ def test_twin_from_one_ellipse_trial_predicts_another(ellipse_logs):
     line = next(ln for ln in r.stdout.splitlines() if "held-out trial" in ln)
     held_out_cm = float(line.split(":")[1].split("cm")[0])
     assert held_out_cm < 3.0  # issue 24: within 3 cm RMS
+    # the fit explains the log down to the camera: its noise alone leaves
+    # sqrt(2) x 2 mm = 2.83 mm RMS position; measured 3.0 mm (the held mass' misfit)
+    line = next(ln for ln in r.stdout.splitlines() if "fit residual" in ln)
+    residual_cm = float(line.split(":")[1].split("cm")[0])
+    assert 0.8 * 0.283 < residual_cm < 1.3 * 0.283
     twin = config.read_car_file(str(out))
     assert abs(twin["steering_trim"] - 0.02) < 0.003
     # the car file is a car any scenario takes
@@ -183,6 +188,8 @@ def test_fit_car_bad_input_one_line_nothing_written(ellipse_logs, tmp_path):
          "not found"),
         (["--schedule", str(s1), "--holdout", str(log1), "--out", str(tmp_path / "d.toml")],
          "go together"),
+        (["--schedule", str(s1), "--max-gap", "0.01", "--out", str(tmp_path / "e.toml")],
+         "--max-gap"),  # frames 60 ms apart or more
     ]  # fmt: skip
     for extra, message in cases:
         r = run_cli("fit-car", str(log1), *extra)
