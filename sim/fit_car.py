@@ -194,7 +194,8 @@ class Estimate:
 class FitResult:
     """A fitted twin: the estimates (FITTED order), the car keys to write, the correlation
     matrix of the fitted ones, per-trial RMS errors (position m, heading rad), the holdout's
-    (None without one), the simulations run and the wall time (s)."""
+    (None without one), the simulations run, the wall time (s) and whether the last fit
+    met its tolerances within MAX_ITERATIONS."""
 
     estimates: tuple[Estimate, ...]
     car: dict[str, float]
@@ -206,6 +207,7 @@ class FitResult:
     simulations: int
     wall_time: float
     held_pairs: dict[str, str]
+    converged: bool = True
 
     def estimate(self, key: str) -> Estimate:
         return next(e for e in self.estimates if e.key == key)
@@ -320,7 +322,7 @@ def _verdict(
     if p and ratio.max() > HOLD_FRACTION:
         w = int(np.argmax(ratio))
         if not np.isfinite(se[w]):
-            return se, corr, w, "the logged poses do not depend on it", s2
+            return se, corr, w, "the logged poses do not depend on it at its start value", s2
         where = "at the model's value, from the camera noise alone" if noise_only else ""
         why = f"standard error {se[w]:.3g} > {HOLD_FRACTION:g} x {scale[w]:.3g} {where}"
         return se, corr, w, why.strip(), s2
@@ -416,6 +418,7 @@ def fit_car(
         simulations=model.simulations,
         wall_time=_time.perf_counter() - t0,
         held_pairs=dict(PAIRED),
+        converged=bool(sol.status > 0),
     )
 
 
@@ -466,6 +469,8 @@ def car_toml(result: FitResult, command: str) -> str:
             f"# held-out trial: {100 * h['position_rms']:.2f} cm RMS (start pose fitted), "
             f"{100 * h['position_rms_log_start']:.2f} cm from the log's first frame"
         )
+    if not result.converged:
+        lines.append(f"# NOT CONVERGED in {MAX_ITERATIONS} steps: the last step's estimates")
     lines += [f"{k} = {v!r}" for k, v in result.car.items()]
     return "\n".join(lines) + "\n"
 
@@ -494,5 +499,10 @@ def summary_lines(result: FitResult) -> list[str]:
     ]
     if pairs:
         out.append("  correlations: " + ", ".join(pairs))
+    if not result.converged:
+        out.append(
+            f"  NOT CONVERGED in {MAX_ITERATIONS} steps: the estimates are the last step's; "
+            "check the logs match their schedules and start at rest"
+        )
     out.append(f"  {result.simulations} simulated trials, {result.wall_time:.1f} s")
     return out
