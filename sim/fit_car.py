@@ -61,6 +61,9 @@ Z_BOUNDS = {
     "steering_trim": (-20.0, 20.0),
     "tyre_friction": (0.05, 5.0),
 }
+#: m, a trial's residual RMS position above which the report warns (17 x the camera noise's
+#: sqrt(2) x 2 mm): the twin does not explain that log (a log paired with the wrong schedule)
+POOR_FIT = 0.05
 MAX_ITERATIONS = 30  # trust-region steps per fit (each one Jacobian: 2 trials per key)
 FD_STEP = 1e-2  # central-difference step in z (1 % of a gain, 0.1 mrad of trim)
 POSE_UNIT = (0.01, 0.01, 0.01)  # m, m, rad: scale of the start-pose offsets
@@ -469,6 +472,9 @@ def car_toml(result: FitResult, command: str) -> str:
             f"# held-out trial: {100 * h['position_rms']:.2f} cm RMS (start pose fitted), "
             f"{100 * h['position_rms_log_start']:.2f} cm from the log's first frame"
         )
+    for i, (pos, _) in enumerate(result.residuals, 1):
+        if pos > POOR_FIT:
+            lines.append(f"# WARNING: trial {i}'s residual {100 * pos:.1f} cm: a poor fit")
     if not result.converged:
         lines.append(f"# NOT CONVERGED in {MAX_ITERATIONS} steps: the last step's estimates")
     lines += [f"{k} = {v!r}" for k, v in result.car.items()]
@@ -499,6 +505,13 @@ def summary_lines(result: FitResult) -> list[str]:
     ]
     if pairs:
         out.append("  correlations: " + ", ".join(pairs))
+    for i, (pos, _) in enumerate(result.residuals, 1):
+        if pos > POOR_FIT:
+            out.append(
+                f"  WARNING: trial {i}'s residual {100 * pos:.1f} cm is far above the camera's "
+                "noise: the twin does not explain that log (is it paired with the schedule it "
+                "played, and does it start at rest at t = 0?)"
+            )
     if not result.converged:
         out.append(
             f"  NOT CONVERGED in {MAX_ITERATIONS} steps: the estimates are the last step's; "

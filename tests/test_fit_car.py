@@ -25,7 +25,7 @@ from conftest import run_cli
 from ilc.update import FeedforwardController
 from sim import build, config
 from sim.calibration import MARGIN, calibration_runs
-from sim.fit_car import fit_car, load_trial
+from sim.fit_car import POOR_FIT, car_toml, fit_car, load_trial, summary_lines
 from sim.robot_loop import (
     learn_scenario,
     played_input,
@@ -197,3 +197,14 @@ def test_fit_car_bad_input_one_line_nothing_written(ellipse_logs, tmp_path):
         assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert log1.read_bytes() == before
     assert not list(tmp_path.iterdir())
+
+
+def test_fit_car_warns_when_the_log_is_not_the_schedules(calibration_logs):
+    # the left circle's log paired with the right circle's schedule: no car explains it
+    # (only the start pose fitted here, candidates=(): the warning reads the residual)
+    (left_log, _), (_, right) = calibration_logs[1], calibration_logs[2]
+    scenario = config.load("ellipse_robot")
+    res = fit_car(scenario, [load_trial(left_log, right, 0.06, 0.15)], candidates=())
+    assert res.residuals[0][0] > POOR_FIT
+    assert any("WARNING: trial 1's residual" in ln for ln in summary_lines(res))
+    assert "# WARNING" in car_toml(res, "test")
