@@ -290,6 +290,27 @@ def _stderr_hac(
 MIN_N = 8  # samples of one trial the fit needs at least (sim.config checks it up front)
 
 
+def _finite_start(
+    pose: np.ndarray, command: np.ndarray, of: str, start: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """A trial's poses (N, 3) and commands (N, 2) up to its first non-finite row, refused
+    (JetracerError naming `of` / `start`) when shaped otherwise or shorter than MIN_N."""
+    pose = np.asarray(pose, float)
+    cmd = np.asarray(command, float)
+    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < MIN_N:
+        raise JetracerError(
+            f"identification needs poses (N, 3) and commands (N, 2) of {of}, N >= {MIN_N}, "
+            f"got {pose.shape} and {cmd.shape}"
+        )
+    finite = np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(cmd), axis=1)
+    n_ok = int(np.argmin(finite)) if not finite.all() else len(pose)
+    if n_ok < MIN_N:
+        raise JetracerError(
+            f"identification needs at least {MIN_N} finite samples from {start}, got {n_ok}"
+        )
+    return pose[:n_ok], cmd[:n_ok]
+
+
 def identify(
     pose: np.ndarray,
     command: np.ndarray,
@@ -305,20 +326,7 @@ def identify(
     for the prediction errors (a diagnostic; NaN without it). See the module docstring."""
     from scipy.optimize import least_squares
 
-    pose = np.asarray(pose, float)
-    cmd = np.asarray(command, float)
-    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < MIN_N:
-        raise JetracerError(
-            f"identification needs poses (N, 3) and commands (N, 2) of one trial, N >= {MIN_N}, "
-            f"got {pose.shape} and {cmd.shape}"
-        )
-    finite = np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(cmd), axis=1)
-    n_ok = int(np.argmin(finite)) if not finite.all() else len(pose)
-    if n_ok < 8:
-        raise JetracerError(
-            f"identification needs at least 8 finite samples from the start, got {n_ok}"
-        )
-    pose, cmd = pose[:n_ok], cmd[:n_ok]
+    pose, cmd = _finite_start(pose, command, "one trial", "the start")
     vbar, wbar = period_data(pose, dt)
     u = cmd[:-1]
     v_cmd = u[:, 0]
@@ -418,21 +426,7 @@ class LoggedTrial:
 def _trial_data(trial: LoggedTrial, wheelbase: float, dt: float) -> dict[str, object]:
     """The per-period data of one trial (identify's first steps): vbar, wbar, commands in
     (v, delta), the start's bicycle angle."""
-    pose = np.asarray(trial.pose, float)
-    cmd = np.asarray(trial.command, float)
-    if pose.ndim != 2 or pose.shape[1] != 3 or cmd.shape != (len(pose), 2) or len(pose) < MIN_N:
-        raise JetracerError(
-            f"identification needs poses (N, 3) and commands (N, 2) of each trial, N >= "
-            f"{MIN_N}, got {pose.shape} and {cmd.shape}"
-        )
-    finite = np.all(np.isfinite(pose), axis=1) & np.all(np.isfinite(cmd), axis=1)
-    n_ok = int(np.argmin(finite)) if not finite.all() else len(pose)
-    if n_ok < MIN_N:
-        raise JetracerError(
-            f"identification needs at least {MIN_N} finite samples from each trial's start, "
-            f"got {n_ok}"
-        )
-    pose, cmd = pose[:n_ok], cmd[:n_ok]
+    pose, cmd = _finite_start(trial.pose, trial.command, "each trial", "each trial's start")
     vbar, wbar = period_data(pose, dt)
     v_cmd = cmd[:-1, 0]
     safe = np.abs(v_cmd) >= V_EPS
