@@ -8,6 +8,8 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from scenarios.guard import add_backend_options
+
     p = sub.add_parser(
         "robustness",
         help="play a run's learned schedule open loop on many cars drawn from a spread",
@@ -39,13 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--period", type=float, default=0.06, help="s, schedule period (default 0.06)")
     p.add_argument("--out", type=Path, help="folder (default runs/robustness-<run>)")
     p.add_argument("--force", action="store_true", help="replace an earlier robustness folder")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, help="local worker processes (default: every core)")
-    where.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a Dask scheduler: tcp://host:port, a scheduler file (.json), or local:N",
-    )
+    add_backend_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=main)
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from scenarios.guard import add_backend_options
+
     p = sub.add_parser(
         "sweep",
         help="run a robustness sweep (many scenarios) on local cores or a Dask cluster",
@@ -16,16 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "rows/, results.parquet, results.csv, figures/ and report.md into the sweep directory.",
     )
     p.add_argument("sweep", type=Path, help="sweep file (.toml)")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument(
-        "--workers", type=int, help="local worker processes (default: every usable core)"
-    )
-    where.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="run on a Dask scheduler: tcp://host:port, a scheduler file (.json), or "
-        "local:N to start a LocalCluster of N worker processes",
-    )
+    add_backend_options(p)
     p.add_argument("--out", type=Path, help="sweep directory (default runs/sweeps/<name>)")
     p.add_argument("--resume", action="store_true", help="skip runs whose row exists")
     p.add_argument("--recordings", action="store_true", help="write each run's recording.rrd")

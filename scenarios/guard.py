@@ -177,3 +177,18 @@ def check_not_inside(out: Path, inputs: list[Path], what: str) -> None:
                 f"{what} {path} lies inside the output directory {out}, which the run "
                 "empties; copy it elsewhere or choose another --out"
             )
+
+
+def add_backend_options(p: argparse.ArgumentParser) -> None:
+    """--workers N | --scheduler ADDRESS: where many runs go (sim.sweep_exec.make_backend),
+    for the commands that run many (sweep, robustness)."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default: every usable core)"
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on a Dask scheduler: tcp://host:port, a scheduler file (.json), or "
+        "local:N to start a LocalCluster of N worker processes",
+    )
