@@ -457,38 +457,21 @@ def car_toml(result: FitResult, command: str) -> str:
         '# Use: --set plant.car="THIS_FILE" (or plant.car = "THIS_FILE" in a scenario).',
         "# Estimates (value +- standard error; held keys keep the model's value):",
     ]
-    for e in result.estimates:
-        if e.fitted:
-            lines.append(f"#   {e.key} = {e.value:.6g} +- {e.stderr:.2g}")
-        else:
-            lines.append(f"#   {e.key} held at {e.value:.6g}: {e.why}")
-    for k, why in result.held_pairs.items():
-        lines.append(f"#   {k} held: {why}")
-    for i, (pos, th) in enumerate(result.residuals, 1):
-        lines.append(f"# fit residual, trial {i}: {100 * pos:.2f} cm RMS, {th:.4f} rad RMS")
-    if result.holdout is not None:
-        h = result.holdout
-        lines.append(
-            f"# held-out trial: {100 * h['position_rms']:.2f} cm RMS (start pose fitted), "
-            f"{100 * h['position_rms_log_start']:.2f} cm from the log's first frame"
-        )
-    for i, (pos, _) in enumerate(result.residuals, 1):
-        if pos > POOR_FIT:
-            lines.append(f"# WARNING: trial {i}'s residual {100 * pos:.1f} cm: a poor fit")
-    if not result.converged:
-        lines.append(f"# NOT CONVERGED in {MAX_ITERATIONS} steps: the last step's estimates")
+    lines += ["# " + ln.strip() for ln in summary_lines(result)]
     lines += [f"{k} = {v!r}" for k, v in result.car.items()]
     return "\n".join(lines) + "\n"
 
 
 def summary_lines(result: FitResult) -> list[str]:
-    """The fit's report for the terminal."""
+    """The fit's report: printed by the command, and the car file's comment (car_toml)."""
     out = []
     for e in result.estimates:
         if e.fitted:
             out.append(f"  {e.key:14s} {e.value:.6g} +- {e.stderr:.2g}")
         else:
             out.append(f"  {e.key:14s} held at {e.value:.6g} ({e.why})")
+    for k, why in result.held_pairs.items():
+        out.append(f"  {k:14s} held: {why}")
     for i, (pos, th) in enumerate(result.residuals, 1):
         out.append(f"  fit residual, trial {i}: {100 * pos:.2f} cm RMS position, {th:.4f} rad")
     if result.holdout is not None:
