@@ -332,7 +332,7 @@ class LoopState:
         path = Path(path)
         what = f"state file {path} is not a learn state (.npz written by jetracer-ilc learn)"
         try:
-            with np.load(path, allow_pickle=False) as z:
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
         except Exception:  # numpy/zipfile raise many types for a damaged file
             raise JetracerError(f"{what}; start a new loop with --state NEW.npz") from None

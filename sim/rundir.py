@@ -396,7 +396,7 @@ class TrialStore:
         # This writer's own record of what it committed; read back from disk (checked
         # against the CRCs) when another process consolidates a store.
         committed = self._written or _committed(self.folder)
-        with np.load(self.folder / "grid.npz") as grid:
+        with open(self.folder / "grid.npz", "rb") as fh, np.load(fh) as grid:
             time, reference = grid["time"], grid["reference"]
 
         def write(fh) -> None:
@@ -725,7 +725,8 @@ def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
     npz, folder = run_dir / f"{name}.npz", run_dir / name
     if npz.is_file():
         try:
-            with np.load(npz) as z:
+            # np.load leaves its own handle open when the zip is damaged: pass ours.
+            with open(npz, "rb") as fh, np.load(fh) as z:
                 arrays = {k: z[k] for k in z.files}
         except _NPZ_ERRORS as exc:
             raise JetracerError(f"{npz} is damaged or not a trials file: {exc}") from None
@@ -733,7 +734,7 @@ def load_trials(run_dir: Path, name: str = "trials") -> dict[str, np.ndarray]:
     if not (folder / "grid.npz").is_file():
         raise JetracerError(f"{run_dir} holds no trials (no {name}.npz or {name}/)")
     try:
-        with np.load(folder / "grid.npz") as grid:
+        with open(folder / "grid.npz", "rb") as fh, np.load(fh) as grid:
             out = {"time": grid["time"], "reference": grid["reference"]}
     except _NPZ_ERRORS as exc:
         raise JetracerError(f"{folder / 'grid.npz'} is damaged: {exc}") from None

@@ -230,3 +230,21 @@ def test_a_run_directory_is_reused_only_for_a_run(tmp_path, experiment):
         load_summary(other)
     with pytest.raises(JetracerError, match="holds no trials"):
         load_trials(other)
+
+
+def test_a_damaged_trials_file_is_refused_without_leaking_its_handle(tmp_path):
+    """A truncated trials.npz is one JetracerError, and the file is closed when it is
+    raised: np.load keeps its own handle open when the zip directory is unreadable (a
+    ResourceWarning at garbage collection), so the reader passes it an open file it owns."""
+    import gc
+    import warnings
+
+    np.savez(tmp_path / "whole.npz", time=np.arange(4.0))
+    whole = (tmp_path / "whole.npz").read_bytes()
+    (tmp_path / "trials.npz").write_bytes(whole[: len(whole) // 2])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResourceWarning)
+        with pytest.raises(JetracerError, match="damaged or not a trials file"):
+            load_trials(tmp_path)
+        gc.collect()
+    assert [w for w in caught if issubclass(w.category, ResourceWarning)] == []
