@@ -186,7 +186,7 @@ def test_no_trials_writes_nothing(run, tmp_path):
     samples, _ = run
     out = tmp_path / "none"
     assert render_figures(out, samples, [], [], 4) == []
-    assert not out.exists() or not any(out.iterdir())  # no file (the folder may be made)
+    assert not out.exists()  # not even an empty figures folder
 
 
 def test_worker_processes_draw_the_same_files(run, tmp_path):

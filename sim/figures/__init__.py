@@ -295,17 +295,18 @@ def render_figures(
     vehicle: VehicleParams | None = None,
     only: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Write the paper's figures for a run into out_dir (created), and with `vehicle`
+    """Write the paper's figures for a run into out_dir (created, unless there is no
+    trial to draw: then nothing is written), and with `vehicle`
     (the car's limits) the inputs figure; returns the PNG paths. only: the names (of
     FIGURE_NAMES) to draw, default all (sim.figure_workers draws shares of them).
 
     The switching figure is left out when the final trial has no sector record and the
     law has more than one sector.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if not trials:
         return []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     makers = {
         "fig04_08_trajectories.png": lambda: trajectories_figure(reference, trials),
         "fig05_09_switching.png": lambda: switching_figure(
