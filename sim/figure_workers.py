@@ -95,7 +95,10 @@ class FigureWorkers:
         vehicle: Any = None,
     ) -> list[Path]:
         """sim.figures.render_figures, the figures shared among the workers; the paths in
-        render_figures' order."""
+        render_figures' order (none, and no folder, without a trial)."""
+        if not trials:
+            self.close()
+            return []
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         # only what the figures draw goes through the pipes (a MuJoCo trial has ~40
         # channels of extras; the figures read three)

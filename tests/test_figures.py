@@ -187,6 +187,11 @@ def test_no_trials_writes_nothing(run, tmp_path):
     out = tmp_path / "none"
     assert render_figures(out, samples, [], [], 4) == []
     assert not out.exists()  # not even an empty figures folder
+    from sim.figure_workers import FigureWorkers
+
+    workers = FigureWorkers()
+    assert workers.render(out, samples, [], [], 4) == []
+    assert not out.exists() and workers.procs == []  # and the workers were ended
 
 
 def test_worker_processes_draw_the_same_files(run, tmp_path):
