@@ -44,13 +44,34 @@ def friction_draws(scenario: Scenario) -> tuple[float, ...] | None:
 
 
 def design_friction(scenario: Scenario) -> float:
-    """The floor mu that what is sized once for the whole run is sized for (the reference's
-    lateral-acceleration check, noilc_box's launch cap): plant.friction, or where the
-    floor changes per trial (plant.friction_random's draws, plant.friction_per_trial) the
-    worst (lowest) of the trials' values, so every trial's floor holds what the run was
-    sized for."""
+    """The contact mu that what is sized once for the whole run is sized for (the
+    reference's lateral-acceleration check, noilc_box's launch cap): plant.friction, or
+    where the floor changes per trial (plant.friction_random's draws,
+    plant.friction_per_trial) the worst (lowest) of the trials' values, so every trial's
+    floor holds what the run was sized for; times the tyres' grip (tyre_grip)."""
     per_trial = friction_draws(scenario) or scenario.plant.friction_per_trial
-    return scenario.plant.friction if not per_trial else float(min(per_trial))
+    floor = scenario.plant.friction if not per_trial else float(min(per_trial))
+    return tyre_grip(scenario) * floor
+
+
+def tyre_grip(scenario: Scenario) -> float:
+    """The factor the car's tyres put on every floor mu (plant.car.tyre_friction: the
+    contact's sliding friction is grip x the floor's), 1.0 without it."""
+    car = scenario.plant.car
+    return 1.0 if car is None or car.tyre_friction is None else float(car.tyre_friction)
+
+
+def feasibility_patches(scenario: Scenario) -> tuple:
+    """The floor patches the reference's friction check sees: a MuJoCo plant's, each mu
+    times the tyres' grip (the contact's mu, as for the floor); none on the kinematic
+    plant, which has no floor."""
+    p = scenario.plant
+    if p.kind != "mujoco":
+        return ()
+    grip = tyre_grip(scenario)
+    if grip == 1.0:
+        return tuple(p.patches)
+    return tuple(dataclasses.replace(q, friction=q.friction * grip) for q in p.patches)
 
 
 def plant_params(scenario: Scenario) -> PlantParams:

@@ -86,7 +86,7 @@ def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
         build.design_friction(s),  # the worst of a friction_random draw
         enforced_limits(s),
         run_up=s.reference.run_up,
-        patches=tuple(s.plant.patches) if s.plant.kind == "mujoco" else (),
+        patches=build.feasibility_patches(s),
     )
     if not feas.feasible and not s.allow_infeasible:
         raise JetracerError(

@@ -172,3 +172,23 @@ def test_validate_model_refuses_a_bad_car_in_one_line(tmp_path):
         assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_friction_check_sees_the_tyres_grip():
+    """The reference's friction-circle check (docs/theory.md's mu g bound on the lateral
+    acceleration v^2 kappa) uses the contact's mu, tyre_friction x the floor's, as the
+    plant does. ellipse_fast's ellipse (a = 2 m, b = 1 m, T = 12 s) needs, at the ends of
+    its major axis, v^2 kappa = a (2 pi / T)^2 = 0.548 m/s^2 = 0.0559 g; a grip of 0.05
+    on a mu = 1 floor cannot give it, 0.06 can."""
+    from sim import build, runner
+
+    def fast(grip: float):
+        return config.load("ellipse_fast", {"plant.car.tyre_friction": grip})
+
+    with pytest.raises(JetracerError, match="infeasible.*lateral_accel"):
+        runner.prepare(fast(0.05))
+    assert build.design_friction(fast(0.06)) == pytest.approx(0.06)
+    assert build.design_friction(config.load("ellipse_fast")) == 1.0
+    wet = config.load("ellipse_wet", {"plant.car.tyre_friction": 0.5})
+    floor = [p.friction for p in config.load("ellipse_wet").plant.patches]
+    assert [p.friction for p in build.feasibility_patches(wet)] == [0.5 * f for f in floor]
