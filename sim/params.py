@@ -258,7 +258,8 @@ class PlantParams:
     control_period: float | None = param(
         None,
         "s",
-        "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop)",
+        "sample and hold period (default 0.02 kinematic, 0.06 mujoco: the robot's loop); "
+        "mujoco: a whole number of the model's 2 ms timesteps",
         gt=0.0,
         bound=Bound(1e-4, 1.0, "s: the robot's loop is 60 ms"),
     )

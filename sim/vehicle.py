@@ -29,7 +29,8 @@ class VehicleParams:
     steering_limit_deg: float = param(
         30.0,
         "deg",
-        "bicycle steering limit delta_max",
+        "bicycle steering limit delta_max (mujoco: at most 31.9, where the car's inner "
+        "front wheel reaches its servo's 0.75 rad range)",
         gt=0.0,
         lt=90.0,
         # tan(delta_max) sets the tightest turn L / tan(delta_max): 0.1 deg turns no tighter

@@ -21,7 +21,7 @@ tests/test_design.py and tests/test_objective.py), Lemma 3 with more than one ve
 sector (seconds per design), more than 4 sectors under Lemma 3. On MuJoCo the control
 period is drawn in whole 2 ms model steps (docs/theory.md §9) and the steering limit below
 31 deg: other values are refused in one line (the car's timestep; its servos reach 0.75 rad
-at the inner wheel), which docs/scenarios.md does not say.
+at the inner wheel), as docs/scenarios.md's key table says.
 
 Seeded like tests/test_fuzz.py (FUZZ_SEED; JETRACER_FUZZ_SEED=<n> draws other examples):
 CI runs the same examples everywhere and a failure reproduces from the log.
@@ -198,8 +198,8 @@ def scenarios(draw, plant: str) -> dict:
     o["plant.friction"] = draw(inside("plant.friction", 0.0, 10.0))
     o["plant.start"] = draw(st.sampled_from(["rest", "rolling"]))
     # MuJoCo: at most 31 deg, the car model's steering servos reach 0.75 rad at the inner
-    # wheel, 31.9 deg of bicycle steering (a larger limit is refused in one line;
-    # docs/scenarios.md does not say so)
+    # wheel, 31.9 deg of bicycle steering (a larger limit is refused in one line, as
+    # docs/scenarios.md says)
     steer_max = 45.0 if plant == "kinematic" else 31.0
     o["vehicle.steering_limit_deg"] = draw(inside("vehicle.steering_limit_deg", 10.0, steer_max))
     if plant == "kinematic":
