@@ -523,8 +523,9 @@ def _expose(system: _System, face: _Face, sol: _Solved) -> _Face:
             continue
         if not blk.name.startswith("lmi"):
             raise JetracerError(
-                f"the LMI is infeasible: every solution of the non-strict LMI has a singular "
-                f"{blk.name}, so no gains K = N {blk.name.rstrip('0123456789')}^-1 exist; no "
+                f"the strict LMI is infeasible: the solver's dual certificate (to its tolerance) "
+                f"leaves only solutions with a singular {blk.name}, so gains K = N "
+                f"{blk.name.rstrip('0123456789')}^-1 would be unbounded or ill-conditioned; no "
                 "common gain pair is certified for these vertices (try Lemma 3, or fewer or "
                 "closer vertices)"
             )
