@@ -32,7 +32,7 @@ read inside out:
   noise excites (Bristow, Tharayil, Alleyne 2006, IEEE CSM 26(3), sec. "Q-filter").
 - P, projection onto the inputs the car can execute: v clipped to [v_min, v_max], then
   omega to |omega| <= |v| tan(delta_max) / L, the same map the vehicle applies
-  (sim.vehicle.apply_limits), so FF is what the car would receive. The feasible set is
+  (ilc.limits, the one home of the map), so FF is what the car would receive. The feasible set is
   closed under P and P is idempotent; it is not the Euclidean-nearest point (v and omega
   have different units, no metric is natural). Without it, the error the limits make
   persistent keeps adding to FF trial after trial (wind-up).
@@ -71,6 +71,7 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.fields import SHORTER_THAN_TRIAL, Bound, check_ranges, param
+from ilc.limits import project
 
 
 class VehicleLike(Protocol):
@@ -204,16 +205,6 @@ def q_filter(signal: np.ndarray, dt: float, cutoff: float, order: int) -> np.nda
     from scipy.signal import sosfiltfilt
 
     return sosfiltfilt(sos, signal, axis=-2, padtype="odd", padlen=padlen)
-
-
-def project(u: np.ndarray, v_min: float, v_max: float, delta_max: float, wheelbase: float):
-    """P: (..., 2) inputs [v, omega] mapped into v_min <= v <= v_max,
-    |omega| <= |v| tan(delta_max) / L, exactly as sim.vehicle.apply_limits does per sample."""
-    u = np.asarray(u, float)
-    v = np.clip(u[..., 0], v_min, v_max)
-    w_lim = np.abs(v) * np.tan(delta_max) / wheelbase
-    w = np.clip(u[..., 1], -w_lim, w_lim)
-    return np.stack([v, w], axis=-1)
 
 
 def start_rectification(time: np.ndarray, reference: np.ndarray, window: float) -> np.ndarray:

@@ -53,7 +53,7 @@ def check_replaceable(out: Path) -> None:
     that is not a comment is the schedule's column header): export replaces only its own
     CSVs, never a run's summary.json, a camera log or any other file."""
     from ilc.errors import JetracerError
-    from sim.schedule import COLUMNS
+    from sim.robots import ROBOTS
 
     if not out.is_file():
         return  # a new file (a directory or a missing folder: export_schedule says so)
@@ -63,7 +63,7 @@ def check_replaceable(out: Path) -> None:
     except OSError as exc:
         raise JetracerError(f"--out {out}: cannot read it ({exc.strerror or exc})") from None
     first = next((line for line in head if not line.startswith("#")), "")
-    if first.strip() != ",".join(COLUMNS):
+    if first.strip() not in {",".join(r.export) for r in ROBOTS.values()}:
         raise JetracerError(
             f"--out {out} exists and is not a schedule (export replaces only its own CSVs); "
             "choose another path, or move the file away"

@@ -118,10 +118,13 @@ def main(args: argparse.Namespace) -> int:
         )
     overrides = dict(config.parse_assignment(a) for a in args.set)
     scenario = config.load(args.scenario, overrides)
-    if scenario.plant.kind != "mujoco":
+    from sim.robots import kinds_where, robot
+
+    if not robot(scenario.plant.kind).fitted:  # sim/robots: the car fit-car fits
         raise JetracerError(
             f"scenario {scenario.name} runs the {scenario.plant.kind} plant: the twin is the "
-            "MuJoCo car; give a MuJoCo scenario (e.g. ellipse_robot) or --set plant.kind=mujoco"
+            "MuJoCo car; give a MuJoCo scenario (e.g. ellipse_robot) or --set plant.kind="
+            + kinds_where(lambda r: r.fitted, quote=False)
         )
     period, L = float(scenario.plant.control_period), scenario.vehicle.wheelbase
     gap = args.max_gap

@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="built-in name or .toml giving the reference, the car and the plant settings "
         "(default %(default)s)",
     )
-    p.add_argument("--plant", choices=("kinematic", "mujoco"), help="override plant.kind")
+    from sim.robots import kinds  # the registry: data only, no numerics
+
+    p.add_argument("--plant", choices=kinds(), help="override plant.kind")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key (as for run)")  # fmt: skip
     p.add_argument(

@@ -66,10 +66,14 @@ def main(args: argparse.Namespace) -> int:
     if not scenario_file.is_file():
         raise JetracerError(f"{run} has no scenario.toml; give a run directory")
     scenario = config.load(str(scenario_file))
-    if scenario.plant.kind != "mujoco":
+    from sim.robots import kinds_where, robot
+
+    if not robot(scenario.plant.kind).fitted:  # sim/robots: the cars robustness draws
+        cars = kinds_where(lambda r: r.fitted)
         raise JetracerError(
             f"{run} ran on the {scenario.plant.kind} plant: the cars are MuJoCo cars; give a "
-            "run with plant.kind = 'mujoco' (or replay its schedule with `replay --plant mujoco`)"
+            f"run with plant.kind = {cars} (or replay its schedule with `replay --plant "
+            f"{kinds_where(lambda r: r.fitted, quote=False)}`)"
         )
     if not summary.get("trials"):
         raise JetracerError(f"{run} has no finished trial to take a schedule from")

@@ -27,7 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plant", choices=("kinematic", "mujoco"), help="override plant.kind")
+    from sim.robots import kinds  # the registry: data only, no numerics
+
+    p.add_argument("--plant", choices=kinds(), help="override plant.kind")
     p.add_argument("--trials", type=int, help="override ilc.trials")
     p.add_argument("--seed", type=int, help="override seed")
     p.add_argument(
@@ -113,7 +115,9 @@ def main(args: argparse.Namespace) -> int:
         progress=None if args.quiet else progress_printer(),
         force=args.force,
     )
-    if scenario.plant.kind == "mujoco":
+    from sim.robots import robot
+
+    if robot(scenario.plant.kind).dynamics:  # a MuJoCo plant: MuJoCo's warnings
         from sim.mujoco_plant import MUJOCO_WARNINGS
 
         line = MUJOCO_WARNINGS.summary_line()

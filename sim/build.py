@@ -1,7 +1,8 @@
 """Everything a run is made of, built from a resolved scenario in one place: the car, the
-plant (kinematic or MuJoCo, seen through the camera when [measurement] is enabled), the
-replay protocol's learner, the gains, the learning law and the recorder (which draws what
-the plant describes, Plant.world(), and records the channels it declares).
+plant (its kind's factory in sim/robots, seen through the camera when [measurement] is
+enabled), the replay protocol's learner, the gains, the learning law and the recorder
+(which draws what the plant describes, Plant.world(), and records the channels it
+declares).
 
 The scenario's sections are the runtime parameter objects themselves (sim/params.py,
 ilc/options.py, ilc/laws.py), so building is passing them on; what is computed here is only
@@ -17,7 +18,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ilc.errors import JetracerError
 from ilc.laws import make_law
 from ilc.options import CameraModel, camera_q_cutoff
 from ilc.update import DLRPLaw, GainSchedule, LearningLaw
@@ -26,6 +26,7 @@ from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
 from sim.plant import Plant, TrialIntegrator, conforms
 from sim.references import ReferenceSamples, build_reference, time_grid
+from sim.robots import robot
 
 if TYPE_CHECKING:
     from sim.config import Scenario
@@ -67,20 +68,9 @@ def plant_params(scenario: Scenario) -> PlantParams:
 
 
 def true_plant(scenario: Scenario) -> Plant:
-    """The scenario's plant with the exact pose."""
+    """The scenario's plant with the exact pose: its kind's factory (sim.robots)."""
     params = plant_params(scenario)
-    if params.kind == "kinematic":
-        return KinematicPlant(scenario.vehicle, params)
-    from sim.mujoco_plant import MujocoPlant
-
-    plant = MujocoPlant(scenario.vehicle, params, scenario.tyre, scenario.payload)
-    r = scenario.vehicle.wheel_radius
-    if abs(r - plant.drive_radius) > 1e-9:  # the file's radius (plant.car may change the tyres)
-        raise JetracerError(
-            f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
-            f"{plant.drive_radius:g} m ({params.model_path}); make them equal"
-        )
-    return plant
+    return robot(params.kind).make(scenario, params)
 
 
 def plant(scenario: Scenario) -> Plant:
@@ -97,7 +87,7 @@ def learner(scenario: Scenario) -> KinematicPlant:
     return KinematicPlant(
         scenario.vehicle,
         PlantParams(
-            kind="kinematic",
+            kind=KinematicPlant.name,
             control_period=scenario.plant.control_period,
             integrator="fixed",
             limits=True,

@@ -5,8 +5,9 @@ the first broken promise.
 Checked, in order:
 - the attributes: `name` (a string), `control_period` (a finite number > 0 s), `channels`
   (a tuple of keys registered in sim/channels.py, no duplicates);
-- `world()`: a sim.plant.World of the plant's kind with wheelbase and track > 0; a MuJoCo
-  world names an MJCF file that exists;
+- `world()`: a sim.plant.World of a registered kind (sim/robots) that the plant's name
+  starts with, wheelbase and track > 0; a world drawn from its model file (the kind's
+  `world` "mjcf") names an MJCF file that exists;
 - `reset(pose0, trial)`: a StepResult with pose (3,) finite, applied = [0, 0], no failure,
   extras exactly the declared channels with their registered shapes;
 - `step(u)` over an input sequence: pose (3,) and applied (2,) finite, saturated a bool,
@@ -44,6 +45,7 @@ from sim.plant import (
     TrialPlayer,
     World,
 )
+from sim.robots import ROBOTS
 from sim.vehicle import steering_from_omega
 
 
@@ -162,11 +164,12 @@ def check_plant(
     world = plant.world()
     if not isinstance(world, World):
         raise _fail(plant, f"world() returned {type(world).__name__}, not a sim.plant.World")
-    if world.kind not in ("kinematic", "mujoco") or not name.startswith(world.kind):
+    if world.kind not in ROBOTS or not name.startswith(world.kind):
         raise _fail(plant, f"world().kind {world.kind!r} does not name the plant's kind")
     if not (world.wheelbase > 0 and world.track > 0):
         raise _fail(plant, f"world() wheelbase and track must be > 0, got {world}")
-    if world.kind == "mujoco" and (world.model_path is None or not world.model_path.is_file()):
+    drawn = ROBOTS[world.kind].world  # sim/robots: a box, or the geoms of its model file
+    if drawn == "mjcf" and (world.model_path is None or not world.model_path.is_file()):
         raise _fail(
             plant, f"world() of a MuJoCo plant must name its MJCF file, got {world.model_path}"
         )

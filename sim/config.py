@@ -41,6 +41,7 @@ from sim.params import (
     PlantParams,
     TyreParams,
 )
+from sim.robots import kinds_where, robot, section_owners
 from sim.vehicle import VehicleParams
 
 TWO_PI = 2.0 * math.pi
@@ -433,12 +434,13 @@ def _build(cls, table: Any, where: str):
 
 
 def _default_law(ilc: ILCConfig, plant: PlantParams, protocol: ProtocolConfig) -> ILCConfig:
-    """ilc.law when not given: the paper's dlrp, except where it cannot learn, the MuJoCo car
-    in the loop (noilc_box; docs/learning_at_speed.md)."""
+    """ilc.law when not given: the paper's dlrp, except where it cannot learn, which the
+    robot's entry says (sim.robots.Robot.in_loop_law: noilc_box for the MuJoCo car in the
+    loop; docs/learning_at_speed.md)."""
     if ilc.law is not None:
         return ilc
-    in_loop_car = plant.kind == "mujoco" and protocol.kind == "in_loop"
-    return dataclasses.replace(ilc, law="noilc_box" if in_loop_car else "dlrp")
+    in_loop = protocol.kind == "in_loop"
+    return dataclasses.replace(ilc, law=robot(plant.kind).in_loop_law if in_loop else "dlrp")
 
 
 def _law_options(raw: dict[str, Any], law: str) -> Any:
@@ -583,10 +585,12 @@ def resolve(s: Scenario) -> Scenario:
         raise JetracerError(
             f"protocol.kind must be in_loop, replay or both, got '{s.protocol.kind}'"
         )
-    if s.protocol.kind != "in_loop" and plant.kind != "mujoco":
+    if s.protocol.kind != "in_loop" and not robot(plant.kind).dynamics:
+        targets = kinds_where(lambda r: r.dynamics, quote=False)
         raise JetracerError(
-            f"protocol.kind = '{s.protocol.kind}' replays on the mujoco plant: set plant.kind = "
-            "'mujoco' (the kinematic plant is the learner)"
+            f"protocol.kind = '{s.protocol.kind}' replays on the {targets} plant: set "
+            f"plant.kind = {kinds_where(lambda r: r.dynamics)} (the kinematic plant is the "
+            "learner)"
         )
     if plant.start == "rolling" and s.protocol.kind != "in_loop":
         raise JetracerError(
@@ -638,7 +642,7 @@ def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
         raise JetracerError(f"design.decay_per_trial must be > 0, got {dc.decay_per_trial}")
     model = dc.model
     if model == "auto":
-        model = "lag" if plant.kind == "mujoco" else "kinematic"
+        model = robot(plant.kind).design_model
     kin = {"tau_v": (0.0, 0.0), "delay_v": (0.0, 0.0), "tau_delta": (0.0, 0.0)}
     kin["yaw_gain"] = (1.0, 1.0)
     base = MUJOCO_LAG if model == "lag" else kin
@@ -715,7 +719,7 @@ def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
             f"measurement.period must be >= plant.control_period "
             f"({plant.control_period} s), got {mc.period}"
         )
-    if plant.kind == "kinematic" and plant.integrator != "fixed":
+    if plant.integrator != "fixed":  # (a kind with one integrator runs it: sim.params)
         raise JetracerError(
             "measurement.enabled needs the sampled loop: set plant.integrator = 'fixed' "
             "(rk45 evaluates the law on the exact state inside the solver)"
@@ -723,11 +727,14 @@ def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
 
 
 def _check_tyre_payload(tc: TyreParams, pc: Payload, plant: PlantParams) -> None:
-    if plant.kind != "mujoco":
-        if tc.model != "native":
-            raise JetracerError("tyre.model applies to the mujoco plant: set plant.kind = 'mujoco'")
-        if pc.mass > 0:
-            raise JetracerError("payload applies to the mujoco plant: set plant.kind = 'mujoco'")
+    sections = robot(plant.kind).sections  # sim/robots: the sections this kind takes
+    given = (("tyre", "tyre.model", tc.model != "native"), ("payload", "payload", pc.mass > 0))
+    for section, name, set_ in given:
+        if set_ and section not in sections:
+            raise JetracerError(
+                f"{name} applies to the {section_owners(section, quote=False)} plant: set "
+                f"plant.kind = {section_owners(section)}"
+            )
 
 
 def _resolve_initial_input(ref: ReferenceConfig, init: InitialInputConfig, base_dir: str):

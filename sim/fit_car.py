@@ -116,8 +116,9 @@ class CarModel:
     def __init__(self, scenario) -> None:
         from sim import build
         from sim.mujoco_plant import MujocoPlant
+        from sim.robots import robot
 
-        if scenario.plant.kind != "mujoco":
+        if not robot(scenario.plant.kind).fitted:  # sim/robots: the car fit-car fits
             raise JetracerError(
                 f"scenario {scenario.name} has plant.kind = {scenario.plant.kind!r}: the twin "
                 "is the MuJoCo car; give a MuJoCo scenario (e.g. ellipse_robot)"

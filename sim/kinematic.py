@@ -10,6 +10,8 @@ Parameters: sim.params.PlantParams (kind "kinematic"). Two integrators:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -17,7 +19,11 @@ from ilc.errors import JetracerError
 from ilc.update import TrialController
 from sim.params import PlantParams
 from sim.plant import StartMotion, StepResult, World
+from sim.robots import robot
 from sim.vehicle import VehicleParams, apply_limits, steering_from_omega
+
+if TYPE_CHECKING:
+    from sim.config import Scenario
 
 
 def arc_step(pose: np.ndarray, v: float, omega: float, dt: float) -> np.ndarray:
@@ -51,18 +57,26 @@ def arc_steps(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> 
     return np.column_stack([np.where(arc, xa, xs), np.where(arc, ya, ys), th1])
 
 
+ROBOT = robot("kinematic")  # its entry in the registry (sim/robots)
+
+
+def make(scenario: Scenario, params: PlantParams) -> KinematicPlant:
+    """The registry's factory (sim.robots.Robot.factory): the plant of a scenario."""
+    return KinematicPlant(scenario.vehicle, params)
+
+
 class KinematicPlant:
     """Eq. (23) with u = [v, omega]; optional vehicle limits (steering, speed)."""
 
-    name = "kinematic"
-    channels = ("delta",)  # sim/channels.py
+    name = ROBOT.kind
+    channels = ROBOT.channels  # sim/channels.py
 
     def __init__(self, vehicle: VehicleParams | None = None, params: PlantParams | None = None):
         self.vehicle = vehicle or VehicleParams()
         self.params = params or PlantParams()
-        if self.params.kind != "kinematic":
+        if robot(self.params.kind) is not ROBOT:
             raise JetracerError(
-                "KinematicPlant takes plant.kind = 'kinematic' parameters, "
+                f"KinematicPlant takes plant.kind = '{self.name}' parameters, "
                 f"got '{self.params.kind}'"
             )
         self.control_period = self.params.control_period
@@ -88,7 +102,7 @@ class KinematicPlant:
         )
 
     def world(self) -> World:
-        return World("kinematic", self.vehicle.wheelbase, self.vehicle.track)
+        return World(self.name, self.vehicle.wheelbase, self.vehicle.track)
 
     def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         del motion  # the pose is the whole state: rolling and rest start alike

@@ -28,11 +28,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from ilc.errors import JetracerError
+from ilc.limits import inside
 from ilc.update import OpenLoop, TrialController
 from sim.channels import extras_template
 from sim.params import (
@@ -44,6 +46,7 @@ from sim.params import (
     TyreParams,
 )
 from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
+from sim.robots import robot
 from sim.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.vehicle import (
     V_EPS,
@@ -53,20 +56,12 @@ from sim.vehicle import (
     steering_from_omega,
 )
 
+if TYPE_CHECKING:
+    from sim.config import Scenario
+
+ROBOT = robot("mujoco")  # its entry in the registry (sim/robots)
 # the extras every step reports (units, shapes and meaning: sim/channels.py)
-MUJOCO_CHANNELS = (
-    "delta",
-    "delta_cmd_left",
-    "delta_cmd_right",
-    "delta_left",
-    "delta_right",
-    "wheel_speed",
-    "sideslip",
-    "sideslip_kinematic",
-    "slip_angle",
-    "slip_ratio",
-    "normal_force",
-)
+MUJOCO_CHANNELS = ROBOT.channels
 
 SETTLE_TIME = 0.6  # s, zero-input settle on the tyres at construction (sink converges in ~0.3 s)
 SLIP_EPS = 0.05  # m/s, speed floor of slip angle / ratio / sideslip: below it they are 0
@@ -314,6 +309,19 @@ def _mat_from_quat(q: Sequence[float]) -> tuple[float, ...]:
     )  # fmt: skip
 
 
+def make(scenario: Scenario, params: PlantParams) -> MujocoPlant:
+    """The registry's factory (sim.robots.Robot.factory): the car of a scenario, with its
+    tyre model and payload; the scenario's wheel radius must be the model file's."""
+    plant = MujocoPlant(scenario.vehicle, params, scenario.tyre, scenario.payload)
+    r = scenario.vehicle.wheel_radius
+    if abs(r - plant.drive_radius) > 1e-9:  # the file's radius (plant.car may change the tyres)
+        raise JetracerError(
+            f"vehicle.wheel_radius {r} m disagrees with the model's tyre radius "
+            f"{plant.drive_radius:g} m ({params.model_path}); make them equal"
+        )
+    return plant
+
+
 class MujocoPlant:
     """Plant protocol over an MJCF car (default sim/models/jetracer.xml); timing: module doc.
 
@@ -321,7 +329,7 @@ class MujocoPlant:
     tests and figures; a caller that changes them is responsible for the consequences.
     """
 
-    name = "mujoco"
+    name = ROBOT.kind
     channels = MUJOCO_CHANNELS
 
     def __init__(
@@ -331,10 +339,10 @@ class MujocoPlant:
         tyre: TyreParams | None = None,
         payload: Payload | None = None,
     ) -> None:
-        params = PlantParams(kind="mujoco") if params is None else params
-        if not isinstance(params, PlantParams) or params.kind != "mujoco":
+        params = PlantParams(kind=self.name) if params is None else params
+        if not isinstance(params, PlantParams) or robot(params.kind) is not ROBOT:
             raise JetracerError(
-                f"MujocoPlant takes PlantParams(kind='mujoco', ...), got {params!r}"
+                f"MujocoPlant takes PlantParams(kind='{self.name}', ...), got {params!r}"
             )
         if not isinstance(tyre, TyreParams | None):
             raise JetracerError(f"MujocoPlant tyre must be TyreParams, got {tyre!r}")
@@ -572,7 +580,7 @@ class MujocoPlant:
     def world(self) -> World:
         """The car of the model file (drawn from its geoms) and the friction patches."""
         return World(
-            "mujoco",
+            self.name,
             self.wheelbase,
             self.track,
             self.params.model_path,
@@ -700,9 +708,7 @@ class MujocoPlant:
     def _command(self, v_in: float, w_in: float) -> tuple[float, float, bool, float, float, float]:
         """(v, omega, saturated, delta, left, right) for the finite input (v_in, w_in): the
         vehicle limits, the bicycle angle (eq. 25) and the Ackermann split (eq. 21)."""
-        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
-        w_lim = abs(v_in) * tan_delta_max / limit_wheelbase
-        if v_min <= v_in <= v_max and -w_lim <= w_in <= w_lim:
+        if inside(v_in, w_in, *self._limits):
             # within the limits apply_limits returns its (float) inputs, unsaturated, and
             # the vehicle functions take their float fast paths
             delta = steering_from_omega(v_in, w_in, self.wheelbase)
@@ -971,13 +977,11 @@ class MujocoPlant:
         bits: the rows within the limits take `_command`'s first branch with its
         arithmetic elementwise (IEEE, the same order) and its angles through math.atan,
         math.tan and math.atan2 value by value; the others go through `_command` itself."""
-        v_min, v_max, tan_delta_max, limit_wheelbase = self._limits
         v, w = u[:, 0], u[:, 1]
-        w_lim = np.abs(v) * tan_delta_max / limit_wheelbase
-        inside = (v_min <= v) & (v <= v_max) & (-w_lim <= w) & (w <= w_lim)
+        within = inside(v, w, *self._limits)
         L, half = self.wheelbase, 0.5 * self.track
         atan, tan, atan2 = math.atan, math.tan, math.atan2
-        idx = np.flatnonzero(inside)
+        idx = np.flatnonzero(within)
         vi, wi = v[idx], w[idx]
         with np.errstate(divide="ignore", invalid="ignore"):  # v ~ 0 rows take delta = 0
             ratio = (wi * L / vi).tolist()
@@ -990,7 +994,7 @@ class MujocoPlant:
         rows[:, 4] = [atan2(a, b) for a, b in zip(lt, (L - ht).tolist(), strict=True)]
         rows[:, 5] = [atan2(a, b) for a, b in zip(lt, (L + ht).tolist(), strict=True)]
         out[idx] = rows
-        for j in np.flatnonzero(~inside).tolist():
+        for j in np.flatnonzero(~within).tolist():
             out[j] = self._command(float(v[j]), float(w[j]))
 
     # -- stepping ----------------------------------------------------------------------

@@ -28,14 +28,13 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.fields import SHORTER_THAN_TRIAL, Bound, check_ranges, param
+from sim.robots import COMMON_KEYS, key_owners, kinds, robot
 
 # The car ships inside the package (sim/models/, package data), found through importlib.resources
 # so a wheel install runs it; an installed package is a directory, so this is a real file.
 DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"))
-PLANT_KINDS = ("kinematic", "mujoco")
-# s, default sample-and-hold period per plant kind: the paper's simulation grid (20 ms) and
-# the robot's control loop (60 ms, the paper's Sec. 6), which the MuJoCo car reproduces.
-DEFAULT_CONTROL_PERIOD = {"kinematic": 0.02, "mujoco": 0.06}
+# the plant kinds and what each takes: sim/robots (the registry)
+PLANT_KINDS = kinds()
 TYRE_MODELS = ("native", "dugoff")
 THETA_REPORTS = ("wrapped", "continuous")  # measurement.theta
 # Physical bounds shared by several keys (ilc.fields.Bound)
@@ -248,13 +247,20 @@ def _as_car(item: object) -> CarParams | None:
     )
 
 
+def _plants(key: str) -> str:
+    """'mujoco plant' or 'a or b plants': the kinds a [plant] key applies to, for a message."""
+    owners = key_owners(key, quote=False)
+    return f"{owners} plants" if " or " in owners else f"{owners} plant"
+
+
 @dataclass(frozen=True)
 class PlantParams:
     """The plant: which one, its loop period and its floor. Fields marked kinematic or
-    mujoco apply to that plant only; the defaults that depend on the kind (control_period,
-    limits, integrator) are filled here, once."""
+    mujoco apply to that plant only (its entry in sim/robots declares them; another kind
+    refuses them); the defaults that depend on the kind (control_period, limits,
+    integrator) are filled here, once, from that entry."""
 
-    kind: str = param("kinematic", "", "kinematic | mujoco", choices=PLANT_KINDS)
+    kind: str = param("kinematic", "", " | ".join(PLANT_KINDS), choices=PLANT_KINDS)
     control_period: float | None = param(
         None,
         "s",
@@ -324,17 +330,17 @@ class PlantParams:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         check_ranges(self, "plant")
+        entry = robot(self.kind)  # sim/robots: what this kind takes
         if self.control_period is None:
-            set_(self, "control_period", DEFAULT_CONTROL_PERIOD[self.kind])
+            set_(self, "control_period", entry.control_period)
         if self.limits is None:
-            set_(self, "limits", self.kind == "mujoco")
-        if self.kind == "mujoco":
-            if not self.limits:
-                raise JetracerError(
-                    "plant.limits = false is impossible on the mujoco plant: the car steers "
-                    "at most steering_limit_deg"
-                )
-            set_(self, "integrator", "fixed")
+            set_(self, "limits", entry.limits == "always")
+        if entry.limits == "always" and not self.limits:
+            raise JetracerError(
+                f"plant.limits = false is impossible on the {self.kind} plant: {entry.limits_why}"
+            )
+        if len(entry.integrators) == 1:
+            set_(self, "integrator", entry.integrators[0])
         if isinstance(self.patches, FrictionPatch | Mapping) or not isinstance(
             self.patches, Sequence
         ):
@@ -363,17 +369,22 @@ class PlantParams:
                 if isinstance(mu, bool) or not isinstance(mu, int | float) or not mu > 0:
                     raise JetracerError(f"plant.friction_per_trial[{i}] must be > 0, got {mu!r}")
             set_(self, "friction_per_trial", tuple(float(mu) for mu in self.friction_per_trial))
-        if self.kind != "mujoco":
-            for key in ("friction_per_trial", "friction_random", "model", "car"):
-                if getattr(self, key) is not None:
+        # [plant] is a union tagged by kind: a key of another kind is refused, not ignored
+        names = [f.name for f in dataclasses.fields(self)]
+        for key in sorted(names, key=lambda k: k == "patches"):  # patches last, as ever
+            if key in COMMON_KEYS or key in entry.keys:
+                continue
+            if key == "patches":
+                if self.patches:
                     raise JetracerError(
-                        f"plant.{key} applies to the mujoco plant: set plant.kind = 'mujoco' "
-                        "or drop the key (the kinematic plant would ignore it)"
+                        f"plant.patches apply to the {_plants(key)}: set plant.kind = "
+                        f"{key_owners(key)} or drop them (the {self.kind} plant would ignore "
+                        "them)"
                     )
-            if self.patches:
+            elif getattr(self, key) is not None:
                 raise JetracerError(
-                    "plant.patches apply to the mujoco plant: set plant.kind = 'mujoco' or "
-                    "drop them (the kinematic plant would ignore them)"
+                    f"plant.{key} applies to the {_plants(key)}: set plant.kind = "
+                    f"{key_owners(key)} or drop the key (the {self.kind} plant would ignore it)"
                 )
 
     @property

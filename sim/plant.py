@@ -56,9 +56,10 @@ class PlayedTrial:
 class World:
     """What a plant's world looks like, for drawing it (sim/recording): the car and the floor.
 
-    kind: "kinematic" (drawn as a box car of `wheelbase` x `track`) or "mujoco" (the car
-    built from the geoms of the MJCF at `model_path`). patches: floor rectangles with their
-    own friction (objects with x_min, x_max, y_min, y_max in m and friction, 1).
+    kind: the plant's kind (sim/robots); its entry's `world` says how it is drawn: a box car
+    of `wheelbase` x `track` ("box", the kinematic plant) or the car built from the geoms
+    of the MJCF at `model_path` ("mjcf", the MuJoCo car). patches: floor rectangles with
+    their own friction (objects with x_min, x_max, y_min, y_max in m and friction, 1).
     """
 
     kind: str

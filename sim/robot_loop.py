@@ -52,6 +52,7 @@ from ilc.memory import digest
 from ilc.trial import TrialData, tracking_error, trial_metrics
 from ilc.update import FeedforwardController, GainSchedule, LearningLaw, OpenLoop
 from sim.config import Scenario
+from sim.robots import robot
 from sim.rundir import TMP_SUFFIX
 from sim.schedule import Schedule, load_schedule, write_schedule
 from sim.vehicle import VehicleParams, steering_from_omega
@@ -63,6 +64,8 @@ STATE_VERSION = 2  # 2: the law's memory and a content hash (1 kept u_k only)
 # moves 13 cm, where a straight line between frames is still close to the arc (radius >=
 # 0.5 m: sagitta 0.13^2 / (8 * 0.5) = 4 mm).
 MAX_GAP = 0.3
+
+CAR = robot("mujoco")  # the file loop plays the MuJoCo car's (v, delta) schedule
 
 
 def first_open_loop_input(
@@ -161,12 +164,10 @@ def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) ->
 
 
 def limited_input(u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
-    """u (S, 2) [v, omega] within the limits, as sim.vehicle.apply_limits clips each sample
-    (the same arithmetic): what the plant applies of the learned input."""
-    u = np.asarray(u, float)
-    v = np.clip(u[:, 0], vehicle.v_min, vehicle.v_max)
-    w_lim = np.abs(v) * np.tan(vehicle.delta_max) / vehicle.wheelbase
-    return np.column_stack([v, np.clip(u[:, 1], -w_lim, w_lim)])
+    """u (S, 2) [v, omega] within the limits: the car's input map (sim.robots, the MuJoCo
+    car's entry; ilc.limits.project, the map the plants apply per sample): what the plant
+    applies of the learned input."""
+    return CAR.input_map(np.asarray(u, float)[:, :2], vehicle)
 
 
 def saturated_samples(u: np.ndarray, sched: Schedule, wheelbase: float) -> int:

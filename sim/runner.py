@@ -39,6 +39,7 @@ from sim.references import (
     time_grid,
     with_run_up,
 )
+from sim.robots import robot
 from sim.rundir import RunWriter
 from sim.vehicle import VehicleParams, steering_from_omega
 
@@ -63,9 +64,7 @@ class Prepared:
 
 def enforced_limits(s: Scenario) -> tuple[str, ...]:
     """Limits the plant applies (reference checks against the others are information)."""
-    if s.plant.kind == "mujoco":
-        return ("steering", "speed", "lateral_accel", "run_up_accel")
-    return ("steering", "speed") if s.plant.limits else ()
+    return robot(s.plant.kind).enforced_limits(bool(s.plant.limits))
 
 
 def run_id_of(s: Scenario) -> str:
@@ -86,7 +85,7 @@ def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
         build.design_friction(s),  # the worst of a friction_random draw
         enforced_limits(s),
         run_up=s.reference.run_up,
-        patches=tuple(s.plant.patches) if s.plant.kind == "mujoco" else (),
+        patches=tuple(s.plant.patches),  # () where the kind takes none (sim.params)
     )
     if not feas.feasible and not s.allow_infeasible:
         raise JetracerError(

@@ -20,9 +20,11 @@ from ilc.update import FeedforwardController
 from sim.experiment import run_trial
 from sim.params import PlantParams
 from sim.plant import Plant
+from sim.robots import BICYCLE_COLUMNS
 from sim.vehicle import ackermann_angles, omega_from_steering, steering_from_omega
 
-COLUMNS = ("t", "v", "delta", "delta_left", "delta_right", "wheel_speed")
+# the bicycle-steered robots' CSV (sim.robots.Robot.export of the kinematic and MuJoCo cars)
+COLUMNS = BICYCLE_COLUMNS
 #: slack on the vehicle limits in the export gate (the plant clips exactly at them; the
 #: (v, omega) -> delta round trip moves a clipped angle by ~1e-15 rad)
 LIMIT_SLACK = 1e-9

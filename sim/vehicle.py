@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc.fields import Bound, check_ranges, param
+from ilc.limits import clip
 
 G = 9.81  # m/s^2, standard gravity
 
@@ -108,11 +109,9 @@ def ackermann_angles(delta, wheelbase: float, track: float):
 
 
 def apply_limits(v: float, omega: float, vehicle: VehicleParams) -> tuple[float, float, bool]:
-    """Clip (v, omega) to the speed range and the steering limit |delta| <= delta_max.
+    """Clip (v, omega) to the speed range and the steering limit |delta| <= delta_max
+    (ilc.limits.clip with the car's limits): |omega| <= v tan(delta_max)/L.
 
-    Returns (v, omega, saturated). With the steering limit |omega| <= v tan(delta_max)/L.
+    Returns (v, omega, saturated).
     """
-    v_c = min(max(v, vehicle.v_min), vehicle.v_max)
-    w_lim = abs(v_c) * np.tan(vehicle.delta_max) / vehicle.wheelbase
-    w_c = min(max(omega, -w_lim), w_lim)
-    return v_c, w_c, (v_c != v) or (w_c != omega)
+    return clip(v, omega, vehicle.v_min, vehicle.v_max, vehicle.delta_max, vehicle.wheelbase)

@@ -12,10 +12,16 @@ imports under `if TYPE_CHECKING:` are for annotations only and left out.
   vehicle geometry, sim/vehicle.py, it may: the inputs figure draws delta from omega).
 - the subcommands scenarios/cmd_*.py do not import the dispatcher scenarios/cli.py.
 - no import cycle among the project's modules.
+- the robot registry (sim/robots) is the one place that knows the plant kinds: no source
+  file elsewhere compares a plant kind as a string, and each entry's factory is a plant
+  module's function (the registry names it as a string, so the scan above cannot see it).
 """
 
 import ast
+import importlib
 from pathlib import Path
+
+from sim.robots import ROBOTS
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("ilc", "sim", "scenarios")
@@ -92,7 +98,7 @@ def _offenders(importer_prefix: str, banned: tuple[str, ...]) -> list[str]:
 def test_the_scan_sees_the_imports():
     # The scan itself: known imports are found, lazy ones included, TYPE_CHECKING ones not.
     assert "ilc.update" in IMPORTS["ilc.laws"]
-    assert "sim.mujoco_plant" in IMPORTS["sim.build"]  # imported inside true_plant()
+    assert "sim.design_cache" in IMPORTS["sim.build"]  # imported inside gains()
     assert "sim.config" not in IMPORTS["sim.build"]  # under TYPE_CHECKING only
     assert len(MODULES) > 40
 
@@ -107,7 +113,7 @@ def test_sim_does_not_import_the_command_line():
 
 def test_plants_and_trial_loop_do_not_import_the_scenario_or_the_run():
     lower = (
-        "sim.params", "sim.vehicle", "sim.plant", "sim.channels", "sim.kinematic",
+        "sim.robots", "sim.params", "sim.vehicle", "sim.plant", "sim.channels", "sim.kinematic",
         "sim.mujoco_plant", "sim.tyre", "sim.measurement", "sim.experiment", "sim.check",
         "sim.references", "sim.feasibility", "sim.metrics", "sim.schedule",
     )  # fmt: skip
@@ -163,3 +169,66 @@ def test_no_import_cycle():
         if name not in state:
             visit(name, [])
     assert cycles == []
+
+
+def _kind_constant(node: ast.AST) -> bool:
+    """A plant kind written as a string literal, alone or in a tuple / list / set."""
+    if isinstance(node, ast.Constant):
+        return node.value in ROBOTS
+    if isinstance(node, ast.Tuple | ast.List | ast.Set):
+        return any(_kind_constant(e) for e in node.elts)
+    return False
+
+
+def _kind_comparisons(tree: ast.AST) -> list[int]:
+    """Lines of the comparisons that test a plant kind by its name: a kind's string
+    against anything (design.model's values "kinematic" | "lag" are not plant kinds and
+    are left out), or a `.kind` of a plant, its parameters or its world against anything
+    but the registry."""
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Compare):
+            continue
+        sides = [node.left, *node.comparators]
+        texts = [ast.unparse(n) for n in sides]
+        if any(t.endswith("model") for t in texts):
+            continue
+        plant_kind = any(
+            isinstance(n, ast.Attribute)
+            and n.attr == "kind"
+            and ast.unparse(n.value).split(".")[-1] in ("plant", "params", "world")
+            for n in sides
+        )
+        if any(_kind_constant(n) for n in sides) or (plant_kind and "ROBOTS" not in texts):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_the_kind_scan_sees_a_comparison():
+    # the scan itself on the forms the registry replaced (sim/check.py, sim/runner.py before)
+    src = (
+        'if world.kind not in ("kinematic", "mujoco"): pass\n'
+        'if s.plant.kind == "mujoco": pass\n'
+        "x = 1 if params.kind != other else 2\n"
+        'if dc.model == "kinematic": pass\n'  # design.model, not a plant kind
+        "if world.kind not in ROBOTS: pass\n"  # a registry lookup
+    )
+    assert _kind_comparisons(ast.parse(src)) == [1, 2, 3]
+
+
+def test_the_plant_kind_is_compared_nowhere_outside_the_registry():
+    bad = [
+        f"{path.relative_to(ROOT)}:{line}"
+        for name, path in MODULES.items()
+        if not (name == "sim.robots" or name.startswith("sim.robots."))
+        for line in _kind_comparisons(ast.parse(path.read_text()))
+    ]
+    assert bad == []
+
+
+def test_registry_factories_are_plant_modules_below_the_run():
+    for robot in ROBOTS.values():
+        module, _, function = robot.factory.partition(":")
+        assert module in MODULES, robot.factory
+        assert callable(getattr(importlib.import_module(module), function)), robot.factory
+        assert _offenders(module, ("sim.config", "sim.build", "sim.runner", "scenarios")) == []

@@ -100,6 +100,39 @@ def test_apply_limits():
     assert steering_from_omega(v, w, veh.wheelbase) == pytest.approx(veh.delta_max, rel=1e-12)
 
 
+def test_the_limit_map_is_one_map_in_three_forms():
+    # ilc.limits: the per-sample clip (the plants), the whole-trial projection (learning
+    # option P, the file loop) and the MuJoCo car's "left unchanged" test are one map: on
+    # a grid of speeds across [v_min, v_max] and yaw rates across the steering bound
+    # v tan(30 deg) / L (both edges exactly included) they give the same bits.
+    from ilc.limits import clip, inside, project
+
+    veh = VehicleParams()
+    lim = (veh.v_min, veh.v_max, veh.delta_max, veh.wheelbase)
+    v = np.r_[-0.5, 0.0, 1e-4, 0.7, veh.v_max, 3.0]
+    w_edge = 0.7 * np.tan(veh.delta_max) / veh.wheelbase
+    w = np.r_[-100.0, -w_edge, 0.0, 1.0, w_edge, 100.0, np.nan]
+    u = np.array([(a, b) for a in v for b in w])
+    rows = [clip(float(a), float(b), *lim) for a, b in u]
+    projected = project(u, *lim)
+    np.testing.assert_array_equal(projected, np.array([r[:2] for r in rows], float))
+    tan_max = float(np.tan(veh.delta_max))
+    unchanged = inside(u[:, 0], u[:, 1], veh.v_min, veh.v_max, tan_max, veh.wheelbase)
+    scalar = [
+        inside(float(a), float(b), veh.v_min, veh.v_max, tan_max, veh.wheelbase) for a, b in u
+    ]
+    np.testing.assert_array_equal(unchanged, scalar)
+    # unchanged exactly where clip saturates nothing (NaN rows: clip passes NaN through
+    # unsaturated, inside says no: the plants fail a non-finite input before either)
+    finite = np.isfinite(u[:, 1])
+    np.testing.assert_array_equal(
+        unchanged[finite], [not r[2] for r, f in zip(rows, finite, strict=True) if f]
+    )
+    # by hand: v = -0.5 and 3 leave [0, 2.5]; v = 0 and 1e-4 keep only w = 0 (w_lim 0 and
+    # 3.8e-4 rad/s); v = 0.7 and 2.5 keep -w_edge, 0, 1, w_edge (w_lim 2.69 and 9.6)
+    assert unchanged.sum() == 1 + 1 + 4 + 4
+
+
 def test_vehicle_params_reject_bad_values():
     with pytest.raises(JetracerError, match="wheelbase"):
         VehicleParams(wheelbase=0.0)

@@ -21,6 +21,7 @@ from ilc.errors import JetracerError
 from ilc.trial import TrialData
 from sim.channels import WHEELS
 from sim.plant import World
+from sim.robots import ROBOTS
 from sim.vehicle import ackermann_angles
 
 
@@ -267,7 +268,7 @@ def _wheel_size(m: Any, geoms: Sequence[int]) -> tuple[float, float]:
 
 def car_geometry(world: World) -> CarGeometry:
     """The car of a plant's world: from the MJCF when it has one, else the box car."""
-    if world.kind == "mujoco" and world.model_path is not None:
+    if ROBOTS[world.kind].world == "mjcf" and world.model_path is not None:
         return mjcf_car(world.model_path, world.model)
     return box_car(world.wheelbase, world.track)
 

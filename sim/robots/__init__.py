@@ -1,0 +1,229 @@
+"""The robot registry: every kind of plant the rig runs, declared once.
+
+A scenario names its robot by `plant.kind`; everything that differs between robots is read
+from that kind's `Robot` entry here, never from the kind's name: which [plant] keys and
+scenario sections apply (the [plant] table is in effect a union tagged by kind: a key of
+another kind is refused with one line), the default control period, the limits it enforces,
+how a plant is made, its per-step channels, how the recording draws it and the columns
+`export` writes. Outside this package the kind is a key into `ROBOTS`, compared nowhere
+(tests/test_architecture.py greps for it).
+
+Kinds today (the user-visible names of the scenario files, unchanged):
+
+    kinematic  the paper's eq. (23): the unicycle (plant.limits = false, the default) or,
+               with plant.limits = true, the kinematic bicycle (the car's steering and speed
+               limits, ilc.limits); RK45 or the held input. One kind, two robots of the
+               paper's class: the bicycle is the unicycle behind the car's input-limit map.
+    mujoco     the MuJoCo JetRacer (sim/mujoco_plant.py, sim/models/jetracer.xml): full
+               dynamics, always within the car's limits.
+
+A new robot is one folder (its model file, plant module and parameters; e.g.
+sim/robots/<name>/) plus one `register(Robot(...))` entry below. The entry holds data and
+names its factory as "module:function" (imported when a plant is made: reading a scenario
+loads no MuJoCo, and sim.params, which reads this registry, stays below the plants).
+
+No MuJoCo and no plant module is imported here.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ilc.errors import JetracerError
+
+if TYPE_CHECKING:
+    from sim.plant import Plant
+
+# export's CSV of a bicycle-steered robot: time, speed, bicycle angle, the Ackermann wheel
+# angles (eq. 21) and the rear wheel speed v / r (sim/schedule.py writes it)
+BICYCLE_COLUMNS = ("t", "v", "delta", "delta_left", "delta_right", "wheel_speed")
+# the limits checks of a reference (sim/feasibility.py) a robot can enforce
+LIMIT_CHECKS = ("steering", "speed", "lateral_accel", "run_up_accel")
+# the [plant] keys every kind takes; the others belong to the kinds that declare them
+COMMON_KEYS = (
+    "kind", "control_period", "integrator", "limits", "friction", "start", "rtol", "atol",
+    "max_step",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Robot:
+    """One kind of robot, as the rest of the rig sees it.
+
+    kind: plant.kind, the scenario's name for it (also the run id's and summary.json's).
+    summary: one line for `--help` and the docs.
+    factory: "module:function", function(scenario, params) -> Plant: the plant of a
+        resolved scenario (sim.config.Scenario) with its [plant] made ready by sim.build
+        (params: sim.params.PlantParams, model path resolved, friction draws made).
+    control_period: s, plant.control_period when not given.
+    keys: the [plant] keys that apply to this kind besides COMMON_KEYS; a key of another
+        kind set in a scenario is refused.
+    sections: the scenario sections that apply to this kind only ("tyre", "payload").
+    limits: "optional" (plant.limits, default false) or "always" (plant.limits = false is
+        refused, with `limits_why`).
+    enforced: the reference checks (LIMIT_CHECKS) the plant enforces with its limits on;
+        the others are information (sim/feasibility.py).
+    integrators: plant.integrator values it runs; the first is the default, and a kind with
+        one integrator takes it whatever the key says.
+    channels: the extras keys its plant reports per step (registered in sim/channels.py).
+    world: how the recording draws it (sim/recording/car.py): "box" (a box car of wheelbase
+        x track) or "mjcf" (the geoms of its model file, World.model_path).
+    export: the CSV columns `export` writes for a run on it.
+    input_map: the map from the learner's input (v, omega) to what the robot executes of
+        it, whole trials at once: (u (S, 2), vehicle) -> u (S, 2) within its limits (the
+        bicycle: ilc.limits.project with sim.vehicle.VehicleParams' limits; the plants
+        apply the same map per sample, ilc.limits.clip). The robot's own commands follow
+        from it (the car: bicycle angle eq. 25, Ackermann eq. 21, wheel speed v / r).
+    dynamics: whether it is a full-dynamics (MuJoCo) plant: a replay protocol's target
+        (the kinematic plant learns offline, this one plays the schedule).
+    fitted: whether it is the car `fit-car` and `robustness` work on (its plant.car keys,
+        sim.params.CarParams).
+    design_model: what design.model = "auto" means on it ("kinematic" | "lag").
+    in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
+        protocols learn on the kinematic learner with dlrp).
+    """
+
+    kind: str
+    summary: str
+    factory: str
+    control_period: float
+    keys: tuple[str, ...] = ()
+    sections: tuple[str, ...] = ()
+    limits: str = "optional"
+    limits_why: str = ""
+    enforced: tuple[str, ...] = ("steering", "speed")
+    integrators: tuple[str, ...] = ("fixed",)
+    channels: tuple[str, ...] = ()
+    world: str = "box"
+    export: tuple[str, ...] = BICYCLE_COLUMNS
+    input_map: Callable[[Any, Any], Any] | None = None
+    dynamics: bool = False
+    fitted: bool = False
+    design_model: str = "kinematic"
+    in_loop_law: str = "dlrp"
+
+    def __post_init__(self) -> None:
+        if self.limits not in ("optional", "always"):
+            raise ValueError(f"Robot {self.kind}: limits must be optional or always")
+        if self.world not in ("box", "mjcf"):
+            raise ValueError(f"Robot {self.kind}: world must be box or mjcf")
+        if not set(self.enforced) <= set(LIMIT_CHECKS):
+            raise ValueError(f"Robot {self.kind}: enforced must be among {LIMIT_CHECKS}")
+
+    def make(self, scenario: Any, params: Any) -> Plant:
+        """The plant of `scenario` with the [plant] parameters `params` (`factory`)."""
+        module, _, name = self.factory.partition(":")
+        return getattr(importlib.import_module(module), name)(scenario, params)
+
+    def enforced_limits(self, limits: bool) -> tuple[str, ...]:
+        """The reference checks the plant enforces with plant.limits = `limits`."""
+        return self.enforced if limits else ()
+
+
+ROBOTS: dict[str, Robot] = {}
+
+
+def register(robot: Robot) -> Robot:
+    """Add `robot` to ROBOTS (its kind must be new)."""
+    if robot.kind in ROBOTS:
+        raise ValueError(f"robot kind {robot.kind!r} is registered twice")
+    ROBOTS[robot.kind] = robot
+    return robot
+
+
+def robot(kind: str) -> Robot:
+    """The entry of plant.kind `kind`; an unknown kind is the user's error."""
+    try:
+        return ROBOTS[kind]
+    except KeyError:
+        raise JetracerError(
+            f"plant.kind {kind!r} is unknown; use one of {', '.join(ROBOTS)}"
+        ) from None
+
+
+def kinds() -> tuple[str, ...]:
+    """Every registered plant.kind, in registration order (the CLI's --plant choices)."""
+    return tuple(ROBOTS)
+
+
+def kinds_where(test: Callable[[Robot], bool], *, quote: bool = True) -> str:
+    """The kinds whose entry passes `test`, as a message names them: 'a' or 'b' (quote
+    False: a or b)."""
+    q = "'" if quote else ""
+    return " or ".join(f"{q}{r.kind}{q}" for r in ROBOTS.values() if test(r))
+
+
+def key_owners(key: str, *, quote: bool = True) -> str:
+    """The kinds a kind-specific [plant] key applies to, as a message names them."""
+    return kinds_where(lambda r: key in r.keys, quote=quote)
+
+
+def section_owners(section: str, *, quote: bool = True) -> str:
+    """The kinds a scenario section of some kinds only (Robot.sections) applies to."""
+    return kinds_where(lambda r: section in r.sections, quote=quote)
+
+
+def _bicycle_input(u: Any, vehicle: Any) -> Any:
+    """The bicycle's input map (Robot.input_map): ilc.limits.project with the car's limits
+    (imported here: reading the registry loads no numpy)."""
+    from ilc.limits import project
+
+    return project(u, vehicle.v_min, vehicle.v_max, vehicle.delta_max, vehicle.wheelbase)
+
+
+register(
+    Robot(
+        kind="kinematic",
+        summary="the paper's kinematic model (eq. 23): unicycle, or bicycle with plant.limits",
+        factory="sim.kinematic:make",
+        # s, the paper's simulation grid
+        control_period=0.02,
+        limits="optional",
+        enforced=("steering", "speed"),
+        integrators=("rk45", "fixed"),
+        channels=("delta",),
+        world="box",
+        input_map=_bicycle_input,
+        design_model="kinematic",
+        in_loop_law="dlrp",
+    )
+)
+
+register(
+    Robot(
+        kind="mujoco",
+        summary="the MuJoCo JetRacer (sim/models/jetracer.xml): full dynamics, Ackermann",
+        factory="sim.mujoco_plant:make",
+        # s, the robot's control loop (the paper's Sec. 6), which the MuJoCo car reproduces
+        control_period=0.06,
+        keys=("friction_per_trial", "friction_random", "model", "patches", "car"),
+        sections=("tyre", "payload"),
+        limits="always",
+        limits_why="the car steers at most steering_limit_deg",
+        enforced=("steering", "speed", "lateral_accel", "run_up_accel"),
+        integrators=("fixed",),
+        # the extras every step reports (units, shapes and meaning: sim/channels.py)
+        channels=(
+            "delta",
+            "delta_cmd_left",
+            "delta_cmd_right",
+            "delta_left",
+            "delta_right",
+            "wheel_speed",
+            "sideslip",
+            "sideslip_kinematic",
+            "slip_angle",
+            "slip_ratio",
+            "normal_force",
+        ),
+        world="mjcf",
+        input_map=_bicycle_input,
+        dynamics=True,
+        fitted=True,
+        design_model="lag",
+        in_loop_law="noilc_box",
+    )
+)
