@@ -1,14 +1,15 @@
-"""Baseline learning laws a user would pick instead of the paper's DLRP law, and a factory.
+"""Baseline learning laws a user would pick instead of the paper's DLRP law, the table of
+every law and the one factory that reads it.
 
-Every law implements `ilc.update.LearningLaw` (a `name` and `controller(prev, reference)`):
-
-- "p", "pd": Arimoto-type ILC with learning matrices in the reference heading frame and
-  an optional current-trial feedback like the paper's K1 (`ArimotoLaw`).
-- "noilc": norm-optimal ILC on the lifted linearisation of eq. (23) (`NormOptimalLaw`),
-  closed form or, with input limits, a QP.
-- "feedback": no learning: pure pursuit with the reference speed (`PurePursuitLaw`), the
-  floor a user gets without ILC.
-- "dlrp": the paper's law (`ilc.update.DLRPLaw`), built here so one factory serves all.
+Every law implements `ilc.update.LearningLaw` (a `name` and `controller(prev, reference)`).
+This module holds Arimoto-type ILC with learning matrices in the reference heading frame
+and an optional current-trial feedback like the paper's K1 (`ArimotoLaw`), norm-optimal
+ILC on the lifted linearisation of eq. (23) (`NormOptimalLaw`: closed form or, with input
+limits, a QP) and pure pursuit with the reference speed, the floor a user gets without ILC
+(`PurePursuitLaw`). `LAWS` declares each law once (name, options dataclass, learning
+models, builder, what a run makes for it, the paper's `ilc.update.DLRPLaw` among them);
+`make_law` builds any of them, and the law list, `LAW_OPTIONS` and `LAW_MODELS` are read
+from it.
 
 All laws work on the uniform trial grid t_j = j dt, j = 0..S-1, with the conventions of
 the package docstring. ilc/ does not import sim/: the factory takes any reference with
@@ -19,7 +20,7 @@ the package docstring. ilc/ does not import sim/: the factory takes any referenc
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
@@ -489,17 +490,6 @@ class PurePursuitLaw(LawBase):
 # ---------------------------------------------------------------------------------------
 # Options of each law (the scenario's [ilc.options], typed by ilc.law) and the one factory
 
-# The learning model each law can use (ilc.model; the first is the default): the paper's
-# LPV unicycle, the kinematic bicycle in the car's (v, delta), or the bicycle behind the
-# car's identified lags (ilc.lag). "none": a model-free law.
-LAW_MODELS: dict[str, tuple[str, ...]] = {
-    "dlrp": ("unicycle",),
-    "p": ("none",),
-    "pd": ("none",),
-    "noilc": ("unicycle", "bicycle", "lag"),
-    "noilc_box": ("lag", "bicycle"),
-    "feedback": ("none",),
-}
 _LAG_KEYS = ("tau_v", "delay_v", "tau_delta", "yaw_gain")
 Matrix = tuple[tuple[float, ...], ...]  # a 2x3 matrix as TOML writes it: [[..], [..]]
 
@@ -717,18 +707,6 @@ class FeedbackOptions:
             object.__setattr__(self, key, _number("feedback", key, getattr(self, key)))
 
 
-# The options dataclass of each law: the one typed route from [ilc.options] to a law.
-LAW_OPTIONS: dict[str, type] = {
-    "dlrp": LearningOptions,
-    "p": POptions,
-    "pd": PDOptions,
-    "noilc": NOILCOptions,
-    "noilc_box": NoilcBoxOptions,
-    "feedback": FeedbackOptions,
-}
-LAW_NAMES = tuple(LAW_OPTIONS)
-
-
 def _matrix(name: str, key: str, value: Any) -> np.ndarray:
     try:
         M = np.asarray(value, float)
@@ -856,6 +834,204 @@ def law_options(name: str, options: Any = None) -> Any:
     return cls(**opts)
 
 
+@dataclass(frozen=True)
+class LawRequest:
+    """What `make_law` was given, the law's options and learning model resolved: the one
+    argument of every law's builder (`LawEntry.build`)."""
+
+    name: str
+    options: Any  # the law's options dataclass (LawEntry.options)
+    reference: ReferenceLike
+    vehicle: VehicleLike
+    dt: float  # s
+    model: str  # the learning model (one of LawEntry.models)
+    schedule: GainSchedule | None  # K1, K2 per heading sector (LawEntry.gains)
+    schedule_on: str
+    first_input: np.ndarray | None  # (S, 2) u_1
+    start_window: float  # s
+    start_speed: float  # m/s
+    friction: float  # the floor's nominal mu
+
+
+@dataclass(frozen=True)
+class LawEntry:
+    """One learning law, declared once: its name (ilc.law), what it is in a few words (the
+    scenario key table and docs/laws.md read it), its options dataclass ([ilc.options]),
+    the learning models it can use (ilc.model: the paper's LPV unicycle, the kinematic
+    bicycle in the car's (v, delta), the bicycle behind the car's identified lags,
+    ilc.lag; "none": a model-free law; the first is the default), its builder, and what a
+    run must make for it beside the reference and the car."""
+
+    name: str
+    what: str
+    options: type
+    models: tuple[str, ...]
+    build: Callable[[LawRequest], LearningLaw]
+    cls: str  # the law's class (where its equations are), for the docs
+    gains: bool = False  # takes the heading-sector gains K1, K2 (the LMI design or the paper's)
+    camera: bool = False  # takes the camera's model and the Q-filter its noise asks for
+    lifted: bool = False  # learns on a dense lifted model of the whole trial (sim.bounds)
+
+
+def _build_dlrp(req: LawRequest) -> LearningLaw:
+    on = _choice(req.name, "schedule_on", req.schedule_on, ("measured", "reference"))
+    opts = req.options
+    if opts.start_window is None:
+        opts = dataclasses.replace(opts, start_window=float(req.start_window))
+    return DLRPLaw(
+        req.schedule,  # type: ignore[arg-type]  (make_law refuses a law with gains and none)
+        schedule_on=on,  # type: ignore[arg-type]
+        options=opts,
+        first_input=req.first_input,
+        vehicle=req.vehicle if opts.project_inputs else None,
+    )
+
+
+def _build_arimoto(req: LawRequest) -> LearningLaw:
+    opts = req.options
+    gd = opts.gamma_d if req.name == "pd" else _ZERO23
+    return ArimotoLaw(
+        np.array(opts.gamma_p),
+        np.array(gd),
+        np.array(opts.feedback),
+        frame=opts.frame,  # type: ignore[arg-type]
+        lead=opts.lead,
+        name=req.name,
+    )
+
+
+def _kappa_max(vehicle: VehicleLike) -> float:
+    """The largest path curvature tan(delta_max) / L (1/m)."""
+    return float(np.tan(vehicle.delta_max) / vehicle.wheelbase)
+
+
+def _build_noilc(req: LawRequest) -> LearningLaw:
+    from ilc.noilc import vehicle_polytope
+
+    opts, vehicle = req.options, req.vehicle
+    kw: dict[str, Any] = {}
+    if req.model != "unicycle":
+        lag, identify = _lag_model(req.name, req.model, opts, vehicle.wheelbase)
+        if opts.linearize == "previous":
+            raise JetracerError(
+                "[ilc] law 'noilc' with model 'bicycle' or 'lag' linearises along the "
+                "reference; drop linearize = 'previous'"
+            )
+        kw.update(lag=lag, identify=identify, model_name=req.model, start_speed=req.start_speed)
+    elif opts.identify is not None or any(getattr(opts, k) is not None for k in _LAG_KEYS):
+        raise JetracerError(
+            "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
+        )
+    return NormOptimalLaw(
+        np.asarray(req.reference.state, float),
+        np.asarray(req.reference.inputs, float),
+        req.dt,
+        q=np.array(opts.q),
+        r=np.array(opts.r),
+        s=np.array(opts.s),
+        linearize=opts.linearize,  # type: ignore[arg-type]
+        limits=vehicle_polytope(vehicle.v_min, vehicle.v_max, _kappa_max(vehicle))
+        if opts.limits
+        else None,
+        solver=opts.solver,
+        **kw,
+    )
+
+
+def _build_noilc_box(req: LawRequest) -> LearningLaw:
+    from ilc.model_ilc import BoxNOILCLaw, Safeguards
+
+    opts, vehicle = req.options, req.vehicle
+    lag, identify = _lag_model(req.name, req.model, opts, vehicle.wheelbase)
+    sg = {"launch_accel": 0.5 * req.friction * GRAVITY}
+    for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
+        if getattr(opts, key) is not None:
+            sg[key] = getattr(opts, key)
+    weights = {"q_theta": vehicle.wheelbase**2 if opts.q_theta is None else opts.q_theta}
+    if opts.r_scale is not None:
+        weights["r_scale"] = opts.r_scale
+    inputs = np.asarray(req.reference.inputs, float)
+    return BoxNOILCLaw(
+        np.asarray(req.reference.time, float),
+        np.asarray(req.reference.state, float),
+        inputs[:, 0],
+        inputs[:, 1],
+        lag,
+        vehicle.v_min,
+        vehicle.v_max,
+        vehicle.delta_max,
+        identify=identify,
+        model_name=req.model,
+        safeguards=Safeguards(**{k: float(v) for k, v in sg.items()}),
+        start_speed=req.start_speed,
+        **weights,
+    )
+
+
+def _build_feedback(req: LawRequest) -> LearningLaw:
+    opts = req.options
+    speed = np.asarray(req.reference.inputs, float)[:, 0]
+    return PurePursuitLaw(
+        speed,
+        req.dt,
+        _kappa_max(req.vehicle),
+        lookahead_min=opts.lookahead_min,
+        lookahead_time=opts.lookahead_time,
+        search_window=opts.search_window,
+    )
+
+
+# Every law, once; the law list, its options and models below are read from here.
+LAWS: dict[str, LawEntry] = {
+    e.name: e
+    for e in (
+        LawEntry(
+            "dlrp",
+            "the paper's",
+            LearningOptions,
+            ("unicycle",),
+            _build_dlrp,
+            "ilc.update.DLRPLaw",
+            gains=True,
+            camera=True,
+        ),
+        LawEntry("p", "P-type", POptions, ("none",), _build_arimoto, "ilc.laws.ArimotoLaw"),
+        LawEntry("pd", "PD-type", PDOptions, ("none",), _build_arimoto, "ilc.laws.ArimotoLaw"),
+        LawEntry(
+            "noilc",
+            "norm-optimal",
+            NOILCOptions,
+            ("unicycle", "bicycle", "lag"),
+            _build_noilc,
+            "ilc.laws.NormOptimalLaw",
+            lifted=True,
+        ),
+        LawEntry(
+            "noilc_box",
+            "norm-optimal in (v, delta) with the limits as a box and safeguards",
+            NoilcBoxOptions,
+            ("lag", "bicycle"),
+            _build_noilc_box,
+            "ilc.model_ilc.BoxNOILCLaw",
+            lifted=True,
+        ),
+        LawEntry(
+            "feedback",
+            "pure pursuit, no learning",
+            FeedbackOptions,
+            ("none",),
+            _build_feedback,
+            "ilc.laws.PurePursuitLaw",
+        ),
+    )
+}
+LAW_NAMES = tuple(LAWS)
+# The options dataclass of each law: the one typed route from [ilc.options] to a law.
+LAW_OPTIONS: dict[str, type] = {name: e.options for name, e in LAWS.items()}
+# The learning models each law can use (ilc.model; the first is the default).
+LAW_MODELS: dict[str, tuple[str, ...]] = {name: e.models for name, e in LAWS.items()}
+
+
 def make_law(
     name: str,
     *,
@@ -871,111 +1047,34 @@ def make_law(
     start_speed: float = 0.0,
     friction: float = 1.0,
 ) -> LearningLaw:
-    """The one law factory: law `name` (LAW_NAMES) for one reference on the trial grid of
+    """The one law factory: law `name` (LAWS) for one reference on the trial grid of
     period dt (s), with its options (`law_options`: the law's options dataclass, a mapping
-    of its keys or None). "dlrp" needs `schedule` (K1, K2), takes `schedule_on` (which
-    heading selects the sector) and `first_input` u_1 (S, 2), which forgetting pulls
-    towards; `start_window` (s) the rectified start the design asks for, used where the
-    options leave it None. model: the learning model of the model-based laws
-    (`LAW_MODELS`, default the first); start_speed (m/s): the car's speed at t = 0 (0 from
-    rest); friction: the floor's nominal mu, which sizes the launch cap of "noilc_box".
-    Bad names, keys and values raise JetracerError naming them."""
+    of its keys or None). A law with gains ("dlrp") needs `schedule` (K1, K2), takes
+    `schedule_on` (which heading selects the sector) and `first_input` u_1 (S, 2), which
+    forgetting pulls towards; `start_window` (s) the rectified start the design asks for,
+    used where the options leave it None. model: the learning model of the model-based
+    laws (`LAW_MODELS`, default the first); start_speed (m/s): the car's speed at t = 0 (0
+    from rest); friction: the floor's nominal mu, which sizes the launch cap of
+    "noilc_box". Bad names, keys and values raise JetracerError naming them."""
     opts = law_options(name, options)
     _check_grid(reference, dt)
     model = law_model(name, model)
-
-    if name == "dlrp":
-        if schedule is None:
-            raise JetracerError("[ilc] law 'dlrp' needs a gain schedule (K1, K2); none given")
-        on = _choice(name, "schedule_on", schedule_on, ("measured", "reference"))
-        if opts.start_window is None:
-            opts = dataclasses.replace(opts, start_window=float(start_window))
-        return DLRPLaw(
-            schedule,
-            schedule_on=on,  # type: ignore[arg-type]
-            options=opts,
-            first_input=first_input,
-            vehicle=vehicle if opts.project_inputs else None,
-        )
-
-    if name in ("p", "pd"):
-        gd = opts.gamma_d if name == "pd" else _ZERO23
-        return ArimotoLaw(
-            np.array(opts.gamma_p),
-            np.array(gd),
-            np.array(opts.feedback),
-            frame=opts.frame,  # type: ignore[arg-type]
-            lead=opts.lead,
+    entry = LAWS[name]
+    if entry.gains and schedule is None:
+        raise JetracerError(f"[ilc] law '{name}' needs a gain schedule (K1, K2); none given")
+    return entry.build(
+        LawRequest(
             name=name,
-        )
-
-    kappa_max = float(np.tan(vehicle.delta_max) / vehicle.wheelbase)
-    if name == "noilc":
-        from ilc.noilc import vehicle_polytope
-
-        kw: dict[str, Any] = {}
-        if model != "unicycle":
-            lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
-            if opts.linearize == "previous":
-                raise JetracerError(
-                    "[ilc] law 'noilc' with model 'bicycle' or 'lag' linearises along the "
-                    "reference; drop linearize = 'previous'"
-                )
-            kw.update(lag=lag, identify=identify, model_name=model, start_speed=start_speed)
-        elif opts.identify is not None or any(getattr(opts, k) is not None for k in _LAG_KEYS):
-            raise JetracerError(
-                "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
-            )
-        return NormOptimalLaw(
-            np.asarray(reference.state, float),
-            np.asarray(reference.inputs, float),
-            dt,
-            q=np.array(opts.q),
-            r=np.array(opts.r),
-            s=np.array(opts.s),
-            linearize=opts.linearize,  # type: ignore[arg-type]
-            limits=vehicle_polytope(vehicle.v_min, vehicle.v_max, kappa_max)
-            if opts.limits
-            else None,
-            solver=opts.solver,
-            **kw,
-        )
-
-    if name == "noilc_box":
-        from ilc.model_ilc import BoxNOILCLaw, Safeguards
-
-        lag, identify = _lag_model(name, model, opts, vehicle.wheelbase)
-        sg = {"launch_accel": 0.5 * friction * GRAVITY}
-        for key in ("launch_time", "launch_accel", "reject_ratio", "min_step"):
-            if getattr(opts, key) is not None:
-                sg[key] = getattr(opts, key)
-        weights = {"q_theta": vehicle.wheelbase**2 if opts.q_theta is None else opts.q_theta}
-        if opts.r_scale is not None:
-            weights["r_scale"] = opts.r_scale
-        inputs = np.asarray(reference.inputs, float)
-        return BoxNOILCLaw(
-            np.asarray(reference.time, float),
-            np.asarray(reference.state, float),
-            inputs[:, 0],
-            inputs[:, 1],
-            lag,
-            vehicle.v_min,
-            vehicle.v_max,
-            vehicle.delta_max,
-            identify=identify,
-            model_name=model,
-            safeguards=Safeguards(**{k: float(v) for k, v in sg.items()}),
+            options=opts,
+            reference=reference,
+            vehicle=vehicle,
+            dt=dt,
+            model=model,
+            schedule=schedule,
+            schedule_on=schedule_on,
+            first_input=first_input,
+            start_window=start_window,
             start_speed=start_speed,
-            **weights,
+            friction=friction,
         )
-
-    # name == "feedback"
-    speed = np.asarray(reference.inputs, float)[:, 0]
-    return PurePursuitLaw(
-        speed,
-        dt,
-        kappa_max,
-        lookahead_min=opts.lookahead_min,
-        lookahead_time=opts.lookahead_time,
-        search_window=opts.search_window,
     )

@@ -12,6 +12,7 @@ import math
 import re
 
 from ilc.errors import JetracerError
+from ilc.laws import LAWS
 
 #: longest run or sweep name (a directory name on every file system, with room for suffixes)
 NAME_MAX = 100
@@ -30,8 +31,8 @@ MAX_SWEEP_RUNS = 10_000
 #: work as N^3, so 3000 samples is about 1.3 GB and 20 s (an hour on the MuJoCo car's 60 ms
 #: loop asked numpy for 161 GiB)
 MAX_LIFTED_SAMPLES = 3000
-#: the laws that learn on a lifted model (ilc.laws: NormOptimalLaw, BoxNOILCLaw)
-LIFTED_LAWS = ("noilc", "noilc_box")
+#: the laws that learn on a lifted model (ilc.laws.LAWS, LawEntry.lifted)
+LIFTED_LAWS = tuple(name for name, law in LAWS.items() if law.lifted)
 
 
 def check_name(name: object, what: str = "name") -> str:

@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ilc.laws import make_law
+from ilc.laws import LAWS, make_law
 from ilc.options import CameraModel, camera_q_cutoff
-from ilc.update import DLRPLaw, GainSchedule, LearningLaw
+from ilc.update import GainSchedule, LearningLaw
 from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
@@ -211,7 +211,7 @@ def law(
     description of its gains (the LMI design or the paper's, with certificates)."""
     ilc = scenario.ilc
     schedule, design = None, {"source": f"law '{ilc.law}' (no LMI design)"}
-    if ilc.law == "dlrp":
+    if LAWS[ilc.law].gains:
         schedule, design = gains(scenario, samples, cache=cache)
     built = make_law(
         ilc.law,
@@ -227,7 +227,7 @@ def law(
         start_speed=float(samples.speed[0]) if scenario.plant.start == "rolling" else 0.0,
         friction=design_friction(scenario),
     )
-    if scenario.measurement.enabled and isinstance(built, DLRPLaw):
+    if scenario.measurement.enabled and LAWS[ilc.law].camera:  # the law is a DLRPLaw
         # the camera's model, and the Q-filter its noise and frame period ask for
         # (ilc/options.py eq. C) unless [ilc.options] sets one
         camera = camera_model(scenario)

@@ -29,7 +29,7 @@ from ilc.errors import JetracerError
 from ilc.fields import LONGEST_TRIAL, Bound, check_bound
 from ilc.fields import param as _f
 from ilc.identify import MIN_N
-from ilc.laws import LAW_NAMES, LAW_OPTIONS, law_model, law_options
+from ilc.laws import LAW_NAMES, LAW_OPTIONS, LAWS, law_model, law_options
 from ilc.options import LearningOptions
 from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR, make_partition
 from sim import bounds, scenario_files
@@ -128,10 +128,10 @@ class ILCConfig:
     law: str | None = _f(
         None,
         "",
-        "learning law: dlrp (the paper's) | p | pd | noilc (norm-optimal) | noilc_box "
-        "(norm-optimal in (v, delta) with the limits as a box and safeguards) | feedback (pure "
-        "pursuit, no learning). Default: noilc_box on the mujoco plant in the loop (trial 1 "
-        "plays the model's own commands), else dlrp",
+        "learning law: "
+        + " | ".join(f"{name} ({law.what})" for name, law in LAWS.items())
+        + ". Default: noilc_box on the mujoco plant in the loop (trial 1 plays the model's own "
+        "commands), else dlrp",
     )
     model: str | None = _f(
         None,
@@ -572,7 +572,7 @@ def resolve(s: Scenario) -> Scenario:
         ilc = rep(ilc, vertices_per_sector=4 if ilc.sectors == 1 else 1)
     if ilc.vertices_per_sector is not None and ilc.vertices_per_sector < 1:
         raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
-    if ilc.law == "dlrp":  # its heading sectors, checked before any LMI is solved
+    if LAWS[ilc.law].gains:  # its heading sectors, checked before any LMI is solved
         angles = list(ilc.vertex_angles) if ilc.vertex_angles else None
         make_partition(ilc.sectors, ilc.vertices_per_sector if angles is None else None, angles)
 
@@ -621,7 +621,7 @@ def resolve(s: Scenario) -> Scenario:
     _check_measurement(s.measurement, plant)
     _check_tyre_payload(s.tyre, s.payload, plant)
     design = _resolve_design(s.design, plant)
-    if ilc.law == "dlrp" and ilc.gains == "designed" and design.model == "lag":
+    if LAWS[ilc.law].gains and ilc.gains == "designed" and design.model == "lag":
         slowest = max(design.tau_v[1] + design.delay_v[1], design.tau_delta[1])
         bounds.check_lag_samples("design", slowest, design.delay_v[1], plant.control_period)
     return rep(s, reference=ref, initial_input=init, ilc=ilc, design=design)
