@@ -189,8 +189,9 @@ def design_gains(
     lag: LagRange | None = None,
 ) -> Design:
     """Design switched gains: the circle split into `n_sectors` equal heading sectors, each
-    a polytope of `vertices_per_sector` evenly placed vertices (default 1, the centre) or of
-    the given `vertex_angles` (rad, in [0, 2pi), at least one per sector).
+    a polytope of `vertices_per_sector` evenly placed vertices (default 4 for one sector,
+    the paper's single polytope, else 1, the centre: ilc.sectors.default_vertices_per_sector)
+    or of the given `vertex_angles` (rad, in [0, 2pi), at least one per sector).
 
     lemma: 2 (eq. 17-18) or 3 (slack form, ilc.lmi docstring). solver: cvxpy solver name,
     default Clarabel with SCS as fallback. certify=False skips the sector certificates.

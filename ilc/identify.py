@@ -287,7 +287,7 @@ def _stderr_hac(
     return out
 
 
-MIN_N = 8  # samples of one trial the fit needs at least (sim.config checks it up front)
+MIN_N = 8  # samples of one trial the fit needs at least (ilc.laws.check_lag_options: up front)
 
 
 def _finite_start(

@@ -780,14 +780,34 @@ def law_model(name: str, model: str | None) -> str:
     return model
 
 
-def _lag_model(name: str, model: str, opts: Any, wheelbase: float):
-    """(LagModel, identify) of a model-based law: "bicycle" is the kinematic LagModel;
-    "lag" takes tau_v, delay_v, tau_delta, yaw_gain from the options when given, else it is
-    identified from trial 1 (identify defaults to true exactly then)."""
-    from ilc.lag import LagModel
+def _given_lags(opts: Any) -> dict[str, Any]:
+    """The lag keys (tau_v, delay_v, tau_delta, yaw_gain) the options give."""
+    return {k: getattr(opts, k) for k in _LAG_KEYS if getattr(opts, k) is not None}
 
-    given = {k: getattr(opts, k) for k in _LAG_KEYS if getattr(opts, k) is not None}
-    identify = opts.identify if opts.identify is not None else (model == "lag" and not given)
+
+def lag_identifies(model: str, opts: Any) -> bool:
+    """Whether a law on learning model `model` with options `opts` (a law with lag keys)
+    fits its lag model to trial 1: `identify` when given, else exactly for model "lag" with
+    no lag key given."""
+    return (
+        opts.identify if opts.identify is not None else (model == "lag" and not _given_lags(opts))
+    )
+
+
+def check_lag_options(name: str, model: str, opts: Any, samples: int | None = None) -> None:
+    """The lag keys and `identify` of law `name` on learning model `model`, checked where
+    the law is built (`_lag_model`) and, with the trial's `samples`, by the scenario check
+    (sim.config.resolve) before anything runs: the one home of these rules. A law without
+    lag keys passes."""
+    if not isinstance(opts, _LagOptions):
+        return
+    given, identify = _given_lags(opts), lag_identifies(model, opts)
+    if model == "unicycle":
+        if opts.identify is not None or given:
+            raise JetracerError(
+                "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
+            )
+        return
     if model == "bicycle" and (given or identify):
         raise JetracerError(
             f"[ilc] law '{name}' with model 'bicycle' has no lags to give or identify; "
@@ -795,7 +815,26 @@ def _lag_model(name: str, model: str, opts: Any, wheelbase: float):
         )
     if given and identify:
         raise JetracerError(f"[ilc] give the lag keys of law '{name}' or identify = true, not both")
-    return LagModel(wheelbase=wheelbase, **{k: float(v) for k, v in given.items()}), identify
+    from ilc.identify import MIN_N  # the fit of trial 1 (ilc.identify) needs MIN_N samples
+
+    if identify and samples is not None and samples < MIN_N:
+        raise JetracerError(
+            f"ilc.model = 'lag' identifies the car's lags from trial 1, which needs {MIN_N} "
+            f"samples; this trial has {samples}: shorten plant.control_period, lengthen the "
+            "trial, or give the lags (ilc.options.tau_v, delay_v, tau_delta, yaw_gain)"
+        )
+
+
+def _lag_model(name: str, model: str, opts: Any, wheelbase: float):
+    """(LagModel, identify) of a model-based law: "bicycle" is the kinematic LagModel;
+    "lag" takes tau_v, delay_v, tau_delta, yaw_gain from the options when given, else it is
+    identified from trial 1 (`lag_identifies`; the rules: `check_lag_options`)."""
+    from ilc.lag import LagModel
+
+    check_lag_options(name, model, opts)
+    given = _given_lags(opts)
+    lag = LagModel(wheelbase=wheelbase, **{k: float(v) for k, v in given.items()})
+    return lag, lag_identifies(model, opts)
 
 
 def _check_grid(reference: ReferenceLike, dt: float) -> None:
@@ -918,10 +957,8 @@ def _build_noilc(req: LawRequest) -> LearningLaw:
                 "reference; drop linearize = 'previous'"
             )
         kw.update(lag=lag, identify=identify, model_name=req.model, start_speed=req.start_speed)
-    elif opts.identify is not None or any(getattr(opts, k) is not None for k in _LAG_KEYS):
-        raise JetracerError(
-            "[ilc] identify and the lag keys apply to ilc.model = 'lag' or 'bicycle'"
-        )
+    else:
+        check_lag_options(req.name, req.model, opts)  # no lag keys on the unicycle
     return NormOptimalLaw(
         np.asarray(req.reference.state, float),
         np.asarray(req.reference.inputs, float),

@@ -178,14 +178,21 @@ def lead(signal: np.ndarray, time: np.ndarray, tau: float) -> np.ndarray:
     return signal[i] * (1.0 - frac) + signal[i + 1] * frac
 
 
+def check_q_filter_cutoff(cutoff: float | None, dt: float) -> None:
+    """The Q-filter's cutoff (Hz; None: no filter) below the Nyquist frequency 1 / (2 dt) of
+    the trial grid of period dt (s), the plant's control period: the one home of the rule,
+    which the scenario check (sim.config.resolve) calls before anything runs."""
+    nyquist = 0.5 / dt
+    if cutoff is not None and not 0 < cutoff < nyquist:
+        raise JetracerError(
+            f"ilc.options.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the "
+            f"Nyquist frequency 1 / (2 plant.control_period); got {cutoff}"
+        )
+
+
 def q_filter_sos(cutoff: float, order: int, dt: float) -> np.ndarray:
     """Second-order sections of the digital Butterworth low-pass (fs = 1/dt) behind Q."""
-    nyquist = 0.5 / dt
-    if not cutoff < nyquist:
-        raise JetracerError(
-            f"learning q_filter_cutoff {cutoff} Hz must lie below the Nyquist frequency "
-            f"{nyquist:.4g} Hz of the {dt} s trial grid"
-        )
+    check_q_filter_cutoff(cutoff, dt)
     from scipy.signal import butter  # imported on use: scipy.signal costs ~1 s to import
 
     return butter(order, cutoff, btype="low", fs=1.0 / dt, output="sos")

@@ -2,8 +2,8 @@
 
 Sector i covers [i*2pi/N, (i+1)*2pi/N). Its polytope has M vertices at the angles
 lo + w*(j + 0.5)/M, j = 0..M-1 (w = 2pi/N), or an explicit list of angles inside it.
-N=1, M=4 gives {pi/4, 3pi/4, 5pi/4, 7pi/4} (the paper's single polytope); N=4, M=1 the
-quadrant centres.
+N=1, M=4 (the default for one sector) gives {pi/4, 3pi/4, 5pi/4, 7pi/4} (the paper's single
+polytope); N=4, M=1 the quadrant centres.
 """
 
 from __future__ import annotations
@@ -72,6 +72,13 @@ class SectorPartition:
         return sector_index(theta, self.n_sectors)
 
 
+def default_vertices_per_sector(n_sectors: int) -> int:
+    """The vertices of each sector when neither their number nor their angles are given: 4
+    for one sector (the paper's single polytope), else 1, the sector's centre (two or more
+    vertices in a sector force zero position gains, docs/design_study.md)."""
+    return 4 if n_sectors == 1 else 1
+
+
 def make_partition(
     n_sectors: int,
     vertices_per_sector: int | None = None,
@@ -80,7 +87,8 @@ def make_partition(
     """Build the partition; `vertex_angles` (rad) are sorted into their sectors.
 
     With explicit angles every sector must receive at least one and every angle must lie in
-    [0, 2pi). Without either option each sector gets one vertex at its centre.
+    [0, 2pi). Without either option, `default_vertices_per_sector` evenly placed vertices.
+    The one check of the sector keys: the scenario check (sim.config.resolve) calls it.
     """
     if isinstance(n_sectors, bool) or not isinstance(n_sectors, int | np.integer):
         raise JetracerError(f"sectors must be an integer >= 1, got {n_sectors!r}")
@@ -119,7 +127,9 @@ def make_partition(
                 )
         verts = [tuple(sorted(v)) for v in per]
     else:
-        m = 1 if vertices_per_sector is None else vertices_per_sector
+        m = vertices_per_sector
+        if m is None:
+            m = default_vertices_per_sector(n_sectors)
         if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:
             raise JetracerError(f"vertices_per_sector must be an integer >= 1, got {m!r}")
         if m > MAX_VERTICES_PER_SECTOR:

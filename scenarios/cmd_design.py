@@ -252,7 +252,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sectors", required=True, metavar="N", help="number of heading sectors")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
-        "--vertices-per-sector", metavar="M", help="evenly placed vertices per sector (default 1)"
+        "--vertices-per-sector",
+        metavar="M",
+        help="evenly placed vertices per sector (default 4 for N = 1, the paper's single "
+        "polytope, else 1)",
     )
     group.add_argument(
         "--vertex-angles", metavar="A,B,...", help="explicit vertex headings, radians"

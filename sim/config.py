@@ -28,11 +28,16 @@ from typing import Any
 from ilc.errors import JetracerError
 from ilc.fields import LONGEST_TRIAL, Bound, check_bound
 from ilc.fields import param as _f
-from ilc.identify import MIN_N
-from ilc.laws import LAW_NAMES, LAW_OPTIONS, LAWS, law_model, law_options
-from ilc.options import LearningOptions
-from ilc.sectors import MAX_SECTORS, MAX_VERTICES_PER_SECTOR, make_partition
+from ilc.laws import LAW_NAMES, LAW_OPTIONS, LAWS, check_lag_options, law_model, law_options
+from ilc.options import LearningOptions, check_q_filter_cutoff
+from ilc.sectors import (
+    MAX_SECTORS,
+    MAX_VERTICES_PER_SECTOR,
+    default_vertices_per_sector,
+    make_partition,
+)
 from sim import bounds, scenario_files
+from sim.measurement import check_frame_period
 from sim.params import (
     CarParams,
     FrictionPatch,
@@ -563,18 +568,11 @@ def resolve(s: Scenario) -> Scenario:
     ilc = rep(ilc, options=law_options(ilc.law, ilc.options))
     if not ilc.tolerance > 0:
         raise JetracerError(f"ilc.tolerance must be > 0, got {ilc.tolerance}")
-    if ilc.vertices_per_sector is not None and ilc.vertex_angles is not None:
-        raise JetracerError("give ilc.vertices_per_sector or ilc.vertex_angles, not both")
+    # the heading sectors, checked (ilc.sectors.make_partition) before any LMI is solved
+    angles = list(ilc.vertex_angles) if ilc.vertex_angles else None
+    make_partition(ilc.sectors, ilc.vertices_per_sector, angles)
     if ilc.vertices_per_sector is None and ilc.vertex_angles is None:
-        # The paper's single polytope has 4 vertices; with more sectors one vertex (the
-        # centre) per sector: two or more vertices in a sector force zero position gains
-        # (docs/design_study.md).
-        ilc = rep(ilc, vertices_per_sector=4 if ilc.sectors == 1 else 1)
-    if ilc.vertices_per_sector is not None and ilc.vertices_per_sector < 1:
-        raise JetracerError(f"ilc.vertices_per_sector must be >= 1, got {ilc.vertices_per_sector}")
-    if LAWS[ilc.law].gains:  # its heading sectors, checked before any LMI is solved
-        angles = list(ilc.vertex_angles) if ilc.vertex_angles else None
-        make_partition(ilc.sectors, ilc.vertices_per_sector if angles is None else None, angles)
+        ilc = rep(ilc, vertices_per_sector=default_vertices_per_sector(ilc.sectors))
 
     plant = s.plant
     ref, init = _resolve_initial_input(ref, s.initial_input, s.base_dir)
@@ -667,13 +665,7 @@ def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
 
 
 def _check_learning(lo: LearningOptions, plant: PlantParams, trial: float) -> None:
-    nyquist = 0.5 / plant.control_period
-    c = lo.q_filter_cutoff_hz
-    if c is not None and not 0 < c < nyquist:
-        raise JetracerError(
-            f"ilc.options.q_filter_cutoff_hz must lie in (0, {nyquist:.4g}) Hz, below the "
-            f"Nyquist frequency 1 / (2 plant.control_period); got {c}"
-        )
+    check_q_filter_cutoff(lo.q_filter_cutoff_hz, plant.control_period)
     if lo.start_window is not None and not lo.start_window < trial:
         raise JetracerError(
             f"ilc.options.start_window must be shorter than the trial ({trial:.4g} s), "
@@ -684,6 +676,7 @@ def _check_learning(lo: LearningOptions, plant: PlantParams, trial: float) -> No
 def _check_lag_options(ilc: ILCConfig, samples: int, dt: float) -> None:
     """The lag model of a law (ilc.model = 'lag', ilc.laws._lag_model) against the trial of
     `samples` samples every dt s."""
+    check_lag_options(ilc.law, ilc.model, ilc.options, samples)  # ilc.laws: identify
     if ilc.model != "lag":
         return
     opts = ilc.options
@@ -699,26 +692,12 @@ def _check_lag_options(ilc: ILCConfig, samples: int, dt: float) -> None:
         )
     if delay is not None:
         bounds.check_lag_samples("ilc.options", 0.0, delay, dt)
-    given = any(getattr(opts, k, None) is not None for k in LAG_KEYS)
-    identifies = opts.identify if opts.identify is not None else not given
-    if identifies and samples < MIN_N:
-        raise JetracerError(
-            f"ilc.model = 'lag' identifies the car's lags from trial 1, which needs {MIN_N} "
-            f"samples; this trial has {samples}: shorten plant.control_period, lengthen the "
-            "trial, or give the lags (ilc.options.tau_v, delay_v, tau_delta, yaw_gain)"
-        )
 
 
 def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
     if not mc.enabled:
         return
-    # Frames faster than the loop would never be seen; frames at instants between control
-    # samples are fine (the true pose is interpolated there).
-    if not mc.period >= plant.control_period - 1e-9:
-        raise JetracerError(
-            f"measurement.period must be >= plant.control_period "
-            f"({plant.control_period} s), got {mc.period}"
-        )
+    check_frame_period(mc.period, plant.control_period)
     if plant.integrator != "fixed":  # (a kind with one integrator runs it: sim.params)
         raise JetracerError(
             "measurement.enabled needs the sampled loop: set plant.integrator = 'fixed' "

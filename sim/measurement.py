@@ -56,6 +56,17 @@ DROP_STREAM = 0x64726F70  # "drop": the lost frames, apart from the noise
 TWO_PI = 2.0 * math.pi
 
 
+def check_frame_period(period: float, control_period: float) -> None:
+    """The camera's frame period (s) no shorter than the control period (s): frames faster
+    than the loop would never be seen (frames at instants between control samples are fine,
+    the true pose is interpolated there). The one home of the rule: `MeasuredPlant` and the
+    scenario check (sim.config.resolve) call it."""
+    if not period >= control_period - 1e-9:
+        raise JetracerError(
+            f"measurement.period must be >= plant.control_period ({control_period} s), got {period}"
+        )
+
+
 def wrap_angle(theta: float) -> float:
     """theta wrapped into (-pi, pi], as a tracker's atan2 reports it."""
     w = math.remainder(theta, TWO_PI)
@@ -81,11 +92,7 @@ class MeasuredPlant:
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
         self.channels = (*plant.channels, "true_pose", "seen_pose", "camera_pose", "camera_frame")
-        if self.measurement.period < self.control_period - 1e-9:
-            raise JetracerError(
-                f"measurement.period {self.measurement.period} s is shorter than the control "
-                f"period {self.control_period} s: frames in between would never be seen"
-            )
+        check_frame_period(self.measurement.period, self.control_period)
         self._std = np.array(
             [self.measurement.noise_xy, self.measurement.noise_xy, self.measurement.noise_theta]
         )

@@ -114,3 +114,97 @@ def test_key_table_documents_every_key():
         for f in dataclasses.fields(cls):
             assert f"ilc.options.{f.name}" in keys
     assert all(row[3] for row in config.key_table())
+
+
+# Each rule that relates two sections has one home next to the code that would fail; the
+# scenario check (sim.config.resolve) calls that function, so a scenario is refused with the
+# owner's words before anything runs (issue 26 item 3: "every rule in one home").
+ONE_HOME_RULES = {
+    # the Q-filter's Butterworth below the Nyquist frequency 1 / (2 * 0.02 s) = 25 Hz
+    "nyquist": (
+        "ilc/options.py",
+        "check_q_filter_cutoff",
+        (30.0, 0.02),
+        {"ilc.options.q_filter_cutoff_hz": 30.0},
+        "below the Nyquist frequency",
+    ),
+    # camera frames every 10 ms on the 20 ms loop: every other frame never seen
+    "camera period": (
+        "sim/measurement.py",
+        "check_frame_period",
+        (0.01, 0.02),
+        {"measurement.enabled": True, "plant.integrator": "fixed", "measurement.period": 0.01},
+        "must be >= plant.control_period",
+    ),
+    # the lag fit of trial 1 needs 8 samples (ilc.identify.MIN_N); 2 pi s at 1 s has 7
+    "identify": (
+        "ilc/laws.py",
+        "check_lag_options",
+        ("noilc_box", "lag", None, 7),
+        {"plant.kind": "mujoco", "plant.control_period": 1.0},
+        "identifies the car's lags from trial 1",
+    ),
+    "sector keys": (
+        "ilc/sectors.py",
+        "make_partition",
+        (4, 2, [0.5, 2.0, 3.5, 5.0]),
+        {"ilc.vertices_per_sector": 2, "ilc.vertex_angles": [0.5, 2.0, 3.5, 5.0]},
+        "vertices_per_sector or vertex_angles, not both",
+    ),
+}
+
+
+@pytest.mark.parametrize("rule", list(ONE_HOME_RULES))
+def test_a_rule_is_checked_in_one_place_the_owner_s(rule):
+    from pathlib import Path
+
+    from ilc.laws import NoilcBoxOptions
+
+    owner, fn, args, over, phrase = ONE_HOME_RULES[rule]
+    root = Path(config.__file__).resolve().parent.parent
+    module = __import__(owner.removesuffix(".py").replace("/", "."), fromlist=[fn])
+    check = getattr(module, fn)
+    assert getattr(config, fn) is check  # the scenario check calls the owner's function
+    args = tuple(NoilcBoxOptions() if a is None else a for a in args)
+    with pytest.raises(JetracerError) as own:
+        check(*args)
+    with pytest.raises(JetracerError) as scenario:
+        config.load("ellipse", over)
+    # the same one line: "<scenario>: <the owner's message>"
+    assert str(scenario.value).endswith(": " + str(own.value)), (scenario.value, own.value)
+    assert phrase in str(own.value) and "\n" not in str(own.value)
+    homes = [
+        str(p.relative_to(root))
+        for pkg in ("ilc", "sim", "scenarios")
+        for p in sorted((root / pkg).rglob("*.py"))
+        if phrase in p.read_text()
+    ]
+    assert homes == [owner], homes
+
+
+def test_one_default_of_the_vertices_per_sector():
+    # The paper's single polytope (N = 1) has 4 vertices, at pi/4, 3pi/4, 5pi/4, 7pi/4; with
+    # more sectors one vertex, the centre. The scenario and the design (ilc.design,
+    # `jetracer-ilc design`) take it from one place, ilc.sectors.default_vertices_per_sector.
+    from ilc.sectors import make_partition
+
+    single = make_partition(1).sectors[0].vertices
+    assert single == pytest.approx([math.pi / 4, 3 * math.pi / 4, 5 * math.pi / 4, 7 * math.pi / 4])
+    assert [len(s.vertices) for s in make_partition(4).sectors] == [1, 1, 1, 1]
+    for n, m in ((1, 4), (2, 1), (4, 1)):
+        assert config.load("ellipse", {"ilc.sectors": n}).ilc.vertices_per_sector == m
+
+
+def test_the_camera_plant_refuses_fast_frames_with_the_scenario_s_rule():
+    # A plant built without a scenario (the Python API) keeps the rule: the same function.
+    from sim.kinematic import KinematicPlant
+    from sim.measurement import MeasuredPlant, check_frame_period
+    from sim.params import MeasurementParams, PlantParams
+    from sim.vehicle import VehicleParams
+
+    with pytest.raises(JetracerError) as own:
+        check_frame_period(0.01, 0.02)
+    plant = KinematicPlant(VehicleParams(), PlantParams(control_period=0.02))
+    with pytest.raises(JetracerError) as built:
+        MeasuredPlant(plant, MeasurementParams(enabled=True, period=0.01))
+    assert str(built.value) == str(own.value)
