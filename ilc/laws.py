@@ -1024,7 +1024,7 @@ LAWS: dict[str, LawEntry] = {
     for e in (
         LawEntry(
             "dlrp",
-            "the paper's",
+            "the paper's D-type law with current-trial feedback, eq. 28, gains per heading sector",
             LearningOptions,
             ("unicycle",),
             _build_dlrp,
@@ -1032,11 +1032,25 @@ LAWS: dict[str, LawEntry] = {
             gains=True,
             camera=True,
         ),
-        LawEntry("p", "P-type", POptions, ("none",), _build_arimoto, "ilc.laws.ArimotoLaw"),
-        LawEntry("pd", "PD-type", PDOptions, ("none",), _build_arimoto, "ilc.laws.ArimotoLaw"),
+        LawEntry(
+            "p",
+            "P-type ILC in the reference's heading frame",
+            POptions,
+            ("none",),
+            _build_arimoto,
+            "ilc.laws.ArimotoLaw",
+        ),
+        LawEntry(
+            "pd",
+            "PD-type ILC in the reference's heading frame",
+            PDOptions,
+            ("none",),
+            _build_arimoto,
+            "ilc.laws.ArimotoLaw",
+        ),
         LawEntry(
             "noilc",
-            "norm-optimal",
+            "norm-optimal ILC on the lifted linearised model",
             NOILCOptions,
             ("unicycle", "bicycle", "lag"),
             _build_noilc,
@@ -1054,7 +1068,7 @@ LAWS: dict[str, LawEntry] = {
         ),
         LawEntry(
             "feedback",
-            "pure pursuit, no learning",
+            "pure pursuit every trial, no learning: the floor",
             FeedbackOptions,
             ("none",),
             _build_feedback,
