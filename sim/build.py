@@ -1,8 +1,9 @@
-"""Everything a run is made of, built from a resolved scenario in one place: the car, the
-plant (its kind's factory in sim/robots, seen through the camera when [measurement] is
-enabled), the replay protocol's learner, the gains, the learning law and the recorder
-(which draws what the plant describes, Plant.world(), and records the channels it
-declares).
+"""Everything a run is made of, built from a resolved scenario in one place: the reference
+on the trial grid with its feasibility check and trial 1's input, the car, the plant (its
+kind's factory in sim/robots, seen through the camera when [measurement] is enabled), the
+replay protocol's learner, the gains, the learning law and the recorder (which draws what
+the plant describes, Plant.world(), and records the channels it declares).
+sim.runner.prepare only calls these.
 
 The scenario's sections are the runtime parameter objects themselves (sim/params.py,
 ilc/options.py, ilc/laws.py), so building is passing them on; what is computed here is only
@@ -18,14 +19,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ilc.errors import JetracerError
 from ilc.laws import LAWS, make_law
 from ilc.options import CameraModel, camera_q_cutoff
 from ilc.update import GainSchedule, LearningLaw
+from sim.feasibility import Feasibility, check_reference
 from sim.kinematic import KinematicPlant
 from sim.measurement import MeasuredPlant
 from sim.params import PlantParams
 from sim.plant import Plant, TrialIntegrator, conforms
-from sim.references import ReferenceSamples, build_reference, time_grid
+from sim.references import Reference, ReferenceSamples, build_reference, time_grid, with_run_up
+from sim.references import first_input as reference_first_input
 from sim.robots import robot
 
 if TYPE_CHECKING:
@@ -70,6 +74,46 @@ def feasibility_patches(scenario: Scenario) -> tuple:
     if grip == 1.0:
         return tuple(p.patches)
     return tuple(dataclasses.replace(q, friction=q.friction * grip) for q in p.patches)
+
+
+def reference(s: Scenario) -> tuple[Reference, ReferenceSamples]:
+    """The scenario's path with its run-up (sim.references.with_run_up) and its samples on
+    the trial grid of plant.control_period."""
+    path = with_run_up(build_reference(s.reference), s.reference.run_up)
+    return path, path.sample(time_grid(path.duration, s.plant.control_period))
+
+
+def enforced_limits(s: Scenario) -> tuple[str, ...]:
+    """Limits the plant applies (reference checks against the others are information)."""
+    return robot(s.plant.kind).enforced_limits(bool(s.plant.limits))
+
+
+def feasibility(s: Scenario, samples: ReferenceSamples) -> Feasibility:
+    """The reference's feasibility on the car and the floor (sim.feasibility); a limit the
+    plant enforces that the reference exceeds is refused (JetracerError) unless
+    allow_infeasible is set."""
+    vehicle = s.vehicle
+    feas = check_reference(
+        samples,
+        vehicle,
+        design_friction(s),  # the worst of a friction_random draw
+        enforced_limits(s),
+        run_up=s.reference.run_up,
+        patches=feasibility_patches(s),
+    )
+    if not feas.feasible and not s.allow_infeasible:
+        raise JetracerError(
+            f"reference '{s.reference.kind}' is infeasible for the {s.plant.kind} plant: "
+            + "; ".join(feas.problems(only_enforced=True))
+            + ". Slow it down (reference.duration) or set allow_infeasible = true to measure "
+            "what the ILC does anyway"
+        )
+    return feas
+
+
+def first_input(s: Scenario, samples: ReferenceSamples) -> np.ndarray:
+    """Trial 1's input (S, 2) [v, omega] on the samples' grid ([initial_input])."""
+    return reference_first_input(s.initial_input, samples)
 
 
 def plant_params(scenario: Scenario) -> PlantParams:

@@ -29,17 +29,9 @@ from ilc.update import LearningLaw
 from sim import build
 from sim.config import Scenario, scenario_file
 from sim.experiment import run_experiment
-from sim.feasibility import Feasibility, check_reference
+from sim.feasibility import Feasibility
 from sim.plant import Plant, StartMotion
-from sim.references import (
-    Reference,
-    ReferenceSamples,
-    build_reference,
-    first_input,
-    time_grid,
-    with_run_up,
-)
-from sim.robots import robot
+from sim.references import Reference, ReferenceSamples
 from sim.rundir import RunWriter
 from sim.vehicle import VehicleParams, steering_from_omega
 
@@ -62,11 +54,6 @@ class Prepared:
     design_cache: Any = None  # sim.design_cache.Outcome of a designed schedule, else None
 
 
-def enforced_limits(s: Scenario) -> tuple[str, ...]:
-    """Limits the plant applies (reference checks against the others are information)."""
-    return robot(s.plant.kind).enforced_limits(bool(s.plant.limits))
-
-
 def run_id_of(s: Scenario) -> str:
     digest = hashlib.sha1(json.dumps(s.to_dict(), sort_keys=True).encode()).hexdigest()[:8]
     return f"{s.name}-{s.plant.kind}-{digest}"
@@ -76,25 +63,9 @@ def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
     """Build and check everything; raises JetracerError before any output exists.
     cache False: the design is solved, not read from or stored in sim.design_cache."""
     vehicle = s.vehicle
-    reference = with_run_up(build_reference(s.reference), s.reference.run_up)
-    time = time_grid(reference.duration, s.plant.control_period)
-    samples = reference.sample(time)
-    feas = check_reference(
-        samples,
-        vehicle,
-        build.design_friction(s),  # the worst of a friction_random draw
-        enforced_limits(s),
-        run_up=s.reference.run_up,
-        patches=build.feasibility_patches(s),
-    )
-    if not feas.feasible and not s.allow_infeasible:
-        raise JetracerError(
-            f"reference '{s.reference.kind}' is infeasible for the {s.plant.kind} plant: "
-            + "; ".join(feas.problems(only_enforced=True))
-            + ". Slow it down (reference.duration) or set allow_infeasible = true to measure "
-            "what the ILC does anyway"
-        )
-    u1 = first_input(s.initial_input, samples)
+    reference, samples = build.reference(s)
+    feas = build.feasibility(s, samples)
+    u1 = build.first_input(s, samples)
     law, design = build.law(s, samples, u1, cache=cache)
     outcome = design.pop("cache", None)  # how the design was obtained is no result of the run
     plant = build.plant(s)
