@@ -1,6 +1,7 @@
 """Scenario files: strict validation (issue 3 item 6), defaults resolved once."""
 
 import dataclasses
+import importlib
 import math
 import tomllib
 
@@ -162,7 +163,7 @@ def test_a_rule_is_checked_in_one_place_the_owner_s(rule):
 
     owner, fn, args, over, phrase = ONE_HOME_RULES[rule]
     root = Path(config.__file__).resolve().parent.parent
-    module = __import__(owner.removesuffix(".py").replace("/", "."), fromlist=[fn])
+    module = importlib.import_module(owner.removesuffix(".py").replace("/", "."))
     check = getattr(module, fn)
     assert getattr(config, fn) is check  # the scenario check calls the owner's function
     args = tuple(NoilcBoxOptions() if a is None else a for a in args)
