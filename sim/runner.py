@@ -13,9 +13,12 @@ import functools
 import hashlib
 import json
 import platform
+import signal
 import sys
+import threading
 import time as _time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -228,6 +231,30 @@ def execute(
             workers.close()
 
 
+@contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM held while the body runs and handed to their handlers right after
+    it (the first one that came), so an interrupt never splits what the body does. Only in
+    the main thread, where Python runs signal handlers; elsewhere the body runs as is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, lambda signum, _frame: came.append(signum)) for sig in sigs}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if came:
+            handler = previous[came[0]]
+            if callable(handler):
+                handler(came[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(came[0])
+
+
 def _execute(prep, writer, recording, figures, connect, progress, extra, workers=None) -> dict:
     s, out = prep.scenario, writer.out
     recorder = None
@@ -238,10 +265,12 @@ def _execute(prep, writer, recording, figures, connect, progress, extra, workers
         if figures:  # the figures draw every trial; otherwise memory stays at one trial
             trials.append(trial)
         # the store first: a kill between the two leaves a trial the recording lacks,
-        # never one in the recording that summary.json and the store lack
-        writer.append(k, trial, m)
-        if recorder is not None:
-            recorder.log_trial(k, trial, m)
+        # never one in the recording that summary.json and the store lack; Ctrl-C and
+        # SIGTERM wait until both have it
+        with interrupts_deferred():
+            writer.append(k, trial, m)
+            if recorder is not None:
+                recorder.log_trial(k, trial, m)
         if progress is not None:
             progress(k, s.ilc.trials, m)
 

@@ -212,3 +212,34 @@ def test_ctrl_c_while_importing_is_one_line(tmp_path):
     assert proc.returncode == 130, err
     assert len(err.splitlines()) == 1 and "interrupted (SIGINT)" in err, err
     assert not (tmp_path / "run").exists() or not list((tmp_path / "run").rglob("*.tmp"))
+
+
+def test_an_interrupt_waits_for_the_trial_to_reach_store_and_recording():
+    """sim.runner.interrupts_deferred: a SIGTERM that comes while a finished trial goes to
+    the store and to the recording is handed to the run's handler after both have it (the
+    suite's SIGTERM test found a trial stored but missing from the recording); the handler
+    then raises as it would have, once."""
+    from sim.runner import interrupts_deferred
+
+    seen: list[str] = []
+
+    class Stop(Exception):
+        pass
+
+    def handler(signum, _frame):
+        seen.append(f"handler {signum}")
+        raise Stop
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        with pytest.raises(Stop):
+            with interrupts_deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                os.kill(os.getpid(), signal.SIGTERM)  # a second one is not delivered twice
+                time.sleep(0.01)  # the signal has arrived by now
+                seen.append("store")
+                seen.append("recording")
+        assert seen == ["store", "recording", f"handler {int(signal.SIGTERM)}"]
+        assert signal.getsignal(signal.SIGTERM) is handler  # the run's handler is back
+    finally:
+        signal.signal(signal.SIGTERM, old)
