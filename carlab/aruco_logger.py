@@ -436,6 +436,15 @@ class Logger:
         self.tracked = 0  # frames with a pose where the detector missed the marker
         self._last: list[tuple[float, np.ndarray, float]] = []  # last two (t, centre, psi)
 
+    def use_floor(self, floor: Floor) -> None:
+        """Take the camera's pose over the floor as known (measured once for a camera that
+        does not move) instead of estimating it from the first frames: every frame fed from
+        now on gives its row at once."""
+        if self._held:
+            raise RuntimeError("use_floor before the first frame")  # a bug, not user input
+        self.floor = floor
+        self._refiner = Refiner(self.rig, floor)
+
     def _check_size(self, image: np.ndarray) -> None:
         h, w = image.shape[:2]
         if (w, h) != (self.rig.camera.width, self.rig.camera.height):

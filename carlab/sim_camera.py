@@ -77,13 +77,18 @@ def marker_image(marker_id: int, cell_px: int = 32) -> np.ndarray:
     )
 
 
-def lab_model(cam: LabCamera):
-    """The car, its roof marker, the floor markers and the camera "overhead" (MjModel)."""
+def lab_model(cam: LabCamera, model_path=None, car=None):
+    """The car (the MJCF at model_path, default sim/models/jetracer.xml, with the
+    plant.car edits `car` if any), its roof marker, the floor markers and the camera
+    "overhead" (MjModel)."""
     import mujoco
 
+    from sim.mujoco_plant import apply_car
     from sim.params import DEFAULT_MODEL_PATH
 
-    spec = mujoco.MjSpec.from_file(str(DEFAULT_MODEL_PATH))
+    spec = mujoco.MjSpec.from_file(str(model_path or DEFAULT_MODEL_PATH))
+    if car is not None and car.given:
+        apply_car(spec, car)
 
     def plate(body, name: str, marker_id: int, pos, size: float, yaw: float = 0.0) -> None:
         img = marker_image(marker_id)
@@ -118,26 +123,30 @@ def lab_model(cam: LabCamera):
     return spec.compile()
 
 
-def lab_rig(cam: LabCamera, marker_height: float) -> Rig:
+def lab_rig(
+    cam: LabCamera, marker_height: float, axle_offset: tuple[float, float] = (-0.075, 0.0)
+) -> Rig:
     """The rig file of the simulated lab: the camera's exact intrinsics (no distortion),
-    the car's marker 0.075 m ahead of the rear axle (the chassis origin is mid-wheelbase,
-    jetracer.xml) at marker_height m above the floor."""
+    the car's marker at marker_height m above the floor, the rear axle at axle_offset m from
+    it in the car's frame (jetracer.xml: the marker on the chassis origin, mid-wheelbase,
+    the site rear_axle 0.075 m behind)."""
     return Rig(
         Camera("pinhole", cam.K(), np.zeros(5), cam.width, cam.height_px),
         DICTIONARY,
-        CarMarker(CAR_MARKER_ID, cam.marker_size, marker_height, (-0.075, 0.0), 0.0),
+        CarMarker(CAR_MARKER_ID, cam.marker_size, marker_height, axle_offset, 0.0),
         cam.references,
     )
 
 
 class Renderer:
-    """Gray frames of the overhead camera for given qpos (the plant's model layout)."""
+    """Gray frames of the overhead camera for given qpos (the lab model's layout: the
+    plant's model plus plates and camera, which add no joint)."""
 
-    def __init__(self, cam: LabCamera) -> None:
+    def __init__(self, cam: LabCamera, model_path=None, car=None) -> None:
         import mujoco
 
         self._mj = mujoco
-        self.model = lab_model(cam)
+        self.model = lab_model(cam, model_path, car)
         self.data = mujoco.MjData(self.model)
         self._r = mujoco.Renderer(self.model, cam.height_px, cam.width)
         self._plate = self.model.geom("car_marker").id
@@ -161,6 +170,136 @@ class Renderer:
 
     def close(self) -> None:
         self._r.close()
+
+
+class RenderedFrames:
+    """The simulated lab's camera as the rig's measurement (sim.measurement.FrameSource,
+    measurement.kind = "rendered"): the car at each capture instant rendered by `Renderer`
+    and read by carlab.aruco_logger's Logger with the lab's rig (`lab_rig`), every frame in
+    order within a trial (the Logger tracks the marker from frame to frame; a new one each
+    trial). The floor is measured once, from a frame of the lab with the car out of view
+    (the camera does not move); the marker's height is read off the car at the first reset.
+
+    What is drawn: a MuJoCo plant's own qpos (its model's joints copied by name; roll,
+    pitch and steering as simulated), linear between control samples with quaternions
+    renormalised; any other plant's pose (the car level at the model's rest height, its
+    rear axle at (x, y), heading theta)."""
+
+    def __init__(self, cam: LabCamera, plant) -> None:
+        import mujoco
+
+        from carlab.aruco_logger import Detector, estimate_floor
+        from ilc.errors import JetracerError
+
+        self._mj = mujoco
+        self.cam = cam
+        self.dt = float(plant.control_period)
+        pm = getattr(plant, "model", None)
+        if not isinstance(pm, mujoco.MjModel):
+            pm = None
+        car = getattr(getattr(plant, "params", None), "car", None) if pm is not None else None
+        model_path = getattr(plant, "model_path", None) if pm is not None else None
+        self.renderer = r = Renderer(cam, model_path, car)
+        m = r.model
+        self._qpos0 = m.qpos0.copy()
+        self._root = int(m.joint("root").qposadr[0])
+        self._axle = np.array(m.site("rear_axle").pos[:2], float)  # in the chassis frame
+        self._map = _joint_map(m, pm) if pm is not None else None
+        # the floor, once: the car parked far outside the view
+        away = self._qpos0.copy()
+        away[self._root : self._root + 3] = [1e3, 1e3, self._qpos0[self._root + 2]]
+        detect = Detector(DICTIONARY)
+        self.floor = estimate_floor(lab_rig(cam, 0.0), [detect(r.frame(away))])
+        if CAR_MARKER_ID not in detect(r.frame(self._qpos0)):
+            raise JetracerError(
+                f"the rendered camera ({cam.width} x {cam.height_px} px from {cam.height:g} m) "
+                f"does not find the car's {cam.marker_size:g} m marker at the floor's centre: "
+                "raise measurement.marker_size or the image size, or lower camera_height"
+            )
+        self.rig: Rig | None = None
+        self._q: list[np.ndarray] = []
+        self._logger = None
+
+    def _qpos(self, plant, pose: np.ndarray) -> np.ndarray:
+        q = self._qpos0.copy()
+        if self._map is not None:
+            q[self._map[0]] = plant.data.qpos[self._map[1]]
+            return q
+        x, y, th = (float(v) for v in pose)
+        c, s = math.cos(th), math.sin(th)
+        ax, ay = self._axle
+        a = self._root
+        q[a : a + 2] = [x - (c * ax - s * ay), y - (s * ax + c * ay)]
+        q[a + 3 : a + 7] = [math.cos(th / 2), 0.0, 0.0, math.sin(th / 2)]
+        return q
+
+    def reset(self, plant, pose: np.ndarray) -> None:
+        from carlab.aruco_logger import Logger
+
+        self._q = [self._qpos(plant, pose)]
+        if self.rig is None:  # the lab measures the marker's height once, the car at rest
+            height = self.renderer.marker_height(self._q[0])
+            self.rig = lab_rig(self.cam, height, (float(self._axle[0]), float(self._axle[1])))
+        self._logger = Logger(self.rig)
+        self._logger.use_floor(self.floor)
+
+    def record(self, plant, pose: np.ndarray) -> None:
+        self._q.append(self._qpos(plant, pose))
+
+    def read(self, t: float) -> np.ndarray | None:
+        q = self._state_at(t)
+        rows = self._logger.feed(t, self.renderer.frame(q))
+        return rows[-1][1] if rows else None
+
+    def _state_at(self, t: float) -> np.ndarray:
+        if t <= 0.0:
+            return self._q[0]
+        f = t / self.dt
+        i = math.floor(f + 1e-9)
+        frac = f - i
+        if abs(frac) < 1e-9 or i + 1 >= len(self._q):
+            return self._q[min(i, len(self._q) - 1)]
+        q = self._q[i] * (1.0 - frac) + self._q[i + 1] * frac
+        self._mj.mj_normalizeQuat(self.renderer.model, q)
+        return q
+
+
+def _joint_map(lab, plant_model) -> tuple[np.ndarray, np.ndarray]:
+    """qpos indices (lab model's, plant model's) of the joints both have, by name."""
+    size = {0: 7, 1: 4}  # free, ball; slide and hinge: 1
+    mine, theirs = [], []
+    for j in range(lab.njnt):
+        name = lab.joint(j).name
+        try:
+            pj = plant_model.joint(name)
+        except KeyError:
+            continue
+        n = size.get(int(lab.jnt_type[j]), 1)
+        a, b = int(lab.jnt_qposadr[j]), int(pj.qposadr[0])
+        mine += range(a, a + n)
+        theirs += range(b, b + n)
+    return np.array(mine, int), np.array(theirs, int)
+
+
+def rendering_problem() -> str | None:
+    """None if frames can be rendered and read here, else why not (one line): OpenCV (the
+    camera extra) and an OpenGL context for MuJoCo. Where MUJOCO_GL is unset and MuJoCo not
+    yet imported (it picks its GL back end once, at its first import), asks for EGL."""
+    import sys
+
+    try:
+        cv2_module()
+    except Exception as exc:  # noqa: BLE001 - JetracerError with the install line
+        return str(exc)
+    if "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    why = gl_available()
+    if why is None:
+        return None
+    return (
+        " ".join(why.split()) + " (MUJOCO_GL=egl needs libEGL and a driver, Debian's libegl1 "
+        "libegl-mesa0 libgl1-mesa-dri; MUJOCO_GL=osmesa needs libosmesa6)"
+    )
 
 
 def gl_available() -> str | None:

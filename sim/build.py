@@ -136,11 +136,36 @@ def true_plant(scenario: Scenario) -> Plant:
 
 
 def plant(scenario: Scenario) -> Plant:
-    """The scenario's plant, seen through the camera of [measurement] when enabled."""
+    """The scenario's plant, seen through the camera of [measurement] when enabled (kind =
+    "rendered": its frames rendered and read by the ArUco logger, `rendered_frames`)."""
+    m = scenario.measurement
+    if m.enabled and m.kind == "rendered":
+        # before MuJoCo is first imported: it fixes its GL back end then
+        from carlab.sim_camera import rendering_problem
+
+        why = rendering_problem()
+        if why:
+            raise JetracerError(f"measurement.kind = 'rendered' cannot render here: {why}")
     p = true_plant(scenario)
-    if not scenario.measurement.enabled:
+    if not m.enabled:
         return p
-    return MeasuredPlant(p, scenario.measurement, seed=scenario.seed)
+    frames = rendered_frames(scenario, p) if m.kind == "rendered" else None
+    return MeasuredPlant(p, m, seed=scenario.seed, frames=frames)
+
+
+def rendered_frames(scenario: Scenario, p: Plant):
+    """The overhead camera of [measurement] (kind = "rendered") drawing plant p's car:
+    carlab.sim_camera.RenderedFrames (the lab's four floor markers, the roof marker)."""
+    from carlab.sim_camera import LabCamera, RenderedFrames
+
+    m = scenario.measurement
+    cam = LabCamera(
+        height=m.camera_height,
+        width=m.image_width,
+        height_px=m.image_height,
+        marker_size=m.marker_size,
+    )
+    return RenderedFrames(cam, p)
 
 
 def learner(scenario: Scenario) -> KinematicPlant:

@@ -695,6 +695,18 @@ def _check_lag_options(ilc: ILCConfig, samples: int, dt: float) -> None:
 
 
 def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
+    if mc.kind != "rendered":
+        for key in ("camera_height", "image_width", "image_height", "marker_size"):
+            if getattr(mc, key) != getattr(MeasurementParams, key):
+                raise JetracerError(
+                    f"measurement.{key} applies to measurement.kind = 'rendered' (the camera "
+                    "that renders frames); set it or leave the key out"
+                )
+    elif mc.theta != "wrapped":
+        raise JetracerError(
+            "measurement.kind = 'rendered' reports theta as the ArUco logger does, wrapped: "
+            "leave measurement.theta at 'wrapped'"
+        )
     if not mc.enabled:
         return
     check_frame_period(mc.period, plant.control_period)

@@ -20,6 +20,13 @@
   the previous one held (the rig's pose is the newest frame it received; before any, the
   start pose it placed the car at).
 
+With `kind = "rendered"` (or any `FrameSource` given) a frame's reading is not the true pose
+plus noise but what a frame source reports for the capture instant c_m, in frame order:
+carlab.sim_camera.RenderedFrames draws the car with its roof marker from the overhead
+camera there and reads it with the ArUco logger (a frame in which it finds no car is lost,
+as a dropped one); the noise above, if any, is added to that reading (what a real camera
+adds to ideal frames), and the frame may still be dropped.
+
 The rig unwraps theta itself, frame by frame as they arrive: a reading w becomes the
 2 pi branch nearest the heading the rig last had, w + 2 pi round((theta_last - w) / 2 pi)
 (the car turns far less than pi between two frames), starting from the start pose.
@@ -43,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -78,17 +86,49 @@ def unwrap_near(theta: float, last: float) -> float:
     return theta + TWO_PI * round((last - theta) / TWO_PI)
 
 
+class FrameSource(Protocol):
+    """A camera that sees the car itself (measurement.kind = "rendered"). `reset(plant,
+    pose)` after the wrapped plant's reset and `record(plant, pose)` after each of its
+    steps (pose (3,): the true pose it reported) keep what a frame is drawn from;
+    `read(t)`, called for increasing capture times t up to the last sample recorded
+    (t <= 0: the car as reset), returns the pose [x, y, theta] (theta in (-pi, pi]) the
+    tracker reports for the frame captured at t, or None where it finds no car in it."""
+
+    def reset(self, plant: Plant, pose: np.ndarray) -> None: ...
+
+    def record(self, plant: Plant, pose: np.ndarray) -> None: ...
+
+    def read(self, t: float) -> np.ndarray | None: ...
+
+
 class MeasuredPlant:
-    """Any Plant seen through the camera of MeasurementParams (module docstring)."""
+    """Any Plant seen through the camera of MeasurementParams (module docstring); `frames`
+    the source of kind = "rendered" (sim.build.plant makes carlab.sim_camera's)."""
 
     def __init__(
-        self, plant: Plant, params: MeasurementParams | None = None, seed: int = 0
+        self,
+        plant: Plant,
+        params: MeasurementParams | None = None,
+        seed: int = 0,
+        frames: FrameSource | None = None,
     ) -> None:
         if isinstance(seed, bool) or not (isinstance(seed, int) and seed >= 0):
             raise JetracerError(f"seed must be an integer >= 0 for the camera noise, got {seed}")
         self.plant = plant
         self.measurement = params or MeasurementParams()
         self.seed = seed
+        if self.measurement.kind == "rendered" and frames is None:
+            raise JetracerError(
+                "measurement.kind = 'rendered' needs its frame source "
+                "(carlab.sim_camera.RenderedFrames; sim.build.plant makes it)"
+            )
+        if frames is not None and self.measurement.theta != "wrapped":
+            raise JetracerError(
+                "a camera that reads frames reports theta as its tracker does, wrapped: "
+                "measurement.theta must be 'wrapped'"
+            )
+        self.frames = frames
+        self._read: list[np.ndarray | None] = []  # the source's readings, frame order
         self.name = f"{plant.name}+camera"
         self.control_period = plant.control_period
         self.channels = (*plant.channels, "true_pose", "seen_pose", "camera_pose", "camera_frame")
@@ -125,6 +165,9 @@ class MeasuredPlant:
         self._drop_rng = np.random.default_rng([self.seed, int(trial), DROP_STREAM])
         self._noise = []
         self._lost = []
+        self._read = []
+        if self.frames is not None:
+            self.frames.reset(self.plant, self._true[0])
         self._first_frame = self._frame_at(0)
         # the rig's pose before its first frame: where it placed the car
         self._seen = self._true[0].copy()
@@ -135,6 +178,8 @@ class MeasuredPlant:
     def step(self, u: np.ndarray) -> StepResult:
         res = self.plant.step(u)
         self._true.append(np.asarray(res.pose, float).copy())
+        if self.frames is not None:
+            self.frames.record(self.plant, self._true[-1])
         return self._measured(res)
 
     def _frame_at(self, j: int) -> int:
@@ -170,9 +215,24 @@ class MeasuredPlant:
             self._lost.append(bool(self._drop_rng.random() < rate))
         return self._lost[k]
 
-    def _reading(self, m: int) -> np.ndarray:
-        """Frame m as the tracker reports it (theta wrapped when the tracker wraps)."""
-        pose = self._true_at(m * self.measurement.period) + self._frame_noise(m)
+    def _source_reading(self, m: int) -> np.ndarray | None:
+        """The frame source's reading of frame m, read in frame order from the first on."""
+        k = m - self._first_frame
+        while len(self._read) <= k:
+            i = self._first_frame + len(self._read)
+            self._read.append(self.frames.read(i * self.measurement.period))
+        return self._read[k]
+
+    def _reading(self, m: int) -> np.ndarray | None:
+        """Frame m as the tracker reports it (theta wrapped when the tracker wraps); None
+        where the frame source found no car in it."""
+        if self.frames is None:
+            pose = self._true_at(m * self.measurement.period) + self._frame_noise(m)
+        else:
+            seen = self._source_reading(m)
+            if seen is None:
+                return None
+            pose = np.asarray(seen, float) + self._frame_noise(m)
         if self._wrap:
             pose = np.array([pose[0], pose[1], wrap_angle(float(pose[2]))])
         return pose
@@ -181,9 +241,9 @@ class MeasuredPlant:
         j = len(self._true) - 1
         m = self._frame_at(j)
         for i in range(self._last_frame + 1, m + 1):  # the frames arrived since the last step
-            if self._frame_lost(i):
+            r = None if self._frame_lost(i) else self._reading(i)
+            if r is None:
                 continue
-            r = self._reading(i)
             theta = unwrap_near(float(r[2]), float(self._seen[2])) if self._wrap else r[2]
             self._seen = np.array([r[0], r[1], theta])
         self._last_frame = max(self._last_frame, m)
@@ -192,8 +252,10 @@ class MeasuredPlant:
         t = j * dt
         c = math.floor(t / p + 1e-9)
         frame = c >= 0 and t - c * p < dt - 1e-9 and not self._frame_lost(c)
+        r = self._reading(c) if frame else None
+        frame = r is not None
         if frame:
-            self._logged = np.array(self._reading(c), float)
+            self._logged = np.array(r, float)
         extras = {
             **res.extras,
             "true_pose": self._true[j].copy(),

@@ -37,6 +37,8 @@ DEFAULT_MODEL_PATH = Path(str(resources.files("sim") / "models" / "jetracer.xml"
 PLANT_KINDS = kinds()
 TYRE_MODELS = ("native", "dugoff")
 THETA_REPORTS = ("wrapped", "continuous")  # measurement.theta
+#: measurement.kind: the pose plus seeded noise, or the ArUco detector on rendered frames
+MEASUREMENT_KINDS = ("model", "rendered")
 # Physical bounds shared by several keys (ilc.fields.Bound)
 _MU = Bound(1e-3, 10.0, "sliding friction: ice is about 0.05, rubber on grip tape about 1.5")
 _XY = Bound(-1e4, 1e4, "m: the MuJoCo floor is 20 m wide")
@@ -530,17 +532,26 @@ class MeasurementParams:
         # the learner a single frame per trial
         bound=SHORTER_THAN_TRIAL,
     )
+    # The noise defaults to none (an exact camera). ellipse_camera's 2 mm / 0.01 rad, which
+    # fit-car's weights share (sim/fit_car.py SIGMA_XY, SIGMA_TH), is an allowance for a
+    # real lab camera, not a measurement: the detector on ideal rendered frames reaches
+    # 0.37 mm / 0.0018 rad RMS (640 x 480 from 2 m, 8 cm marker, bench/logger_accuracy.py,
+    # docs/lab_programs.md), a floor below it; what a real lens, its calibration, blur and
+    # sensor noise add is not measured here.
     noise_xy: float = param(
         0.0,
         "m",
-        "std of the Gaussian noise on x and on y, per frame",
+        "std of the Gaussian noise on x and on y, per frame (0: exact; ellipse_camera's "
+        "0.002 is an allowance for a real camera, about 5x the detector's 0.37 mm RMS on ideal "
+        "rendered frames, docs/lab_programs.md; with kind = rendered: added to the detector's)",
         ge=0.0,
         bound=Bound(0.0, 10.0, "m"),
     )
     noise_theta: float = param(
         0.0,
         "rad",
-        "std of the Gaussian noise on theta, per frame",
+        "std of the Gaussian noise on theta, per frame (0: exact; ellipse_camera's 0.01 is "
+        "an allowance, about 5x the detector's 0.0018 rad RMS on ideal rendered frames)",
         ge=0.0,
         bound=Bound(0.0, 2 * math.pi, "rad"),
     )
@@ -567,6 +578,41 @@ class MeasurementParams:
         "how the tracker reports theta: wrapped into (-pi, pi] as a lab's tracker does (the "
         "rig unwraps it), or continuous",
         choices=THETA_REPORTS,
+    )
+    kind: str = param(
+        "model",
+        "",
+        "model (the true pose plus the noise above) | rendered (the MuJoCo car drawn by an "
+        "overhead camera at every frame's capture and read by the ArUco logger, "
+        "carlab.sim_camera; needs OpenCV, the camera extra, and OpenGL: MUJOCO_GL=egl)",
+        choices=MEASUREMENT_KINDS,
+    )
+    camera_height: float = param(
+        2.0,
+        "m",
+        "kind = rendered: the overhead camera's height over the floor's origin, looking down",
+        gt=0.0,
+        bound=Bound(0.3, 20.0, "m: a lab ceiling"),
+    )
+    image_width: int = param(
+        640,
+        "px",
+        "kind = rendered: frame width (field of view: the smallest showing |x| <= 2.15 m, "
+        "|y| <= 1.65 m)",
+        gt=0,
+        bound=Bound(64, 4096, "px: a 4K camera"),
+    )
+    image_height: int = param(
+        480, "px", "kind = rendered: frame height", gt=0, bound=Bound(48, 4096, "px")
+    )
+    marker_size: float = param(
+        0.08,
+        "m",
+        "kind = rendered: side of the black square of the ArUco marker on the car's roof",
+        gt=0.0,
+        bound=Bound(
+            0.02, 0.1, "m: its plate, 8/6 of it with the white margin, on the 0.14 m wide roof"
+        ),
     )
 
     def __post_init__(self) -> None:
