@@ -9,6 +9,10 @@ Prints, per trial, the RMS position error (m) that `learn` reports for the logge
 RMS position error (its simulated pose against the reference).
 
     MUJOCO_GL=egl python bench/rehearsal_rendered.py [--trials 10] [--scenario ellipse_robot]
+
+The camera loop alone, through the CLI (the rig's measurement.kind = "rendered"):
+`jetracer-ilc rehearse ellipse_robot --robot ellipse_rendered --trials 10`; the same digits
+(docs/lab_programs.md). This script also runs the true-pose loop beside it.
 """
 
 from __future__ import annotations

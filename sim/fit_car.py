@@ -40,8 +40,11 @@ import numpy as np
 
 from ilc.errors import JetracerError
 
-SIGMA_XY = 0.002  # m, camera position noise the residual is weighed by
-SIGMA_TH = 0.01  # rad, camera heading noise
+# m and rad, the camera noise the residual is weighed by: ellipse_camera's allowance for a
+# real camera, about 5x the ArUco logger's 0.37 mm / 0.0018 rad RMS on ideal rendered
+# frames (bench/logger_accuracy.py, docs/lab_programs.md); an allowance, not a measurement
+SIGMA_XY = 0.002
+SIGMA_TH = 0.01
 #: the car keys the fit may change, in order; the others keep the scenario's / model's value
 FITTED = ("motor_kv", "servo_damping", "steering_trim", "tyre_friction")
 #: why the partner of each pair is held: the poses see only the ratio

@@ -16,6 +16,7 @@ sim.measurement.MeasuredPlant).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -78,6 +79,85 @@ def test_keys_that_do_not_apply_are_refused(over, words):
 
     with pytest.raises(JetracerError, match=words):
         config.load("ellipse_robot", over)
+
+
+class PoseFrames:
+    """A frame source without rendering: the recorded true pose at t (linear between
+    samples, the start pose before 0; theta wrapped as a tracker's), none in every frame
+    whose index is in `missed`; it logs the times it is asked for."""
+
+    def __init__(self, dt: float, period: float, missed: set[int] = frozenset()) -> None:
+        self.dt, self.period, self.missed = dt, period, missed
+        self.asked: list[float] = []
+
+    def reset(self, plant, pose) -> None:
+        self.poses = [np.array(pose, float)]
+
+    def record(self, plant, pose) -> None:
+        self.poses.append(np.array(pose, float))
+
+    def read(self, t: float):
+        self.asked.append(t)
+        if round(t / self.period) in self.missed:
+            return None
+        f = max(t, 0.0) / self.dt
+        i = min(int(np.floor(f + 1e-9)), len(self.poses) - 1)
+        a = f - i if i + 1 < len(self.poses) else 0.0
+        p = self.poses[i] * (1 - a) + self.poses[min(i + 1, len(self.poses) - 1)] * a
+        return np.array([p[0], p[1], np.arctan2(np.sin(p[2]), np.cos(p[2]))])
+
+
+def _drive(plant, n: int) -> list[dict]:
+    # a circle, omega = 2 rad/s at 0.5 m/s: three turns in 9.4 s, theta wraps
+    res = [plant.reset(np.array([0.0, 0.0, 3.0]), 1)]
+    res += [plant.step(np.array([0.5, 2.0])) for _ in range(n)]
+    return [{"pose": r.pose, **r.extras} for r in res]
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.1])
+def test_a_frame_source_is_read_in_frame_order_and_a_missed_frame_is_lost(latency):
+    # sim/measurement.py: a source that reports the true pose gives what the noise-free
+    # model gives, to rounding (this source interpolates and wraps on its own), through
+    # the rig's unwrapping of three turns; a frame it misses is lost as a dropped one (the
+    # rig holds the frame before).
+    from sim.kinematic import KinematicPlant
+    from sim.measurement import MeasuredPlant, MeasurementParams
+    from sim.params import PlantParams
+
+    dt, period, n = 0.02, 0.05, 470  # frames between control samples: interpolated
+    kin = PlantParams(control_period=dt, integrator="fixed")
+    m = MeasurementParams(True, period, latency=latency)
+    model = _drive(MeasuredPlant(KinematicPlant(params=kin), m), n)
+    src = PoseFrames(dt, period)
+    rendered = dataclasses.replace(m, kind="rendered")
+    seen = _drive(MeasuredPlant(KinematicPlant(params=kin), rendered, frames=src), n)
+    for key in ("pose", "camera_pose", "camera_frame", "true_pose"):
+        a, b = np.array([e[key] for e in seen]), np.array([e[key] for e in model])
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    # each frame read once, in order: from the one seen at t = 0 (m_0 = floor(-tau / P))
+    # to the last captured, P n dt / P
+    first = int(np.floor(-latency / period + 1e-9))
+    np.testing.assert_allclose(src.asked, period * np.arange(first, 188 + 1), rtol=0, atol=1e-12)
+    # frames 10..14 missed: their log rows carry no frame, the seen pose holds frame 9
+    gap = PoseFrames(dt, period, missed=set(range(10, 15)))
+    held = _drive(MeasuredPlant(KinematicPlant(params=kin), rendered, frames=gap), n)
+    frame = np.array([e["camera_frame"] for e in held])
+    t = dt * np.arange(n + 1)
+    c = np.floor(t / period + 1e-9)  # the newest frame captured by t_j, logged at t_j if
+    captured = c * period > t - dt + 1e-9  # it was captured within (t_j - dt, t_j]
+    in_gap = captured & (c >= 10) & (c <= 14)
+    assert np.all(frame[in_gap] == 0.0) and np.all(frame[captured & ~in_gap] == 1.0)
+    j = int(np.searchsorted(t, 10 * period + latency - 1e-9))  # frame 10 would arrive here
+    np.testing.assert_allclose(held[j + 5]["pose"], model[j - 1]["pose"], rtol=0, atol=1e-12)
+
+
+def test_rendered_without_a_frame_source_is_refused():
+    from ilc.errors import JetracerError
+    from sim.kinematic import KinematicPlant
+    from sim.measurement import MeasuredPlant, MeasurementParams
+
+    with pytest.raises(JetracerError, match="needs its frame source"):
+        MeasuredPlant(KinematicPlant(), MeasurementParams(True, kind="rendered"))
 
 
 def _frame_errors(run: Path) -> tuple[np.ndarray, np.ndarray, int]:
