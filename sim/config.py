@@ -700,7 +700,7 @@ def _check_measurement(mc: MeasurementParams, plant: PlantParams) -> None:
             if getattr(mc, key) != getattr(MeasurementParams, key):
                 raise JetracerError(
                     f"measurement.{key} applies to measurement.kind = 'rendered' (the camera "
-                    "that renders frames); set it or leave the key out"
+                    "that renders frames): set that kind too, or leave the key out"
                 )
     elif mc.theta != "wrapped":
         raise JetracerError(
