@@ -69,9 +69,11 @@ def prepare(s: Scenario, *, cache: bool = True) -> Prepared:
     reference, samples = build.reference(s)
     feas = build.feasibility(s, samples)
     u1 = build.first_input(s, samples)
+    # the plant before the law: a plant that cannot be made (a camera that cannot render)
+    # is refused before the design is solved and stored in the user's design cache
+    plant = build.plant(s)
     law, design = build.law(s, samples, u1, cache=cache)
     outcome = design.pop("cache", None)  # how the design was obtained is no result of the run
-    plant = build.plant(s)
     return Prepared(
         scenario=s,
         reference=reference,

@@ -59,10 +59,13 @@ def test_refused_without_opencv(tmp_path, capsys, monkeypatch):
 def test_refused_without_opengl(tmp_path):
     # MUJOCO_GL=disable: MuJoCo loads without any GL context, as on a machine without one
     pytest.importorskip("cv2", reason="OpenCV missing: pip install 'jetracer-ilc[camera]'")
-    out = tmp_path / "run"
-    proc = _cli(out, "ellipse_rendered", env={"MUJOCO_GL": "disable"})
+    out, cache = tmp_path / "run", tmp_path / "cache"
+    env = {"MUJOCO_GL": "disable", "JETRACER_ILC_CACHE_DIR": str(cache)}
+    proc = _cli(out, "ellipse_rendered", env=env)
     _refused_in_one_line(proc.stderr, proc.returncode, out, f"{NO_GL}: no OpenGL for MuJoCo")
     assert "MUJOCO_GL=egl needs libEGL" in proc.stderr
+    # refused before the design: nothing written, in the user's design cache either
+    assert not cache.exists() or not any(cache.rglob("*"))
 
 
 @pytest.mark.parametrize(
