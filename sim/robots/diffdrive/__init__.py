@@ -1,0 +1,12 @@
+"""A JetBot-like differential-drive robot on full dynamics (MuJoCo): two driven wheels and a
+ball caster, whose kinematics are exactly the paper's unicycle (eq. 23, docs/theory.md).
+
+    diffdrive.xml  the MJCF model (every value with its source or "est.")
+    params.py      DiffDriveParams, what a scenario may set
+    plant.py       DiffDrivePlant, the Plant protocol of sim/plant.py
+    validate.py    the robot against the unicycle (turning in place, circles, speed step)
+"""
+
+from sim.robots.diffdrive.params import DEFAULT_MODEL_PATH, DiffDriveParams
+
+__all__ = ["DEFAULT_MODEL_PATH", "DiffDriveParams"]
