@@ -626,8 +626,9 @@ def resolve(s: Scenario) -> Scenario:
 
 
 def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
-    """Check [design] and fill the model and the lag box (MUJOCO_LAG on mujoco, none on the
-    kinematic plant) so that the resolved scenario states the design model in full."""
+    """Check [design] and fill the model and the lag box (the robot's, sim.robots: MUJOCO_LAG
+    on mujoco, none on the kinematic plant) so that the resolved scenario states the design
+    model in full."""
     if dc.objective not in ("contraction", "centre"):
         raise JetracerError(
             f"design.objective must be 'contraction' or 'centre', got '{dc.objective}'"
@@ -643,7 +644,7 @@ def _resolve_design(dc: DesignConfig, plant: PlantParams) -> DesignConfig:
         model = robot(plant.kind).design_model
     kin = {"tau_v": (0.0, 0.0), "delay_v": (0.0, 0.0), "tau_delta": (0.0, 0.0)}
     kin["yaw_gain"] = (1.0, 1.0)
-    base = MUJOCO_LAG if model == "lag" else kin
+    base = (dict(robot(plant.kind).design_lags) or MUJOCO_LAG) if model == "lag" else kin
     filled = {}
     for key in LAG_KEYS:
         value = getattr(dc, key)

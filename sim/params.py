@@ -294,17 +294,22 @@ class PlantParams:
     friction_per_trial: tuple[float, ...] | None = param(
         None,
         "",
-        "mu of trial k = entry k (the last repeats); mujoco",
+        "mu of trial k = entry k (the last repeats); mujoco, diffdrive",
         bound=_MU,
     )
     friction_random: tuple[float, ...] | None = param(
         None,
         "",
         "[low, high]: the floor mu of every trial drawn from U(low, high), seeded by `seed` "
-        "(friction that changes between trials); mujoco",
+        "(friction that changes between trials); mujoco, diffdrive",
         bound=_MU,
     )
-    model: str | None = param(None, "", "MJCF file (default sim/models/jetracer.xml); mujoco")
+    model: str | None = param(
+        None,
+        "",
+        "MJCF file (default sim/models/jetracer.xml; diffdrive: "
+        "sim/robots/diffdrive/diffdrive.xml); mujoco, diffdrive",
+    )
     start: str = param(
         "rest",
         "",

@@ -31,6 +31,9 @@ PLANTS = {
     },
     "camera_kinematic": {"plant": {"integrator": "fixed"}, "measurement": _CAMERA},
     "camera_mujoco": {"plant": {"kind": "mujoco"}, "measurement": _CAMERA},
+    "diffdrive": {"plant": {"kind": "diffdrive"}},
+    "diffdrive_per_trial_mu": {"plant": {"kind": "diffdrive", "friction_per_trial": [1.0, 0.3]}},
+    "camera_diffdrive": {"plant": {"kind": "diffdrive"}, "measurement": _CAMERA},
 }
 
 

@@ -11,9 +11,10 @@ import pytest
 from scipy import signal
 
 from sim.check import check_plant
+from sim.robots.diffdrive.limits import geometry, project, wheel_commands
 from sim.robots.diffdrive.params import DEFAULT_MODEL_PATH, DiffDriveParams
-from sim.robots.diffdrive.plant import DiffDrivePlant, wheel_commands
-from sim.robots.diffdrive.validate import (
+from sim.robots.diffdrive.plant import DiffDrivePlant
+from sim.validate_diffdrive import (
     DiffDriveGrid,
     driven_share,
     run_circle,
@@ -144,3 +145,49 @@ def test_bad_input_is_a_user_error(tmp_path):
         DiffDrivePlant(DiffDriveParams(control_period=0.005))
     with pytest.raises(JetracerError, match="friction_per_trial"):
         DiffDriveParams(friction_per_trial=(1.0, -1.0))
+
+
+# -- the robot in the registry (sim/robots) and in runs ----------------------------------
+
+
+def test_registry_entry_and_input_map_are_the_plants(plant):
+    from sim.robots import robot
+
+    entry = robot("diffdrive")
+    assert plant.name == entry.kind and plant.channels == entry.channels
+    assert geometry() == (plant.track, plant.wheel_radius, plant.wheel_speed_max)
+    # the input map of whole trials (Robot.input_map) is the plant's per-sample map, bit
+    # for bit, inside and beyond the wheel limit
+    u = np.random.default_rng(1).uniform((-0.2, -8.0), (1.2, 8.0), (400, 2))
+    want = np.array([plant.command(float(a), float(b))[:2] for a, b in u])
+    assert np.array_equal(entry.input_map(u, None), want)
+    assert np.array_equal(project(u), want)
+
+
+def _position_rms(name, **over):
+    from conftest import run_scenario
+
+    _, res = run_scenario(name, over)
+    assert not any(m.get("failed") for m in res.metrics)
+    return np.array([m["rms_position_error"] for m in res.metrics])
+
+
+def test_lissajous_on_the_robot_with_the_papers_law_below_1cm_early():
+    # Sec. 5.2's figure-eight at T = 40 s from rest, dlrp with the gains designed on the
+    # robot's lag model (sim/robots: design_lags): the issue's target is below 1 cm by
+    # trial 20 with no later trial above 1.5 x the best; the built-in run (30 trials,
+    # docs/diffdrive.md) has 5.4 mm at trial 20, best 5.3 mm, the worst later 1.04 x. This
+    # fast variant runs 8 trials: 5.3 mm at trial 8 (deterministic; 5 % covers another BLAS
+    # or MuJoCo build, the target holds with margin inside it).
+    r = _position_rms("lissajous_diffdrive", **{"ilc.trials": 8})
+    assert r[-1] < 0.01
+    assert r[-1] == pytest.approx(5.3e-3, rel=0.05)
+    assert r[0] > 1.0  # trial 1 from rest on the paper's first input: metres off
+
+
+def test_ellipse_on_the_robot_with_noilc_box_below_5mm_by_trial_10():
+    # the car's default in-loop law on the robot (its lags identified from trial 1): the
+    # issue's target below 5 mm by trial 10; measured 1.5 mm (docs/diffdrive.md)
+    r = _position_rms("ellipse_diffdrive", **{"ilc.trials": 10, "ilc.law": "noilc_box"})
+    assert r[9] < 5e-3
+    assert r[9] == pytest.approx(1.5e-3, rel=0.05)

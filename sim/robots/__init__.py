@@ -82,6 +82,9 @@ class Robot:
     fitted: whether it is the car `fit-car` and `robustness` work on (its plant.car keys,
         sim.params.CarParams).
     design_model: what design.model = "auto" means on it ("kinematic" | "lag").
+    design_lags: the lag box design.model = "lag" takes on it where [design] leaves a key
+        out ({key: (lo, hi)} of tau_v, delay_v, tau_delta, yaw_gain); empty: the MuJoCo
+        car's (sim.config.MUJOCO_LAG).
     in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
         protocols learn on the kinematic learner with dlrp).
     """
@@ -103,6 +106,7 @@ class Robot:
     dynamics: bool = False
     fitted: bool = False
     design_model: str = "kinematic"
+    design_lags: tuple[tuple[str, tuple[float, float]], ...] = ()
     in_loop_law: str = "dlrp"
 
     def __post_init__(self) -> None:
@@ -225,5 +229,62 @@ register(
         fitted=True,
         design_model="lag",
         in_loop_law="noilc_box",
+    )
+)
+
+# the differential-drive robot's CSV: time, the unicycle input and the two wheel-speed
+# commands (v -+ omega b / 2) / r after its wheel-speed limit (sim/robots/diffdrive)
+WHEEL_COLUMNS = ("t", "v", "omega", "wheel_left", "wheel_right")
+
+
+def _wheel_input(u: Any, vehicle: Any) -> Any:
+    """The differential-drive robot's input map (Robot.input_map): both wheel speeds scaled
+    together into the motors' range, the curvature kept (sim.robots.diffdrive.limits; the
+    geometry is the packaged model file's, the vehicle's bicycle limits do not apply)."""
+    del vehicle
+    from sim.robots.diffdrive.limits import project
+
+    return project(u)
+
+
+register(
+    Robot(
+        kind="diffdrive",
+        summary="a JetBot-like differential-drive robot on MuJoCo (sim/robots/diffdrive): "
+        "unicycle kinematics (eq. 23), two driven wheels and a caster",
+        factory="sim.robots.diffdrive.plant:make",
+        # s, the robot's control loop, as the car's
+        control_period=0.06,
+        keys=("friction_per_trial", "friction_random", "model"),
+        limits="always",
+        limits_why="its motors turn the wheels at most at their top speed (the model file's)",
+        # no steering: the car's steering and lateral checks are information; its wheel
+        # limit scales the command and keeps the path (sim/robots/diffdrive/plant.py)
+        enforced=(),
+        integrators=("fixed",),
+        # the extras every step reports (units, shapes and meaning: sim/channels.py)
+        channels=(
+            "drive_command",
+            "drive_speed",
+            "axle_slip_angle",
+            "drive_slip_ratio",
+            "drive_normal_force",
+        ),
+        world="mjcf",
+        export=WHEEL_COLUMNS,
+        input_map=_wheel_input,
+        dynamics=True,
+        # eq. (23) is its exact kinematics, behind its wheel-speed loops' lags: the design
+        # on the kinematic model alone diverges after trial 6 on lissajous_diffdrive
+        # (docs/diffdrive.md). The lags as validate-model measures them: speed 63 % rise
+        # 0.115 s, yaw rate 0.14-0.16 s at 0.3-0.5 m/s, yaw gain 0.989-0.994
+        design_model="lag",
+        design_lags=(
+            ("tau_v", (0.10, 0.13)),
+            ("delay_v", (0.0, 0.03)),
+            ("tau_delta", (0.12, 0.17)),
+            ("yaw_gain", (0.98, 1.0)),
+        ),
+        in_loop_law="dlrp",
     )
 )

@@ -23,7 +23,7 @@
     speed loop, proportional part alone: tau_v = (m r^2 / 2 + J_w) / kv with
       J_w = 2.25e-5 + 2e-5 kg m^2 per wheel = (0.80 * 0.03^2 / 2 + 4.25e-5) / 0.003
       = 0.134 s; with the integral part (ki = 0.006) the 63 percent rise is 0.12 s with
-      13 percent overshoot (`jetracer-ilc validate-model --plant diffdrive` measures it);
+      13 percent overshoot (validate-model of the diffdrive measures it);
     top wheel speed 30 rad/s -> 0.9 m/s straight, 2 * 0.9 / 0.12 = 15 rad/s turning in place.
 -->
 <mujoco model="diffdrive">

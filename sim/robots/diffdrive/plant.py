@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -30,16 +31,17 @@ from ilc.update import OpenLoop, TrialController
 from sim.channels import extras_template
 from sim.mujoco_plant import capture_mujoco_warnings, mjcf_error
 from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
+from sim.robots import robot
+from sim.robots.diffdrive.limits import wheel_commands
 from sim.robots.diffdrive.params import DiffDriveParams
 
+if TYPE_CHECKING:
+    from sim.config import Scenario
+    from sim.params import PlantParams
+
+ROBOT = robot("diffdrive")  # its entry in the registry (sim/robots)
 # the extras every step reports (units, shapes and meaning: sim/channels.py)
-DIFFDRIVE_CHANNELS = (
-    "drive_command",
-    "drive_speed",
-    "axle_slip_angle",
-    "drive_slip_ratio",
-    "drive_normal_force",
-)
+DIFFDRIVE_CHANNELS = ROBOT.channels
 
 SETTLE_TIME = 0.6  # s, zero-input settle on the tyres and caster at construction
 SLIP_EPS = 0.05  # m/s, speed floor of the slip angle / ratio: below it the angle is 0
@@ -68,21 +70,20 @@ def load_model(path: Path) -> mujoco.MjModel:
         raise JetracerError(f"model file {path} is not valid MJCF: {mjcf_error(exc)}") from None
 
 
-def wheel_commands(
-    v: float, omega: float, track: float, radius: float, w_max: float
-) -> tuple[float, float, bool, float, float]:
-    """(v, omega, saturated, w_left, w_right) of the unicycle input (v, omega): the wheel
-    speeds (v -+ omega b / 2) / r (rad/s), both scaled by w_max / max|w| where one exceeds
-    w_max (the curvature kept), and the (v, omega) those wheel speeds drive."""
-    half = 0.5 * track
-    left = (v - omega * half) / radius
-    right = (v + omega * half) / radius
-    peak = max(abs(left), abs(right))
-    if peak <= w_max:
-        return v, omega, False, left, right
-    scale = w_max / peak
-    left, right = left * scale, right * scale
-    return 0.5 * radius * (left + right), radius * (right - left) / track, True, left, right
+def make(scenario: Scenario, params: PlantParams) -> DiffDrivePlant:
+    """The registry's factory (sim.robots.Robot.factory): the robot of a scenario, from the
+    [plant] keys that apply to it (friction_random is drawn into friction_per_trial by
+    sim.build; no model: the packaged diffdrive.xml)."""
+    del scenario  # the [vehicle] is the car's; the robot's geometry is its model file's
+    return DiffDrivePlant(
+        DiffDriveParams(
+            control_period=params.control_period,
+            friction=params.friction,
+            friction_per_trial=params.friction_per_trial,
+            model=params.model,
+            start=params.start,
+        )
+    )
 
 
 class DiffDrivePlant:
@@ -90,7 +91,7 @@ class DiffDrivePlant:
     the input map: module doc. Elements are looked up by name once here; `model` and `data`
     are exposed for tests and figures."""
 
-    name = "mujoco_diffdrive"
+    name = ROBOT.kind
     channels = DIFFDRIVE_CHANNELS
     plays_trials = True  # sim.plant.TrialPlayer
 
@@ -219,7 +220,7 @@ class DiffDrivePlant:
         """The robot of the model file (drawn from its geoms). wheelbase: the caster's
         distance ahead of the axle (the robot's length scale for a box drawing)."""
         caster = float(self.model.geom("caster").pos[0]) - self._axle_offset[0]
-        return World("mujoco", caster, self.track, self.model_path, model=self.model)
+        return World(self.name, caster, self.track, self.model_path, model=self.model)
 
     def reset(self, pose0: np.ndarray, trial: int, motion: StartMotion | None = None) -> StepResult:
         """Place the settled robot with its axle midpoint at pose0 = [x, y, theta] (m, m,
@@ -470,4 +471,4 @@ def _row(channels: dict[str, np.ndarray], j: int) -> dict[str, np.ndarray]:
     return {k: (float(a[j]) if a.ndim == 1 else a[j].copy()) for k, a in channels.items()}
 
 
-__all__ = ["DIFFDRIVE_CHANNELS", "DiffDrivePlant", "wheel_commands"]
+__all__ = ["DIFFDRIVE_CHANNELS", "DiffDrivePlant", "make"]

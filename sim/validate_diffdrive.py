@@ -1,4 +1,5 @@
-"""The differential-drive robot checked against the unicycle (eq. 23, docs/theory.md).
+"""The differential-drive robot (sim/robots/diffdrive) checked against the unicycle (eq. 23,
+docs/theory.md).
 
 A unicycle driven with constant (v, omega) turns on a circle of radius v / omega at yaw rate
 omega, and with v = 0 turns in place about its axle midpoint. On the MuJoCo robot, driven
