@@ -20,6 +20,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the linear single-track model (yaw rate, sideslip, saturation). "
         "Exit code 1 when a target is missed.",
     )
+    p.add_argument(
+        "--plant",
+        default=None,
+        metavar="KIND",
+        help="the full-dynamics robot to check (a plant.kind of sim/robots with full "
+        "dynamics; default the MuJoCo car): the differential drive, diffdrive, is checked "
+        "against the unicycle (turning in place, circles over speed and yaw rate, a speed step)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument(
         "--out", type=Path, help="write validate_model.png and validate_model.json into DIR"
@@ -75,6 +83,50 @@ def _print_tyre(result) -> None:
         )
 
 
+def _robot(kind: str):
+    """The registry's entry of --plant KIND: a full-dynamics robot."""
+    from ilc.errors import JetracerError
+    from sim.robots import kinds_where, robot
+
+    entry = robot(kind)
+    if not entry.dynamics:
+        raise JetracerError(
+            f"validate-model --plant {kind}: it checks a full-dynamics robot against its "
+            f"kinematic model; use {kinds_where(lambda r: r.dynamics, quote=False)}"
+        )
+    return entry
+
+
+def _validate_robot(args: argparse.Namespace, entry) -> int:
+    """validate-model of a robot with its own check (Robot.validation): its report, JSON
+    and exit code 1 when a target is missed. --car, --set and --tyre are the car's."""
+    import importlib
+
+    from ilc.errors import JetracerError
+
+    given = [
+        o for o, v in (("--car", args.car), ("--set", args.car_set), ("--tyre", args.tyre)) if v
+    ]
+    if given:
+        raise JetracerError(
+            f"validate-model {' '.join(given)} applies to the car; --plant {entry.kind} takes "
+            "--model, --json and --out"
+        )
+    module, _, name = entry.validation.partition(":")
+    model = None if args.model is None else str(args.model)
+    lines, doc, passed = getattr(importlib.import_module(module), name)(model)
+    doc = {"plant": entry.kind, **doc}
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print("\n".join(lines))
+    return 0 if passed else 1
+
+
 def _car(path: str | None, sets: list[str]):
     """The CarParams of --car and --set plant.car.KEY=VALUE (checked as a scenario's)."""
     from ilc.errors import JetracerError
@@ -100,6 +152,10 @@ def main(args: argparse.Namespace) -> int:
         from scenarios.guard import check_creatable
 
         check_creatable(args.out)  # before the computation, not after it (/proc included)
+    if args.plant is not None:
+        entry = _robot(args.plant)
+        if entry.validation:  # a robot with its own check (sim.robots.Robot.validation)
+            return _validate_robot(args, entry)
     model = None if args.model is None else str(args.model)
     params = PlantParams(kind="mujoco", model=model, car=_car(args.car, args.car_set))
     tyre = TyreParams(model="dugoff") if args.tyre else None

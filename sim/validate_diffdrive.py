@@ -270,3 +270,43 @@ def targets(result: DiffDriveValidation) -> list[tuple[str, bool, str]]:
             )
         )
     return out
+
+
+def report(model: str | None = None) -> tuple[list[str], dict, bool]:
+    """validate-model's check of this robot (sim.robots.Robot.validation): the terminal
+    report, a JSON-ready dict and whether every target is met; model: an MJCF file
+    (default the packaged diffdrive.xml)."""
+    result = validate(DiffDriveParams(model=model))
+    checks = targets(result)
+    doc = {
+        "driven_share": result.driven_share,
+        "spins": [dataclasses.asdict(s) for s in result.spins],
+        "circles": [
+            {
+                **dataclasses.asdict(c),
+                "radius_kinematic": c.radius_kinematic,
+                "radius_error_pct": 100 * c.radius_error,
+                "yaw_rate_ratio": c.yaw_rate_ratio,
+            }
+            for c in result.circles
+        ],
+        "speed_step": {
+            k: getattr(result.step, k)
+            for k in ("v_cmd", "tau", "rise_time", "overshoot", "steady_speed")
+        },
+        "targets": [{"name": n, "passed": ok, "detail": d} for n, ok, d in checks],
+    }
+    return report_lines(result), _finite(doc), all(ok for _, ok, _ in checks)
+
+
+def _finite(x: object) -> object:
+    """x with non-finite floats as None (JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x

@@ -191,3 +191,17 @@ def test_ellipse_on_the_robot_with_noilc_box_below_5mm_by_trial_10():
     r = _position_rms("ellipse_diffdrive", **{"ilc.trials": 10, "ilc.law": "noilc_box"})
     assert r[9] < 5e-3
     assert r[9] == pytest.approx(1.5e-3, rel=0.05)
+
+
+def test_validate_model_checks_the_robot_against_the_unicycle(cli, tmp_path):
+    import json
+
+    proc = cli("validate-model", "--plant", "diffdrive", "--json", "--out", str(tmp_path / "v"))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc == json.loads((tmp_path / "v" / "validate_model.json").read_text())
+    assert doc["plant"] == "diffdrive" and all(t["passed"] for t in doc["targets"])
+    # the speed lag measured (0.115 s, test_speed_step_lag_is_the_pi_loops' transfer)
+    assert doc["speed_step"]["tau"] == pytest.approx(0.115, abs=0.003)
+    bad = cli("validate-model", "--plant", "diffdrive", "--tyre")
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr

@@ -85,6 +85,9 @@ class Robot:
     design_lags: the lag box design.model = "lag" takes on it where [design] leaves a key
         out ({key: (lo, hi)} of tau_v, delay_v, tau_delta, yaw_gain); empty: the MuJoCo
         car's (sim.config.MUJOCO_LAG).
+    validation: "module:function" of its `validate-model` check against the kinematic
+        model, function(model path or None) -> (report lines, JSON-ready dict, all targets
+        met); empty: the car's (sim/validate.py, validate-model's own options).
     in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
         protocols learn on the kinematic learner with dlrp).
     """
@@ -108,6 +111,7 @@ class Robot:
     design_model: str = "kinematic"
     design_lags: tuple[tuple[str, tuple[float, float]], ...] = ()
     in_loop_law: str = "dlrp"
+    validation: str = ""
 
     def __post_init__(self) -> None:
         if self.limits not in ("optional", "always"):
@@ -286,5 +290,6 @@ register(
             ("yaw_gain", (0.98, 1.0)),
         ),
         in_loop_law="dlrp",
+        validation="sim.validate_diffdrive:report",
     )
 )
