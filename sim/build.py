@@ -170,14 +170,15 @@ def rendered_frames(scenario: Scenario, p: Plant):
 
 def learner(scenario: Scenario) -> KinematicPlant:
     """The paper's offline learner for the replay protocols: the kinematic model at the
-    robot's control period with the car's steering and speed limits."""
+    robot's control period with the car's steering and speed limits (the unicycle for a
+    robot without steering: sim.robots.Robot.learner_limits)."""
     return KinematicPlant(
         scenario.vehicle,
         PlantParams(
             kind=KinematicPlant.name,
             control_period=scenario.plant.control_period,
             integrator="fixed",
-            limits=True,
+            limits=robot(scenario.plant.kind).learner_limits,
         ),
     )
 

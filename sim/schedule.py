@@ -20,7 +20,7 @@ from ilc.update import FeedforwardController
 from sim.experiment import run_trial
 from sim.params import PlantParams
 from sim.plant import Plant
-from sim.robots import BICYCLE_COLUMNS
+from sim.robots import BICYCLE_COLUMNS, WHEEL_COLUMNS, robot
 from sim.vehicle import ackermann_angles, omega_from_steering, steering_from_omega
 
 # the bicycle-steered robots' CSV (sim.robots.Robot.export of the kinematic and MuJoCo cars)
@@ -124,6 +124,9 @@ def export_schedule(
         raise JetracerError(f"--out {out} is a directory; give a CSV file path")
     if not out.parent.is_dir():
         raise JetracerError(f"--out {out}: folder {out.parent} does not exist")
+    kind = _run_kind(run_dir)
+    if robot(kind).export == WHEEL_COLUMNS:  # a wheel-driven robot: its own CSV
+        return _export_wheels(run_dir, out, period, trial, allow_unsafe)
     sched, summary, k = schedule_of_run(run_dir, trial)
     sched = sched.resample(period)
     problems = unsafe_reasons(sched, summary, k)
@@ -139,6 +142,85 @@ def export_schedule(
     return write_schedule(
         out, sched, veh["wheelbase"], veh["track"], veh["wheel_radius"], comment=comment
     )
+
+
+def _run_kind(run_dir: Path) -> str:
+    """plant.kind of the run in run_dir (its summary.json)."""
+    from sim.rundir import load_summary
+
+    kind = load_summary(Path(run_dir)).get("config", {}).get("plant", {}).get("kind")
+    if not isinstance(kind, str):
+        raise JetracerError(f"{run_dir}/summary.json: config.plant.kind is not a plant kind")
+    return kind
+
+
+def _export_wheels(
+    run_dir: Path, out: Path, period: float, trial: int | None, allow_unsafe: bool
+) -> Path:
+    """export_schedule for a robot driven by its two wheel speeds (sim/robots/diffdrive): the
+    trial's applied (v, omega) at `period` (sample and hold), with the wheel-speed commands
+    of its input map (sim.robots.diffdrive.limits, the run's model file), as WHEEL_COLUMNS.
+    The gate: the trial finished, every value finite, no wheel beyond the motors' range."""
+    from sim.robots.diffdrive.limits import geometry, wheel_rows
+    from sim.rundir import atomic_write, load_summary, load_trials
+
+    run_dir = Path(run_dir)
+    summary, z = load_summary(run_dir), load_trials(run_dir)
+    n = z["state"].shape[0]
+    k = n if trial is None else trial
+    if not 1 <= k <= n:
+        raise JetracerError(f"{run_dir} has trials 1..{n}, not {k}")
+    u = z["extra_applied_input"][k - 1] if "extra_applied_input" in z else z["input"][k - 1]
+    time = np.asarray(z["time"], float)
+    b = bound_of(PlantParams, "control_period")
+    if not b.lo <= period <= b.hi:
+        raise JetracerError(
+            f"--period must lie in [{b.lo:g}, {b.hi:g}] s (the robot loop: 0.06), got {period}"
+        )
+    t = np.arange(0.0, time[-1] + 1e-9, period)
+    idx = np.clip(np.searchsorted(time, t + 1e-9, side="right") - 1, 0, len(time) - 1)
+    u = np.asarray(u, float)[idx]
+    model = summary["config"]["plant"].get("model")
+    track, radius, w_max = geometry(None if model is None else Path(model))
+    rows = wheel_rows(np.nan_to_num(u), track, radius, w_max)
+    problems = []
+    metrics = next((m for m in summary["trials"] if m.get("trial") == k), None)
+    if metrics is not None and metrics.get("failed"):
+        problems.append(f"trial {k} failed ({metrics['failed']})")
+    finite = bool(np.all(np.isfinite(u)))
+    if not finite:
+        problems.append(f"trial {k} has non-finite inputs")
+    else:
+        # the applied input is the plant's, within the range up to rounding (LIMIT_SLACK)
+        peak = (
+            np.maximum(
+                np.abs(u[:, 0] - 0.5 * track * u[:, 1]), np.abs(u[:, 0] + 0.5 * track * u[:, 1])
+            )
+            / radius
+        )
+        if peak.max() > w_max * (1 + LIMIT_SLACK):
+            problems.append(
+                f"wheel speeds reach {peak.max():.4g} rad/s, beyond the motors' {w_max:g} rad/s"
+            )
+    if problems and not (allow_unsafe and finite):
+        raise JetracerError(
+            f"not exported, unsafe for the robot: {'; '.join(problems)}. Export an earlier "
+            "trial (--trial K)"
+            + (", or --allow-unsafe to write it with an UNSAFE header line" if finite else "")
+        )
+    # the wheel columns of the input as the robot receives it (no wheel beyond w_max)
+    left, right = rows[:, 3], rows[:, 4]
+
+    def write(fh) -> None:
+        if problems:
+            fh.write(f"# UNSAFE (--allow-unsafe): {'; '.join(problems)}\n")
+        w = csv.writer(fh)
+        w.writerow(WHEEL_COLUMNS)
+        for row in zip(t, u[:, 0], u[:, 1], left, right, strict=True):
+            w.writerow([f"{x:.17g}" for x in row])
+
+    atomic_write(Path(out), write, mode="w")
+    return Path(out)
 
 
 def write_schedule(

@@ -205,3 +205,23 @@ def test_validate_model_checks_the_robot_against_the_unicycle(cli, tmp_path):
     assert doc["speed_step"]["tau"] == pytest.approx(0.115, abs=0.003)
     bad = cli("validate-model", "--plant", "diffdrive", "--tyre")
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+def test_export_writes_the_wheel_speeds_the_robot_was_commanded(cli, tmp_path):
+    run = tmp_path / "run"
+    args = ("--trials", "2", "--no-recording", "--no-figures", "--quiet", "--out", str(run))
+    assert cli("run", "ellipse_diffdrive", *args).returncode == 0
+    out = tmp_path / "s.csv"
+    proc = cli("export", str(run), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    header, *rows = out.read_text().splitlines()
+    assert header == "t,v,omega,wheel_left,wheel_right"
+    table = np.array([[float(x) for x in r.split(",")] for r in rows])
+    z = np.load(run / "trials.npz")
+    # at the loop's 60 ms: the applied (v, omega) of the last trial and the wheel speeds
+    # (v -+ omega b / 2) / r the plant commanded during each period (drive_command reports
+    # the period's command at its end, row j + 1)
+    v, w = table[:, 1], table[:, 2]
+    np.testing.assert_array_equal(table[:, 1:3], z["extra_applied_input"][-1])
+    np.testing.assert_allclose(table[:, 3], (v - 0.06 * w) / 0.03, rtol=1e-12)
+    np.testing.assert_allclose(table[:-1, 3:5], z["extra_drive_command"][-1][1:], rtol=1e-12)

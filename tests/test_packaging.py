@@ -23,8 +23,8 @@ VERSION = PYPROJECT["project"]["version"]
 # What a wheel must carry beyond the modules: the car, the built-in scenarios, the licence,
 # the typing marker.
 BUILTIN_FILES = tuple(f"scenarios/{p.name}" for p in sorted((REPO / "scenarios").glob("*.toml")))
-DATA = ("sim/models/jetracer.xml", "sim/robots/diffdrive/diffdrive.xml", "ilc/py.typed", "sim/py.typed", "scenarios/py.typed",
-        *BUILTIN_FILES)  # fmt: skip
+DATA = ("sim/models/jetracer.xml", "sim/robots/diffdrive/diffdrive.xml", "ilc/py.typed",
+        "sim/py.typed", "scenarios/py.typed", *BUILTIN_FILES)  # fmt: skip
 
 
 @pytest.fixture(scope="module")

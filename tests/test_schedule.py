@@ -142,5 +142,5 @@ def test_both_protocols_side_by_side(tmp_path):
 
 
 def test_replay_protocol_needs_mujoco():
-    with pytest.raises(JetracerError, match="replays on the mujoco plant"):
+    with pytest.raises(JetracerError, match="replays on the mujoco or diffdrive plant"):
         config.load("ellipse", {"protocol.kind": "replay"})

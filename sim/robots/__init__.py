@@ -79,6 +79,8 @@ class Robot:
         from it (the car: bicycle angle eq. 25, Ackermann eq. 21, wheel speed v / r).
     dynamics: whether it is a full-dynamics (MuJoCo) plant: a replay protocol's target
         (the kinematic plant learns offline, this one plays the schedule).
+    learner_limits: whether that offline learner is the kinematic bicycle with the car's
+        limits (plant.limits = true) or, False, the unicycle (a robot without steering).
     fitted: whether it is the car `fit-car` and `robustness` work on (its plant.car keys,
         sim.params.CarParams).
     design_model: what design.model = "auto" means on it ("kinematic" | "lag").
@@ -107,6 +109,7 @@ class Robot:
     export: tuple[str, ...] = BICYCLE_COLUMNS
     input_map: Callable[[Any, Any], Any] | None = None
     dynamics: bool = False
+    learner_limits: bool = True
     fitted: bool = False
     design_model: str = "kinematic"
     design_lags: tuple[tuple[str, tuple[float, float]], ...] = ()
@@ -278,6 +281,7 @@ register(
         export=WHEEL_COLUMNS,
         input_map=_wheel_input,
         dynamics=True,
+        learner_limits=False,  # no steering: the replay protocols learn on the unicycle
         # eq. (23) is its exact kinematics, behind its wheel-speed loops' lags: the design
         # on the kinematic model alone diverges after trial 6 on lissajous_diffdrive
         # (docs/diffdrive.md). The lags as validate-model measures them: speed 63 % rise
