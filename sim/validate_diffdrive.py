@@ -11,7 +11,8 @@ through DiffDrivePlant.step (the wheel-speed map and limits the ILC experiments 
   lateral demand v omega over the slip limit mu g s (s: the share of the weight on the
   driven wheels; the ball caster is frictionless, so only they hold the robot in the turn);
 - a straight-line speed step from rest: the 63 percent rise (the speed lag), the 10-90
-  percent rise, the overshoot and the steady speed.
+  percent rise, the overshoot and the steady speed; and steps of the yaw rate while driving
+  straight (the yaw-rate lag and gain).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from sim.robots.diffdrive.plant import DiffDrivePlant
 from sim.validate import _crossing, fit_circle
 from sim.vehicle import G
 
+YAW_STEPS = ((0.3, 0.5), (0.5, 1.0))  # (v m/s, omega rad/s) of the yaw-rate steps
 RADIUS_TOLERANCE = 0.01  # 1, the issue's target: radius within 1 % of v / omega below the limit
 
 
@@ -98,11 +100,24 @@ class SpeedStep:
 
 
 @dataclass(frozen=True)
+class YawStep:
+    """A step of omega from 0 while driving straight at v: 63 percent rise (the yaw-rate
+    lag), overshoot and the steady yaw rate over the commanded one."""
+
+    v: float  # m/s
+    omega: float  # rad/s, the step
+    tau: float  # s
+    overshoot: float  # 1
+    gain: float  # 1
+
+
+@dataclass(frozen=True)
 class DiffDriveValidation:
     spins: tuple[Spin, ...]
     circles: tuple[Circle, ...]
     step: SpeedStep
     driven_share: float  # 1, the share of the weight on the driven wheels at rest
+    yaw_steps: tuple[YawStep, ...] = ()
 
     def below_limit(self) -> tuple[Circle, ...]:
         """The circles below the slip limit and the wheel-speed limit."""
@@ -173,6 +188,32 @@ def run_speed_step(params: DiffDriveParams, grid: DiffDriveGrid) -> SpeedStep:
     )
 
 
+def run_yaw_step(params: DiffDriveParams, v: float, omega: float, grid: DiffDriveGrid) -> YawStep:
+    """1 s straight at v from rest, then omega for grid.step_time, sampled every physics
+    step (2 ms); the yaw rate from heading differences."""
+    dt = 0.002
+    plant = DiffDrivePlant(dataclasses.replace(params, control_period=dt))
+    plant.reset(np.zeros(3), trial=1)
+    for _ in range(round(1.0 / dt)):
+        res = plant.step(np.array([v, 0.0]))
+    theta = [res.pose[2]]
+    for _ in range(round(grid.step_time / dt)):
+        res = plant.step(np.array([v, omega]))
+        if res.failed is not None:
+            raise JetracerError(f"yaw step failed: {res.failed}")
+        theta.append(res.pose[2])
+    rate = np.diff(theta) / dt
+    time = dt * (np.arange(len(rate)) + 0.5)
+    steady = float(np.mean(rate[-max(len(rate) // 4, 1) :]))
+    return YawStep(
+        v=v,
+        omega=omega,
+        tau=_crossing(time, rate, (1 - math.exp(-1)) * steady),
+        overshoot=float(np.max(rate) / steady - 1.0),
+        gain=steady / omega,
+    )
+
+
 def _drive(plant: DiffDrivePlant, v: float, omega: float, duration: float):
     """Poses (R, 3) of constant input (v, omega) from rest at the origin, and the failure."""
     n = int(round(duration / plant.control_period))
@@ -199,7 +240,8 @@ def validate(params: DiffDriveParams | None = None, grid: DiffDriveGrid | None =
         for v in grid.speeds:
             for w in grid.yaw_rates:
                 circles.append(run_circle(on, v, w, grid, share))
-    return DiffDriveValidation(spins, tuple(circles), run_speed_step(params, grid), share)
+    yaw = tuple(run_yaw_step(params, v, w, grid) for v, w in YAW_STEPS)
+    return DiffDriveValidation(spins, tuple(circles), run_speed_step(params, grid), share, yaw)
 
 
 def report_lines(result: DiffDriveValidation) -> list[str]:
@@ -224,6 +266,11 @@ def report_lines(result: DiffDriveValidation) -> list[str]:
         f"{st.rise_time:.3f} s, overshoot {100 * st.overshoot:.1f} %, "
         f"steady {st.steady_speed:.4f} m/s"
     )
+    for y in result.yaw_steps:
+        out.append(
+            f"yaw-rate step to {y.omega} rad/s at {y.v} m/s: 63 % at {y.tau:.3f} s, "
+            f"overshoot {100 * y.overshoot:.1f} %, steady {y.gain:.4f} x omega"
+        )
     out.append(
         f"worst radius error below the slip limit (grip use < 1): "
         f"{100 * result.worst_radius_error():.3f} %"
@@ -294,6 +341,7 @@ def report(model: str | None = None) -> tuple[list[str], dict, bool]:
             k: getattr(result.step, k)
             for k in ("v_cmd", "tau", "rise_time", "overshoot", "steady_speed")
         },
+        "yaw_steps": [dataclasses.asdict(y) for y in result.yaw_steps],
         "targets": [{"name": n, "passed": ok, "detail": d} for n, ok, d in checks],
     }
     return report_lines(result), _finite(doc), all(ok for _, ok, _ in checks)

@@ -203,6 +203,11 @@ def test_validate_model_checks_the_robot_against_the_unicycle(cli, tmp_path):
     assert doc["plant"] == "diffdrive" and all(t["passed"] for t in doc["targets"])
     # the speed lag measured (0.115 s, test_speed_step_lag_is_the_pi_loops' transfer)
     assert doc["speed_step"]["tau"] == pytest.approx(0.115, abs=0.003)
+    # the yaw-rate lag (docs/diffdrive.md: 0.143 s to 0.5 rad/s at 0.3 m/s), the design's
+    # lag box (sim/robots: tau_delta [0.12, 0.17] s) holds it
+    yaw = doc["yaw_steps"][0]
+    assert (yaw["v"], yaw["omega"]) == (0.3, 0.5)
+    assert yaw["tau"] == pytest.approx(0.143, abs=0.003)
     bad = cli("validate-model", "--plant", "diffdrive", "--tyre")
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
 

@@ -285,13 +285,13 @@ register(
         # eq. (23) is its exact kinematics, behind its wheel-speed loops' lags: the design
         # on the kinematic model alone diverges after trial 6 on lissajous_diffdrive
         # (docs/diffdrive.md). The lags as validate-model measures them: speed 63 % rise
-        # 0.115 s, yaw rate 0.14-0.16 s at 0.3-0.5 m/s, yaw gain 0.989-0.994
+        # 0.115 s, yaw rate 0.143 and 0.160 s at 0.3 and 0.5 m/s, yaw gain 0.976-0.993
         design_model="lag",
         design_lags=(
             ("tau_v", (0.10, 0.13)),
             ("delay_v", (0.0, 0.03)),
             ("tau_delta", (0.12, 0.17)),
-            ("yaw_gain", (0.98, 1.0)),
+            ("yaw_gain", (0.97, 1.0)),
         ),
         in_loop_law="dlrp",
         validation="sim.validate_diffdrive:report",
