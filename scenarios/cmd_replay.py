@@ -61,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
 
     from scenarios.guard import check_creatable, check_not_inside
     from sim import config
-    from sim.robot_loop import played_input, replay_overrides, with_schedule
+    from sim.robot_loop import check_car_schedule, played_input, replay_overrides, with_schedule
     from sim.rundir import check_out_dir
     from sim.runner import execute, prepare
     from sim.schedule import load_schedule
@@ -71,6 +71,7 @@ def main(args: argparse.Namespace) -> int:
         overrides["plant.kind"] = args.plant
     overrides.update(replay_overrides())
     scenario, mu = trial_friction(config.load(args.scenario, overrides), args.trial)
+    check_car_schedule(scenario, "replay")  # before anything is written
     out = args.out or Path("runs") / f"replay-{args.schedule.stem}-{scenario.plant.kind}"
     check_out_dir(out, args.force)
     check_creatable(out)

@@ -163,6 +163,18 @@ def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) ->
     )
 
 
+def check_car_schedule(s: Scenario, what: str) -> None:
+    """Refuse a robot whose schedule is not the car's (v, delta) CSV (sim.robots: its entry's
+    export columns): the file loop reads and writes only that one."""
+    entry = robot(s.plant.kind)
+    if entry.export != CAR.export:
+        raise JetracerError(
+            f"{what}: the file loop plays the car's (v, delta) schedule; plant.kind "
+            f"'{s.plant.kind}' has its own ({', '.join(entry.export)}), which `jetracer-ilc "
+            "export RUN` writes from a run; learn, replay and rehearse do not take it yet"
+        )
+
+
 def limited_input(u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
     """u (S, 2) [v, omega] within the limits: the car's input map (sim.robots, the MuJoCo
     car's entry; ilc.limits.project, the map the plants apply per sample): what the plant
@@ -649,6 +661,7 @@ def learn_scenario(
     from sim import build
     from sim.references import build_reference, first_input, time_grid, with_run_up
 
+    check_car_schedule(scenario, "learn")
     vehicle = scenario.vehicle
     # the trial as `run` samples it (sim.runner.prepare), a run-up included
     reference = with_run_up(build_reference(scenario.reference), scenario.reference.run_up)
@@ -718,6 +731,7 @@ def with_schedule(prep, schedule_path: Path):
     """A prepared one-trial run (sim.runner.Prepared, loaded with replay_overrides) whose
     trial plays the schedule file open loop, held on the control grid (for every law:
     `PlaysFirstInput`); and the summary entry that names the schedule."""
+    check_car_schedule(prep.scenario, "replay")
     sched = load_schedule(schedule_path)
     u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(schedule_path))
     entry = {"file": str(Path(schedule_path).resolve()), "sha256": sha256_file(schedule_path)}
@@ -814,6 +828,8 @@ def rehearse(
 
     if robot.protocol.kind != "in_loop":
         raise JetracerError("the robot scenario of a rehearsal plays in the loop (protocol.kind)")
+    for s in (scenario, robot):
+        check_car_schedule(s, "rehearse")
     t_learn, t_robot = (
         with_run_up(build_reference(x.reference), x.reference.run_up).duration
         for x in (scenario, robot)

@@ -230,3 +230,14 @@ def test_export_writes_the_wheel_speeds_the_robot_was_commanded(cli, tmp_path):
     np.testing.assert_array_equal(table[:, 1:3], z["extra_applied_input"][-1])
     np.testing.assert_allclose(table[:, 3], (v - 0.06 * w) / 0.03, rtol=1e-12)
     np.testing.assert_allclose(table[:-1, 3:5], z["extra_drive_command"][-1][1:], rtol=1e-12)
+
+
+def test_the_file_loop_refuses_the_robot_with_one_line(cli, tmp_path):
+    # learn / replay / rehearse read and write the car's (v, delta) schedule only: on the
+    # diffdrive they refuse (exit 2, one line, nothing written) instead of sending it the
+    # car's steering-limited schedule
+    out = tmp_path / "s1.csv"
+    proc = cli("learn", "lissajous_diffdrive", "--out", str(out))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "own (t, v, omega, wheel_left, wheel_right)" in proc.stderr
+    assert list(tmp_path.iterdir()) == []
