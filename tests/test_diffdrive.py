@@ -241,3 +241,30 @@ def test_the_file_loop_refuses_the_robot_with_one_line(cli, tmp_path):
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "own (t, v, omega, wheel_left, wheel_right)" in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_recording_draws_the_robot_from_its_model_and_spins_each_wheel(plant):
+    # sim/recording/car.py: the MJCF's deck, caster and two wheels; each wheel spun by its
+    # own drive_speed. Turning in place (left -2, right +2 rad/s for 1 s) turns them by
+    # -2 and +2 rad (the trapezoid rule is exact for constant rates).
+    from ilc.trial import TrialData
+    from scipy.spatial.transform import Rotation
+
+    from sim.recording.car import car_geometry, wheels_motion
+
+    car = car_geometry(plant.world())
+    assert sorted(s.name for s in car.body) == ["caster", "deck"]
+    assert [w.name for w in car.wheels] == ["rl", "rr"]
+    time = np.linspace(0.0, 1.0, 11)
+    spin = np.tile([-2.0, 2.0], (11, 1))
+    trial = TrialData(
+        time=time,
+        state=np.zeros((11, 3)),
+        input=np.zeros((11, 2)),
+        error=np.zeros((11, 3)),
+        extras={"drive_speed": spin, "applied_input": np.zeros((11, 2))},
+    )
+    angles = [
+        Rotation.from_quat(q[-1]).as_rotvec()[1] for _, q in wheels_motion(car.wheels, trial)
+    ]
+    assert angles == pytest.approx([-2.0, 2.0], abs=1e-9)

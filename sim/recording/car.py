@@ -320,13 +320,19 @@ def wheel_motion(wheel: Wheel, trial: TrialData) -> tuple[np.ndarray, np.ndarray
     return wheels_motion((wheel,), trial)[0]
 
 
+def left_of(wheel: Wheel) -> bool:
+    """Whether the wheel sits left of the centre line (car frame y > 0)."""
+    return bool(wheel.center[1] > 0)
+
+
 def wheels_motion(wheels: Sequence[Wheel], trial: TrialData) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per wheel, translation (S, 3) m and rotation (S, 4) x, y, z, w of the wheel part in
     the car frame over a trial; the quaternion arithmetic of all wheels in one pass.
 
     Steer angle: the knuckle angle (delta_left / delta_right), else the Ackermann split
     (eq. 21) of the bicycle angle delta, else 0. Spin angle: the integrated wheel_speed
-    (trapezoid rule), else v_applied / radius integrated, else 0. The part turns by
+    (trapezoid rule), else a two-wheel robot's drive_speed (left, right), else
+    v_applied / radius integrated, else 0. The part turns by
     R_steer about the pivot and then spins by R_spin about its hub, so a part point p maps
     to pivot + R_steer hub + R_steer R_spin (p - hub), hub = centre - pivot.
     """
@@ -351,6 +357,8 @@ def wheels_motion(wheels: Sequence[Wheel], trial: TrialData) -> list[tuple[np.nd
             speed = ex.get("wheel_speed")
             if speed is not None and 0 <= idx < np.shape(speed)[1]:
                 rate[i] = np.asarray(speed, float)[:, idx]
+            elif "drive_speed" in ex and len(wheels) == 2:  # a two-wheel robot: left, right
+                rate[i] = np.asarray(ex["drive_speed"], float)[:, 0 if left_of(wheel) else 1]
             elif "applied_input" in ex:
                 rate[i] = np.asarray(ex["applied_input"], float)[:, 0] / wheel.radius
     rate = np.nan_to_num(rate)
