@@ -247,9 +247,9 @@ def test_the_recording_draws_the_robot_from_its_model_and_spins_each_wheel(plant
     # sim/recording/car.py: the MJCF's deck, caster and two wheels; each wheel spun by its
     # own drive_speed. Turning in place (left -2, right +2 rad/s for 1 s) turns them by
     # -2 and +2 rad (the trapezoid rule is exact for constant rates).
-    from ilc.trial import TrialData
     from scipy.spatial.transform import Rotation
 
+    from ilc.trial import TrialData
     from sim.recording.car import car_geometry, wheels_motion
 
     car = car_geometry(plant.world())
