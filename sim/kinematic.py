@@ -47,7 +47,8 @@ def arc_steps(pose: np.ndarray, v: np.ndarray, omega: np.ndarray, dt: float) -> 
     x, y, th = pose[:, 0], pose[:, 1], pose[:, 2]
     th1 = th + omega * dt
     arc = np.abs(omega * dt) > 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # the arc branch's overflow (v / omega with omega ~ 0) is discarded by np.where below
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r = v / omega
         xa = x + r * (np.sin(th1) - np.sin(th))
         ya = y - r * (np.cos(th1) - np.cos(th))

@@ -46,7 +46,7 @@ REFUSED = [
     ({"ilc.trials": 10_000, "plant.control_period": 0.001}, "exceeds the 2000000 samples"),
     ({"plant.friction_per_trial": [0.5, 0.4]}, "plant.friction_per_trial applies to the mujoco"),
     ({"plant.friction_random": [0.3, 1.0]}, "plant.friction_random applies to the mujoco"),
-    ({"plant.model": "no.xml"}, "plant.model applies to the mujoco plant"),
+    ({"plant.model": "no.xml"}, "plant.model applies to the mujoco or diffdrive plants"),
     (
         {"plant.patches": [{"x_min": 0, "x_max": 1, "y_min": 0, "y_max": 1, "friction": 0.1}]},
         "plant.patches apply to the mujoco plant",
