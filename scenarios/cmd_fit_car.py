@@ -49,6 +49,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.3,
         help="s, longest run of dropped frames a log may have (default %(default)s)",
     )
+    p.add_argument(
+        "--target",
+        action="append",
+        default=[],
+        metavar="KEY=SE",
+        help="a standard error to reach for a fitted key (e.g. steering_trim=0.001): the "
+        "report says how many logged seconds of logs like these reach it (s.e. ~ T^-1/2); "
+        "default per key: the s.e. at which it alone moves the logged poses 1 cm RMS",
+    )
     p.add_argument("--out", type=Path, required=True, help="car file to write (TOML)")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.set_defaults(func=main)
@@ -85,7 +94,7 @@ def _same(a: Path, b: Path) -> bool:
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
     from sim import config
-    from sim.fit_car import car_toml, fit_car, load_trial, summary_lines
+    from sim.fit_car import car_toml, fit_car, load_trial, parse_targets, summary_lines
     from sim.rundir import atomic_write
 
     if len(args.schedule) != len(args.logs):
@@ -95,6 +104,7 @@ def main(args: argparse.Namespace) -> int:
         )
     if (args.holdout is None) != (args.holdout_schedule is None):
         raise JetracerError("--holdout and --holdout-schedule go together: give both or neither")
+    targets = parse_targets(args.target)
     out: Path = args.out
     inputs = [*args.logs, *args.schedule]
     if args.holdout is not None:
@@ -133,7 +143,7 @@ def main(args: argparse.Namespace) -> int:
     holdout = None
     if args.holdout is not None:
         holdout = load_trial(args.holdout, args.holdout_schedule, period, L, gap)
-    result = fit_car(scenario, trials, holdout)
+    result = fit_car(scenario, trials, holdout, targets=targets)
     command = "jetracer-ilc fit-car " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     atomic_write(out, lambda fh: fh.write(car_toml(result, command)))
     print("\n".join(summary_lines(result)))

@@ -25,6 +25,12 @@ HOLD_FRACTION of its scale (its value; for the trim, TRIM_SCALE), or whose corre
 another fitted parameter exceeds MAX_CORRELATION, is held at the model's value (the worst
 one first) and the fit repeated; the report says which were held and why.
 
+How many logged seconds reach a target standard error: logs like the fitted ones, added,
+each add the same information J'J, so s.e. ~ T^-1/2 in the logged seconds T
+(SECONDS_EXPONENT, measured by bench/fit_car_seconds.py); the report gives T (s.e. /
+target)^2 per fitted key, the target given (--target) or the one at which the key alone
+moves the poses on the logs by TARGET_SHIFT (1 cm) RMS.
+
 Axes: frames (N,) of a log; fitted parameters (P,) in FITTED order, then 3 per trial.
 """
 
@@ -70,6 +76,14 @@ POOR_FIT = 0.05
 MAX_ITERATIONS = 30  # trust-region steps per fit (each one Jacobian: 2 trials per key)
 FD_STEP = 1e-2  # central-difference step in z (1 % of a gain, 0.1 mrad of trim)
 POSE_UNIT = (0.01, 0.01, 0.01)  # m, m, rad: scale of the start-pose offsets
+#: b of s.e. ~ T^-b, T the logged seconds, when more logs like the fitted ones are added:
+#: each adds the same information J'J (independent camera noise), so b = 1/2 (measured
+#: 0.50-0.52: bench/fit_car_seconds.py, docs/robot_loop.md "Seconds of logs per parameter")
+SECONDS_EXPONENT = 0.5
+#: m, the default target: the standard error at which the parameter alone moves the twin's
+#: poses on the fitted logs by 1 cm RMS beyond what their start poses absorb (a third of
+#: issue 24's 3 cm for a twin's prediction)
+TARGET_SHIFT = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +103,53 @@ class LoggedTrial:
     def start(self) -> np.ndarray:
         """The log's pose at t = 0 (linear between its first frames), [x, y, theta]."""
         return np.array([np.interp(0.0, self.t, self.pose[:, i]) for i in range(3)])
+
+    @property
+    def seconds(self) -> float:
+        """The trial's logged duration (s): its grid's 0..T."""
+        return float(self.time[-1] - self.time[0])
+
+
+def truncated(trial: LoggedTrial, seconds: float) -> LoggedTrial:
+    """The trial's first `seconds` (whole control periods): its grid, schedule and frames up
+    to there, as a log that stopped then (for SECONDS_EXPONENT's study)."""
+    n = int(np.searchsorted(trial.time, trial.time[0] + seconds + 1e-9, side="right"))
+    if n < 2 or n > len(trial.time):
+        raise ValueError(f"cannot cut a {trial.seconds:.2f} s trial to {seconds} s")
+    keep = trial.t <= trial.time[n - 1] + 1e-9
+    return dataclasses.replace(
+        trial, t=trial.t[keep], pose=trial.pose[keep], time=trial.time[:n], u=trial.u[:n]
+    )
+
+
+def camera_log(
+    scenario, time: np.ndarray, u: np.ndarray, start: np.ndarray, trial: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """A simulated log of a car that stands in for the user's: the scenario's car (its
+    plant.car keys) plays the inputs u (S, 2) [v, omega] held on the grid `time` (S,) from
+    rest at `start`, seen by the camera of its [measurement] keys (sim.measurement; noise
+    seeded by scenario.seed and `trial`, lost frames left out, theta as the tracker reports
+    it). Returns the frames that arrived: t (N,) s and pose (N, 3). Needs
+    measurement.enabled, latency 0 (a lab's tracker stamps the capture time) and frames on
+    the control grid."""
+    from sim import build
+
+    mc = scenario.measurement
+    period = float(time[1] - time[0])
+    if not mc.enabled or mc.latency != 0.0 or abs(mc.period - period) > 1e-9:
+        raise JetracerError(
+            "camera_log needs measurement.enabled = true, measurement.latency = 0 and "
+            f"measurement.period = the control period ({period:g} s)"
+        )
+    plant = build.plant(scenario)
+    steps = [plant.reset(np.asarray(start, float), trial)]
+    for j in range(len(time) - 1):
+        steps.append(plant.step(np.asarray(u[j], float)))
+        if steps[-1].failed:
+            raise JetracerError(f"the stand-in car failed at t = {time[j + 1]:.2f} s")
+    seen = np.array([s.extras["camera_frame"] == 1.0 for s in steps])
+    pose = np.array([s.extras["camera_pose"] for s in steps])
+    return np.asarray(time, float)[seen], pose[seen]
 
 
 def load_trial(
@@ -215,6 +276,19 @@ class FitResult:
     wall_time: float
     held_pairs: dict[str, str]
     converged: bool = True
+    #: s, the logged seconds fitted (sum of the trials' durations)
+    seconds: float = 0.0
+    #: per fitted key: (target standard error, where it came from: "--target" or the
+    #: TARGET_SHIFT rule)
+    targets: dict[str, tuple[float, str]] = dataclasses.field(default_factory=dict)
+
+    def seconds_for(self, key: str) -> float:
+        """The logged seconds that bring the key's standard error to its target, with more
+        logs like these (s.e. ~ T^-SECONDS_EXPONENT); nan if the key was held."""
+        e, (target, _) = self.estimate(key), self.targets.get(key, (math.nan, ""))
+        if not e.fitted or not math.isfinite(e.stderr) or not target > 0:
+            return math.nan
+        return self.seconds * (e.stderr / target) ** (1.0 / SECONDS_EXPONENT)
 
     def estimate(self, key: str) -> Estimate:
         return next(e for e in self.estimates if e.key == key)
@@ -349,15 +423,61 @@ def _verdict(
     return se, corr, None, "", s2
 
 
+def _shift_targets(prob: _Problem, J: np.ndarray) -> np.ndarray:
+    """Per fitted key (P,): the change of its value that moves the simulated poses at the
+    logs' frames by TARGET_SHIFT RMS (position), net of what each trial's start offset
+    absorbs (its column projected off that trial's 3 offset columns)."""
+    p = len(prob.keys)
+    out = np.full(p, np.inf)
+    blocks, row = [], 0
+    for i, tr in enumerate(prob.trials):
+        blocks.append((slice(row, row + 3 * len(tr.t)), slice(p + 3 * i, p + 3 * i + 3)))
+        row += 3 * len(tr.t)
+    frames = sum(len(tr.t) for tr in prob.trials)
+    for k in range(p):
+        sq = 0.0
+        for rows, offs in blocks:
+            col, A = J[rows, k], J[rows, offs]
+            left = col - A @ np.linalg.lstsq(A, col, rcond=None)[0]
+            pos = left.reshape(-1, 3)[:, :2] * SIGMA_XY / prob.unit[k]  # m per unit value
+            sq += float(np.sum(pos**2))
+        rms = math.sqrt(sq / frames)
+        if rms > 0:
+            out[k] = TARGET_SHIFT / rms
+    return out
+
+
+def parse_targets(items: Sequence[str]) -> dict[str, float]:
+    """`--target KEY=SE` items -> {key: standard error}; KEY one of FITTED, SE > 0 in the
+    key's unit."""
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().removeprefix("plant.car.")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not sep or key not in FITTED or not (math.isfinite(value) and value > 0):
+            raise JetracerError(
+                f"--target {item!r}: give KEY=SE, KEY one of {', '.join(FITTED)} and SE > 0 "
+                "in its unit (e.g. --target steering_trim=0.001)"
+            )
+        out[key] = value
+    return out
+
+
 def fit_car(
     scenario,
     trials: Sequence[LoggedTrial],
     holdout: LoggedTrial | None = None,
     candidates: Sequence[str] = FITTED,
+    targets: dict[str, float] | None = None,
 ) -> FitResult:
     """Fit `candidates` (car keys, FITTED order) of the scenario's MuJoCo car to the logged
     trials; hold the ones the data cannot resolve (module docstring) and predict the
-    holdout."""
+    holdout. targets: standard errors to reach per key (default: the TARGET_SHIFT rule);
+    the result says how many logged seconds reach them (FitResult.seconds_for)."""
     from scipy.optimize import least_squares
 
     t0 = _time.perf_counter()
@@ -414,6 +534,12 @@ def fit_car(
             why = held.get(k, "not a candidate of this fit")
             estimates.append(Estimate(k, float(model.values[k]), math.nan, False, why))
     pred = predict(model, changes, holdout) if holdout is not None else None
+    shift = _shift_targets(prob, J) if keys else np.zeros(0)
+    goals = {
+        k: ((targets[k], "--target") if targets and k in targets else (float(g), "1 cm"))
+        for k, g in zip(keys, shift, strict=True)
+    }
+    goals.update({k: (v, "--target") for k, v in (targets or {}).items() if k not in goals})
     return FitResult(
         estimates=tuple(estimates),
         car=model.car(changes),
@@ -426,6 +552,8 @@ def fit_car(
         wall_time=_time.perf_counter() - t0,
         held_pairs=dict(PAIRED),
         converged=bool(sol.status > 0),
+        seconds=float(sum(tr.seconds for tr in trials)),
+        targets=goals,
     )
 
 
@@ -492,6 +620,23 @@ def summary_lines(result: FitResult) -> list[str]:
     ]
     if pairs:
         out.append("  correlations: " + ", ".join(pairs))
+    if result.targets:
+        out.append(
+            f"  logged seconds for a target standard error ({result.seconds:.1f} s fitted; "
+            f"s.e. ~ T^-{SECONDS_EXPONENT:g} with more logs like these):"
+        )
+    for key, (target, source) in result.targets.items():
+        se = result.estimate(key).stderr
+        if not result.estimate(key).fitted:
+            out.append(f"    {key:14s} target {target:.2g} (--target): held, no standard error")
+            continue
+        why = "--target" if source == "--target" else f"moves these logs {TARGET_SHIFT * 100:g} cm"
+        need = result.seconds_for(key)
+        if se <= target:
+            verdict = f"reached (s.e. {se / target:.2g} x the target)"
+        else:
+            verdict = f"{need:.0f} s ({se / target:.2g} x the target now)"
+        out.append(f"    {key:14s} target {target:.2g} ({why}): {verdict}")
     for i, (pos, _) in enumerate(result.residuals, 1):
         if pos > POOR_FIT:
             out.append(

@@ -25,7 +25,16 @@ from conftest import run_cli
 from ilc.update import FeedforwardController
 from sim import build, config
 from sim.calibration import MARGIN, calibration_runs
-from sim.fit_car import POOR_FIT, car_toml, fit_car, load_trial, summary_lines
+from sim.fit_car import (
+    POOR_FIT,
+    SECONDS_EXPONENT,
+    camera_log,
+    car_toml,
+    fit_car,
+    load_trial,
+    summary_lines,
+    truncated,
+)
 from sim.robot_loop import (
     learn_scenario,
     played_input,
@@ -208,3 +217,59 @@ def test_fit_car_warns_when_the_log_is_not_the_schedules(calibration_logs):
     assert res.residuals[0][0] > POOR_FIT
     assert any("WARNING: trial 1's residual" in ln for ln in summary_lines(res))
     assert "# WARNING" in car_toml(res, "test")
+
+
+#: the camera as [measurement] keys (sim.fit_car.camera_log): 2 mm / 0.01 rad, 5 % lost
+CAMERA = {
+    "measurement.enabled": True,
+    "measurement.noise_xy": 0.002,
+    "measurement.noise_theta": 0.01,
+    "measurement.drop_rate": 0.05,
+}
+
+
+@pytest.fixture(scope="module")
+def first_schedule_logs(tmp_path_factory):
+    """ellipse_robot's first schedule (learn) logged twice on the stand-in car through the
+    camera of CAMERA (two noise draws: camera_log's trial 1 and 2), as LoggedTrials."""
+    d = tmp_path_factory.mktemp("reps")
+    s = config.load("ellipse_robot")
+    s1 = d / "s1.csv"
+    learn_scenario(s, s1, state_path=d / "state.npz")
+    prep = prepare(config.load("ellipse_robot", replay_overrides()))
+    time = prep.samples.time
+    u = played_input(load_schedule(s1), time, s.vehicle.wheelbase, str(s1))
+    cam = config.load("ellipse_robot", {**TRUTH, **CAMERA})
+    logs = []
+    for k in (1, 2):
+        t, pose = camera_log(cam, time, u, prep.samples.state[0], trial=k)
+        log = write_log(d / f"log{k}.csv", t, pose)
+        logs.append(load_trial(log, s1, 0.06, s.vehicle.wheelbase))
+    return s, logs
+
+
+def test_standard_error_falls_as_inverse_root_of_the_logged_seconds(first_schedule_logs):
+    """Theory (least squares, independent camera noise): a second log of the same schedule
+    adds the same information J'J, so var = s^2 (J'J)^-1 halves and s.e. ~ T^-1/2 in the
+    logged seconds T: b = ln(se_10 / se_20) / ln 2 = 0.5 (SECONDS_EXPONENT). Tolerance
+    0.1: s, the residual's RMS over the camera's, is estimated from ~480 residuals per
+    10 s log (relative s.d. 1 / sqrt(2 x 480) = 3 %), and the two fits' J are taken at
+    their own solutions; 3 % on the ratio is 0.045 on b, so 0.1 is 2.2 s.d. Measured
+    (seeds as here): motor_kv 0.51, steering_trim 0.48; bench/fit_car_seconds.py gives
+    0.50 for both over 28, 56 and 112 s."""
+    scenario, (log1, log2) = first_schedule_logs
+    one = [truncated(log1, 10.0)]
+    two = [*one, truncated(log2, 10.0)]
+    keys = ("motor_kv", "steering_trim")
+    b = fit_car(scenario, two, candidates=keys)
+    a = fit_car(scenario, one, candidates=keys, targets={k: b.estimate(k).stderr for k in keys})
+    # whole 60 ms periods: 166 of them, 9.96 s
+    assert a.seconds == pytest.approx(9.96) and b.seconds == pytest.approx(2 * a.seconds)
+    assert SECONDS_EXPONENT == 0.5
+    for key in keys:
+        se_a, se_b = a.estimate(key).stderr, b.estimate(key).stderr
+        exponent = np.log(se_a / se_b) / np.log(2.0)
+        assert abs(exponent - 0.5) < 0.1, (key, exponent)
+        # the report's rule: the s.e. the 2 logs gave, from the 1 log's own, takes
+        # T_a (se_a / se_b)^2 s: T_b within 2^(2 x 0.1) - 1 = 15 % (the exponent's tolerance)
+        assert a.seconds_for(key) == pytest.approx(b.seconds, rel=0.15)

@@ -1,0 +1,153 @@
+"""How many logged seconds each parameter of `fit-car` needs for a stated uncertainty
+(docs/robot_loop.md, "Seconds of logs per parameter").
+
+A stand-in car (the MuJoCo car with a 0.02 rad steering trim, motor_kv -13 %, chassis +35 %:
+issue 24's car) plays schedules from rest, logged through the camera of [measurement] keys
+(2 mm / 0.01 rad of noise, 5 % of the frames lost, theta wrapped; sim.fit_car.camera_log,
+each log its own noise). `fit_car` fits each set of logs; its standard errors are set
+against the logged seconds T, and log(s.e.) = c - b log(T) fitted by least squares per
+parameter. Two ways of logging more seconds:
+
+  cut       one ellipse_robot trial (learn's first schedule, 28 s) cut to 5, 10, 20, 28 s:
+            a longer log of the same trial;
+  repeated  the same schedules logged again (1, 2, 4 logs): the ellipse trial (28, 56,
+            112 s) and the four calibrate schedules (32.8, 65.6, 131 s).
+
+Theory (a least-squares fit, residuals weakly correlated): var = s^2 / sum_t j(t)^2, j(t)
+the pose's sensitivity to the parameter at frame t. Repeated logs add the same sum again:
+s.e. ~ T^-1/2 whatever j (b = 1/2; correlated residuals widen s.e. by a constant factor,
+Newey-West, not its exponent). A longer log adds j(t) at later t: b = a + 1/2 where j(t) ~
+t^a; a = 0 for a lag (its pose offset settles), a = 1 for the trim (a heading drift that
+grows with t), so b = 3/2 for the trim along the ellipse (its position offset is bounded by
+the path's size, its heading's is not).
+
+Run: python bench/fit_car_seconds.py [--quick]   (about 4 minutes on one core; --quick:
+the cut family and the ellipse repeats 1, 2 only, about 1 minute)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from sim import config
+from sim.calibration import calibration_runs
+from sim.fit_car import (
+    FITTED,
+    SECONDS_EXPONENT,
+    LoggedTrial,
+    camera_log,
+    fit_car,
+    truncated,
+)
+from sim.references import build_reference, with_run_up
+from sim.robot_loop import learn_scenario, played_input
+from sim.schedule import load_schedule
+
+#: issue 24's stand-in car: trim 0.02 rad, motor_kv -13 % (model 0.003), chassis +35 %
+STAND_IN = {
+    "plant.car.steering_trim": 0.02,
+    "plant.car.motor_kv": 0.87 * 0.003,
+    "plant.car.chassis_mass": 1.35,
+}
+#: the camera: 2 mm / 0.01 rad, 5 % of frames lost, frames every control period, stamped
+#: with their capture time
+CAMERA = {
+    "measurement.enabled": True,
+    "measurement.noise_xy": 0.002,
+    "measurement.noise_theta": 0.01,
+    "measurement.drop_rate": 0.05,
+    "measurement.latency": 0.0,
+}
+CUTS = (5.0, 10.0, 20.0, 28.0)  # s, the ellipse trial cut
+REPEATS = (1, 2, 4)
+
+
+def logged(stand_in, sched_path: Path, start, period: float, wheelbase: float, k: int):
+    """Log k (its own camera noise) of the schedule file played on the stand-in car."""
+    s = load_schedule(sched_path)
+    n = round((float(s.time[-1]) + float(s.time[-1] - s.time[-2])) / period)
+    time = period * np.arange(n + 1)
+    u = played_input(s, time, wheelbase, str(sched_path))
+    t, pose = camera_log(stand_in, time, u, start, trial=k)
+    pose = pose.copy()
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    return LoggedTrial(Path(f"log{k}"), sched_path, t, pose, time, u)
+
+
+def slope(seconds: list[float], se: list[float]) -> float:
+    """b of s.e. = C T^-b, least squares on the logs (nan with fewer than 2 points)."""
+    ok = [(t, e) for t, e in zip(seconds, se, strict=True) if math.isfinite(e)]
+    if len(ok) < 2:
+        return math.nan
+    x, y = np.log([t for t, _ in ok]), np.log([e for _, e in ok])
+    return float(-np.polyfit(x, y, 1)[0])
+
+
+def study(name: str, sets: list[list[LoggedTrial]], scenario) -> dict[str, float]:
+    print(f"\n{name}")
+    print("| seconds | " + " | ".join(FITTED) + " | s (residual / camera) |")
+    print("|---" * (len(FITTED) + 2) + "|")
+    seconds, se = [], {k: [] for k in FITTED}
+    for trials in sets:
+        res = fit_car(scenario, trials)
+        T = sum(tr.seconds for tr in trials)
+        seconds.append(T)
+        cells = []
+        for k in FITTED:
+            e = res.estimate(k)
+            se[k].append(e.stderr if e.fitted else math.nan)
+            cells.append(f"{e.value:.5g} +- {e.stderr:.2g}" if e.fitted else "held")
+        print(f"| {T:.1f} | " + " | ".join(cells) + f" | {res.residual_sigma:.3f} |")
+    b = {k: slope(seconds, se[k]) for k in FITTED}
+    print("| exponent b (s.e. ~ T^-b) | " + " | ".join(f"{b[k]:.2f}" for k in FITTED) + " | |")
+    return b
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the cut family and 1, 2 repeats")
+    args = ap.parse_args()
+    scenario = config.load("ellipse_robot")
+    veh, period = scenario.vehicle, float(scenario.plant.control_period)
+    stand_in = config.load("ellipse_robot", {**STAND_IN, **CAMERA})
+    with tempfile.TemporaryDirectory() as tmp:
+        s1 = Path(tmp) / "s1.csv"
+        learn_scenario(scenario, s1, state_path=Path(tmp) / "state.npz")
+        ref = with_run_up(build_reference(scenario.reference), scenario.reference.run_up)
+        start = ref.sample(np.zeros(1)).state[0]  # where learn's trial starts
+        ell = [logged(stand_in, s1, start, period, veh.wheelbase, k) for k in (1, 2, 3, 4)]
+        study("ellipse trial cut", [[truncated(ell[0], c)] for c in CUTS], scenario)
+        reps = REPEATS[:2] if args.quick else REPEATS
+        study("ellipse trial repeated", [ell[:n] for n in reps], scenario)
+        if not args.quick:
+            from sim.calibration import write_runs
+
+            runs = calibration_runs(veh, period)
+            write_runs(Path(tmp) / "cal", runs, veh, "")
+            cal = [
+                [
+                    logged(
+                        stand_in,
+                        Path(tmp) / "cal" / f"{r.name}.csv",
+                        r.start,
+                        period,
+                        veh.wheelbase,
+                        10 * rep + i,
+                    )  # fmt: skip
+                    for i, r in enumerate(runs)
+                ]
+                for rep in range(1, max(reps) + 1)
+            ]
+            study("calibrate repeated", [sum(cal[:n], []) for n in reps], scenario)
+    print(f"\nfit-car's rule (sim.fit_car.SECONDS_EXPONENT): b = {SECONDS_EXPONENT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
