@@ -18,6 +18,8 @@ theta wrapped to (-pi, pi]. What is checked against the truth the test set:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from conftest import run_cli
@@ -28,10 +30,14 @@ from sim.calibration import MARGIN, calibration_runs
 from sim.fit_car import (
     POOR_FIT,
     SECONDS_EXPONENT,
+    TARGET_SHIFT,
+    CarModel,
+    _at_frames,
     camera_log,
     car_toml,
     fit_car,
     load_trial,
+    predict,
     summary_lines,
     truncated,
 )
@@ -167,9 +173,18 @@ def test_twin_from_one_ellipse_trial_predicts_another(ellipse_logs):
     out = d / "twin.toml"
     r = run_cli(
         "fit-car", str(log1), "--schedule", str(s1), "--holdout", str(log2),
-        "--holdout-schedule", str(s2), "--out", str(out),
+        "--holdout-schedule", str(s2), "--out", str(out), "--target", "steering_trim=1e-5",
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
+    # the seconds for --target: T (se / target)^2 (SECONDS_EXPONENT), T the 28 s logged;
+    # within 10 %: the report prints the s.e. to 2 digits (5 % at most, 10 % squared)
+    lines = r.stdout.splitlines()
+    se = float(next(ln for ln in lines if ln.split()[:1] == ["steering_trim"]).split()[-1])
+    need = next(ln for ln in lines if "steering_trim  target 1e-05 (--target)" in ln)
+    assert float(need.split("): ")[1].split(" s ")[0]) == pytest.approx(
+        28.0 * (se / 1e-5) ** 2, rel=0.1
+    )
+    assert any("motor_kv" in ln and "(moves these logs 1 cm)" in ln for ln in lines)
     line = next(ln for ln in r.stdout.splitlines() if "held-out trial" in ln)
     held_out_cm = float(line.split(":")[1].split("cm")[0])
     assert held_out_cm < 3.0  # issue 24: within 3 cm RMS
@@ -199,6 +214,10 @@ def test_fit_car_bad_input_one_line_nothing_written(ellipse_logs, tmp_path):
          "go together"),
         (["--schedule", str(s1), "--max-gap", "0.01", "--out", str(tmp_path / "e.toml")],
          "--max-gap"),  # frames 60 ms apart or more
+        (["--schedule", str(s1), "--target", "servo_kp=0.1", "--out", str(tmp_path / "f.toml")],
+         "--target"),  # not a fitted key
+        (["--schedule", str(s1), "--target", "steering_trim=-1", "--out",
+          str(tmp_path / "g.toml")], "SE > 0"),
     ]  # fmt: skip
     for extra, message in cases:
         r = run_cli("fit-car", str(log1), *extra)
@@ -273,3 +292,17 @@ def test_standard_error_falls_as_inverse_root_of_the_logged_seconds(first_schedu
         # the report's rule: the s.e. the 2 logs gave, from the 1 log's own, takes
         # T_a (se_a / se_b)^2 s: T_b within 2^(2 x 0.1) - 1 = 15 % (the exponent's tolerance)
         assert a.seconds_for(key) == pytest.approx(b.seconds, rel=0.15)
+        # the default target (TARGET_SHIFT rule): the key changed by it moves the twin's
+        # poses on the log by 1 cm RMS once the start pose is refitted (sim.fit_car.predict
+        # on the twin's own frames). It is the linearised shift: at a tenth of the target,
+        # 1 mm within 10 % for both (measured 0.95 and 1.00 mm); at the target itself for the
+        # trim (a change of 0.0076 rad: measured 0.9993 cm), not for motor_kv, whose target
+        # on 10 s of this circle is 42 % of its value (it moves the poses 0.67 cm)
+        changes = {k: b.estimate(k).value for k in keys}
+        target, source = b.targets[key]
+        assert source == "1 cm"
+        model = CarModel(scenario)
+        own = dataclasses.replace(one[0], pose=_at_frames(one[0], model.play(one[0], changes)))
+        for share in (0.1, 1.0) if key == "steering_trim" else (0.1,):
+            moved = predict(model, {**changes, key: changes[key] + share * target}, own)
+            assert moved["position_rms"] == pytest.approx(share * TARGET_SHIFT, rel=0.1), key
