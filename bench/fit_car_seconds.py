@@ -65,6 +65,15 @@ CAMERA = {
     "measurement.latency": 0.0,
 }
 CUTS = (5.0, 10.0, 20.0, 28.0)  # s, the ellipse trial cut
+#: stated uncertainties (standard errors, the keys' units): motor_kv ~1 % and ~0.1 % of
+#: its fitted 0.0021, servo_damping 10 % and 1 % of 0.032, the trim 0.1 and 0.01 mrad,
+#: the grip 5 % and 1 %
+TARGETS = {
+    "motor_kv": (2e-5, 2e-6),
+    "servo_damping": (3e-3, 3e-4),
+    "steering_trim": (1e-4, 1e-5),
+    "tyre_friction": (0.05, 0.01),
+}
 REPEATS = (1, 2, 4)
 
 
@@ -89,7 +98,11 @@ def slope(seconds: list[float], se: list[float]) -> float:
     return float(-np.polyfit(x, y, 1)[0])
 
 
-def study(name: str, sets: list[list[LoggedTrial]], scenario) -> dict[str, float]:
+def study(
+    name: str, sets: list[list[LoggedTrial]], scenario, repeated: bool = False
+) -> dict[str, float]:
+    """Fit each set, print s.e. against the logged seconds and the exponent b; for
+    repeated logs also the seconds fit-car's rule gives for TARGETS."""
     print(f"\n{name}")
     print("| seconds | " + " | ".join(FITTED) + " | s (residual / camera) |")
     print("|---" * (len(FITTED) + 2) + "|")
@@ -106,6 +119,26 @@ def study(name: str, sets: list[list[LoggedTrial]], scenario) -> dict[str, float
         print(f"| {T:.1f} | " + " | ".join(cells) + f" | {res.residual_sigma:.3f} |")
     b = {k: slope(seconds, se[k]) for k in FITTED}
     print("| exponent b (s.e. ~ T^-b) | " + " | ".join(f"{b[k]:.2f}" for k in FITTED) + " | |")
+    if repeated:
+        # fit-car's rule from the first set alone: T0 (se0 / target)^(1 / SECONDS_EXPONENT)
+        print(f"\nseconds for a stated s.e., fit-car's rule from the {seconds[0]:.1f} s set:")
+        print(
+            "| key | target | seconds | measured s.e. at "
+            + ", ".join(f"{t:.0f}" for t in seconds)
+            + " s |"
+        )
+        print("|---|---|---|---|")
+        for k in FITTED:
+            for target in TARGETS[k]:
+                se0 = se[k][0]
+                if not math.isfinite(se0):
+                    need = "held"
+                elif se0 <= target:
+                    need = f"reached at {seconds[0]:.0f}"
+                else:
+                    need = f"{seconds[0] * (se0 / target) ** (1 / SECONDS_EXPONENT):.0f}"
+                got = ", ".join(f"{e:.2g}" for e in se[k])
+                print(f"| {k} | {target:g} | {need} | {got} |")
     return b
 
 
@@ -124,7 +157,7 @@ def main() -> int:
         ell = [logged(stand_in, s1, start, period, veh.wheelbase, k) for k in (1, 2, 3, 4)]
         study("ellipse trial cut", [[truncated(ell[0], c)] for c in CUTS], scenario)
         reps = REPEATS[:2] if args.quick else REPEATS
-        study("ellipse trial repeated", [ell[:n] for n in reps], scenario)
+        study("ellipse trial repeated", [ell[:n] for n in reps], scenario, True)
         if not args.quick:
             from sim.calibration import write_runs
 
@@ -144,7 +177,7 @@ def main() -> int:
                 ]
                 for rep in range(1, max(reps) + 1)
             ]
-            study("calibrate repeated", [sum(cal[:n], []) for n in reps], scenario)
+            study("calibrate repeated", [sum(cal[:n], []) for n in reps], scenario, True)
     print(f"\nfit-car's rule (sim.fit_car.SECONDS_EXPONENT): b = {SECONDS_EXPONENT}")
     return 0
 
