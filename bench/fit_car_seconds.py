@@ -8,18 +8,20 @@ each log its own noise). `fit_car` fits each set of logs; its standard errors ar
 against the logged seconds T, and log(s.e.) = c - b log(T) fitted by least squares per
 parameter. Two ways of logging more seconds:
 
-  cut       one ellipse_robot trial (learn's first schedule, 28 s) cut to 5, 10, 20, 28 s:
-            a longer log of the same trial;
-  repeated  the same schedules logged again (1, 2, 4 logs): the ellipse trial (28, 56,
-            112 s) and the four calibrate schedules (32.8, 65.6, 131 s).
+  cut       one log of ellipse_robot's first schedule (learn's trial 1: v = omega = 0.224,
+            a 1 m circle at 0.22 m/s; 28 s) cut to 5, 10, 20, 28 s: a longer log of the
+            same trial;
+  repeated  the same schedules logged again (1, 2, 4 logs): that first schedule (28, 56,
+            112 s) and the four calibrate schedules (33, 66, 132 s).
 
 Theory (a least-squares fit, residuals weakly correlated): var = s^2 / sum_t j(t)^2, j(t)
-the pose's sensitivity to the parameter at frame t. Repeated logs add the same sum again:
-s.e. ~ T^-1/2 whatever j (b = 1/2; correlated residuals widen s.e. by a constant factor,
-Newey-West, not its exponent). A longer log adds j(t) at later t: b = a + 1/2 where j(t) ~
-t^a; a = 0 for a lag (its pose offset settles), a = 1 for the trim (a heading drift that
-grows with t), so b = 3/2 for the trim along the ellipse (its position offset is bounded by
-the path's size, its heading's is not).
+the pose's sensitivity to the parameter at frame t (net of the other parameters). Repeated
+logs add the same sum again: s.e. ~ T^-1/2 whatever j (b = 1/2; correlated residuals widen
+s.e. by a constant factor, Newey-West, not its exponent). A longer log adds j(t) at later
+t: b = a + 1/2 where j(t) ~ t^a; a = 0 for a parameter whose pose offset settles, larger
+for the trim, whose heading drift grows as t (a = 1 for the heading, b = 3/2) and whose
+position offset grows as t^2 while the arc is short against the circle (b = 5/2 on a
+straight line).
 
 Run: python bench/fit_car_seconds.py [--quick]   (about 4 minutes on one core; --quick:
 the cut family and the ellipse repeats 1, 2 only, about 1 minute)
