@@ -23,6 +23,9 @@ for the trim, whose heading drift grows as t (a = 1 for the heading, b = 3/2) an
 position offset grows as t^2 while the arc is short against the circle (b = 5/2 on a
 straight line).
 
+Each row also gives the Newey-West s.e. over the report's (sim.fit_car.newey_west_cov) and
+the fitted trim's distance from the stand-in's 0.02 rad in either s.e.
+
 Run: python bench/fit_car_seconds.py [--quick]   (about 4 minutes on one core; --quick:
 the cut family and the ellipse repeats 1, 2 only, about 1 minute)
 """
@@ -106,8 +109,11 @@ def study(
     """Fit each set, print s.e. against the logged seconds and the exponent b; for
     repeated logs also the seconds fit-car's rule gives for TARGETS."""
     print(f"\n{name}")
-    print("| seconds | " + " | ".join(FITTED) + " | s (residual / camera) |")
-    print("|---" * (len(FITTED) + 2) + "|")
+    print(
+        "| seconds | " + " | ".join(FITTED) + " | s (residual / camera) | Newey-West / s.e. "
+        "| trim's error / s.e. (plain, Newey-West) |"
+    )
+    print("|---" * (len(FITTED) + 4) + "|")
     seconds, se = [], {k: [] for k in FITTED}
     for trials in sets:
         res = fit_car(scenario, trials)
@@ -118,7 +124,12 @@ def study(
             e = res.estimate(k)
             se[k].append(e.stderr if e.fitted else math.nan)
             cells.append(f"{e.value:.5g} +- {e.stderr:.2g}" if e.fitted else "held")
-        print(f"| {T:.1f} | " + " | ".join(cells) + f" | {res.residual_sigma:.3f} |")
+        fitted = [e for e in res.estimates if e.fitted]
+        nw = ", ".join(f"{e.key} {e.stderr_nw / e.stderr:.2f}" for e in fitted)
+        trim = res.estimate("steering_trim")
+        off = trim.value - STAND_IN["plant.car.steering_trim"]
+        z = f"{off / trim.stderr:+.1f}, {off / trim.stderr_nw:+.1f}" if trim.fitted else ""
+        print(f"| {T:.1f} | " + " | ".join(cells) + f" | {res.residual_sigma:.3f} | {nw} | {z} |")
     b = {k: slope(seconds, se[k]) for k in FITTED}
     print("| exponent b (s.e. ~ T^-b) | " + " | ".join(f"{b[k]:.2f}" for k in FITTED) + " | |")
     if repeated:

@@ -256,6 +256,8 @@ class Estimate:
     stderr: float
     fitted: bool
     why: str
+    #: the Newey-West standard error (residuals correlated along each log; nan where held)
+    stderr_nw: float = math.nan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -373,6 +375,31 @@ def _covariance(J: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, float]:
     cov[blind, :] = cov[:, blind] = np.nan
     cov[blind, blind] = np.inf
     return s2 * cov, s2
+
+
+def newey_west_cov(
+    J: np.ndarray, r: np.ndarray, blocks: Sequence[int], rows_per_frame: int = 3
+) -> np.ndarray:
+    """The Newey-West (1987) covariance of least-squares estimates, (J'J)^-1 S (J'J)^-1,
+    for residuals correlated in time: S = sum over the logs (`blocks`: each log's number of
+    frames, in J's row order) of G_0 + sum_{l=1..L} (1 - l / (L + 1)) (G_l + G_l'), G_l =
+    sum_t g_t g_{t-l}', g_t = J_t' r_t the score of frame t (its rows_per_frame rows); L =
+    floor(4 (N / 100)^(2/9)) per log of N frames (Newey and West 1994's rule). Where the
+    residuals are uncorrelated it is s^2 (J'J)^-1 up to sampling (s^2 = r'r / rows)."""
+    p = J.shape[1]
+    S = np.zeros((p, p))
+    row = 0
+    for n in blocks:
+        rows = slice(row, row + rows_per_frame * n)
+        g = (J[rows] * r[rows, None]).reshape(n, rows_per_frame, p).sum(axis=1)
+        lags = int(math.floor(4.0 * (n / 100.0) ** (2.0 / 9.0)))
+        S += g.T @ g
+        for lag in range(1, min(lags, n - 1) + 1):
+            G = g[lag:].T @ g[:-lag]
+            S += (1.0 - lag / (lags + 1.0)) * (G + G.T)
+        row += rows_per_frame * n
+    inv = np.linalg.pinv(J.T @ J)
+    return inv @ S @ inv
 
 
 def _verdict(
@@ -527,9 +554,11 @@ def fit_car(
         residuals.append(pose_errors(tr, _moved(tr, sim, off)[0]))
     estimates = []
     fitted_se = dict(zip(keys, se.tolist(), strict=True))
+    nw = newey_west_cov(J, sol.fun, [len(tr.t) for tr in trials])
+    nw_se = dict(zip(keys, (np.sqrt(np.diag(nw))[: len(keys)] * prob.unit).tolist(), strict=True))
     for k in FITTED:
         if k in changes:
-            estimates.append(Estimate(k, changes[k], fitted_se[k], True, ""))
+            estimates.append(Estimate(k, changes[k], fitted_se[k], True, "", nw_se[k]))
         else:
             why = held.get(k, "not a candidate of this fit")
             estimates.append(Estimate(k, float(model.values[k]), math.nan, False, why))
@@ -620,6 +649,12 @@ def summary_lines(result: FitResult) -> list[str]:
     ]
     if pairs:
         out.append("  correlations: " + ", ".join(pairs))
+    nw = [e for e in result.estimates if e.fitted and math.isfinite(e.stderr_nw)]
+    if nw:
+        out.append(
+            "  Newey-West s.e. (residuals correlated along a log): "
+            + ", ".join(f"{e.key} {e.stderr_nw:.2g} ({e.stderr_nw / e.stderr:.2g} x)" for e in nw)
+        )
     if result.targets:
         out.append(
             f"  logged seconds for a target standard error ({result.seconds:.1f} s fitted; "

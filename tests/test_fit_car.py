@@ -37,6 +37,7 @@ from sim.fit_car import (
     car_toml,
     fit_car,
     load_trial,
+    newey_west_cov,
     predict,
     summary_lines,
     truncated,
@@ -306,3 +307,37 @@ def test_standard_error_falls_as_inverse_root_of_the_logged_seconds(first_schedu
         for share in (0.1, 1.0) if key == "steering_trim" else (0.1,):
             moved = predict(model, {**changes, key: changes[key] + share * target}, own)
             assert moved["position_rms"] == pytest.approx(share * TARGET_SHIFT, rel=0.1), key
+
+
+def test_newey_west_widens_the_standard_error_as_an_ar1_residual_says():
+    """Newey and West (1987): the mean of an AR(1) series x_t = rho x_{t-1} + e_t has the
+    long-run variance gamma_0 (1 + 2 sum_l w_l rho^l) / N with Bartlett weights w_l =
+    1 - l / (L + 1), against gamma_0 / N for uncorrelated residuals: a one-column J of
+    ones. rho = 0.5, N = 20000 frames in 2 logs of 10000 (L = floor(4 (100)^(2/9)) = 11
+    each): ratio 1 + 2 sum_{l<=11} (1 - l/12) 0.5^l = 1 + 2 (0.9995 - 1.9941 / 12) = 2.667
+    by hand (the untruncated (1 + rho) / (1 - rho) = 3 less the Bartlett weights' bias).
+    Tolerance 10 %: a Bartlett estimate of the long-run variance has the relative variance
+    (4/3) L / N (Andrews 1991), 2.7 % s.d. here, so 10 % is 3.7 s.d.; measured 2.759
+    (+3.5 %) and, for white residuals, 1.024 (+2.4 %)."""
+    rng = np.random.default_rng(7)
+    n, rho = 10000, 0.5
+    logs = []
+    for _ in range(2):
+        x = np.zeros(n)
+        e = rng.normal(size=n)
+        for t in range(1, n):
+            x[t] = rho * x[t - 1] + e[t]
+        logs.append(x)
+    r = np.concatenate(logs)
+    J = np.ones((2 * n, 1))
+    nw = newey_west_cov(J, r, [n, n], rows_per_frame=1)[0, 0]
+    plain = float(r @ r) / (2 * n) / (2 * n)
+    L = 11
+    assert int(4 * (n / 100) ** (2 / 9)) == L
+    expected = 1 + 2 * sum((1 - lag / (L + 1)) * rho**lag for lag in range(1, L + 1))
+    assert expected == pytest.approx(2.667, abs=1e-3)
+    assert nw / plain == pytest.approx(expected, rel=0.10)
+    # white residuals: no widening beyond sampling (the same tolerance)
+    white = rng.normal(size=2 * n)
+    nw_white = newey_west_cov(J, white, [n, n], rows_per_frame=1)[0, 0]
+    assert nw_white / (float(white @ white) / (2 * n) ** 2) == pytest.approx(1.0, rel=0.10)
