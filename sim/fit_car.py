@@ -29,7 +29,9 @@ How many logged seconds reach a target standard error: logs like the fitted ones
 each add the same information J'J, so s.e. ~ T^-1/2 in the logged seconds T
 (SECONDS_EXPONENT, measured by bench/fit_car_seconds.py); the report gives T (s.e. /
 target)^2 per fitted key, the target given (--target) or the one at which the key alone
-moves the poses on the logs by TARGET_SHIFT (1 cm) RMS.
+moves the poses on the logs by TARGET_SHIFT (1 cm) RMS. Beside each standard error, the
+Newey-West one (newey_west_cov): residuals correlated along a log widen it; neither holds
+the bias of what the model cannot be (the held mass).
 
 Axes: frames (N,) of a log; fitted parameters (P,) in FITTED order, then 3 per trial.
 """
