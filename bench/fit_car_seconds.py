@@ -26,7 +26,7 @@ straight line).
 Each row also gives the Newey-West s.e. over the report's (sim.fit_car.newey_west_cov) and
 the fitted trim's distance from the stand-in's 0.02 rad in either s.e.
 
-Run: python bench/fit_car_seconds.py [--quick]   (about 4 minutes on one core; --quick:
+Run: python bench/fit_car_seconds.py [--quick]   (3-4 minutes on one core; --quick:
 the cut family and the ellipse repeats 1, 2 only, about 1 minute)
 """
 
@@ -43,11 +43,13 @@ import numpy as np
 from sim import config
 from sim.calibration import calibration_runs
 from sim.fit_car import (
+    FD_STEP,
     FITTED,
     SECONDS_EXPONENT,
     LoggedTrial,
     camera_log,
     fit_car,
+    noise_stderr,
     truncated,
 )
 from sim.references import build_reference, with_run_up
@@ -104,10 +106,12 @@ def slope(seconds: list[float], se: list[float]) -> float:
 
 
 def study(
-    name: str, sets: list[list[LoggedTrial]], scenario, repeated: bool = False
+    name: str, sets: list[list[LoggedTrial]], scenario, repeated: bool = False, fits=None
 ) -> dict[str, float]:
     """Fit each set, print s.e. against the logged seconds and the exponent b; for
-    repeated logs also the seconds fit-car's rule gives for TARGETS."""
+    repeated logs also the seconds fit-car's rule gives for TARGETS. The fits are appended
+    to `fits`."""
+    fits = [] if fits is None else fits
     print(f"\n{name}")
     print(
         "| seconds | " + " | ".join(FITTED) + " | s (residual / camera) | Newey-West / s.e. "
@@ -115,8 +119,10 @@ def study(
     )
     print("|---" * (len(FITTED) + 4) + "|")
     seconds, se = [], {k: [] for k in FITTED}
+    results = []
     for trials in sets:
         res = fit_car(scenario, trials)
+        results.append(res)
         T = sum(tr.seconds for tr in trials)
         seconds.append(T)
         cells = []
@@ -130,6 +136,7 @@ def study(
         off = trim.value - STAND_IN["plant.car.steering_trim"]
         z = f"{off / trim.stderr:+.1f}, {off / trim.stderr_nw:+.1f}" if trim.fitted else ""
         print(f"| {T:.1f} | " + " | ".join(cells) + f" | {res.residual_sigma:.3f} | {nw} | {z} |")
+    fits.extend(results)
     b = {k: slope(seconds, se[k]) for k in FITTED}
     print("| exponent b (s.e. ~ T^-b) | " + " | ".join(f"{b[k]:.2f}" for k in FITTED) + " | |")
     if repeated:
@@ -190,7 +197,24 @@ def main() -> int:
                 ]
                 for rep in range(1, max(reps) + 1)
             ]
-            study("calibrate repeated", [sum(cal[:n], []) for n in reps], scenario, True)
+            fits: list = []
+            study("calibrate repeated", [sum(cal[:n], []) for n in reps], scenario, True, fits)
+            # servo_damping's s.e. against where and how J is taken: one calibrate set, the
+            # camera's noise alone (s = 1), at the 1- and 2-set fits' cars, and at the
+            # 2-set's with central-difference steps of 0.3, 1, 3 % of the model's value
+            print("\nnoise-only s.e. on one calibrate set (sim.fit_car.noise_stderr):")
+            print("| car (fitted from) | step | " + " | ".join(FITTED) + " |")
+            print("|---|---|" + "---|" * len(FITTED))
+            for name, res, steps in (
+                ("1 set", fits[0], (FD_STEP,)),
+                ("2 sets", fits[1], (0.003, FD_STEP, 0.03)),
+            ):
+                values = {e.key: e.value for e in res.estimates if e.fitted}
+                for step in steps:
+                    got = noise_stderr(scenario, cal[0], values, step)
+                    cells = " | ".join(f"{got[k]:.2g}" if k in got else "held" for k in FITTED)
+                    print(f"| {name} (servo_damping {values['servo_damping']:.4f}) | {step:g} | "
+                          + cells + " |")  # fmt: skip
     print(f"\nfit-car's rule (sim.fit_car.SECONDS_EXPONENT): b = {SECONDS_EXPONENT}")
     return 0
 

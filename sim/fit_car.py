@@ -333,17 +333,17 @@ class _Problem:
             out.append(np.column_stack([d[:, :2] / SIGMA_XY, _wrap(d[:, 2]) / SIGMA_TH]).ravel())
         return np.concatenate(out)
 
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
+    def jacobian(self, x: np.ndarray, step: float = FD_STEP) -> np.ndarray:
         z, offs = self.split(x)
         p = len(self.keys)
         cols = []
         for i in range(p):
             zp, zm = z.copy(), z.copy()
-            zp[i] += FD_STEP
-            zm[i] -= FD_STEP
+            zp[i] += step
+            zm[i] -= step
             xp, xm = x.copy(), x.copy()
             xp[:p], xm[:p] = zp, zm
-            cols.append((self.residual(xp) - self.residual(xm)) / (2 * FD_STEP))
+            cols.append((self.residual(xp) - self.residual(xm)) / (2 * step))
         n_rows = [3 * len(tr.t) for tr in self.trials]
         J = np.zeros((sum(n_rows), p + 3 * len(self.trials)))
         if p:
@@ -474,6 +474,22 @@ def _shift_targets(prob: _Problem, J: np.ndarray) -> np.ndarray:
         if rms > 0:
             out[k] = TARGET_SHIFT / rms
     return out
+
+
+def noise_stderr(
+    scenario, trials: Sequence[LoggedTrial], values: dict[str, float], step: float = FD_STEP
+) -> dict[str, float]:
+    """The standard errors the camera's noise alone leaves (s = 1: the screen's) on the keys
+    of `values` (car key -> value) at those values, the start offsets zero, with the
+    Jacobian's central-difference step `step` (in the scaled z: a share of the model's
+    value, TRIM_UNIT for the trim): how the s.e. depends on where and how J is taken."""
+    model = CarModel(scenario)
+    keys = [k for k in FITTED if k in values]
+    prob = _Problem(model, trials, keys)
+    z = np.array([values[k] for k in keys]) / prob.unit
+    x = np.r_[z, np.zeros(3 * len(trials))]
+    se = _verdict(keys, z, prob.unit, prob.jacobian(x, step), prob.residual(x), True)[0]
+    return dict(zip(keys, se.tolist(), strict=True))
 
 
 def parse_targets(items: Sequence[str]) -> dict[str, float]:
