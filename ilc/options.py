@@ -198,11 +198,16 @@ def q_filter_sos(cutoff: float, order: int, dt: float) -> np.ndarray:
     return butter(order, cutoff, btype="low", fs=1.0 / dt, output="sos")
 
 
-def q_filter(signal: np.ndarray, dt: float, cutoff: float, order: int) -> np.ndarray:
+def q_filter(
+    signal: np.ndarray, dt: float, cutoff: float, order: int, ends: str = "sample"
+) -> np.ndarray:
     """Zero-phase Butterworth low-pass Q along the sample axis (-2) of (..., S, C); eq. (Q).
 
     Odd-extension padding of min(S - 1, max(scipy's default, ceil(3 / (cutoff dt))))
-    samples at each end (module docstring)."""
+    samples at each end (module docstring). ends: the point the extension is odd about,
+    "sample" the end sample itself (scipy's padtype="odd"), or "fit" the value at the end
+    of the least-squares line through the m = min(S, max(3, ceil(1 / (cutoff dt)))) samples
+    next to it (eq. QE): for "sample", Q returns each end sample unfiltered, as it came."""
     sos = q_filter_sos(cutoff, order, dt)
     n = signal.shape[-2]
     default = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
@@ -211,7 +216,28 @@ def q_filter(signal: np.ndarray, dt: float, cutoff: float, order: int) -> np.nda
         raise JetracerError(f"the Q-filter needs a trial of at least 2 samples, got {n}")
     from scipy.signal import sosfiltfilt
 
-    return sosfiltfilt(sos, signal, axis=-2, padtype="odd", padlen=padlen)
+    if ends == "sample":
+        return sosfiltfilt(sos, signal, axis=-2, padtype="odd", padlen=padlen)
+    if ends != "fit":
+        raise ValueError(f"q_filter ends must be 'sample' or 'fit', got {ends!r}")
+    x = np.asarray(signal, float)
+    m = min(n, max(3, math.ceil(1.0 / (cutoff * dt))))
+    head = _line_end(x[..., :m, :])
+    tail = _line_end(x[..., : n - m - 1 : -1, :] if n > m else x[..., ::-1, :])
+    before = 2.0 * head[..., None, :] - x[..., padlen:0:-1, :]
+    after = 2.0 * tail[..., None, :] - x[..., n - 2 : n - 2 - padlen : -1, :]
+    padded = np.concatenate([before, x, after], axis=-2)
+    return sosfiltfilt(sos, padded, axis=-2, padtype=None)[..., padlen : padlen + n, :]
+
+
+def _line_end(segment: np.ndarray) -> np.ndarray:
+    """(..., C) the value at sample 0 of the least-squares line through segment (..., m, C)
+    (samples 0..m-1): mean - slope * mean index."""
+    m = segment.shape[-2]
+    j = np.arange(m, dtype=float) - (m - 1) / 2.0
+    mean = segment.mean(axis=-2)
+    slope = np.einsum("j,...jc->...c", j, segment) / float(j @ j)
+    return mean - slope * (m - 1) / 2.0
 
 
 def start_rectification(time: np.ndarray, reference: np.ndarray, window: float) -> np.ndarray:
@@ -247,12 +273,14 @@ def learned_feedforward(
     u_1: np.ndarray | None = None,
     leads: np.ndarray | None = None,
     vehicle: VehicleLike | None = None,
+    q_ends: str = "sample",
 ) -> np.ndarray:
     """Eq. (O): the feedforward of trial k+1 for every sector, (sector, S, 2).
 
     u_k (S, 2) the previous trial's input, edot (S, 3) its error derivative, K2
     (sector, 2, 3), time (S,) s, u_1 (S, 2) the first trial's input (needed when
-    forgetting > 0), vehicle the car's limits (needed with project_inputs). leads
+    forgetting > 0), vehicle the car's limits (needed with project_inputs), q_ends the
+    Q-filter's ends (q_filter; "fit" where the error is a noisy camera's, eq. QE). leads
     (sector, 2), s: a designed lead per sector and input row (ilc.update.GainSchedule.lead),
     added to phase_lead for that row's correction. Every step that is off is skipped, so
     the default options return u_k + K2_s edot_k with the plain law's arithmetic.
@@ -283,7 +311,8 @@ def learned_feedforward(
         corr = np.einsum("sij,tj->sti", gain, edot)
     ff = base[None] + corr
     if o.q_filter_cutoff_hz is not None:
-        ff = q_filter(ff, float(time[1] - time[0]), o.q_filter_cutoff_hz, o.q_filter_order)
+        dt = float(time[1] - time[0])
+        ff = q_filter(ff, dt, o.q_filter_cutoff_hz, o.q_filter_order, ends=q_ends)
     if o.project_inputs:
         if vehicle is None:
             raise JetracerError("learning project_inputs needs the vehicle limits; none given")
@@ -303,6 +332,11 @@ class CameraModel:
     period: float  # s
     latency: float = 0.0  # s
     drop_rate: float = 0.0  # 1
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the frames carry noise (a camera without it leaves the paper's law)."""
+        return self.noise_xy != 0.0 or self.noise_theta != 0.0
 
     def channel_noise(self) -> np.ndarray:
         """(2,) the non-repeating error variance each learned channel sees in the trial's
@@ -325,9 +359,46 @@ def noise_ratio_gain(error: np.ndarray, camera: CameraModel) -> np.ndarray:
     measured error's mean square over the trial, position (x, y) for the speed channel,
     theta for the yaw channel. (Mishra and Alleyne, ACC 2010: the gain that minimises the
     trial's error covariance falls with the share of it that does not repeat.)"""
-    e = np.asarray(error, float)
-    sigma = np.array([np.mean(e[:, 0] ** 2 + e[:, 1] ** 2), np.mean(e[:, 2] ** 2)])
+    sigma = channel_mean_square(error)
     noise = camera.channel_noise()
     with np.errstate(divide="ignore", invalid="ignore"):
         g = np.where(sigma > 0, 1.0 - noise / sigma, 0.0)
     return np.clip(g, 0.0, 1.0)
+
+
+def channel_mean_square(error: np.ndarray) -> np.ndarray:
+    """(2,) the measured error's mean square over the trial per learned channel: position
+    e_x^2 + e_y^2 (m^2) for the speed channel, e_theta^2 (rad^2) for the yaw channel."""
+    e = np.asarray(error, float)
+    return np.array([np.mean(e[:, 0] ** 2 + e[:, 1] ** 2), np.mean(e[:, 2] ** 2)])
+
+
+def falling_gain(sigma: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """(2,) the learning-gain factors of trial k's update per learned channel (eq. GA).
+
+    sigma (k, 2): every trial's measured mean square so far (channel_mean_square), the
+    newest last; ratio (2,): eq. (G)'s factor from the newest trial. While the measured
+    error falls from trial to trial the factor is eq. (G)'s. The first trial j whose error
+    is above the one before is the noise floor: the design's no-growth bound (J2) keeps the
+    repeating part from growing, so a rise is the camera's share. From there on the factor
+    is min(G, a / (n + a)), n = k - j the trials since the floor (stochastic
+    approximation, a gain falling as 1/n averages the noise instead of learning it), with
+    a = 1 / gamma_min: gamma_min = 1 - the largest RMS ratio sqrt(sigma_i / sigma_{i-1})
+    measured before the floor, the slowest contraction per trial the learner showed
+    (a gamma >= 1 is what keeps a 1/n gain from stalling a mode that contracts by gamma)."""
+    s = np.asarray(sigma, float)
+    g = np.asarray(ratio, float).copy()
+    k = len(s)
+    for c in range(s.shape[1]):
+        rises = np.flatnonzero(s[1:, c] > s[:-1, c])
+        if rises.size == 0:
+            continue
+        j = int(rises[0]) + 1  # the floor trial's index (0-based)
+        before = s[:j, c]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rms = np.sqrt(before[1:] / before[:-1])
+        rms = rms[np.isfinite(rms)]
+        gamma = 1.0 - float(rms.max()) if rms.size else 1.0
+        a = 1.0 / min(1.0, max(gamma, 1e-3))
+        g[c] = min(g[c], a / ((k - 1 - j) + a))
+    return g

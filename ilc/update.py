@@ -9,7 +9,7 @@ are precomputed per sector on the trial grid; only K1 (x - x_k) runs in the loop
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -19,6 +19,8 @@ from ilc.options import (
     CameraModel,
     LearningOptions,
     VehicleLike,
+    channel_mean_square,
+    falling_gain,
     learned_feedforward,
     noise_ratio_gain,
     start_rectification,
@@ -300,6 +302,9 @@ class DLRPLaw(LawBase):
     first_input: np.ndarray | None = None
     vehicle: VehicleLike | None = None
     camera: CameraModel | None = None
+    # with a camera: every trial's measured mean square per channel (trial, 2), which the
+    # falling gain of eq. (GA) reads; appended once per trial by `controller`
+    _sigma: list = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.options.start_window is None:  # no design asked for a rectified start
@@ -321,8 +326,13 @@ class DLRPLaw(LawBase):
         edot = error_derivative(error, prev.time)
         leads = self.schedule.lead
         K2 = self.schedule.K2
-        if self.camera is not None:  # eq. (G): each channel's gain by its share that repeats
-            K2 = K2 * noise_ratio_gain(prev.error, self.camera)[None, :, None]
+        noisy = self.camera is not None and self.camera.noisy
+        if self.camera is not None:
+            # eq. (G): each channel's gain by its share that repeats, falling as 1/n from
+            # the noise floor on (eq. GA, over every trial so far)
+            history = np.array([*self._sigma, channel_mean_square(prev.error)])
+            g = falling_gain(history, noise_ratio_gain(prev.error, self.camera))
+            K2 = K2 * g[None, :, None]
         if self.options.active or leads is not None:
             return learned_feedforward(
                 prev.input,
@@ -333,8 +343,24 @@ class DLRPLaw(LawBase):
                 self.first_input,
                 leads=leads,
                 vehicle=self.vehicle,
+                q_ends="fit" if noisy else "sample",
             )
         return prev.input[None] + np.einsum("sij,tj->sti", K2, edot)
+
+    def memory(self) -> dict[str, np.ndarray]:
+        """With a camera, the measured mean square of every trial so far (trial, 2), which
+        the falling gain reads (eq. GA); nothing without one."""
+        if self.camera is None:
+            return {}
+        return {"gain_sigma": np.array(self._sigma, float).reshape(-1, 2)}
+
+    def restore(self, memory: dict[str, np.ndarray]) -> None:
+        from ilc.memory import refuse_foreign
+
+        refuse_foreign(self.name, memory, ("gain_sigma",) if self.camera is not None else ())
+        self._sigma.clear()
+        if "gain_sigma" in memory:
+            self._sigma.extend(np.asarray(memory["gain_sigma"], float).reshape(-1, 2))
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """Sector in force at each sample (S,) for a trial's state and reference (S, 3)."""
@@ -342,10 +368,13 @@ class DLRPLaw(LawBase):
         return self.schedule.sector(heading)
 
     def controller(self, prev: TrialData, reference: np.ndarray) -> DLRPController:
+        ff = self.feedforward(prev, reference)
+        if self.camera is not None:  # trial k is now part of the history eq. (GA) reads
+            self._sigma.append(channel_mean_square(prev.error))
         return DLRPController(
             self.schedule,
             prev.time,
-            self.feedforward(prev, reference),
+            ff,
             seen_state(prev),
             self.schedule_on,
             reference[:, 2],

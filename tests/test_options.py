@@ -1,6 +1,7 @@
 """Learning options (issue 6, ilc/options.py eq. O): off by default, each doing what its
 equation says, and the ellipse still learned with each one switched on."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -388,3 +389,43 @@ def test_noise_ratio_gain_is_the_share_of_the_error_that_repeats():
     plain = DLRPLaw(GainSchedule(K1, K2 * g[:, None]))
     seen = DLRPLaw(GainSchedule(K1, K2), camera=cam)
     np.testing.assert_array_equal(seen.feedforward(prev), plain.feedforward(prev))
+
+
+def test_q_filter_ends_fit_average_the_end_samples():
+    # Eq. (QE). A zero-phase filter with kernel h on the signal extended odd about a0 gives
+    # y(0) = h0 x(0) + (1 - h0) a0: with a0 = x(0) ("sample", scipy's odd padding) the end
+    # sample comes back unfiltered, std 1 for unit white noise; with a0 the end of the
+    # least-squares line through m = ceil(1 / (f_c dt)) samples ("fit"), whose weight on
+    # x(0) equals its variance V = (4m - 2) / (m (m + 1)), Var y(0) = V + h0^2 (1 - V), just
+    # above V (m = 8: sqrt(V) = 0.645; measured 0.68). 4000 draws: 1.1 % sampling error on
+    # a std, so 5 % for "sample" and [0.97, 1.10] sqrt(V) for "fit" (h0^2 (1 - V) <= 0.1 V).
+    dt, fc = 0.06, 1.0 / (8 * 0.06)
+    m = math.ceil(1.0 / (fc * dt))
+    V = (4 * m - 2) / (m * (m + 1))
+    noise = np.random.default_rng(0).standard_normal((4000, 467, 1))
+    odd = q_filter(noise, dt, fc, 2, ends="sample")
+    fit = q_filter(noise, dt, fc, 2, ends="fit")
+    for y in (odd, fit):  # the interior is the same filter either way
+        np.testing.assert_allclose(y[:, 100:-100], odd[:, 100:-100], atol=1e-12)
+    for end in (0, -1):
+        assert odd[:, end, 0].std() == pytest.approx(1.0, rel=0.05)
+        assert 0.97 * math.sqrt(V) <= fit[:, end, 0].std() <= 1.10 * math.sqrt(V)
+    # a ramp (value and slope) passes both ways: the line through it is itself
+    t = np.arange(467) * dt
+    ramp = np.column_stack([0.3 + 0.1 * t, -0.2 * t])
+    np.testing.assert_allclose(q_filter(ramp, dt, fc, 2, ends="fit"), ramp, atol=1e-7)
+
+
+def test_falling_gain_is_the_ratio_until_the_floor_then_a_over_n():
+    # Eq. (GA) by hand. Mean squares 1, 0.25, 0.16 (RMS ratios 0.5, 0.8: the slowest
+    # contraction gamma_min = 0.2, a = 5), then 0.2 > 0.16 at trial 4 (index 3): the floor.
+    # At trial 6 (n = 2 trials past it) the factor is min(G, 5 / 7); a channel whose error
+    # only falls keeps eq. (G)'s.
+    from ilc.options import falling_gain
+
+    sigma = np.array([[1.0, 1.0], [0.25, 0.5], [0.16, 0.25], [0.2, 0.2], [0.1, 0.1], [0.3, 0.05]])
+    g = falling_gain(sigma, np.array([0.9, 0.8]))
+    np.testing.assert_allclose(g, [5.0 / 7.0, 0.8], rtol=1e-12)
+    np.testing.assert_allclose(falling_gain(sigma[:4], np.array([0.9, 0.8])), [0.9, 0.8])
+    np.testing.assert_allclose(falling_gain(sigma[:5], np.array([0.9, 0.8])), [5 / 6, 0.8])
+    assert falling_gain(sigma, np.array([0.5, 0.8]))[0] == 0.5  # G below a / (n + a)
