@@ -44,6 +44,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "refusing the schedule",
     )
     p.add_argument(
+        "--log",
+        type=Path,
+        metavar="LOG.csv",
+        help="also write the trial's camera log alone, as a lab's tracker writes it (t, x, "
+        "y, theta wrapped): one row per frame that arrived, at its capture time, through "
+        "the scenario's [measurement] (noise, lost frames); without a camera, the pose at "
+        "every control sample. The file `learn --trial` reads",
+    )
+    p.add_argument(
         "--out", type=Path, help="run directory (default runs/replay-<schedule>-<plant>)"
     )
     p.add_argument("--force", action="store_true", help="replace an earlier run in --out")
@@ -76,6 +85,8 @@ def main(args: argparse.Namespace) -> int:
     check_out_dir(out, args.force)
     check_creatable(out)
     check_not_inside(out, [args.schedule], "the schedule")
+    if args.log is not None:
+        check_log_path(args.log, args.schedule, out, args.force)
     sched, clipped = within_limits(load_schedule(args.schedule), scenario.vehicle, args)
     prep = prepare(scenario)
     # the file as written (its name and hash for the summary); a clipped one is played
@@ -101,6 +112,8 @@ def main(args: argparse.Namespace) -> int:
         force=args.force,
     )
     m = summary["trials"][-1]
+    if args.log is not None:
+        write_tracker_log(out, args.log, scenario)
     failed = f" FAILED: {m['failed']}" if m.get("failed") else ""
     floor = f" (floor mu {mu:.4g}, trial {args.trial}'s)" if mu is not None else ""
     print(
@@ -109,6 +122,40 @@ def main(args: argparse.Namespace) -> int:
         f"-> {out}"
     )
     return 0
+
+
+def check_log_path(log: Path, schedule: Path, out: Path, force: bool) -> None:
+    """Refuse a --log that would overwrite the schedule or an earlier log (without
+    --force), lie inside the run directory (which --force empties) or in a missing folder."""
+    from ilc.errors import JetracerError
+
+    log = Path(log)
+    if log.resolve() == Path(schedule).resolve():
+        raise JetracerError(f"--log {log} is the schedule being replayed; choose another file")
+    if log.is_dir():
+        raise JetracerError(f"--log {log} is a folder; give the CSV file to write")
+    if not log.parent.is_dir():
+        raise JetracerError(f"folder of --log {log.parent} does not exist")
+    if log.exists() and not force:
+        raise JetracerError(f"--log {log} exists; pass --force to replace it, or another name")
+    resolved, run = log.resolve(), Path(out).resolve()
+    if run in resolved.parents:
+        raise JetracerError(
+            f"--log {log} lies inside the run directory {out}; write it next to it instead"
+        )
+
+
+def write_tracker_log(out: Path, log: Path, scenario) -> None:
+    """The replayed trial's camera log (sim.robot_loop.tracker_log) at `log`, read back from
+    the run directory `out`."""
+    from sim.api import read_run
+    from sim.robot_loop import tracker_log, write_log
+
+    data = read_run(out)
+    extras = {k: v[-1] for k, v in data.extras.items()}
+    period = scenario.measurement.period if scenario.measurement.enabled else None
+    t, pose = tracker_log(data.time, data.state[-1], extras, period)
+    write_log(log, t, pose)
 
 
 def trial_friction(scenario, trial: int):

@@ -647,6 +647,24 @@ def write_log(path: Path, time: Sequence[float], pose: np.ndarray) -> Path:
     return Path(path)
 
 
+def tracker_log(
+    time: np.ndarray, state: np.ndarray, extras: dict[str, np.ndarray], period: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(t (N,) s, pose (N, 3)) of one trial as a lab's tracker logs it. Through a camera
+    (extras camera_frame, camera_pose: sim.measurement): one row per frame that arrived,
+    stamped with its capture instant m P (P = period, s; frames lost or never captured have
+    no row), the pose as the tracker reported it (noise, theta wrapped). Without one: the
+    pose at every control sample. Rows past a failure (NaN) are left out."""
+    frames, pose = extras.get("camera_frame"), extras.get("camera_pose")
+    if frames is None or pose is None or period is None:
+        keep = np.all(np.isfinite(state), axis=1)
+        return np.asarray(time, float)[keep], np.asarray(state, float)[keep]
+    pose = np.asarray(pose, float)
+    keep = (np.asarray(frames) == 1.0) & np.all(np.isfinite(pose), axis=1)
+    capture = np.floor(np.asarray(time, float)[keep] / period + 1e-9) * period
+    return capture, pose[keep]
+
+
 def learn_scenario(
     scenario: Scenario,
     out: Path,

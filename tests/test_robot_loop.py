@@ -204,3 +204,41 @@ def test_replay_cli_writes_a_run_directory(tmp_path, cli):
     bad.write_text("t,v\n0,1\n")
     with pytest.raises(JetracerError, match="needs numeric columns t, v, delta"):
         with_schedule(prepare(config.load("ellipse_slow", replay_overrides())), bad)
+
+
+@pytest.mark.slow
+def test_replay_log_is_the_trackers_log_through_the_scenarios_camera(tmp_path, cli):
+    # Issue 23 item 5: `replay --log` writes the camera log alone, as a lab's tracker
+    # writes it. Through ellipse_camera's camera (60 ms frames, 2 mm / 0.01 rad) dropping
+    # 5 % of its frames: a row per frame that arrived, stamped at its capture instant m P,
+    # about 5 % missing (467 frames: binomial std 1 %, so 2-8 %); the rows' scatter about
+    # the true pose at those instants is the declared noise (~440 draws: 3.4 % sampling
+    # error on a std, 12 % allowed); theta wrapped into (-pi, pi]. `learn` reads the file.
+    from sim.api import read_run
+
+    s1 = tmp_path / "s1.csv"
+    learn_scenario(config.load("ellipse_robot"), s1)
+    log, out = tmp_path / "log1.csv", tmp_path / "run"
+    proc = cli("replay", str(s1), "--scenario", "ellipse_camera", "--set",
+               "measurement.drop_rate=0.05", "--no-recording", "--no-figures",
+               "--out", str(out), "--log", str(log))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    t, pose = load_log(log)
+    run = read_run(out)
+    n_frames = len(run.time)  # one frame captured per 60 ms control sample
+    assert 0.92 * n_frames <= len(t) <= 0.98 * n_frames, (len(t), n_frames)
+    j = np.rint(t / 0.06).astype(int)
+    np.testing.assert_allclose(t, j * 0.06, rtol=0, atol=1e-12)
+    true = run.extras["true_pose"][-1][j]
+    d = pose - true
+    d[:, 2] = np.angle(np.exp(1j * d[:, 2]))
+    np.testing.assert_allclose(d[:, :2].std(axis=0), [0.002, 0.002], rtol=0.12)
+    assert d[:, 2].std() == pytest.approx(0.01, rel=0.12)
+    assert np.all(np.abs(pose[:, 2]) <= math.pi) and pose[:, 2].min() < 0 < pose[:, 2].max()
+    res = learn_scenario(config.load("ellipse_robot"), tmp_path / "s2.csv", trial_log=log)
+    assert res.next_trial == 2
+    # an existing log is not overwritten; nothing is run
+    again = cli("replay", str(s1), "--scenario", "ellipse_camera", "--out",
+                str(tmp_path / "run2"), "--log", str(log))  # fmt: skip
+    assert again.returncode == 2 and "exists" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1 and not (tmp_path / "run2").exists()
