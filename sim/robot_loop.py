@@ -766,13 +766,16 @@ class FileLoop:
     """The learning of a rehearsal, as the law of the robot's run: before each trial one
     `learn` turn through files in `folder` (the scenario's law, built afresh, its state in
     learn_state.npz), the schedule it wrote read back and played open loop on the robot's
-    control grid, the trial's measured pose written as the camera's log (`write_log`) for
-    the next turn. Files per turn k: schedule_k.csv, log_k.csv."""
+    control grid, the trial's measured pose written as the camera's log for the next turn,
+    as a lab's tracker writes it (`tracker_log`: through the robot's camera a row per frame
+    that arrived, at its capture time; camera_period None, the robot has no camera: the
+    pose per sample). Files per turn k: schedule_k.csv, log_k.csv."""
 
     scenario: Scenario
     folder: Path
     wheelbase: float  # m, the robot's: its schedule's (v, delta) -> omega
     max_gap: float = MAX_GAP
+    camera_period: float | None = None  # s, the robot camera's frame period
     _s: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     schedule = None  # no heading-sector gains of its own
@@ -809,7 +812,8 @@ class FileLoop:
 
     def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
         del reference
-        log = write_log(self.folder / f"log_{len(self.turns)}.csv", prev.time, prev.state)
+        t, pose = tracker_log(prev.time, prev.state, prev.extras, self.camera_period)
+        log = write_log(self.folder / f"log_{len(self.turns)}.csv", t, pose)
         return self._turn(prev.time, log)
 
     def active_sector(self, state: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
@@ -838,7 +842,8 @@ def rehearse(
 ) -> dict:
     """`jetracer-ilc rehearse`: `robot.ilc.trials` turns of the file loop of `scenario`
     (`FileLoop`, files in <out>/loop), each schedule played on the robot scenario's own
-    plant (its car, floor and camera), as `replay` plays it; the robot's trials are a run
+    plant (its car, floor and camera), as `replay` plays it (its camera's log as `replay
+    --log` writes it); the robot's trials are a run
     directory at `out` as `run` writes it (recording, figures, summary.json, whose
     `rehearsal` entry names the scenario and the folder). Returns the summary."""
     from sim.references import build_reference, with_run_up
@@ -858,7 +863,8 @@ def rehearse(
             "robot scenario the same reference (duration, run-up)"
         )
     prep = prepare(robot)
-    loop = FileLoop(scenario, Path(out) / "loop", prep.vehicle.wheelbase)
+    period = robot.measurement.period if robot.measurement.enabled else None
+    loop = FileLoop(scenario, Path(out) / "loop", prep.vehicle.wheelbase, camera_period=period)
     extra = {"rehearsal": {"scenario": scenario.name, "law": scenario.ilc.law, "folder": "loop"}}
     return execute(
         dataclasses.replace(prep, law=loop),
