@@ -373,32 +373,42 @@ def channel_mean_square(error: np.ndarray) -> np.ndarray:
     return np.array([np.mean(e[:, 0] ** 2 + e[:, 1] ** 2), np.mean(e[:, 2] ** 2)])
 
 
-def falling_gain(sigma: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+FLOOR_SHARE = 0.1  # the camera's least share of a channel's mean square at the noise floor
+
+
+def falling_gain(sigma: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """(2,) the learning-gain factors of trial k's update per learned channel (eq. GA).
 
     sigma (k, 2): every trial's measured mean square so far (channel_mean_square), the
-    newest last; ratio (2,): eq. (G)'s factor from the newest trial. While the measured
-    error falls from trial to trial the factor is eq. (G)'s. The first trial j whose error
-    is above the one before is the noise floor: the design's no-growth bound (J2) keeps the
-    repeating part from growing, so a rise is the camera's share. From there on the factor
-    is min(G, a / (n + a)), n = k - j the trials since the floor (stochastic
-    approximation, a gain falling as 1/n averages the noise instead of learning it), with
-    a = 1 / gamma_min: gamma_min = 1 - the largest RMS ratio sqrt(sigma_i / sigma_{i-1})
-    measured before the floor, the slowest contraction per trial the learner showed
-    (a gamma >= 1 is what keeps a 1/n gain from stalling a mode that contracts by gamma)."""
+    newest last; noise (2,): the camera's non-repeating variance R per channel
+    (CameraModel.channel_noise). G_j = clip(1 - R / sigma_j, 0, 1) is eq. (G). While no
+    floor is seen the factor is G_k. The noise floor of a channel is the first trial j
+    whose error is above the one before while the camera's noise is at least FLOOR_SHARE
+    of the mean square of some channel (R / sigma_j >= 0.1): the design's no-growth bound
+    (J2) keeps the repeating part from growing, so a rise there is the noise's share; a rise
+    far above the noise is the learner's own transient, not the floor. From the floor on the
+    factor is min(G_k, a / (n + a)), n = k - j the trials since it (stochastic
+    approximation: a gain falling as 1/n averages the noise instead of learning it), with
+    a = 1 / gamma_min: gamma_min = 1 - the largest RMS ratio sqrt(sigma_i / sigma_{i-1}) < 1
+    measured before the floor, the slowest contraction per trial the learner showed (a
+    gamma >= 1 keeps a 1/n gain from stalling a mode that contracts by gamma)."""
     s = np.asarray(sigma, float)
-    g = np.asarray(ratio, float).copy()
+    r = np.asarray(noise, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(s > 0, r / s, 1.0)
+    g = np.clip(1.0 - share[-1], 0.0, 1.0)
     k = len(s)
+    near = np.any(share >= FLOOR_SHARE, axis=1)  # (k,) trials within the noise's reach
     for c in range(s.shape[1]):
-        rises = np.flatnonzero(s[1:, c] > s[:-1, c])
+        rises = np.flatnonzero((s[1:, c] > s[:-1, c]) & near[1:])
         if rises.size == 0:
             continue
         j = int(rises[0]) + 1  # the floor trial's index (0-based)
         before = s[:j, c]
         with np.errstate(divide="ignore", invalid="ignore"):
             rms = np.sqrt(before[1:] / before[:-1])
-        rms = rms[np.isfinite(rms)]
+        rms = rms[np.isfinite(rms) & (rms < 1.0)]
         gamma = 1.0 - float(rms.max()) if rms.size else 1.0
-        a = 1.0 / min(1.0, max(gamma, 1e-3))
+        a = 1.0 / max(gamma, 1e-3)
         g[c] = min(g[c], a / ((k - 1 - j) + a))
     return g

@@ -22,7 +22,6 @@ from ilc.options import (
     channel_mean_square,
     falling_gain,
     learned_feedforward,
-    noise_ratio_gain,
     start_rectification,
 )
 from ilc.sectors import sector_index, sector_of
@@ -331,7 +330,7 @@ class DLRPLaw(LawBase):
             # eq. (G): each channel's gain by its share that repeats, falling as 1/n from
             # the noise floor on (eq. GA, over every trial so far)
             history = np.array([*self._sigma, channel_mean_square(prev.error)])
-            g = falling_gain(history, noise_ratio_gain(prev.error, self.camera))
+            g = falling_gain(history, self.camera.channel_noise())
             K2 = K2 * g[None, :, None]
         if self.options.active or leads is not None:
             return learned_feedforward(

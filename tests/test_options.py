@@ -417,15 +417,20 @@ def test_q_filter_ends_fit_average_the_end_samples():
 
 
 def test_falling_gain_is_the_ratio_until_the_floor_then_a_over_n():
-    # Eq. (GA) by hand. Mean squares 1, 0.25, 0.16 (RMS ratios 0.5, 0.8: the slowest
-    # contraction gamma_min = 0.2, a = 5), then 0.2 > 0.16 at trial 4 (index 3): the floor.
-    # At trial 6 (n = 2 trials past it) the factor is min(G, 5 / 7); a channel whose error
-    # only falls keeps eq. (G)'s.
+    # Eq. (GA) by hand, camera noise R = (0.05, 0.001). Channel 0's mean squares 1, 0.25,
+    # 0.16 (RMS ratios 0.5, 0.8: the slowest contraction gamma_min = 0.2, a = 5), then 0.2
+    # > 0.16 at trial 4 with R / sigma = 0.25 >= 0.1: the floor. At trial 6 (n = 2 trials
+    # past it) the factor is min(G, 5 / 7), G = 1 - 0.05 / 0.3; channel 1, whose error only
+    # falls, keeps eq. (G)'s 1 - 0.001 / 0.05.
     from ilc.options import falling_gain
 
+    R = np.array([0.05, 0.001])
     sigma = np.array([[1.0, 1.0], [0.25, 0.5], [0.16, 0.25], [0.2, 0.2], [0.1, 0.1], [0.3, 0.05]])
-    g = falling_gain(sigma, np.array([0.9, 0.8]))
-    np.testing.assert_allclose(g, [5.0 / 7.0, 0.8], rtol=1e-12)
-    np.testing.assert_allclose(falling_gain(sigma[:4], np.array([0.9, 0.8])), [0.9, 0.8])
-    np.testing.assert_allclose(falling_gain(sigma[:5], np.array([0.9, 0.8])), [5 / 6, 0.8])
-    assert falling_gain(sigma, np.array([0.5, 0.8]))[0] == 0.5  # G below a / (n + a)
+    np.testing.assert_allclose(falling_gain(sigma, R), [5.0 / 7.0, 0.98], rtol=1e-12)
+    np.testing.assert_allclose(falling_gain(sigma[:4], R), [0.75, 0.995], rtol=1e-12)
+    # trial 5 (n = 1): G = 1 - 0.05 / 0.1 = 0.5 is below a / (n + a) = 5 / 6 and wins
+    np.testing.assert_allclose(falling_gain(sigma[:5], R), [0.5, 0.99], rtol=1e-12)
+    # a rise far above the noise (R / sigma < 0.1 in every channel) is the learner's own
+    # transient, not the floor: eq. (G) alone
+    big = np.array([[1.0, 1.0], [2.0, 2.0], [1.5, 1.5]])
+    np.testing.assert_allclose(falling_gain(big, R), 1 - R / 1.5, rtol=1e-12)
