@@ -434,3 +434,35 @@ def test_falling_gain_is_the_ratio_until_the_floor_then_a_over_n():
     # transient, not the floor: eq. (G) alone
     big = np.array([[1.0, 1.0], [2.0, 2.0], [1.5, 1.5]])
     np.testing.assert_allclose(falling_gain(big, R), 1 - R / 1.5, rtol=1e-12)
+
+
+def test_dlrp_through_a_camera_keeps_its_gain_history_in_its_memory():
+    # Eq. (GA) reads every trial so far; the file loop builds a fresh law each turn and
+    # gives it the memory back (sim/robot_loop.py), so a restored law must update as the
+    # one that ran the trials: the same bits. Without a camera dlrp keeps nothing.
+    from ilc.options import CameraModel
+
+    cam = CameraModel(noise_xy=0.002, noise_theta=0.01, period=0.06)
+    K1 = np.array([[-0.1, -0.1, 0.0], [0.0, 0.0, -0.2]])
+    K2 = np.array([[0.8, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    time = np.arange(200) * 0.06
+    ref = np.zeros((200, 3))
+
+    def trial(scale: float) -> TrialData:  # errors that fall, then rise near the noise
+        e = scale * np.column_stack([np.sin(time), np.cos(time), 0.5 * np.sin(2 * time)])
+        return TrialData(time, -e, np.ones((200, 2)), e)
+
+    ran = DLRPLaw(GainSchedule(K1, K2), camera=cam)
+    for scale in (0.2, 0.05, 0.01, 0.012):
+        ran.controller(trial(scale), ref)
+    fresh = DLRPLaw(GainSchedule(K1, K2), camera=cam)
+    fresh.restore(ran.memory())
+    assert ran.memory()["gain_sigma"].shape == (4, 2)
+    nxt = trial(0.011)
+    np.testing.assert_array_equal(fresh.feedforward(nxt), ran.feedforward(nxt))
+    # the floor was seen (trial 4 rose, R / sigma_theta = 1e-4 / 1.8e-5 >= 0.1): the
+    # restored law's gain is below eq. (G)'s, which a law without the history would use
+    assert not np.array_equal(
+        DLRPLaw(GainSchedule(K1, K2), camera=cam).feedforward(nxt), ran.feedforward(nxt)
+    )
+    assert DLRPLaw(GainSchedule(K1, K2)).memory() == {}
