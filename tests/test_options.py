@@ -1,6 +1,7 @@
 """Learning options (issue 6, ilc/options.py eq. O): off by default, each doing what its
 equation says, and the ellipse still learned with each one switched on."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -388,3 +389,80 @@ def test_noise_ratio_gain_is_the_share_of_the_error_that_repeats():
     plain = DLRPLaw(GainSchedule(K1, K2 * g[:, None]))
     seen = DLRPLaw(GainSchedule(K1, K2), camera=cam)
     np.testing.assert_array_equal(seen.feedforward(prev), plain.feedforward(prev))
+
+
+def test_q_filter_ends_fit_average_the_end_samples():
+    # Eq. (QE). A zero-phase filter with kernel h on the signal extended odd about a0 gives
+    # y(0) = h0 x(0) + (1 - h0) a0: with a0 = x(0) ("sample", scipy's odd padding) the end
+    # sample comes back unfiltered, std 1 for unit white noise; with a0 the end of the
+    # least-squares line through m = ceil(1 / (f_c dt)) samples ("fit"), whose weight on
+    # x(0) equals its variance V = (4m - 2) / (m (m + 1)), Var y(0) = V + h0^2 (1 - V), just
+    # above V (m = 8: sqrt(V) = 0.645; measured 0.68). 4000 draws: 1.1 % sampling error on
+    # a std, so 5 % for "sample" and [0.97, 1.10] sqrt(V) for "fit" (h0^2 (1 - V) <= 0.1 V).
+    dt, fc = 0.06, 1.0 / (8 * 0.06)
+    m = math.ceil(1.0 / (fc * dt))
+    V = (4 * m - 2) / (m * (m + 1))
+    noise = np.random.default_rng(0).standard_normal((4000, 467, 1))
+    odd = q_filter(noise, dt, fc, 2, ends="sample")
+    fit = q_filter(noise, dt, fc, 2, ends="fit")
+    for y in (odd, fit):  # the interior is the same filter either way
+        np.testing.assert_allclose(y[:, 100:-100], odd[:, 100:-100], atol=1e-12)
+    for end in (0, -1):
+        assert odd[:, end, 0].std() == pytest.approx(1.0, rel=0.05)
+        assert 0.97 * math.sqrt(V) <= fit[:, end, 0].std() <= 1.10 * math.sqrt(V)
+    # a ramp (value and slope) passes both ways: the line through it is itself
+    t = np.arange(467) * dt
+    ramp = np.column_stack([0.3 + 0.1 * t, -0.2 * t])
+    np.testing.assert_allclose(q_filter(ramp, dt, fc, 2, ends="fit"), ramp, atol=1e-7)
+
+
+def test_falling_gain_is_the_ratio_until_the_floor_then_a_over_n():
+    # Eq. (GA) by hand, camera noise R = (0.05, 0.001). Channel 0's mean squares 1, 0.25,
+    # 0.16 (RMS ratios 0.5, 0.8: the slowest contraction gamma_min = 0.2, a = 5), then 0.2
+    # > 0.16 at trial 4 with R / sigma = 0.25 >= 0.1: the floor. At trial 6 (n = 2 trials
+    # past it) the factor is min(G, 5 / 7), G = 1 - 0.05 / 0.3; channel 1, whose error only
+    # falls, keeps eq. (G)'s 1 - 0.001 / 0.05.
+    from ilc.options import falling_gain
+
+    R = np.array([0.05, 0.001])
+    sigma = np.array([[1.0, 1.0], [0.25, 0.5], [0.16, 0.25], [0.2, 0.2], [0.1, 0.1], [0.3, 0.05]])
+    np.testing.assert_allclose(falling_gain(sigma, R), [5.0 / 7.0, 0.98], rtol=1e-12)
+    np.testing.assert_allclose(falling_gain(sigma[:4], R), [0.75, 0.995], rtol=1e-12)
+    # trial 5 (n = 1): G = 1 - 0.05 / 0.1 = 0.5 is below a / (n + a) = 5 / 6 and wins
+    np.testing.assert_allclose(falling_gain(sigma[:5], R), [0.5, 0.99], rtol=1e-12)
+    # a rise far above the noise (R / sigma < 0.1 in every channel) is the learner's own
+    # transient, not the floor: eq. (G) alone
+    big = np.array([[1.0, 1.0], [2.0, 2.0], [1.5, 1.5]])
+    np.testing.assert_allclose(falling_gain(big, R), 1 - R / 1.5, rtol=1e-12)
+
+
+def test_dlrp_through_a_camera_keeps_its_gain_history_in_its_memory():
+    # Eq. (GA) reads every trial so far; the file loop builds a fresh law each turn and
+    # gives it the memory back (sim/robot_loop.py), so a restored law must update as the
+    # one that ran the trials: the same bits. Without a camera dlrp keeps nothing.
+    from ilc.options import CameraModel
+
+    cam = CameraModel(noise_xy=0.002, noise_theta=0.01, period=0.06)
+    K1 = np.array([[-0.1, -0.1, 0.0], [0.0, 0.0, -0.2]])
+    K2 = np.array([[0.8, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    time = np.arange(200) * 0.06
+    ref = np.zeros((200, 3))
+
+    def trial(scale: float) -> TrialData:  # errors that fall, then rise near the noise
+        e = scale * np.column_stack([np.sin(time), np.cos(time), 0.5 * np.sin(2 * time)])
+        return TrialData(time, -e, np.ones((200, 2)), e)
+
+    ran = DLRPLaw(GainSchedule(K1, K2), camera=cam)
+    for scale in (0.2, 0.05, 0.01, 0.012):
+        ran.controller(trial(scale), ref)
+    fresh = DLRPLaw(GainSchedule(K1, K2), camera=cam)
+    fresh.restore(ran.memory())
+    assert ran.memory()["gain_sigma"].shape == (4, 2)
+    nxt = trial(0.011)
+    np.testing.assert_array_equal(fresh.feedforward(nxt), ran.feedforward(nxt))
+    # the floor was seen (trial 4 rose, R / sigma_theta = 1e-4 / 1.8e-5 >= 0.1): the
+    # restored law's gain is below eq. (G)'s, which a law without the history would use
+    assert not np.array_equal(
+        DLRPLaw(GainSchedule(K1, K2), camera=cam).feedforward(nxt), ran.feedforward(nxt)
+    )
+    assert DLRPLaw(GainSchedule(K1, K2)).memory() == {}
