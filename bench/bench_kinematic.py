@@ -14,10 +14,10 @@ import numpy as np
 
 from ilc.paper import paper_quadrant_gains
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule
-from sim.experiment import run_trial
-from sim.kinematic import KinematicPlant
-from sim.params import PlantParams
-from sim.references import ellipse, time_grid
+from sim.robots.kinematic import KinematicPlant
+from sim.robots.params import PlantParams
+from sim.run.experiment import run_trial
+from sim.scenario.references import ellipse, time_grid
 
 
 def main(reps: int = 50) -> None:

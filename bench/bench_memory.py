@@ -1,7 +1,7 @@
 """Memory of a long run stays flat (issue 14): peak RSS of a 1000-trial kinematic run
 against a 100-trial run of the same scenario.
 
-Each run is `sim.runner.execute` (as `jetracer-ilc run ellipse --set
+Each run is `sim.run.runner.execute` (as `jetracer-ilc run ellipse --set
 plant.integrator=fixed --trials N --no-recording --no-figures --quiet` calls it) in a
 fresh child process, so each peak (ru_maxrss of that child) is the run's own, imports
 included; the two are measured side by side, alternately, and the median ratio over
@@ -22,8 +22,8 @@ from pathlib import Path
 CHILD = """
 import sys
 from pathlib import Path
-from sim import config
-from sim.runner import execute, prepare
+from sim.scenario import config
+from sim.run.runner import execute, prepare
 n, out = int(sys.argv[1]), Path(sys.argv[2])
 prep = prepare(config.load("ellipse", {"plant.integrator": "fixed", "ilc.trials": n}))
 summary = execute(prep, out, recording=False, figures=False, progress=None)

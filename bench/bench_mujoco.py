@@ -5,7 +5,7 @@ per-step input from a small feedback law on the measured pose (as the ILC's curr
 term computes). The baseline is a bare loop of mujoco.mj_step(m, d, nstep=n) over the same
 number of physics steps on the same model, replaying the controls the rig produced (so
 both integrate the identical trajectory). The rig runs MuJoCo's sensor stage on the last
-physics step of each period only (sim/mujoco_plant.py), the bare loop on every step, so
+physics step of each period only (sim/robots/jetracer/plant.py), the bare loop on every step, so
 the ratio is the rig's Python net of that saving. Repetitions are
 interleaved (rig, bare, rig, bare, ...) so drifting machine load hits both alike; the
 median of the per-pair ratios is reported, and the ratio of the fastest runs. Target: ratio
@@ -24,9 +24,9 @@ import time
 import mujoco
 import numpy as np
 
-from sim.mujoco_plant import MujocoPlant
-from sim.params import PlantParams
-from sim.vehicle import VehicleParams
+from sim.robots.jetracer.plant import MujocoPlant
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
 
 T = 2 * math.pi  # s, trial duration (the paper's ellipse, t in [0, 2 pi])
 

@@ -2,7 +2,7 @@
 run ellipse --plant mujoco --no-recording --no-figures` costs, against bare mujoco.mj_step
 over the same physics steps.
 
-End to end is `sim.runner.execute` as the CLI calls it: the learning update, plant
+End to end is `sim.run.runner.execute` as the CLI calls it: the learning update, plant
 stepping with the law's current-trial feedback, metrics, the run directory's per-trial
 write; the run's final consolidation (trials.npz, summary.json) is spread over its trials.
 A trial's end-to-end time is the time between two consecutive progress callbacks (which
@@ -17,7 +17,7 @@ the process's CPU time (on a loaded machine the wall time also counts waiting fo
 the CPU time does not). Target: ratio <= 1.10.
 
 The plant computes MuJoCo's sensors only on the last physics step of each control period,
-where they are read (sim/mujoco_plant.py, `_coarse`: the same bits). So a second replay,
+where they are read (sim/robots/jetracer/plant.py, `_coarse`: the same bits). So a second replay,
 the physics floor, runs the bare loop the same way (mjDSBL_SENSOR on the other steps), and
 the ratio against it is printed too: what the rig adds to the least physics that gives
 the trial's samples. The target's baseline is the plain mj_step loop.
@@ -36,9 +36,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sim import config
-from sim.rundir import load_trials
-from sim.runner import execute, prepare
+from sim.run.rundir import load_trials
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 
 def bare_replay(prep, out: Path, k: int, floor: bool = False) -> tuple[float, float]:
@@ -50,7 +50,7 @@ def bare_replay(prep, out: Path, k: int, floor: bool = False) -> tuple[float, fl
     m, d = plant.model, plant.data
     act, nstep = plant._act, plant.nstep
     # Sample j+1 of the plant's channels holds the command applied over [t_j, t_j+1);
-    # applied_input is already shifted back to j (sim.experiment.run_trial).
+    # applied_input is already shifted back to j (sim.run.experiment.run_trial).
     left = z["extra_delta_cmd_left"][k - 1][1:]
     right = z["extra_delta_cmd_right"][k - 1][1:]
     wheel = z["extra_applied_input"][k - 1][:-1, 0] / plant.wheel_radius

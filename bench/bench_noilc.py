@@ -30,8 +30,8 @@ import numpy as np
 from ilc.laws import NormOptimalLaw
 from ilc.lifted import lifted_unicycle, unicycle_model
 from ilc.noilc import NOILCQP, NOILCStep, vehicle_polytope
-from sim.references import time_grid, u_shape
-from sim.vehicle import VehicleParams
+from sim.robots.vehicle import VehicleParams
+from sim.scenario.references import time_grid, u_shape
 
 T, DT = 25.0, 0.06  # s: trial duration and the robot's control period (Sec. 6)
 

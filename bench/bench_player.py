@@ -52,8 +52,8 @@ def main() -> None:
     ap.add_argument("--realtime", action="store_true", help="the player under SCHED_FIFO (root)")
     args = ap.parse_args()
 
-    from sim import config
-    from sim.robot_loop import learn_scenario
+    from sim.lab.robot_loop import learn_scenario
+    from sim.scenario import config
 
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)

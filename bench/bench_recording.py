@@ -1,9 +1,9 @@
 """Cost of the rerun recording against a run's wall time, and the file size per trial.
 
-The run is the command line's: `sim.runner.execute` as `jetracer-ilc run SCENARIO --plant
+The run is the command line's: `sim.run.runner.execute` as `jetracer-ilc run SCENARIO --plant
 mujoco --no-figures` calls it (default `ellipse` on the MuJoCo car: the paper's ellipse,
 T = 2 pi s, at the robot's 60 ms period, 105 samples a trial, the car's default law,
-30 trials), with the recorder `sim.build.recorder` makes (the scenario, setup, gains and
+30 trials), with the recorder `sim.run.build.recorder` makes (the scenario, setup, gains and
 versions as its properties). Four runs alternate in one process, so drifting machine load
 hits them alike: without the recording (`--no-recording`); with it written by the writer
 process (the default, sim/recording/writer.py), started and ready before the run as the
@@ -45,8 +45,6 @@ from pathlib import Path
 import numpy as np
 
 from ilc.trial import TrialData
-from sim import config
-from sim.channels import group_columns
 from sim.recording import Recorder
 from sim.recording.arrow import (
     SCALARS,
@@ -58,13 +56,15 @@ from sim.recording.arrow import (
     time_column,
 )
 from sim.recording.writer import RecorderProcess, prestart
-from sim.rundir import load_trials
-from sim.runner import execute, prepare
+from sim.robots.channels import group_columns
+from sim.run.rundir import load_trials
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 
 class RecorderClock:
     """Wall and calling-thread CPU time (s) the run spends inside the recorder's calls,
-    summed while installed: the CLI builds its own recorder (sim.build.recorder: a
+    summed while installed: the CLI builds its own recorder (sim.run.build.recorder: a
     RecorderProcess, or a Recorder with recording.process = false), so the methods of both
     classes are wrapped -- the constructor, log_trial, close and wait (where the run waits
     for the writer process to finish the file)."""

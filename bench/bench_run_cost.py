@@ -7,7 +7,7 @@
 2. `run ellipse_robot --trials 1 --no-figures --no-recording`: wall time with the design
    cached (warm, target < 1.0 s) and with an empty cache (cold, target < 1.3 s).
 3. A cold design of ellipse_robot (4 sectors, lag model, objective) in a fresh process,
-   the imports excluded: sim.design_cache.design with the cache off, target < 0.3 s.
+   the imports excluded: sim.run.design_cache.design with the cache off, target < 0.3 s.
 4. With --sweep: a 100-run sweep over friction x speed whose 4 speeds are 4 distinct
    designs (1 kinematic trial per run), on the local pool of 2 workers and on a Dask
    LocalCluster of 2 workers, each with an empty cache: the designs it solved (target 4).
@@ -83,9 +83,10 @@ def one_trial(reps: int, tmp: Path) -> None:
 
 DESIGN = """
 import time, sys
-from sim import config, build
+from sim.run import build
+from sim.scenario import config
 s = config.load("ellipse_robot")
-from sim.design_cache import design
+from sim.run.design_cache import design
 from ilc.objective import DesignObjective, LagRange
 import ilc.design, ilc.conic, numpy, scipy.linalg, scipy.sparse, clarabel  # imports excluded
 t0 = time.perf_counter()
@@ -121,8 +122,8 @@ base = "ellipse"
 
 
 def sweep(tmp: Path) -> None:
-    from sim import sweep as sw
-    from sim.sweep_exec import DaskBackend, LocalPool, run_sweep
+    from sim.sweeps import sweep as sw
+    from sim.sweeps.sweep_exec import DaskBackend, LocalPool, run_sweep
 
     friction = ", ".join(f"{0.4 + 0.025 * i:.3f}" for i in range(25))
     path = tmp / "sweep.toml"

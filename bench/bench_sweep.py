@@ -6,8 +6,8 @@
    processes against the local pool of 2, per task and against a run's wall time; and tiny
    no-op tasks for the pure cost of a task (throughput of many, latency of one at a time).
 
-Every backend is warmed first (workers started, sim.runner imported), so the times are of
-the sweep loop alone (sim.sweep_exec.run_sweep's elapsed: submit to the last row). Prints
+Every backend is warmed first (workers started, sim.run.runner imported), so the times are of
+the sweep loop alone (sim.sweeps.sweep_exec.run_sweep's elapsed: submit to the last row). Prints
 figures only: no assertion (timings depend on the machine and its load; `uptime` is
 printed before and after).
 Run: python bench/bench_sweep.py [--runs 8] [--trials 5] [--plant auto|mujoco|kinematic]
@@ -23,15 +23,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim import sweep as sw
-from sim.sweep_exec import DaskBackend, LocalPool, noop, run_sweep
+from sim.sweeps import sweep as sw
+from sim.sweeps.sweep_exec import DaskBackend, LocalPool, noop, run_sweep
 
 
 def warm() -> None:
     """Import and build what a run does (design, certificate, plant), in the worker, so no
     timed run pays for it; the short sleep spreads these tasks over every worker."""
-    from sim import config
-    from sim.runner import prepare
+    from sim.run.runner import prepare
+    from sim.scenario import config
 
     prepare(config.load("ellipse", {"ilc.trials": 1}))
     time.sleep(0.3)
@@ -39,8 +39,8 @@ def warm() -> None:
 
 def mujoco_works() -> bool:
     try:
-        from sim import config
-        from sim.runner import prepare
+        from sim.run.runner import prepare
+        from sim.scenario import config
 
         prepare(config.load("ellipse_slow", {"plant.kind": "mujoco", "ilc.trials": 1}))
         return True

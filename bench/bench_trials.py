@@ -1,7 +1,7 @@
 """What one more trial costs a whole run (issue 14): marginal wall time per trial over
 trials 21-200 against the trial's own compute, kinematic plant, fixed step.
 
-A run is `sim.runner.execute` as `jetracer-ilc run ellipse --set plant.integrator=fixed
+A run is `sim.run.runner.execute` as `jetracer-ilc run ellipse --set plant.integrator=fixed
 --no-recording --no-figures --quiet` calls it: learning update, metrics, the run directory
 (per-trial store, summary, the final trials.npz) included. In one process, alternately, a
 20-trial and a 200-trial run of the same prepared scenario; the marginal cost per trial is
@@ -21,8 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim import config
-from sim.runner import execute, prepare
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 SHORT, LONG = 20, 200
 

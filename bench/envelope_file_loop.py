@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import config
-from sim.robot_loop import rehearsal_overrides, rehearse
-from sim.sweep import load_sweep, plan
+from sim.lab.robot_loop import rehearsal_overrides, rehearse
+from sim.scenario import config
+from sim.sweeps.sweep import load_sweep, plan
 
 # the camera of sweeps/car_envelope_camera.toml: ellipse_camera's (60 ms frames, 60 ms late,
 # 2 mm / 0.01 rad, theta wrapped) dropping 5 % of frames; learn is told the same

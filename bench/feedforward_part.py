@@ -1,5 +1,5 @@
 """What the open-loop schedule drops: a scenario's law in the loop against its feedforward
-part (sim.robot_loop.FeedforwardPart: what `jetracer-ilc learn` does with the robot, the
+part (sim.lab.robot_loop.FeedforwardPart: what `jetracer-ilc learn` does with the robot, the
 schedule played open loop), trial by trial, on the scenario's own plant.
 
     python bench/feedforward_part.py ellipse_robot --trials 20 [--set KEY=VALUE ...]
@@ -13,10 +13,10 @@ import argparse
 
 import numpy as np
 
-from sim import config
-from sim.experiment import run_experiment
-from sim.robot_loop import FeedforwardPart
-from sim.runner import prepare
+from sim.lab.robot_loop import FeedforwardPart
+from sim.run.experiment import run_experiment
+from sim.run.runner import prepare
+from sim.scenario import config
 
 
 def position_errors(scenario, feedforward: bool) -> tuple[np.ndarray, str]:

@@ -3,7 +3,7 @@
 
 A stand-in car (the MuJoCo car with a 0.02 rad steering trim, motor_kv -13 %, chassis +35 %:
 issue 24's car) plays schedules from rest, logged through the camera of [measurement] keys
-(2 mm / 0.01 rad of noise, 5 % of the frames lost, theta wrapped; sim.fit_car.camera_log,
+(2 mm / 0.01 rad of noise, 5 % of the frames lost, theta wrapped; sim.lab.fit_car.camera_log,
 each log its own noise). `fit_car` fits each set of logs; its standard errors are set
 against the logged seconds T, and log(s.e.) = c - b log(T) fitted by least squares per
 parameter. Two ways of logging more seconds:
@@ -23,7 +23,7 @@ for the trim, whose heading drift grows as t (a = 1 for the heading, b = 3/2) an
 position offset grows as t^2 while the arc is short against the circle (b = 5/2 on a
 straight line).
 
-Each row also gives the Newey-West s.e. over the report's (sim.fit_car.newey_west_cov) and
+Each row also gives the Newey-West s.e. over the report's (sim.lab.fit_car.newey_west_cov) and
 the fitted trim's distance from the stand-in's 0.02 rad in either s.e.
 
 Run: python bench/fit_car_seconds.py [--quick]   (3-4 minutes on one core; --quick:
@@ -40,9 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import config
-from sim.calibration import calibration_runs
-from sim.fit_car import (
+from sim.lab.calibration import calibration_runs
+from sim.lab.fit_car import (
     FD_STEP,
     FITTED,
     SECONDS_EXPONENT,
@@ -52,9 +51,10 @@ from sim.fit_car import (
     noise_stderr,
     truncated,
 )
-from sim.references import build_reference, with_run_up
-from sim.robot_loop import learn_scenario, played_input
-from sim.schedule import load_schedule
+from sim.lab.robot_loop import learn_scenario, played_input
+from sim.run.schedule import load_schedule
+from sim.scenario import config
+from sim.scenario.references import build_reference, with_run_up
 
 #: issue 24's stand-in car: trim 0.02 rad, motor_kv -13 % (model 0.003), chassis +35 %
 STAND_IN = {
@@ -179,7 +179,7 @@ def main() -> int:
         reps = REPEATS[:2] if args.quick else REPEATS
         study("ellipse trial repeated", [ell[:n] for n in reps], scenario, True)
         if not args.quick:
-            from sim.calibration import write_runs
+            from sim.lab.calibration import write_runs
 
             runs = calibration_runs(veh, period)
             write_runs(Path(tmp) / "cal", runs, veh, "")
@@ -202,7 +202,7 @@ def main() -> int:
             # servo_damping's s.e. against where and how J is taken: one calibrate set, the
             # camera's noise alone (s = 1), at the 1- and 2-set fits' cars, and at the
             # 2-set's with central-difference steps of 0.3, 1, 3 % of the model's value
-            print("\nnoise-only s.e. on one calibrate set (sim.fit_car.noise_stderr):")
+            print("\nnoise-only s.e. on one calibrate set (sim.lab.fit_car.noise_stderr):")
             print("| car (fitted from) | step | " + " | ".join(FITTED) + " |")
             print("|---|---|" + "---|" * len(FITTED))
             for name, res, steps in (
@@ -215,7 +215,7 @@ def main() -> int:
                     cells = " | ".join(f"{got[k]:.2g}" if k in got else "held" for k in FITTED)
                     print(f"| {name} (servo_damping {values['servo_damping']:.4f}) | {step:g} | "
                           + cells + " |")  # fmt: skip
-    print(f"\nfit-car's rule (sim.fit_car.SECONDS_EXPONENT): b = {SECONDS_EXPONENT}")
+    print(f"\nfit-car's rule (sim.lab.fit_car.SECONDS_EXPONENT): b = {SECONDS_EXPONENT}")
     return 0
 
 

@@ -1,5 +1,5 @@
 """Step responses of the MuJoCo JetRacer fitted by the lag model (ilc/lag.py), the source of
-the design's lag box sim.config.MUJOCO_LAG (docs/design_objective.md, section 3).
+the design's lag box sim.scenario.config.MUJOCO_LAG (docs/design_objective.md, section 3).
 
 Speed: from rest, a constant v command on a straight line, sampled every 10 ms through
 MujocoPlant.step; the distance travelled is fitted by s(t) = g v (t' - tau (1 - e^{-t'/tau})),
@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from sim.mujoco_plant import MujocoPlant
-from sim.params import PlantParams
-from sim.vehicle import VehicleParams
+from sim.robots.jetracer.plant import MujocoPlant
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
 
 DT = 0.01  # s, finer than the 60 ms loop so that the delay is resolved
 

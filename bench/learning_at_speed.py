@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from sim import config
-from sim.runner import prepare, run_prepared
+from sim.run.runner import prepare, run_prepared
+from sim.scenario import config
 
 T20 = {"ilc.trials": 20}
 RUN_UP = {"reference.run_up": 1.0}

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=1, help="render every n-th period")
     args = ap.parse_args()
 
-    from sim import config
+    from sim.scenario import config
 
     time, qpos, truth = sim_camera.simulated_trial(config.load("ellipse_robot", {}))
     time, qpos, truth = time[:: args.every], qpos[:: args.every], truth[:: args.every]

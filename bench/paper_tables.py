@@ -6,7 +6,7 @@
     python bench/paper_tables.py slip        # issue 6: slip and mismatch, in loop and replayed
 
 Each row is one `jetracer-ilc run` (designed 4-sector gains unless stated), written to a
-temporary run directory and read back with sim.compare.row.
+temporary run directory and read back with sim.run.compare.row.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim import config
-from sim.compare import floor, load_summary, markdown_table, row
-from sim.runner import execute, prepare
+from sim.run.compare import floor, load_summary, markdown_table, row
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 
 def run(name: str, label: str, overrides: dict, out: Path) -> dict:

@@ -35,9 +35,9 @@ def main() -> None:
     ap.add_argument("--scenario", default="ellipse_robot")
     args = ap.parse_args()
 
-    from sim import config
-    from sim.robot_loop import learn_scenario, played_input, write_log
-    from sim.schedule import load_schedule
+    from sim.lab.robot_loop import learn_scenario, played_input, write_log
+    from sim.run.schedule import load_schedule
+    from sim.scenario import config
 
     scen = config.load(args.scenario, {})
     cam = sim_camera.LabCamera()
@@ -48,7 +48,7 @@ def main() -> None:
         for d in out.values():
             d.mkdir()
             learn_scenario(scen, d / "s1.csv")
-        from sim.references import build_reference, time_grid
+        from sim.scenario.references import build_reference, time_grid
 
         ref = build_reference(scen.reference)
         ref_xy = ref.sample(time_grid(ref.duration, scen.plant.control_period)).state[:, :2]

@@ -22,7 +22,7 @@ from ilc.design import Design, design_gains  # noqa: E402
 from ilc.lmi import MARGIN_TOL  # noqa: E402
 from ilc.model import b_matrix  # noqa: E402
 from ilc.objective import DesignObjective, LagRange  # noqa: E402
-from sim.config import MUJOCO_LAG  # noqa: E402
+from sim.scenario.config import MUJOCO_LAG  # noqa: E402
 
 SECTORS = (1, 2, 4, 8)
 VERTICES = (1, 2, 3, 5)

@@ -16,7 +16,7 @@ roof, not on the floor). The marker's centre is the mean of its four corners, it
 the mean direction of its four edges; the car's pose is the rear axle's: heading + yaw,
 centre + R(theta) axle_offset.
 
-The log is the CSV `jetracer-ilc learn --trial` reads (sim/robot_loop.py load_log):
+The log is the CSV `jetracer-ilc learn --trial` reads (sim/lab/robot_loop.py load_log):
 header t,x,y,theta (s, m, m, rad in (-pi, pi]), one row per frame in which the car's marker
 was found (lost frames left out), t = frame time - t0, t0 being the schedule's start in the
 frames' time base.
@@ -44,7 +44,7 @@ import numpy as np
 from ilc.errors import JetracerError
 
 RIG_FORMAT = 1
-LOG_COLUMNS = ("t", "x", "y", "theta")  # sim.robot_loop.LOG_COLUMNS, the format learn reads
+LOG_COLUMNS = ("t", "x", "y", "theta")  # sim.lab.robot_loop.LOG_COLUMNS, the format learn reads
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 

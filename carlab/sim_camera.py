@@ -83,8 +83,8 @@ def lab_model(cam: LabCamera, model_path=None, car=None):
     "overhead" (MjModel)."""
     import mujoco
 
-    from sim.mujoco_plant import apply_car
-    from sim.params import DEFAULT_MODEL_PATH
+    from sim.robots.jetracer.plant import apply_car
+    from sim.robots.params import DEFAULT_MODEL_PATH
 
     spec = mujoco.MjSpec.from_file(str(model_path or DEFAULT_MODEL_PATH))
     if car is not None and car.given:
@@ -173,7 +173,7 @@ class Renderer:
 
 
 class RenderedFrames:
-    """The simulated lab's camera as the rig's measurement (sim.measurement.FrameSource,
+    """The simulated lab's camera as the rig's measurement (sim.robots.measurement.FrameSource,
     measurement.kind = "rendered"): the car at each capture instant rendered by `Renderer`
     and read by carlab.aruco_logger's Logger with the lab's rig (`lab_rig`), every frame in
     order within a trial (the Logger tracks the marker from frame to frame; a new one each
@@ -320,9 +320,9 @@ def simulated_trial(scenario, first_input: np.ndarray | None = None):
     """One trial of the scenario's MuJoCo car playing an input open loop (default: the
     scenario's trial-1 input): (time (S,) s, qpos (S, nq), true pose (S, 3) of the rear
     axle as the plant reports it)."""
-    from sim import build
-    from sim.references import build_reference, time_grid
-    from sim.references import first_input as u1_of
+    from sim.run import build
+    from sim.scenario.references import build_reference, time_grid
+    from sim.scenario.references import first_input as u1_of
 
     ref = build_reference(scenario.reference)
     samples = ref.sample(time_grid(ref.duration, scenario.plant.control_period))
@@ -346,8 +346,8 @@ def write_frames(
     import json
     from pathlib import Path
 
-    from sim import config
-    from sim.robot_loop import write_log
+    from sim.lab.robot_loop import write_log
+    from sim.scenario import config
 
     cv2 = cv2_module()
     out = Path(out)

@@ -1,9 +1,9 @@
 """Parameter fields written once: default, unit, meaning and range on the field itself.
 
 Every runtime parameter dataclass of the project (the learning options here, the plant,
-vehicle, tyre, payload and camera parameters of sim/params.py, the law options of
+vehicle, tyre, payload and camera parameters of sim/robots/params.py, the law options of
 ilc/laws.py) declares its fields with `param`; those dataclasses ARE the sections of a
-scenario file (sim/config.py reads the types, defaults and `doc` of these fields, and the
+scenario file (sim/scenario/config.py reads the types, defaults and `doc` of these fields, and the
 key table `jetracer-ilc run --keys` is generated from them). `check_ranges` applies the
 declared ranges in `__post_init__`, so a value is checked in one place whichever way the
 object is made (a scenario file, the Python API, a test).

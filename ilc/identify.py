@@ -72,7 +72,7 @@ TAU_V_MAX = 2.0  # s
 DELAY_V_MAX = 0.3  # s
 TAU_DELTA_MAX = 0.5  # s
 YAW_GAIN_RANGE = (0.5, 1.5)  # 1
-V_EPS = 1e-3  # m/s, below it the steering angle of a command is 0 (sim.vehicle.V_EPS)
+V_EPS = 1e-3  # m/s, below it the steering angle of a command is 0 (sim.robots.vehicle.V_EPS)
 MIN_SPEED_FIT = 0.05  # m/s, periods slower than this carry no yaw information
 
 
@@ -406,7 +406,7 @@ def identify(
 
 # Bounds of the car's offsets in identify_trials (generous: a fit at a bound says the data do
 # not fit the model, and the report shows it)
-TRIM_MAX = 0.2  # rad, |b|: 11 deg, a servo horn one spline off (sim.params.CarParams)
+TRIM_MAX = 0.2  # rad, |b|: 11 deg, a servo horn one spline off (sim.robots.params.CarParams)
 SPEED_GAIN_RANGE = (0.3, 3.0)  # 1, k
 DEAD_BAND_MAX = 0.5  # m/s, c0: the car's top speed is 2.5 m/s
 

@@ -13,8 +13,8 @@ from it.
 
 All laws work on the uniform trial grid t_j = j dt, j = 0..S-1, with the conventions of
 the package docstring. ilc/ does not import sim/: the factory takes any reference with
-`time`, `state`, `inputs` (sim.references.ReferenceSamples) and any vehicle with
-`wheelbase`, `delta_max`, `v_min`, `v_max` (sim.vehicle.VehicleParams).
+`time`, `state`, `inputs` (sim.scenario.references.ReferenceSamples) and any vehicle with
+`wheelbase`, `delta_max`, `v_min`, `v_max` (sim.robots.vehicle.VehicleParams).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ Linearize = Literal["reference", "previous"]
 
 
 class ReferenceLike(Protocol):
-    """What the factory needs of a sampled reference (sim.references.ReferenceSamples)."""
+    """What the factory needs of a sampled reference (sim.scenario.references.ReferenceSamples)."""
 
     time: np.ndarray  # (S,) s
     state: np.ndarray  # (S, 3) [x, y, theta]
@@ -514,7 +514,7 @@ _GAIN = Bound(-100.0, 100.0, "per-second gains of order one (defaults 0.1 to 0.5
 _LEAD = Bound(0, 1_000_000, "samples: 1 for relative degree one; fewer than the trial's")
 # only the ratios of the norm-optimal weights count; 1e6 keeps the solve well conditioned
 _WEIGHT = Bound(0.0, 1e6, "relative weights (defaults 1 and 1e-3): only their ratios count")
-# the MuJoCo car's identified lags (sim.config.MUJOCO_LAG): 0.23 s speed, 0.03 s steering
+# the MuJoCo car's identified lags (sim.scenario.config.MUJOCO_LAG): 0.23 s speed, 0.03 s steering
 _LAG_S = Bound(0.0, 10.0, "s: the car's speed lag is about 0.23 s, its steering lag 0.03 s")
 
 
@@ -797,7 +797,7 @@ def lag_identifies(model: str, opts: Any) -> bool:
 def check_lag_options(name: str, model: str, opts: Any, samples: int | None = None) -> None:
     """The lag keys and `identify` of law `name` on learning model `model`, checked where
     the law is built (`_lag_model`) and, with the trial's `samples`, by the scenario check
-    (sim.config.resolve) before anything runs: the one home of these rules. A law without
+    (sim.scenario.config.resolve) before anything runs: the one home of these rules. A law without
     lag keys passes."""
     if not isinstance(opts, _LagOptions):
         return
@@ -843,7 +843,7 @@ def _check_grid(reference: ReferenceLike, dt: float) -> None:
         step = t[1] - t[0] if len(t) > 1 else float("nan")
         raise JetracerError(
             f"the reference is sampled every {step:g} s but the trial period is {dt:g} s; "
-            "sample it on the trial grid (sim.references.time_grid(duration, dt))"
+            "sample it on the trial grid (sim.scenario.references.time_grid(duration, dt))"
         )
 
 
@@ -909,7 +909,7 @@ class LawEntry:
     cls: str  # the law's class (where its equations are), for the docs
     gains: bool = False  # takes the heading-sector gains K1, K2 (the LMI design or the paper's)
     camera: bool = False  # takes the camera's model and the Q-filter its noise asks for
-    lifted: bool = False  # learns on a dense lifted model of the whole trial (sim.bounds)
+    lifted: bool = False  # learns on a dense lifted model of the whole trial (sim.scenario.bounds)
 
 
 def _build_dlrp(req: LawRequest) -> LearningLaw:

@@ -15,7 +15,7 @@ G is block lower triangular (relative degree one). With e = y_ref - y the tracki
 of the plant the model linearises, e_{k+1} = e_k - G (u_{k+1} - u_k) to first order.
 
 For the unicycle (eq. 23) the model here is the exact Jacobian of the exact zero-order-hold
-step (the circular arc of `sim.kinematic.arc_step`) at a trajectory (x_j, u_j), so it is
+step (the circular arc of `sim.robots.kinematic.arc_step`) at a trajectory (x_j, u_j), so it is
 exact to first order for the "fixed" kinematic plant. Its A_j = I + N_j with N_j nonzero
 only in rows x, y of column theta; N_a N_b = 0 for all a, b, hence Phi(j, l) =
 I + sum_{l <= r < j} N_r, a cumulative sum, and G is built without a loop over samples.

@@ -5,7 +5,7 @@ an input [v, omega] (m/s, rad/s).
     omega -> clip(omega, -w_lim, w_lim),   w_lim = |v| tan(delta_max) / L   (with the clipped v)
 
 i.e. the speed range, then the steering limit |delta| <= delta_max through omega =
-v tan(delta) / L (eq. 24). The plants apply it per sample (`clip`; sim.vehicle.apply_limits
+v tan(delta) / L (eq. 24). The plants apply it per sample (`clip`; sim.robots.vehicle.apply_limits
 passes the car's limits), the learning options' projection P and the file loop's schedule
 apply it to whole trials (`project`), the MuJoCo car's fast path asks whether an input is
 left unchanged (`inside`). The three are the same arithmetic in the same order, so they

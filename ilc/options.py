@@ -75,7 +75,7 @@ from ilc.limits import project
 
 
 class VehicleLike(Protocol):
-    """The car's input limits as the projection P needs them (sim.vehicle.VehicleParams)."""
+    """The car's input limits as the projection P needs them (sim.robots.vehicle.VehicleParams)."""
 
     wheelbase: float  # m
     delta_max: float  # rad
@@ -181,7 +181,7 @@ def lead(signal: np.ndarray, time: np.ndarray, tau: float) -> np.ndarray:
 def check_q_filter_cutoff(cutoff: float | None, dt: float) -> None:
     """The Q-filter's cutoff (Hz; None: no filter) below the Nyquist frequency 1 / (2 dt) of
     the trial grid of period dt (s), the plant's control period: the one home of the rule,
-    which the scenario check (sim.config.resolve) calls before anything runs."""
+    which the scenario check (sim.scenario.config.resolve) calls before anything runs."""
     nyquist = 0.5 / dt
     if cutoff is not None and not 0 < cutoff < nyquist:
         raise JetracerError(
@@ -322,7 +322,7 @@ def learned_feedforward(
 
 @dataclass(frozen=True)
 class CameraModel:
-    """The measurement a law learns through (sim.measurement's camera, as the law needs
+    """The measurement a law learns through (sim.robots.measurement's camera, as the law needs
     it): per-frame noise std of x and y (m) and of theta (rad), frame period (s), latency
     (s) and the share of frames lost. Derived from the scenario's [measurement]; not a key
     of its own."""

@@ -88,7 +88,7 @@ def make_partition(
 
     With explicit angles every sector must receive at least one and every angle must lie in
     [0, 2pi). Without either option, `default_vertices_per_sector` evenly placed vertices.
-    The one check of the sector keys: the scenario check (sim.config.resolve) calls it.
+    The one check of the sector keys: the scenario check (sim.scenario.config.resolve) calls it.
     """
     if isinstance(n_sectors, bool) or not isinstance(n_sectors, int | np.integer):
         raise JetracerError(f"sectors must be an integer >= 1, got {n_sectors!r}")

@@ -81,7 +81,7 @@ class TrialController(Protocol):
 class OpenLoop(Protocol):
     """A trial controller whose input ignores the measured state (feedforward): its inputs
     on the trial grid are known before the trial starts, so a plant may play them in one
-    call (sim.plant.TrialPlayer) instead of being asked period by period."""
+    call (sim.robots.plant.TrialPlayer) instead of being asked period by period."""
 
     def open_loop_inputs(self, time: np.ndarray) -> np.ndarray:
         """(S, 2) the inputs it gives at the times `time` (S,), the same bits as calling it
@@ -137,7 +137,7 @@ class LearningLaw(Protocol):
 def seen_state(trial: TrialData) -> np.ndarray:
     """(S, 3) the pose the trial's controller saw at each sample: `extras["seen_pose"]`
     where the pose was measured by a camera (whose log, time-aligned, is the trial's state;
-    sim.measurement), else the state itself. Current-trial feedback compares the running
+    sim.robots.measurement), else the state itself. Current-trial feedback compares the running
     trial's pose with this one, both seen the same way (the same latency and hold)."""
     seen = trial.extras.get("seen_pose")
     return trial.state if seen is None else seen

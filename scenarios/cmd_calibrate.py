@@ -1,4 +1,5 @@
-"""`jetracer-ilc calibrate --out DIR`: calibration schedules for the lab (sim/calibration.py)."""
+"""`jetracer-ilc calibrate --out DIR`: calibration schedules for the lab
+(sim/lab/calibration.py)."""
 
 from __future__ import annotations
 
@@ -34,9 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
-    from sim import config
-    from sim.calibration import calibration_runs, parse_floor, readme, write_runs
-    from sim.rundir import check_writable
+    from sim.lab.calibration import calibration_runs, parse_floor, readme, write_runs
+    from sim.run.rundir import check_writable
+    from sim.scenario import config
 
     floor = parse_floor(args.floor)
     scenario = config.load(args.scenario)

@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
-    from sim.compare import markdown_table, row
+    from sim.run.compare import markdown_table, row
 
     labels = args.labels.split(",") if args.labels else [None] * len(args.runs)
     if len(labels) != len(args.runs):
@@ -33,7 +33,7 @@ def main(args: argparse.Namespace) -> int:
         from scenarios.guard import check_creatable
 
         check_creatable(args.out)  # /proc/x passes os.access as root: try it, leave nothing
-    from sim.progress import Progress
+    from sim.run.progress import Progress
 
     progress = Progress("compare", len(args.runs))
     rows = []

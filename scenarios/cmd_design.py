@@ -6,7 +6,7 @@
     jetracer-ilc design --sectors 4 --model lag --duration 28   # the MuJoCo car, ellipse_slow
     jetracer-ilc design --sectors 4 --objective centre          # the LMI's analytic centre
 
-A design is solved once and then read from the design cache (sim/design_cache.py; the
+A design is solved once and then read from the design cache (sim/run/design_cache.py; the
 first line on stderr says which); --no-cache solves it again and stores nothing.
 Angles are in radians, in [0, 2pi); every sector needs at least one. The gains are sized
 by the design objective (ilc/objective.py, docs/design_objective.md) for a trial of
@@ -210,8 +210,8 @@ def run(args: argparse.Namespace) -> int:
     period = _positive("--period", args.period or ("0.06" if args.model == "lag" else "0.02"))
     harmonics = _int_arg("--harmonics", args.harmonics)
     from ilc.objective import DesignObjective, LagRange
-    from sim.config import MUJOCO_LAG
-    from sim.design_cache import design as cached_design
+    from sim.run.design_cache import design as cached_design
+    from sim.scenario.config import MUJOCO_LAG
 
     objective = lag = None
     if args.objective == "contraction":
@@ -286,7 +286,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             default=None,
             metavar="LO,HI",
             dest=key.replace("-", "_"),
-            help=f"lag box {key} {unit} (default: the MuJoCo car's, sim.config.MUJOCO_LAG)",
+            help=f"lag box {key} {unit} (default: the MuJoCo car's, sim.scenario.config.MUJOCO_LAG)",
         )
     p.add_argument("--solver", default=None, help="cvxpy solver (default CLARABEL, then SCS)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

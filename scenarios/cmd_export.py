@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.schedule import export_schedule
+    from sim.run.schedule import export_schedule
 
     target = args.out or args.run / "schedule.csv"
     check_replaceable(target)

@@ -1,5 +1,5 @@
 """`jetracer-ilc fit-car LOG.csv --schedule S.csv [...] --out mycar.toml`: a twin of a
-logged car (sim/fit_car.py)."""
+logged car (sim/lab/fit_car.py)."""
 
 from __future__ import annotations
 
@@ -93,9 +93,9 @@ def _same(a: Path, b: Path) -> bool:
 
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
-    from sim import config
-    from sim.fit_car import car_toml, fit_car, load_trial, parse_targets, summary_lines
-    from sim.rundir import atomic_write
+    from sim.lab.fit_car import car_toml, fit_car, load_trial, parse_targets, summary_lines
+    from sim.run.rundir import atomic_write
+    from sim.scenario import config
 
     if len(args.schedule) != len(args.logs):
         raise JetracerError(

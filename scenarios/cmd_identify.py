@@ -42,9 +42,9 @@ def identify_run(run_dir: Path, trials: list[int] | None = None):
 
     from ilc.errors import JetracerError
     from ilc.identify import LoggedTrial, identify_trials
-    from sim import config
-    from sim.references import build_reference, with_run_up
-    from sim.rundir import load_trials
+    from sim.run.rundir import load_trials
+    from sim.scenario import config
+    from sim.scenario.references import build_reference, with_run_up
 
     run_dir = Path(run_dir)
     toml = run_dir / "scenario.toml"
@@ -69,7 +69,7 @@ def identify_run(run_dir: Path, trials: list[int] | None = None):
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.rundir import json_ready
+    from sim.run.rundir import json_ready
 
     ident, dt, picked = identify_run(args.run_dir, args.trial)
     if args.json:

@@ -51,8 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim import config
-    from sim.robot_loop import MAX_GAP, learn_scenario
+    from sim.lab.robot_loop import MAX_GAP, learn_scenario
+    from sim.scenario import config
 
     scenario = config.load(args.scenario, dict(config.parse_assignment(a) for a in args.set))
     res = learn_scenario(

@@ -37,9 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim import config
-    from sim.robot_loop import rehearsal_overrides, rehearse
-    from sim.rundir import check_out_dir
+    from sim.lab.robot_loop import rehearsal_overrides, rehearse
+    from sim.run.rundir import check_out_dir
+    from sim.scenario import config
 
     scenario = config.load(args.scenario, dict(config.parse_assignment(a) for a in args.set))
     robot = config.load(args.robot, rehearsal_overrides(args.trials))

@@ -69,11 +69,11 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from scenarios.guard import check_creatable, check_not_inside
-    from sim import config
-    from sim.robot_loop import check_car_schedule, played_input, replay_overrides, with_schedule
-    from sim.rundir import check_out_dir
-    from sim.runner import execute, prepare
-    from sim.schedule import load_schedule
+    from sim.lab.robot_loop import check_car_schedule, played_input, replay_overrides, with_schedule
+    from sim.run.rundir import check_out_dir
+    from sim.run.runner import execute, prepare
+    from sim.run.schedule import load_schedule
+    from sim.scenario import config
 
     overrides = dict(config.parse_assignment(a) for a in args.set)
     if args.plant:
@@ -146,10 +146,10 @@ def check_log_path(log: Path, schedule: Path, out: Path, force: bool) -> None:
 
 
 def write_tracker_log(out: Path, log: Path, scenario) -> None:
-    """The replayed trial's camera log (sim.robot_loop.tracker_log) at `log`, read back from
+    """The replayed trial's camera log (sim.lab.robot_loop.tracker_log) at `log`, read back from
     the run directory `out`."""
     from sim.api import read_run
-    from sim.robot_loop import tracker_log, write_log
+    from sim.lab.robot_loop import tracker_log, write_log
 
     data = read_run(out)
     extras = {k: v[-1] for k, v in data.extras.items()}
@@ -161,7 +161,7 @@ def write_tracker_log(out: Path, log: Path, scenario) -> None:
 def trial_friction(scenario, trial: int):
     """(scenario, mu): the replay's one-trial scenario playing the floor friction of trial
     `trial` of the scenario, mu; where the friction does not vary per trial, the scenario
-    itself and None. The draw is sim.build's own (plant_params: U(low, high) from
+    itself and None. The draw is sim.run.build's own (plant_params: U(low, high) from
     default_rng(seed), one per trial in trial order), so trial K's mu is the one a run of
     the scenario gave its trial K; the replay's scenario states it as friction_per_trial =
     [mu] (summary.json, scenario.toml)."""
@@ -170,7 +170,8 @@ def trial_friction(scenario, trial: int):
 
     from ilc.errors import JetracerError
     from ilc.fields import bound_of
-    from sim import build, config
+    from sim.run import build
+    from sim.scenario import config
 
     b = bound_of(config.ILCConfig, "trials")  # a run has at most that many trials
     if not b.lo <= trial <= b.hi:
@@ -193,13 +194,13 @@ def trial_friction(scenario, trial: int):
 
 def within_limits(sched, vehicle, args):
     """(schedule to play, what clipping did or None). A row outside the car's limits
-    (sim.vehicle.VehicleParams: v in [v_min, v_max], |delta| <= delta_max, with export's
+    (sim.robots.vehicle.VehicleParams: v in [v_min, v_max], |delta| <= delta_max, with export's
     LIMIT_SLACK) is refused in one line naming the row, its value and the limit; with
     args.clip every such row is clipped to the limits instead."""
     import numpy as np
 
     from ilc.errors import JetracerError
-    from sim.schedule import LIMIT_SLACK, Schedule
+    from sim.run.schedule import LIMIT_SLACK, Schedule
 
     v, d = sched.v, sched.delta
     deg = np.errstate(over="ignore")  # 1e307 rad is inf deg, said as such

@@ -51,10 +51,10 @@ def main(args: argparse.Namespace) -> int:
     import shutil
 
     from ilc.errors import JetracerError
-    from sim import config
-    from sim.robustness import check_spreads, envelope, parse_spread, run_robustness
-    from sim.rundir import check_writable, load_summary
-    from sim.sweep_exec import make_backend
+    from sim.run.rundir import check_writable, load_summary
+    from sim.scenario import config
+    from sim.sweeps.robustness import check_spreads, envelope, parse_spread, run_robustness
+    from sim.sweeps.sweep_exec import make_backend
 
     if not 1 <= args.cars <= 100_000:
         raise JetracerError(f"--cars must lie in 1..100000, got {args.cars}")

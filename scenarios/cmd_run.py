@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def _description() -> str:
-    from sim import config
+    from sim.scenario import config
 
     return (
         f"Run the ILC experiment of a scenario: a built-in name "
@@ -69,7 +69,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
-    from sim import config
+    from sim.scenario import config
 
     if args.keys:
         print(config.key_table_markdown())
@@ -87,7 +87,7 @@ def main(args: argparse.Namespace) -> int:
         overrides["seed"] = args.seed
     scenario = config.load(source, overrides)
     out = args.out or Path("runs") / f"{scenario.name}-{scenario.plant.kind}"
-    from sim.rundir import check_out_dir
+    from sim.run.rundir import check_out_dir
 
     check_out_dir(out, args.force)  # before the design and the plant are built
     from scenarios.guard import check_creatable
@@ -98,7 +98,7 @@ def main(args: argparse.Namespace) -> int:
 
     if not args.no_recording and writer.wanted(scenario, args.connect):
         writer.prestart()  # its imports overlap the design (sim/recording/writer.py)
-    from sim.runner import describe, execute, prepare, progress_printer
+    from sim.run.runner import describe, execute, prepare, progress_printer
 
     prep = prepare(scenario, cache=not args.no_cache)
     sys.stderr.write(describe(prep) + "\n")
@@ -118,7 +118,7 @@ def main(args: argparse.Namespace) -> int:
     from sim.robots import robot
 
     if robot(scenario.plant.kind).dynamics:  # a MuJoCo plant: MuJoCo's warnings
-        from sim.mujoco_plant import MUJOCO_WARNINGS
+        from sim.robots.jetracer.plant import MUJOCO_WARNINGS
 
         line = MUJOCO_WARNINGS.summary_line()
         if line:

@@ -30,10 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from ilc.errors import JetracerError
-    from sim.sweep import load_sweep, plan
+    from sim.sweeps.sweep import load_sweep, plan
 
     try:
-        from sim.sweep_exec import check_sweep_dir, make_backend, run_sweep
+        from sim.sweeps.sweep_exec import check_sweep_dir, make_backend, run_sweep
     except ImportError as exc:
         raise JetracerError(
             f"the sweep command needs {exc.name}: pip install 'dask[distributed]' pyarrow "

@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Drive the MuJoCo JetRacer in steady-state circles over a grid of speed, "
         "steering angle and floor friction, and one straight-line speed step; compare the "
         "turning radius, yaw rate and sideslip with the kinematic bicycle (eq. 23-24). "
-        "With --tyre also the Dugoff tyre-force car (sim/tyre.py) in steady circles against "
+        "With --tyre also the Dugoff tyre-force car (sim/robots/jetracer/tyre.py) in steady circles against "
         "the linear single-track model (yaw rate, sideslip, saturation). "
         "Exit code 1 when a target is missed.",
     )
@@ -130,7 +130,7 @@ def _validate_robot(args: argparse.Namespace, entry) -> int:
 def _car(path: str | None, sets: list[str]):
     """The CarParams of --car and --set plant.car.KEY=VALUE (checked as a scenario's)."""
     from ilc.errors import JetracerError
-    from sim import config
+    from sim.scenario import config
 
     if path is None and not sets:
         return None
@@ -144,9 +144,9 @@ def _car(path: str | None, sets: list[str]):
 
 
 def main(args: argparse.Namespace) -> int:
-    from sim.params import PlantParams, TyreParams
-    from sim.progress import Progress
-    from sim.validate import validate_model, validation_steps
+    from sim.robots.params import PlantParams, TyreParams
+    from sim.run.progress import Progress
+    from sim.validation.validate import validate_model, validation_steps
 
     if args.out is not None:
         from scenarios.guard import check_creatable
@@ -170,7 +170,7 @@ def main(args: argparse.Namespace) -> int:
         (args.out / "validate_model.json").write_text(json.dumps(doc, indent=1) + "\n")
         figures.append(plot_validation(result, args.out / "validate_model.png"))
         if result.tyre_circles:
-            from sim.validate import TyreGrid
+            from sim.validation.validate import TyreGrid
 
             figures.append(plot_tyre_validation(result, args.out / "validate_tyre.png", TyreGrid()))
     if args.json:

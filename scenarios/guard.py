@@ -131,14 +131,14 @@ def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
 
 def check_creatable(out: Path, what: str = "--out") -> Path:
     """Refuse an output folder this process cannot create or write into, before any work:
-    sim.rundir.check_writable's checks (a file, a path under a file, no permission by
+    sim.run.rundir.check_writable's checks (a file, a path under a file, no permission by
     os.access), then the folders that are missing are created and removed again, and a
     folder that exists gets a probe file made and removed: os.access answers yes for root
     on /proc and on file systems that refuse anyway (FUSE, NFS root squash), where only
     trying tells."""
     import tempfile
 
-    from sim.rundir import check_writable
+    from sim.run.rundir import check_writable
 
     out = Path(out)
     check_writable(out, what)
@@ -180,7 +180,7 @@ def check_not_inside(out: Path, inputs: list[Path], what: str) -> None:
 
 
 def add_backend_options(p: argparse.ArgumentParser) -> None:
-    """--workers N | --scheduler ADDRESS: where many runs go (sim.sweep_exec.make_backend),
+    """--workers N | --scheduler ADDRESS: where many runs go (sim.sweeps.sweep_exec.make_backend),
     for the commands that run many (sweep, robustness)."""
     where = p.add_mutually_exclusive_group()
     where.add_argument(

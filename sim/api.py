@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from ilc.errors import JetracerError
-from sim.config import Scenario
-from sim.experiment import ExperimentResult
+from sim.run.experiment import ExperimentResult
+from sim.scenario.config import Scenario
 
 Progress = Callable[[int, int, dict], None]  # (trial k, trials in all, metrics of trial k)
 
@@ -44,7 +44,7 @@ __all__ = [
 def builtin_scenarios() -> tuple[str, ...]:
     """Names of the built-in scenarios, the files scenarios/<name>.toml, sorted
     (`load_scenario` takes them or a .toml path)."""
-    from sim.config import BUILTINS
+    from sim.scenario.config import BUILTINS
 
     return tuple(BUILTINS)
 
@@ -54,7 +54,7 @@ def load_scenario(source: str | Path, overrides: Mapping[str, Any] | None = None
     before validation, as `--set` does: {"plant.kind": "mujoco", "ilc.trials": 5}. Every
     default is resolved; the result is frozen (change it by loading again with other
     overrides)."""
-    from sim.config import load
+    from sim.scenario.config import load
 
     return load(str(source), dict(overrides or {}))
 
@@ -71,9 +71,9 @@ def run(
     """Run the scenario's trials and write the run directory `out` as `jetracer-ilc run`
     does (scenario.toml, summary.json, trials.npz, recording.rrd, figures/); returns `out`.
     An earlier run in `out` is replaced only with force=True. `progress` is called after
-    every trial; sim.runner.progress_printer() prints the CLI's line."""
-    from sim.rundir import check_out_dir
-    from sim.runner import execute, prepare
+    every trial; sim.run.runner.progress_printer() prints the CLI's line."""
+    from sim.run.rundir import check_out_dir
+    from sim.run.runner import execute, prepare
 
     out = Path(out)
     check_out_dir(out, force)
@@ -96,7 +96,7 @@ def simulate(scenario: Scenario) -> ExperimentResult:
     """Run the scenario's trials in memory and write nothing: the result holds every
     trial (ilc.trial.TrialData: time (S,), state (S, 3), input (S, 2), error (S, 3),
     extras), one metrics dict per trial, and the status with its reason."""
-    from sim.runner import prepare, run_prepared
+    from sim.run.runner import prepare, run_prepared
 
     return run_prepared(prepare(scenario))
 
@@ -148,7 +148,7 @@ class RunData:
 def read_run(path: str | Path) -> RunData:
     """Read a run directory back: finished, still running or killed (then its finished
     trials). Not a run directory: JetracerError."""
-    from sim.rundir import load_summary, load_trials
+    from sim.run.rundir import load_summary, load_trials
 
     path = Path(path)
     summary = load_summary(path)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim import config
-from sim.design_cache import ENV_DIR
-from sim.runner import prepare, run_prepared
+from sim.run.design_cache import ENV_DIR
+from sim.run.runner import prepare, run_prepared
+from sim.scenario import config
 
-# The design cache (sim/design_cache.py) of the whole suite: a fresh folder, never the
+# The design cache (sim/run/design_cache.py) of the whole suite: a fresh folder, never the
 # user's, so no result of the suite depends on designs cached before it ran. Set before any
 # test runs; CLI subprocesses inherit it.
 _CACHE = tempfile.mkdtemp(prefix="jetracer-ilc-test-cache-")
@@ -96,10 +96,10 @@ def paper_ellipse_experiment(n_trials: int = 3, dt: float = 0.05):
     (docs/theory.md §7)."""
     from ilc.paper import paper_quadrant_gains
     from ilc.update import DLRPLaw, GainSchedule
-    from sim.experiment import run_experiment
-    from sim.kinematic import KinematicPlant
-    from sim.params import PlantParams
-    from sim.references import ellipse, time_grid
+    from sim.robots.kinematic import KinematicPlant
+    from sim.robots.params import PlantParams
+    from sim.run.experiment import run_experiment
+    from sim.scenario.references import ellipse, time_grid
 
     ref = ellipse()
     t = time_grid(ref.duration, dt)
@@ -111,8 +111,8 @@ def paper_ellipse_experiment(n_trials: int = 3, dt: float = 0.05):
 
 def mujoco_plant(vehicle, tyre=None, payload=None, **plant):
     """The MuJoCo plant with [plant] keys `plant` (kind mujoco), a TyreParams and a Payload."""
-    from sim.mujoco_plant import MujocoPlant
-    from sim.params import PlantParams
+    from sim.robots.jetracer.plant import MujocoPlant
+    from sim.robots.params import PlantParams
 
     if "model_path" in plant:
         plant["model"] = str(plant.pop("model_path"))

@@ -1,5 +1,5 @@
 """The bounds a user is promised, read from the user's reference (docs/reliability.md,
-"## Bounds"), not from the code's own `sim.config.bounds_table()`: the fuzz and property
+"## Bounds"), not from the code's own `sim.scenario.config.bounds_table()`: the fuzz and property
 tests draw inside them and judge a scenario the reader accepted against them.
 
 `DOC_BOUNDS` maps a key pattern (fnmatch, dotted as in `--set`; list entries under
@@ -101,7 +101,7 @@ def _parse(text: str) -> dict[str, DocBound]:
                     every=every,
                 )
             )
-        if not bounds:  # "see sim.config.bounds_table()": no number in the doc
+        if not bounds:  # "see sim.scenario.config.bounds_table()": no number in the doc
             continue
         if len(bounds) == len(keys):  # one interval per key, in order
             out.update(dict(zip(keys, bounds, strict=True)))

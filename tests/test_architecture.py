@@ -6,10 +6,10 @@ imports under `if TYPE_CHECKING:` are for annotations only and left out.
   matplotlib.
 - sim/ never imports scenarios/ (the command line sits on top).
 - the plants, their parameters and the trial loop never import the scenario schema
-  (sim/config.py) or the run (sim/build.py, sim/runner.py): a scenario is turned
-  into plants and laws in one place, sim/build.py.
+  (sim/scenario/config.py) or the run (sim/run/build.py, sim/run/runner.py): a scenario is turned
+  into plants and laws in one place, sim/run/build.py.
 - figures draw data: sim/figures/ imports no computing module of sim/ at run time (the
-  vehicle geometry, sim/vehicle.py, it may: the inputs figure draws delta from omega).
+  vehicle geometry, sim/robots/vehicle.py, it may: the inputs figure draws delta from omega).
 - the subcommands scenarios/cmd_*.py do not import the dispatcher scenarios/cli.py.
 - no import cycle among the project's modules.
 - the robot registry (sim/robots) is the one place that knows the plant kinds: no source
@@ -98,8 +98,8 @@ def _offenders(importer_prefix: str, banned: tuple[str, ...]) -> list[str]:
 def test_the_scan_sees_the_imports():
     # The scan itself: known imports are found, lazy ones included, TYPE_CHECKING ones not.
     assert "ilc.update" in IMPORTS["ilc.laws"]
-    assert "sim.design_cache" in IMPORTS["sim.build"]  # imported inside gains()
-    assert "sim.config" not in IMPORTS["sim.build"]  # under TYPE_CHECKING only
+    assert "sim.run.design_cache" in IMPORTS["sim.run.build"]  # imported inside gains()
+    assert "sim.scenario.config" not in IMPORTS["sim.run.build"]  # under TYPE_CHECKING only
     assert len(MODULES) > 40
 
 
@@ -113,18 +113,18 @@ def test_sim_does_not_import_the_command_line():
 
 def test_plants_and_trial_loop_do_not_import_the_scenario_or_the_run():
     lower = (
-        "sim.robots", "sim.params", "sim.vehicle", "sim.plant", "sim.channels", "sim.kinematic",
-        "sim.mujoco_plant", "sim.tyre", "sim.measurement", "sim.experiment", "sim.check",
-        "sim.references", "sim.feasibility", "sim.metrics", "sim.schedule",
+        "sim.robots", "sim.robots.params", "sim.robots.vehicle", "sim.robots.plant", "sim.robots.channels", "sim.robots.kinematic",
+        "sim.robots.jetracer.plant", "sim.robots.jetracer.tyre", "sim.robots.measurement", "sim.run.experiment", "sim.validation.check",
+        "sim.scenario.references", "sim.scenario.feasibility", "sim.run.metrics", "sim.run.schedule",
     )  # fmt: skip
     bad = []
     for mod in lower:
-        bad += _offenders(mod, ("sim.config", "sim.build", "sim.runner"))
+        bad += _offenders(mod, ("sim.scenario.config", "sim.run.build", "sim.run.runner"))
     assert bad == []
 
 
 def test_figures_import_no_computing_module():
-    allowed = ("sim.figures", "sim.colors", "sim.channels", "sim.vehicle")
+    allowed = ("sim.figures", "sim.colors", "sim.robots.channels", "sim.robots.vehicle")
     bad = [
         f"{name} imports {m}"
         for name, mods in IMPORTS.items()
@@ -205,7 +205,8 @@ def _kind_comparisons(tree: ast.AST) -> list[int]:
 
 
 def test_the_kind_scan_sees_a_comparison():
-    # the scan itself on the forms the registry replaced (sim/check.py, sim/runner.py before)
+    # the scan itself on the forms the registry replaced (sim/validation/check.py,
+    # sim/run/runner.py before)
     src = (
         'if world.kind not in ("kinematic", "mujoco"): pass\n'
         'if s.plant.kind == "mujoco": pass\n'
@@ -231,4 +232,9 @@ def test_registry_factories_are_plant_modules_below_the_run():
         module, _, function = robot.factory.partition(":")
         assert module in MODULES, robot.factory
         assert callable(getattr(importlib.import_module(module), function)), robot.factory
-        assert _offenders(module, ("sim.config", "sim.build", "sim.runner", "scenarios")) == []
+        assert (
+            _offenders(
+                module, ("sim.scenario.config", "sim.run.build", "sim.run.runner", "scenarios")
+            )
+            == []
+        )

@@ -201,7 +201,7 @@ def test_logger_error_on_rendered_frames(rendered):
     # position 0.37 mm RMS, heading 0.0019 rad RMS (bench/logger_accuracy.py over all 467
     # frames: docs/lab_programs.md). Bounds at about twice those; the issue's targets are
     # 3 mm and 0.01 rad.
-    from sim.robot_loop import load_log
+    from sim.lab.robot_loop import load_log
 
     rig = al.Rig.load(rendered / "rig.json")
     time, truth = load_log(rendered / "truth.csv")
@@ -229,8 +229,8 @@ def test_file_mode_log_reads_into_learn(rendered, tmp_path):
     # true pose at the frames' times, to the logger's error.
     import shutil
 
-    from sim import config
-    from sim.robot_loop import learn_scenario, load_log, write_log
+    from sim.lab.robot_loop import learn_scenario, load_log, write_log
+    from sim.scenario import config
 
     folder = tmp_path / "frames"
     shutil.copytree(rendered / "frames", folder)

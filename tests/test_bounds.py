@@ -1,5 +1,5 @@
 """Every number a scenario can set is either run or refused in one line: each numeric key
-declares a physical bound on its field (listed by sim.config.bounds_table), derived lengths
+declares a physical bound on its field (listed by sim.scenario.config.bounds_table), derived lengths
 (a run-up) count in the run's size, and the command line refuses what is out of bounds with
 one line on stderr, exit code 2 and no run directory (docs/reliability.md, "Bounds")."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from ilc.errors import JetracerError
 from scenarios import cli
-from sim import bounds, config
+from sim.scenario import bounds, config
 
 
 def _key_types() -> dict[str, str]:
@@ -69,7 +69,7 @@ REFUSED = [
         "a trial of 6.28319 s + a run-up of 3600 s at plant.control_period 0.001 s has "
         "3606284 samples; at most 1000000: shorten reference.duration or reference.run_up",
     ),
-    # frame 0 arrives at t = latency (sim/measurement.py): a latency of a trial or more means
+    # frame 0 arrives at t = latency (sim/robots/measurement.py): a latency of a trial or more means
     # no frame ever arrives; refused also with the camera off, where it was silently taken
     (["measurement.latency=1e6"], "measurement.latency must be shorter than the trial"),
     # the lagged model holds delay_v / dt samples of delay: 1e9 s asked for 149 GiB
@@ -83,7 +83,7 @@ REFUSED = [
     # the error read `lead` samples on, held at the trial's end: 400 > the trial's 315
     (['ilc.law="p"', "ilc.options.lead=400"], "ilc.options.lead must be fewer samples than"),
     # a lifted model is dense, (3 N) x (2 N): an hour on the car's 60 ms loop asked numpy
-    # for 161 GiB; refused above 3000 samples (sim.bounds.MAX_LIFTED_SAMPLES)
+    # for 161 GiB; refused above 3000 samples (sim.scenario.bounds.MAX_LIFTED_SAMPLES)
     (
         ['plant.kind="mujoco"', "reference.duration=3600.0"],
         "law 'noilc_box' learns on a dense lifted model of the trial's 60001 samples",

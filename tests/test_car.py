@@ -1,4 +1,4 @@
-"""The car's physical parameters as scenario keys (plant.car, sim.params.CarParams; issue 23
+"""The car's physical parameters as scenario keys (plant.car, sim.robots.params.CarParams; issue 23
 item 2): applied to the MJCF through MjSpec, their documented defaults the model's, their
 effect on the lags the formulas of sim/models/jetracer.xml predict, and nothing changed
 when they are absent."""
@@ -14,11 +14,11 @@ import pytest
 
 from ilc.errors import JetracerError
 from ilc.update import FeedforwardController
-from sim import config
-from sim.mujoco_plant import MujocoPlant
-from sim.params import DEFAULT_MODEL_PATH, CarParams, PlantParams
-from sim.validate import ValidationGrid, run_lags, run_speed_step
-from sim.vehicle import VehicleParams
+from sim.robots.jetracer.plant import MujocoPlant
+from sim.robots.params import DEFAULT_MODEL_PATH, CarParams, PlantParams
+from sim.robots.vehicle import VehicleParams
+from sim.scenario import config
+from sim.validation.validate import ValidationGrid, run_lags, run_speed_step
 from tests.conftest import run_cli
 
 VEH = VehicleParams()
@@ -180,7 +180,7 @@ def test_the_friction_check_sees_the_tyres_grip():
     plant does. ellipse_fast's ellipse (a = 2 m, b = 1 m, T = 12 s) needs, at the ends of
     its major axis, v^2 kappa = a (2 pi / T)^2 = 0.548 m/s^2 = 0.0559 g; a grip of 0.05
     on a mu = 1 floor cannot give it, 0.06 can."""
-    from sim import build, runner
+    from sim.run import build, runner
 
     def fast(grip: float):
         return config.load("ellipse_fast", {"plant.car.tyre_friction": grip})

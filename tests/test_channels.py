@@ -1,4 +1,4 @@
-"""The channel registry (sim/channels.py): plants report exactly what they declare, in the
+"""The channel registry (sim/robots/channels.py): plants report exactly what they declare, in the
 registered shapes; trials.npz and the recording name their columns from the registry."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 from conftest import drive, wavy_inputs
 
 from ilc.trial import INPUT_NAMES, STATE_NAMES, TrialData
-from sim.channels import (
+from sim.robots.channels import (
     EXPERIMENT_CHANNELS,
     GROUPS,
     SIGNALS,
@@ -17,11 +17,11 @@ from sim.channels import (
     layout,
     trial_signals,
 )
-from sim.kinematic import KinematicPlant
-from sim.measurement import MeasuredPlant, MeasurementParams
-from sim.mujoco_plant import MujocoPlant
-from sim.params import PlantParams
-from sim.vehicle import VehicleParams
+from sim.robots.jetracer.plant import MujocoPlant
+from sim.robots.kinematic import KinematicPlant
+from sim.robots.measurement import MeasuredPlant, MeasurementParams
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
 
 
 def test_registry_is_consistent():
@@ -58,8 +58,8 @@ def test_plant_reports_what_it_declares(kind):
 
 
 def test_trials_npz_extras_are_registered_signals(tmp_path):
-    from sim import config
-    from sim.runner import execute, prepare
+    from sim.run.runner import execute, prepare
+    from sim.scenario import config
 
     prep = prepare(config.load("ellipse", {"ilc.trials": 2, "plant.integrator": "fixed"}))
     execute(prep, tmp_path / "run", recording=False, figures=False)
@@ -123,8 +123,8 @@ def test_recording_opens_with_the_layout_of_the_channels_logged(tmp_path, overri
     # the trials log, for each plant, integrator and kind of law.
     from rerun.chunk import RrdReader
 
-    from sim import config
-    from sim.runner import execute, prepare
+    from sim.run.runner import execute, prepare
+    from sim.scenario import config
 
     prep = prepare(config.load("ellipse", {"ilc.trials": 1, **overrides}))
     execute(prep, tmp_path / "run", recording=True, figures=False)

@@ -1,5 +1,6 @@
-"""check_plant (sim/check.py) over every plant and plant option, built from scenarios as a
-user writes them (sim.build): the Plant protocol's promises hold for each, and the check
+"""check_plant (sim/validation/check.py) over every plant and plant option, built from scenarios as
+a
+user writes them (sim.run.build): the Plant protocol's promises hold for each, and the check
 itself catches a plant that breaks one."""
 
 import dataclasses
@@ -7,11 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sim import build, config
-from sim.check import PlantCheckError, check_plant
-from sim.kinematic import KinematicPlant
-from sim.params import PlantParams
-from sim.plant import PlayedTrial, StepResult
+from sim.robots.kinematic import KinematicPlant
+from sim.robots.params import PlantParams
+from sim.robots.plant import PlayedTrial, StepResult
+from sim.run import build
+from sim.scenario import config
+from sim.validation.check import PlantCheckError, check_plant
 
 _CAMERA = {"enabled": True, "latency": 0.06, "noise_xy": 0.002, "noise_theta": 0.01}
 _PATCH = {"x_min": 0.4, "x_max": 2.0, "y_min": -1.0, "y_max": 1.0, "friction": 0.3}

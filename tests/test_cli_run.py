@@ -14,7 +14,7 @@ from conftest import child_pids, run_cli, wait_for_exit
 from rerun.chunk import RrdReader
 
 from ilc.errors import JetracerError
-from sim.rundir import load_summary, load_trials
+from sim.run.rundir import load_summary, load_trials
 
 
 def test_run_writes_the_run_directory(tmp_path):
@@ -108,7 +108,7 @@ def test_a_killed_run_keeps_every_finished_trial(tmp_path):
     # Issue 5: a real `jetracer-ilc run` killed (SIGKILL) after a few trials, at whatever
     # moment the poll lands on; the trials it finished are all readable, from the recording
     # (completed by its writer process, which outlives the run) and from the per-trial
-    # files of trials/ (sim.rundir, one file
+    # files of trials/ (sim.run.rundir, one file
     # renamed into place per finished trial), and they agree. A trial is stored before it
     # is recorded (issue 16), so the recording may lack the last stored trial, never hold
     # one the store lacks.

@@ -15,7 +15,7 @@ try:
     code = main(sys.argv[1:])
 except SystemExit as exc:
     code = exc.code
-heavy = ("numpy", "scipy", "cvxpy", "mujoco", "rerun", "matplotlib", "sim.runner")
+heavy = ("numpy", "scipy", "cvxpy", "mujoco", "rerun", "matplotlib", "sim.run.runner")
 sys.stderr.write("\\nLOADED " + json.dumps([m for m in heavy if m in sys.modules]) + "\\n")
 sys.exit(code)
 """
@@ -48,7 +48,7 @@ def test_help_version_and_bad_arguments_load_nothing_numerical(args):
 
 def test_keys_and_a_bad_scenario_need_the_schema_but_no_solver_or_plant():
     # --keys and run --help (which names the built-ins) read the scenario schema
-    # (sim.config, which needs numpy through its bounds); a scenario rejected by its
+    # (sim.scenario.config, which needs numpy through its bounds); a scenario rejected by its
     # schema fails before the run machinery is imported.
     for args in (
         ("run", "--help"),
@@ -58,7 +58,9 @@ def test_keys_and_a_bad_scenario_need_the_schema_but_no_solver_or_plant():
     ):
         code, mods = loaded(*args)
         assert code in (0, 2), args
-        assert not {"scipy", "cvxpy", "mujoco", "rerun", "matplotlib", "sim.runner"} & set(mods), (
+        assert not {"scipy", "cvxpy", "mujoco", "rerun", "matplotlib", "sim.run.runner"} & set(
+            mods
+        ), (
             args,
             mods,
         )

@@ -8,7 +8,7 @@ import tomllib
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
+from sim.scenario import config
 
 
 def test_issue_example_parses_and_resolves():
@@ -118,7 +118,8 @@ def test_key_table_documents_every_key():
 
 
 # Each rule that relates two sections has one home next to the code that would fail; the
-# scenario check (sim.config.resolve) calls that function, so a scenario is refused with the
+# scenario check (sim.scenario.config.resolve) calls that function, so a scenario is refused with
+# the
 # owner's words before anything runs (issue 26 item 3: "every rule in one home").
 ONE_HOME_RULES = {
     # the Q-filter's Butterworth below the Nyquist frequency 1 / (2 * 0.02 s) = 25 Hz
@@ -131,7 +132,7 @@ ONE_HOME_RULES = {
     ),
     # camera frames every 10 ms on the 20 ms loop: every other frame never seen
     "camera period": (
-        "sim/measurement.py",
+        "sim/robots/measurement.py",
         "check_frame_period",
         (0.01, 0.02),
         {"measurement.enabled": True, "plant.integrator": "fixed", "measurement.period": 0.01},
@@ -198,10 +199,10 @@ def test_one_default_of_the_vertices_per_sector():
 
 def test_the_camera_plant_refuses_fast_frames_with_the_scenario_s_rule():
     # A plant built without a scenario (the Python API) keeps the rule: the same function.
-    from sim.kinematic import KinematicPlant
-    from sim.measurement import MeasuredPlant, check_frame_period
-    from sim.params import MeasurementParams, PlantParams
-    from sim.vehicle import VehicleParams
+    from sim.robots.kinematic import KinematicPlant
+    from sim.robots.measurement import MeasuredPlant, check_frame_period
+    from sim.robots.params import MeasurementParams, PlantParams
+    from sim.robots.vehicle import VehicleParams
 
     with pytest.raises(JetracerError) as own:
         check_frame_period(0.01, 0.02)

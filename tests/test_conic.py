@@ -19,7 +19,7 @@ from ilc.objective import DesignObjective, LagRange
 #   PYTHONPATH=. python -c "from ilc.design import design_gains; d = design_gains(4); \
 #       print(repr(d.schedule.K1[0].tolist()), repr(d.schedule.K2[0].tolist()))"
 # and likewise design_gains(4, lemma=3) and design_gains(4, objective=DesignObjective(28.0,
-# 0.06), lag=LagRange(**sim.config.MUJOCO_LAG)) (ellipse_robot's design model).
+# 0.06), lag=LagRange(**sim.scenario.config.MUJOCO_LAG)) (ellipse_robot's design model).
 BEFORE = {
     "centre": (
         [[-1.0606600902496124, -1.0606600902779413, 0.0], [0.0, 0.0, -1.49999988475862]],

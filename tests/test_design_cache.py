@@ -1,4 +1,4 @@
-"""Designs cached by content (sim/design_cache.py, issue 27): a hit returns the same design
+"""Designs cached by content (sim/run/design_cache.py, issue 27): a hit returns the same design
 and imports no solver; every input is in the key; corrupt or foreign entries are ignored
 with one line; --no-cache; the size cap; `design` and `run` say which; a sweep solves each
 distinct design once."""
@@ -19,7 +19,7 @@ from conftest import run_cli
 
 from ilc.objective import DesignObjective, LagRange
 from scenarios.cmd_design import format_design
-from sim import design_cache as dc
+from sim.run import design_cache as dc
 
 SMALL = {"n_sectors": 2, "certify": True}  # a quick design with every part (certificates)
 OBJ = {"objective": DesignObjective(6.0, 0.05), "lag": LagRange(tau_v=(0.1, 0.2))}
@@ -184,8 +184,8 @@ base = "ellipse"
 def test_a_sweep_solves_each_distinct_design_once(cache, tmp_path):
     """8 runs, 2 frictions x 4 trial lengths: the friction is no input of the design, the
     length is (the objective's duration), so 4 designs; 2 workers share the cache folder."""
-    from sim import sweep as sw
-    from sim.sweep_exec import LocalPool, run_sweep
+    from sim.sweeps import sweep as sw
+    from sim.sweeps.sweep_exec import LocalPool, run_sweep
 
     path = tmp_path / "sweep.toml"
     path.write_text(SWEEP)

@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from sim.check import check_plant
 from sim.robots.diffdrive.limits import geometry, project, wheel_commands
 from sim.robots.diffdrive.params import DEFAULT_MODEL_PATH, DiffDriveParams
 from sim.robots.diffdrive.plant import DiffDrivePlant
-from sim.validate_diffdrive import (
+from sim.robots.vehicle import G
+from sim.validation.check import check_plant
+from sim.validation.diffdrive import (
     DiffDriveGrid,
     driven_share,
     run_circle,
     run_speed_step,
     run_spin,
 )
-from sim.vehicle import G
 
 GRID = DiffDriveGrid()
 
@@ -120,7 +120,7 @@ def test_speed_step_lag_is_the_pi_loops():
 
 def test_rolling_start_drives_on_at_the_reference_speed(plant):
     # StartMotion(v, omega): the first period covers v dt along the heading (no launch lag)
-    from sim.plant import StartMotion
+    from sim.robots.plant import StartMotion
 
     res = plant.reset(np.array([0.0, 0.0, 0.5]), 1, StartMotion(0.4, 1.0, 0.0))
     nxt = plant.step(np.array([0.4, 1.0]))
@@ -264,7 +264,5 @@ def test_the_recording_draws_the_robot_from_its_model_and_spins_each_wheel(plant
         error=np.zeros((11, 3)),
         extras={"drive_speed": spin, "applied_input": np.zeros((11, 2))},
     )
-    angles = [
-        Rotation.from_quat(q[-1]).as_rotvec()[1] for _, q in wheels_motion(car.wheels, trial)
-    ]
+    angles = [Rotation.from_quat(q[-1]).as_rotvec()[1] for _, q in wheels_motion(car.wheels, trial)]
     assert angles == pytest.approx([-2.0, 2.0], abs=1e-9)

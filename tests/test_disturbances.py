@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import run_scenario
 
-from sim import config
-from sim.build import friction_draws
-from sim.runner import prepare
+from sim.run.build import friction_draws
+from sim.run.runner import prepare
+from sim.scenario import config
 
 
 def _patch_at_the_tip(prep, trial, half=0.3, friction=0.05):
@@ -111,7 +111,7 @@ def test_speed_raises_slip_and_mismatch():
     # below), so 2 %.
     ratio = fast["slip_angle_rms"] / slow["slip_angle_rms"]
     assert ratio == pytest.approx(28.0 / (2 * np.pi), rel=0.02)
-    # The kinematic model's residual (sim/metrics.py: how far each period moved from eq. 23's
+    # The kinematic model's residual (sim/run/metrics.py: how far each period moved from eq. 23's
     # arc under the applied input, per second): measured 0.03619 and 0.35505 (9.81x),
     # pinned to 1e-3 each as above.
     assert slow["kinematic_residual_rms"] == pytest.approx(0.036192, rel=1e-3)
@@ -123,7 +123,7 @@ def test_what_depends_on_mu_is_sized_for_the_worst_draw():
     # of the trials' draws: the reference's lateral-acceleration limit mu g and
     # noilc_box's launch cap 0.5 mu g (ilc/laws.py), here with mu = min(draws) < the
     # nominal plant.friction = 1.
-    from sim.build import design_friction
+    from sim.run.build import design_friction
 
     s = config.load(
         "ellipse",

@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 
 from ilc.laws import LAWS, NOILCOptions, PDOptions
-from sim import docs_tables
+from sim.scenario import docs_tables
 
 
 @pytest.mark.parametrize("doc", sorted({doc for doc, _ in docs_tables.TABLES}))

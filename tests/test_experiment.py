@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from conftest import run_scenario
 
-from sim import config
-from sim.experiment import classify
-from sim.runner import prepare
+from sim.run.experiment import classify
+from sim.run.runner import prepare
+from sim.scenario import config
 
 
 def _run(name, **over):
@@ -178,8 +178,8 @@ class _FailsAtFirstStep:
     """A kinematic car whose first step fails (NaN pose), as a diverging plant reports it."""
 
     def __init__(self) -> None:
-        from sim.kinematic import KinematicPlant
-        from sim.params import PlantParams
+        from sim.robots.kinematic import KinematicPlant
+        from sim.robots.params import PlantParams
 
         self.inner = KinematicPlant(params=PlantParams(control_period=0.02, integrator="fixed"))
         self.name, self.control_period = "fails", 0.02
@@ -205,7 +205,7 @@ def test_a_failed_trial_is_judged_with_the_car_held_where_it_failed():
     # = 1.14604 m (sum j^2 = 99 100 199 / 6 = 328350), where the finite samples alone
     # (t = 0 only) gave 0.0.
     from ilc.update import DLRPLaw, GainSchedule
-    from sim.experiment import run_experiment
+    from sim.run.experiment import run_experiment
 
     time = np.arange(100) * 0.02
     ref = np.column_stack([time, np.zeros(100), np.zeros(100)])

@@ -23,9 +23,9 @@ from conftest import child_pids, wait_for_exit
 from rerun.chunk import RrdReader
 
 from scenarios import cli
-from sim import rundir
 from sim.recording import trial_path
-from sim.rundir import LOCK_FILE, RunLock, load_summary, load_trials
+from sim.run import rundir
+from sim.run.rundir import LOCK_FILE, RunLock, load_summary, load_trials
 
 REPO = Path(__file__).resolve().parent.parent
 RERUN = Path(sys.executable).with_name("rerun")
@@ -215,11 +215,11 @@ def test_ctrl_c_while_importing_is_one_line(tmp_path):
 
 
 def test_an_interrupt_waits_for_the_trial_to_reach_store_and_recording():
-    """sim.runner.interrupts_deferred: a SIGTERM that comes while a finished trial goes to
+    """sim.run.runner.interrupts_deferred: a SIGTERM that comes while a finished trial goes to
     the store and to the recording is handed to the run's handler after both have it (the
     suite's SIGTERM test found a trial stored but missing from the recording); the handler
     then raises as it would have, once."""
-    from sim.runner import interrupts_deferred
+    from sim.run.runner import interrupts_deferred
 
     seen: list[str] = []
 

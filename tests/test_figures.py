@@ -187,7 +187,7 @@ def test_no_trials_writes_nothing(run, tmp_path):
     out = tmp_path / "none"
     assert render_figures(out, samples, [], [], 4) == []
     assert not out.exists()  # not even an empty figures folder
-    from sim.figure_workers import FigureWorkers
+    from sim.run.figure_workers import FigureWorkers
 
     workers = FigureWorkers()
     assert workers.render(out, samples, [], [], 4) == []
@@ -195,11 +195,12 @@ def test_no_trials_writes_nothing(run, tmp_path):
 
 
 def test_worker_processes_draw_the_same_files(run, tmp_path):
-    """sim.figure_workers: the figures shared among worker processes are the same PNGs,
+    """sim.run.figure_workers: the figures shared among worker processes are the same PNGs,
     byte for byte, as drawn in the run's process, returned in the same order."""
-    from sim import figure_workers, figures
-    from sim.figure_workers import FigureWorkers
-    from sim.vehicle import VehicleParams
+    from sim import figures
+    from sim.robots.vehicle import VehicleParams
+    from sim.run import figure_workers
+    from sim.run.figure_workers import FigureWorkers
 
     assert figure_workers.FIGURE_NAMES == figures.FIGURE_NAMES
     assert sorted(n for share in figure_workers.SHARES for n in share) == sorted(

@@ -1,7 +1,7 @@
 """The file loop is the loop (issue 23 item 1): `learn` keeps a law's whole memory between
 turns in one versioned, hashed state file, so N turns of `learn` with the MuJoCo car
 standing in for the robot give the trials of the simulated loop of the law's feedforward
-part (sim/robot_loop.py, docs/robot_loop.md)."""
+part (sim/lab/robot_loop.py, docs/robot_loop.md)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.experiment import run_experiment
-from sim.robot_loop import (
+from sim.lab.robot_loop import (
     FeedforwardPart,
     LoopState,
     checkpoint,
@@ -20,7 +18,9 @@ from sim.robot_loop import (
     with_schedule,
     write_log,
 )
-from sim.runner import execute, prepare
+from sim.run.experiment import run_experiment
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 # The learning laws (ilc.laws.LAW_NAMES without "feedback", which learns nothing).
 LEARNING_LAWS = ("dlrp", "p", "pd", "noilc", "noilc_box")

@@ -2,7 +2,7 @@
 camera logs of a stand-in car whose parameters the test sets and the fit does not know.
 
 The stand-in: the MuJoCo car with a steering trim of 0.02 rad, motor gain -13 % and chassis
-+35 % (issue 24's car), played through the rig's own replay path (sim.robot_loop.with_schedule
++35 % (issue 24's car), played through the rig's own replay path (sim.lab.robot_loop.with_schedule
 on the scenario with the car's keys) or its plant, and logged through a camera written here
 from the true pose with a seeded rng: noise 2 mm / 0.01 rad, 5 % of the frames dropped,
 theta wrapped to (-pi, pi]. What is checked against the truth the test set:
@@ -25,9 +25,8 @@ import pytest
 from conftest import run_cli
 
 from ilc.update import FeedforwardController
-from sim import build, config
-from sim.calibration import MARGIN, calibration_runs
-from sim.fit_car import (
+from sim.lab.calibration import MARGIN, calibration_runs
+from sim.lab.fit_car import (
     POOR_FIT,
     SECONDS_EXPONENT,
     TARGET_SHIFT,
@@ -42,15 +41,17 @@ from sim.fit_car import (
     summary_lines,
     truncated,
 )
-from sim.robot_loop import (
+from sim.lab.robot_loop import (
     learn_scenario,
     played_input,
     replay_overrides,
     with_schedule,
     write_log,
 )
-from sim.runner import prepare, run_prepared
-from sim.schedule import load_schedule
+from sim.run import build
+from sim.run.runner import prepare, run_prepared
+from sim.run.schedule import load_schedule
+from sim.scenario import config
 
 MODEL_KV, MODEL_CHASSIS = 0.003, 1.0  # sim/models/jetracer.xml
 TRUTH = {
@@ -239,7 +240,7 @@ def test_fit_car_warns_when_the_log_is_not_the_schedules(calibration_logs):
     assert "# WARNING" in car_toml(res, "test")
 
 
-#: the camera as [measurement] keys (sim.fit_car.camera_log): 2 mm / 0.01 rad, 5 % lost
+#: the camera as [measurement] keys (sim.lab.fit_car.camera_log): 2 mm / 0.01 rad, 5 % lost
 CAMERA = {
     "measurement.enabled": True,
     "measurement.noise_xy": 0.002,
@@ -294,7 +295,7 @@ def test_standard_error_falls_as_inverse_root_of_the_logged_seconds(first_schedu
         # T_a (se_a / se_b)^2 s: T_b within 2^(2 x 0.1) - 1 = 15 % (the exponent's tolerance)
         assert a.seconds_for(key) == pytest.approx(b.seconds, rel=0.15)
         # the default target (TARGET_SHIFT rule): the key changed by it moves the twin's
-        # poses on the log by 1 cm RMS once the start pose is refitted (sim.fit_car.predict
+        # poses on the log by 1 cm RMS once the start pose is refitted (sim.lab.fit_car.predict
         # on the twin's own frames). It is the linearised shift: at a tenth of the target,
         # 1 mm within 10 % for both (measured 0.95 and 1.00 mm); at the target itself for the
         # trim (a change of 0.0076 rad: measured 0.9993 cm), not for motor_kv, whose target

@@ -25,9 +25,9 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.references import waypoints
-from sim.rundir import load_summary, load_trials
+from sim.run.rundir import load_summary, load_trials
+from sim.scenario import config
+from sim.scenario.references import waypoints
 
 #: the seed of every example drawn here (module docstring); JETRACER_FUZZ_SEED overrides it.
 FUZZ_SEED = int(os.environ.get("JETRACER_FUZZ_SEED", "28"))

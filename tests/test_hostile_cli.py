@@ -33,8 +33,8 @@ import pytest
 from ilc.errors import JetracerError
 from scenarios import cli
 from scenarios.guard import run_guarded
-from sim import config
-from sim.rundir import load_summary, load_trials
+from sim.run.rundir import load_summary, load_trials
+from sim.scenario import config
 
 REPO = Path(__file__).resolve().parent.parent
 LINUX = sys.platform.startswith("linux")
@@ -87,7 +87,7 @@ KINEMATIC = ["--scenario", "ellipse", "--plant", "kinematic", *SMALL, *QUIET]
     ("row", "words"),
     [
         # the car's limits: vehicle.speed_max 2.5 m/s, no reversing (v_min = 0),
-        # vehicle.steering_limit_deg 30 deg (sim/vehicle.py, the JetRacer's)
+        # vehicle.steering_limit_deg 30 deg (sim/robots/vehicle.py, the JetRacer's)
         ({"v5": 50.0}, ["row 5 (t = 0.2 s)", "v = 50 m/s", "vehicle.speed_max 2.5 m/s"]),
         ({"v5": -1.0}, ["row 5 (t = 0.2 s)", "v = -1 m/s", "below 0 m/s"]),
         # 2 rad = 114.6 deg

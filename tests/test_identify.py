@@ -61,9 +61,9 @@ def test_mujoco_speed_tau_agrees_with_validate_models_speed_step(cli, tmp_path):
     # rest with its u_1 = (1, 1), a speed step) agrees within 15 % with the tau of
     # validate-model's straight-line speed step, rise time (10 -> 90 %) / ln 9 for a
     # first-order lag. Measured: 0.249 s against 0.236 s (+6 %).
-    from sim.params import PlantParams
-    from sim.validate import ValidationGrid, run_speed_step
-    from sim.vehicle import VehicleParams
+    from sim.robots.params import PlantParams
+    from sim.robots.vehicle import VehicleParams
+    from sim.validation.validate import ValidationGrid, run_speed_step
 
     params = PlantParams(kind="mujoco", control_period=DT)
     step = run_speed_step(VehicleParams(), params, ValidationGrid())
@@ -129,11 +129,11 @@ def _car_trials(car, friction=1.0, noise=True, seed=7):
     0.01 rad Gaussian noise per frame, seeded) when `noise`."""
     from ilc.identify import LoggedTrial
     from ilc.update import FeedforwardController
-    from sim import config
-    from sim.mujoco_plant import MujocoPlant
-    from sim.params import PlantParams
-    from sim.references import build_reference, time_grid
-    from sim.vehicle import VehicleParams
+    from sim.robots.jetracer.plant import MujocoPlant
+    from sim.robots.params import PlantParams
+    from sim.robots.vehicle import VehicleParams
+    from sim.scenario import config
+    from sim.scenario.references import build_reference, time_grid
 
     ref = build_reference(config.load("ellipse_robot").reference)
     t = time_grid(ref.duration, DT)
@@ -158,7 +158,7 @@ def test_identify_trials_finds_the_trim_of_a_car_it_was_not_told():
     # the test set (measured 0.0243 +- 0.0050, +0.85 sigma), and the model predicts each
     # trial within 10 cm (measured 4.6 and 4.0 cm; the plain bicycle 73 cm RMS over both).
     from ilc.identify import identify_trials
-    from sim.params import CarParams
+    from sim.robots.params import CarParams
 
     car = CarParams(chassis_mass=1.35, motor_kv=0.003 * 0.87, steering_trim=0.02)
     fit = identify_trials(_car_trials(car), DT, L)
@@ -175,7 +175,7 @@ def test_the_issues_trimmed_car_is_a_trim_not_a_yaw_gain():
     # within 3 sigma (measured -0.0296 +- 0.0031 through the camera, +0.1 sigma) and predicts
     # each trial within 10 cm (measured 6.0 and 5.1 cm).
     from ilc.identify import identify_trials
-    from sim.params import CarParams
+    from sim.robots.params import CarParams
 
     car = CarParams(chassis_mass=0.85, motor_kv=0.003 * 1.2, steering_trim=-0.03)
     clean = _car_trials(car, friction=0.7, noise=False)
@@ -193,7 +193,7 @@ def test_a_model_of_other_data_predicts_badly():
     # turned the other way): no lag model explains them, the heading predicted errs by more
     # than the turn it predicts (rho measured 1.066 and 1.072), and the verdict says so.
     from ilc.identify import LoggedTrial, identify_trials
-    from sim.params import CarParams
+    from sim.robots.params import CarParams
 
     car = CarParams(chassis_mass=1.35, motor_kv=0.003 * 0.87, steering_trim=0.02)
     wrong = [LoggedTrial(t.pose, t.command * np.array([1.0, -1.0])) for t in _car_trials(car)]

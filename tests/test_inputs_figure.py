@@ -7,14 +7,14 @@ import numpy as np
 
 from ilc.trial import TrialData
 from sim.figures import inputs_figure, render_figures, shown_trials
-from sim.vehicle import VehicleParams, apply_limits
+from sim.robots.vehicle import VehicleParams, apply_limits
 
 VEH = VehicleParams()  # L = 0.15 m, delta_max = 30 deg, v in [0, 2.5] m/s
 
 
 def _trial(k: int) -> TrialData:
     """A trial whose learned input leaves the limits: v up to 3 m/s, omega up to 8 rad/s,
-    applied through sim.vehicle.apply_limits as the plants do."""
+    applied through sim.robots.vehicle.apply_limits as the plants do."""
     t = np.arange(0.0, 2.0 + 1e-9, 0.05)
     u = np.column_stack([1.0 + k * np.sin(t), 8.0 * np.cos(3 * t)])
     clipped = [apply_limits(float(v), float(w), VEH) for v, w in u]

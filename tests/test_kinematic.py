@@ -3,9 +3,9 @@
 import numpy as np
 
 from ilc.update import FeedforwardController
-from sim.kinematic import KinematicPlant, arc_step
-from sim.params import PlantParams
-from sim.vehicle import VehicleParams
+from sim.robots.kinematic import KinematicPlant, arc_step
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
 
 
 def test_arc_step_is_exact_circle():

@@ -16,7 +16,7 @@ from ilc.lag import (
     simulate,
     trajectory_from_path,
 )
-from sim.kinematic import arc_step
+from sim.robots.kinematic import arc_step
 
 DT = 0.06  # s, the robot's control period
 L = 0.15  # m
@@ -29,7 +29,7 @@ def _commands(n: int = 40) -> np.ndarray:
 
 def test_kinematic_lag_model_is_the_exact_arc_of_eq_23():
     # With no lag and g = 1 the car is the bicycle: omega = v tan(delta)/L (eq. 24) held
-    # over each period, whose exact solution is the arc of sim.kinematic.arc_step.
+    # over each period, whose exact solution is the arc of sim.robots.kinematic.arc_step.
     # Tolerance: RK4 with 4 substeps per 60 ms at omega <= 2.1 rad/s errs ~1e-10 m.
     u = _commands()
     xs = simulate(LagModel(), u, DT, np.zeros(5))

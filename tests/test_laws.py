@@ -31,11 +31,11 @@ from ilc.noilc import NOILCQP, InputPolytope, NOILCStep, noilc_hessian, vehicle_
 from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController, GainSchedule
-from sim.experiment import run_experiment, run_trial
-from sim.kinematic import KinematicPlant, arc_step
-from sim.params import PlantParams
-from sim.references import ellipse, time_grid
-from sim.vehicle import VehicleParams
+from sim.robots.kinematic import KinematicPlant, arc_step
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
+from sim.run.experiment import run_experiment, run_trial
+from sim.scenario.references import ellipse, time_grid
 
 RNG_SEED = 20240608
 
@@ -356,7 +356,7 @@ def test_noilc_qp_respects_car_limits_and_stays_monotone():
 
 
 def test_lifted_unicycle_is_the_jacobian_of_the_zoh_plant():
-    # G of ilc.lifted is the exact Jacobian of the fixed-step arc plant (sim.kinematic).
+    # G of ilc.lifted is the exact Jacobian of the fixed-step arc plant (sim.robots.kinematic).
     # Central differences with h = 1e-4: truncation ~h^2 = 1e-8 times O(1) third
     # derivatives, round-off ~1e-16/h; 1e-7 absolute covers both. Also equals the generic
     # LTV lifting (same algebra, 1e-14).

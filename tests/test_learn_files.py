@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.robot_loop import (
+from sim.lab.robot_loop import (
     LoopState,
     learn_scenario,
     played_input,
@@ -24,14 +23,15 @@ from sim.robot_loop import (
     with_schedule,
     write_log,
 )
-from sim.runner import prepare, run_prepared
-from sim.schedule import Schedule, load_schedule
+from sim.run.runner import prepare, run_prepared
+from sim.run.schedule import Schedule, load_schedule
+from sim.scenario import config
 
 
 def _start(folder):
     """learn's first turn on ellipse_slow and a log of trial 1 in which the reference
     stands in for the car's path (as tests/test_robot_loop.py does)."""
-    from sim.references import build_reference
+    from sim.scenario.references import build_reference
 
     scenario = config.load("ellipse_slow")
     learn_scenario(scenario, folder / "s1.csv")

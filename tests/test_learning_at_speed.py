@@ -84,8 +84,8 @@ def test_the_wet_tip_at_paper_speed_asks_twice_the_grip_it_has():
     # Why the wet-patch target cannot be met at paper speed: at the ellipse's tip the path
     # turns at v^2 kappa = (2 pi b / T)^2 a / b^2 = 2 m/s^2, the mu = 0.1 patch holds
     # 0.1 g = 0.981 m/s^2: 2.04 x its grip (hand computation), reported by the check.
-    from sim import config
-    from sim.runner import prepare
+    from sim.run.runner import prepare
+    from sim.scenario import config
 
     tip = {"x_min": -2.4, "x_max": -1.3, "y_min": -1.4, "y_max": -0.3, "friction": 0.1}
     prep = prepare(config.load("ellipse", {**CAR, "plant.patches": [tip]}))

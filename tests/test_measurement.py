@@ -1,4 +1,4 @@
-"""The camera measurement (issue 6, sim/measurement.py): frames every period, latency,
+"""The camera measurement (issue 6, sim/robots/measurement.py): frames every period, latency,
 zero-order hold of frames, seeded noise; the wrapped plant's pose exactly when all is off."""
 
 import math
@@ -9,11 +9,12 @@ from scipy.stats import chi2
 
 from ilc.errors import JetracerError
 from ilc.update import DLRPLaw, FeedforwardController, GainSchedule
-from sim import build, config
-from sim.experiment import run_experiment, run_trial
-from sim.kinematic import KinematicPlant
-from sim.measurement import MeasuredPlant, MeasurementParams
-from sim.params import PlantParams
+from sim.robots.kinematic import KinematicPlant
+from sim.robots.measurement import MeasuredPlant, MeasurementParams
+from sim.robots.params import PlantParams
+from sim.run import build
+from sim.run.experiment import run_experiment, run_trial
+from sim.scenario import config
 
 DT = 0.02
 
@@ -255,7 +256,7 @@ def test_theta_is_reported_wrapped_and_the_rig_unwraps_it():
     assert np.all(log[:, 2] > -math.pi) and np.all(log[:, 2] <= math.pi)
     assert true[-1, 2] > 3.0 + 6 * math.pi - 0.5  # three whole turns
     np.testing.assert_allclose(meas, true, rtol=0, atol=1e-12)
-    from sim.measurement import camera_log_pose
+    from sim.robots.measurement import camera_log_pose
 
     frames = np.array([e["camera_frame"] for e in extras])
     assert np.all(frames == 1.0)
@@ -267,10 +268,10 @@ def test_theta_is_reported_wrapped_and_the_rig_unwraps_it():
 
 
 def test_summary_names_the_poses_and_what_dlrp_derived_from_the_camera():
-    # summary.json's and the recording's `setup` (sim.runner.setup): which pose each metric
+    # summary.json's and the recording's `setup` (sim.run.runner.setup): which pose each metric
     # family is on, the status metric, and the Q-filter cutoff 1 / (8 P) = 1 / 0.48 Hz
     # (ilc/options.py eq. C) for 60 ms frames with noise.
-    from sim.runner import prepare, setup
+    from sim.run.runner import prepare, setup
 
     over = {
         "plant.integrator": "fixed",

@@ -4,10 +4,10 @@ import numpy as np
 
 from ilc.trial import TrialData
 from ilc.update import FeedforwardController
-from sim.experiment import run_trial
-from sim.kinematic import KinematicPlant
-from sim.metrics import kinematic_residual, mismatch_metrics
-from sim.params import PlantParams
+from sim.robots.kinematic import KinematicPlant
+from sim.robots.params import PlantParams
+from sim.run.experiment import run_trial
+from sim.run.metrics import kinematic_residual, mismatch_metrics
 
 
 def _circle_trial(plant, v=0.5, omega=0.5, n=101, dt=0.06):
@@ -51,12 +51,12 @@ def test_sideslip_excess_subtracts_the_kinematic_sideslip():
 
 
 def test_time_derivative_is_numpy_gradient_bit_for_bit():
-    """sim.metrics.time_derivative keeps numpy.gradient's formulas (second-order central
+    """sim.run.metrics.time_derivative keeps numpy.gradient's formulas (second-order central
     differences inside, first order at the ends, its uniform-spacing test) with the grid's
     weights cached: the same bits as numpy.gradient(f, t, axis=0), the reference, on the
     rig's control grid (not exactly uniform in floating point), an exactly uniform one and
     a random one, for channels (n, 3) and (n,), twice each (the second from the cache)."""
-    from sim.metrics import time_derivative
+    from sim.run.metrics import time_derivative
 
     rng = np.random.default_rng(6)
     grids = (np.arange(105) * 0.06, np.linspace(0.0, 6.0, 7), np.cumsum(rng.uniform(0.01, 0.1, 50)))

@@ -23,7 +23,7 @@ CAR = LagModel(tau_v=0.24, delay_v=0.0, tau_delta=0.023, yaw_gain=0.998, wheelba
 
 def _path(n: int = 60):
     """A smooth S-curve from rest (speed ramp, then constant curvature changes)."""
-    from sim.references import ellipse, time_grid, with_run_up
+    from sim.scenario.references import ellipse, time_grid, with_run_up
 
     ref = with_run_up(ellipse(duration=2 * np.pi), 1.0)
     t = time_grid(ref.duration, DT)[:n]

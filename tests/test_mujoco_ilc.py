@@ -19,7 +19,7 @@ from ilc.errors import JetracerError
 from ilc.options import LearningOptions, start_rectification
 from ilc.trial import TrialData, error_derivative
 from ilc.update import DLRPLaw, GainSchedule
-from sim import config
+from sim.scenario import config
 
 TARGET_M = 0.05  # m, RMS position error within 30 trials (issue 6)
 STAY_RATIO = 1.5  # no trial of 31..50 above this times the best of 1..30 (issue 6)

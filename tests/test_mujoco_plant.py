@@ -1,4 +1,4 @@
-"""The MuJoCo JetRacer plant (sim/mujoco_plant.py, sim/models/jetracer.xml)."""
+"""The MuJoCo JetRacer plant (sim/robots/jetracer/plant.py, sim/models/jetracer.xml)."""
 
 from __future__ import annotations
 
@@ -12,17 +12,17 @@ import pytest
 from conftest import drive, mujoco_plant, wavy_inputs
 
 from ilc.errors import JetracerError
-from sim.channels import SIGNALS
-from sim.mujoco_plant import (
+from sim.robots.channels import SIGNALS
+from sim.robots.jetracer.plant import (
     DEFAULT_MODEL_PATH,
     MUJOCO_CHANNELS,
     WHEELS,
     FrictionPatch,
     MujocoPlant,
 )
-from sim.params import PlantParams
-from sim.plant import Plant, StepResult
-from sim.vehicle import G, VehicleParams, ackermann_angles
+from sim.robots.params import PlantParams
+from sim.robots.plant import Plant, StepResult
+from sim.robots.vehicle import G, VehicleParams, ackermann_angles
 
 VEH = VehicleParams()
 
@@ -73,7 +73,7 @@ def test_model_geometry_is_the_vehicle(plant):
 
 
 def test_conformance(plant):
-    # sim/plant.py: the Protocol, the first sample at pose0 with zero `applied`, and the
+    # sim/robots/plant.py: the Protocol, the first sample at pose0 with zero `applied`, and the
     # same extras names and shapes on every step (Gymnasium env_checker style).
     assert isinstance(plant, Plant)
     assert plant.name == "mujoco"
@@ -86,7 +86,7 @@ def test_conformance(plant):
     for r in res:
         assert r.failed is None
         # every step reports exactly the channels the plant declares, in their registered
-        # shapes (sim/channels.py)
+        # shapes (sim/robots/channels.py)
         assert tuple(r.extras) == plant.channels == MUJOCO_CHANNELS
         for name in plant.channels:
             value = np.asarray(r.extras[name])
@@ -411,8 +411,8 @@ def test_vehicle_must_agree_with_the_model():
 
 
 def test_scenario_factory():
-    from sim.build import true_plant
-    from sim.config import parse
+    from sim.run.build import true_plant
+    from sim.scenario.config import parse
 
     raw = {"plant": {"kind": "mujoco", "patches": [dict(x_min=0, x_max=1, y_min=0, y_max=1,
                                                         friction=0.3)]}}  # fmt: skip
@@ -459,7 +459,7 @@ def test_divergence_fails_cleanly(tmp_path, monkeypatch, capfd):
     # mjWARN_BADQPOS / BADQVEL / BADQACC, checked every step) is named, and the trial failed.
     # MuJoCo's own message is collected (one summary line), not printed to stderr or
     # appended to MUJOCO_LOG.TXT in the working folder.
-    from sim.mujoco_plant import MUJOCO_WARNINGS
+    from sim.robots.jetracer.plant import MUJOCO_WARNINGS
 
     monkeypatch.chdir(tmp_path)
     MUJOCO_WARNINGS.clear()
@@ -531,16 +531,16 @@ def test_servo_bandwidth_is_as_stated():
 
 
 def test_a_played_trial_is_the_stepped_trial_bit_for_bit():
-    """sim.plant.TrialPlayer: the trial loop lets the car run a trial in one call
+    """sim.robots.plant.TrialPlayer: the trial loop lets the car run a trial in one call
     (`play`); its arrays must be those stepping the plant period by period gives
-    (sim.experiment's stepped loop, the reference implementation), bit for bit: poses,
+    (sim.run.experiment's stepped loop, the reference implementation), bit for bit: poses,
     inputs, every channel, the failure. Checked with the default law's first schedule
     (open loop), one that saturates (the limits' general path), one with a non-finite
     input midway, and the paper's law with its current-trial feedback (closed loop)."""
     from ilc.update import FeedforwardController, OpenLoop
-    from sim import config
-    from sim.experiment import run_trial, step_trial
-    from sim.runner import prepare
+    from sim.run.experiment import run_trial, step_trial
+    from sim.run.runner import prepare
+    from sim.scenario import config
 
     prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 2}))
     t, ref = prep.samples.time, prep.samples.state

@@ -11,10 +11,10 @@ from ilc.errors import JetracerError
 from ilc.options import LearningOptions, lead, learned_feedforward, project, q_filter
 from ilc.trial import TrialData, error_derivative
 from ilc.update import DLRPLaw, GainSchedule
-from sim import config
-from sim.experiment import run_experiment
-from sim.runner import prepare
-from sim.vehicle import VehicleParams, apply_limits
+from sim.robots.vehicle import VehicleParams, apply_limits
+from sim.run.experiment import run_experiment
+from sim.run.runner import prepare
+from sim.scenario import config
 
 DT = 0.02
 TIME = np.arange(315) * DT  # the ellipse grid: T = 2 pi at 20 ms
@@ -348,7 +348,7 @@ def test_projection_stops_wind_up_when_a_limit_binds():
 def test_camera_latency_does_not_reach_the_update():
     # The robot's loop: 60 ms control and camera frames, the ellipse at robot speed
     # (ellipse_slow, T = 28 s). A lab's tracker stamps each frame with its capture time, and
-    # the rig learns from that log (sim.measurement.logged_trial), so 60 ms of latency
+    # the rig learns from that log (sim.robots.measurement.logged_trial), so 60 ms of latency
     # reaches only the current-trial feedback K1 (which sees the late pose), not the D-type
     # update: trial 30 matches the same camera without latency, 8.46e-3 against 8.62e-3
     # measured (2 %; 5 % allowed). Learning from the late pose as the controller saw it, the
@@ -438,7 +438,7 @@ def test_falling_gain_is_the_ratio_until_the_floor_then_a_over_n():
 
 def test_dlrp_through_a_camera_keeps_its_gain_history_in_its_memory():
     # Eq. (GA) reads every trial so far; the file loop builds a fresh law each turn and
-    # gives it the memory back (sim/robot_loop.py), so a restored law must update as the
+    # gives it the memory back (sim/lab/robot_loop.py), so a restored law must update as the
     # one that ran the trials: the same bits. Without a camera dlrp keeps nothing.
     from ilc.options import CameraModel
 

@@ -100,7 +100,7 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     where = run(
         str(py),
         "-c",
-        "import sim, scenarios; from sim.mujoco_plant import DEFAULT_MODEL_PATH as m; "
+        "import sim, scenarios; from sim.robots.jetracer.plant import DEFAULT_MODEL_PATH as m; "
         "print(sim.__file__); print(scenarios.__file__); print(m)",
     )
     assert where.returncode == 0, where.stderr
@@ -109,12 +109,12 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     assert Path(where.stdout.split()[2]).is_file()
     # The built-ins are read from the wheel's scenarios/*.toml: the same names, and one made
     # from a base (ellipse_payload: base = "ellipse_robot") resolves as from the source tree.
-    from sim import config
+    from sim.scenario import config
 
     builtins = run(
         str(py),
         "-c",
-        "import json; from sim import config, scenario_files as f; print(f.builtin_dir()); "
+        "import json; from sim.scenario import config, scenario_files as f; print(f.builtin_dir()); "
         "print(json.dumps([config.BUILTINS, config.load('ellipse_payload').to_dict()]))",
     )
     assert builtins.returncode == 0, builtins.stderr

@@ -1,4 +1,4 @@
-"""A payload on the MuJoCo car (sim/mujoco_plant.Payload, add_payload)."""
+"""A payload on the MuJoCo car (sim/robots/jetracer/plant.Payload, add_payload)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 from conftest import mujoco_plant
 
 from ilc.errors import JetracerError
-from sim.mujoco_plant import DEFAULT_MODEL_PATH, Payload
-from sim.tyre import TyreParams
-from sim.validate import SingleTrack, ValidationGrid, run_circle, run_tyre_circle
-from sim.vehicle import G, VehicleParams
+from sim.robots.jetracer.plant import DEFAULT_MODEL_PATH, Payload
+from sim.robots.jetracer.tyre import TyreParams
+from sim.robots.vehicle import G, VehicleParams
+from sim.validation.validate import SingleTrack, ValidationGrid, run_circle, run_tyre_circle
 
 VEH = VehicleParams()
 GRID = ValidationGrid()
@@ -119,8 +119,8 @@ def test_bad_payloads():
 
 
 def test_config_section_builds_the_payload():
-    from sim.build import true_plant
-    from sim.config import parse
+    from sim.run.build import true_plant
+    from sim.scenario.config import parse
 
     s = parse({"plant": {"kind": "mujoco"}, "payload": {"mass": 0.25, "offset_x": -0.02}})
     assert s.payload == Payload(mass=0.25, offset_x=-0.02)  # the section is the runtime object

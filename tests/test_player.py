@@ -1,7 +1,7 @@
 """The car's schedule player (carlab/player.py, docs/lab_programs.md): the calibration's
 map, absolute deadlines (no drift) and the late-row budget on an injected clock, a bad row
 refused before the car is opened, the stop on SIGINT in real time, and the record read
-back by the rig's own readers (sim.schedule.load_schedule, `learn --schedule`)."""
+back by the rig's own readers (sim.run.schedule.load_schedule, `learn --schedule`)."""
 
 from __future__ import annotations
 
@@ -213,9 +213,9 @@ def test_record_is_the_played_input_for_learn(tmp_path):
     # The record of a complete play reads back with the rig's own readers as the schedule
     # that was played, and `learn` learns the same next schedule from it as from the
     # schedule itself.
-    from sim import config
-    from sim.robot_loop import learn_scenario, write_log
-    from sim.schedule import load_schedule
+    from sim.lab.robot_loop import learn_scenario, write_log
+    from sim.run.schedule import load_schedule
+    from sim.scenario import config
 
     scen = config.load("ellipse_robot", {})
     learn_scenario(scen, tmp_path / "s1.csv")
@@ -237,7 +237,7 @@ def test_record_is_the_played_input_for_learn(tmp_path):
     assert played.v[n] == 0.0
 
     # a log of the trial (here the reference itself shifted by 5 cm), learned from twice
-    from sim.references import build_reference, time_grid
+    from sim.scenario.references import build_reference, time_grid
 
     ref = build_reference(scen.reference)
     samples = ref.sample(time_grid(ref.duration, scen.plant.control_period))

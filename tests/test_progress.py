@@ -1,13 +1,13 @@
-"""Progress lines (sim/progress.py) and the commands that print them."""
+"""Progress lines (sim/run/progress.py) and the commands that print them."""
 
 from __future__ import annotations
 
 import io
 import re
 
-from sim.progress import Progress
-from sim.runner import progress_printer
-from sim.validate import ValidationGrid, validate_model, validation_steps
+from sim.run.progress import Progress
+from sim.run.runner import progress_printer
+from sim.validation.validate import ValidationGrid, validate_model, validation_steps
 
 
 def test_progress_is_silent_for_a_quick_command_and_counts_a_slow_one():

@@ -2,14 +2,14 @@
 
 Hypothesis draws scenarios from the keys and values docs/scenarios.md documents, every
 number inside the bound docs/reliability.md promises (tests/doc_bounds.py reads those from
-the doc, not from `sim.config.bounds_table()`), narrowed to short trials so that an example
+the doc, not from `sim.scenario.config.bounds_table()`), narrowed to short trials so that an example
 costs well under a second: 1-2 trials of 0.5-2 s, on both plants. For every draw:
 
 - the reader accepts it, or refuses it with one line (a rule across keys, e.g. the printed
   gains for 3 sectors, or a reference the car cannot drive without `allow_infeasible`);
 - an accepted scenario has every documented value inside its documented bound;
 - simulated (sim.api.simulate, nothing written), it ends with a status of the documented
-  rule (sim/experiment.py: converged | stalled | diverged | failed) and a one-line reason,
+  rule (sim/run/experiment.py: converged | stalled | diverged | failed) and a one-line reason,
   or a one-line JetracerError; every trial that did not fail is finite (state, input,
   error, metrics); a failed trial is named in the status, finite up to where it stopped;
 - rerun, it gives the same bits (every array, every metric but the wall time).
@@ -40,11 +40,11 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
 from ilc.errors import JetracerError
-from sim import config
 from sim.api import load_scenario, simulate
+from sim.scenario import config
 
 FUZZ_SEED = int(os.environ.get("JETRACER_FUZZ_SEED", "28"))
-STATUSES = {"converged", "stalled", "diverged", "failed"}  # sim/experiment.py docstring
+STATUSES = {"converged", "stalled", "diverged", "failed"}  # sim/run/experiment.py docstring
 
 #: examples per plant: 12 s and 20 s for the two tests on this rig's 2-core machine (quiet;
 #: 13 s and 25 s beside other work), the rerun included
@@ -325,11 +325,11 @@ def test_random_mujoco_scenarios_run_finite_or_fail_cleanly(overrides):
 
 
 def test_failed_trial_sector_channel_is_nan_past_the_failure():
-    # Found by the MuJoCo property test (a strict xfail until sim/experiment.py set the
+    # Found by the MuJoCo property test (a strict xfail until sim/run/experiment.py set the
     # sector NaN where the state is): a 50 kg payload 1 m to the left of the car (within
     # the documented payload bounds) tips it at t = 0. The trial fails (clean, status
     # "failed"); every other channel past the last measured sample is NaN
-    # (sim/experiment.py run_trial), the sector channel must be too.
+    # (sim/run/experiment.py run_trial), the sector channel must be too.
     s = load_scenario(
         "ellipse",
         {

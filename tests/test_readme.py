@@ -7,7 +7,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from sim import config
+from sim.scenario import config
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()

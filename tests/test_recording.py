@@ -26,10 +26,7 @@ from rerun.chunk import RrdReader
 
 from ilc.paper import paper_quadrant_gains
 from ilc.trial import TrialData
-from sim.channels import WHEELS
 from sim.colors import trial_rgb8
-from sim.mujoco_plant import DEFAULT_MODEL_PATH
-from sim.plant import World
 from sim.recording import (
     CHANNEL_VIEWS,
     LOG10_FLOOR,
@@ -53,13 +50,16 @@ from sim.recording.arrow import (
     tinted,
 )
 from sim.recording.recorder import percentile_linear
-from sim.references import ellipse
+from sim.robots.channels import WHEELS
+from sim.robots.jetracer.plant import DEFAULT_MODEL_PATH
+from sim.robots.plant import World
+from sim.scenario.references import ellipse
 
 REPO = Path(__file__).resolve().parent.parent
 DT = 0.05  # s, control period of the small experiment (126 samples per trial)
 N_TRIALS = 3
 RERUN = Path(sys.executable).with_name("rerun")
-ERROR = ("e_x", "e_y", "e_theta")  # the error's channels (sim/channels.py)
+ERROR = ("e_x", "e_y", "e_theta")  # the error's channels (sim/robots/channels.py)
 VIRIDIS = rr.components.ColormapBatch("Viridis").as_arrow_array().to_pylist()
 
 
@@ -204,7 +204,7 @@ def test_signal_values_equal_trial_arrays(run):
     path, _, result = run
     for k, trial in enumerate(result.trials, start=1):
         entity = _signal_entity(k)
-        # the groups side by side, in the registry's order (sim/channels.py): error, input
+        # the groups side by side, in the registry's order (sim/robots/channels.py): error, input
         # (learned, applied, steering, saturation), sector
         names = _first_row(path, entity, "SeriesLines:names")
         assert names == [
@@ -853,7 +853,7 @@ def test_wheel_motion_steer_and_spin():
     # the box car's front right wheel has no delta_right: the Ackermann split of delta
     trial.extras["delta"] = np.full(n, 0.2)
     _, q_fr = wheel_motion(car.wheels[1], trial)
-    from sim.vehicle import ackermann_angles
+    from sim.robots.vehicle import ackermann_angles
 
     _, right = ackermann_angles(0.2, 0.15, 0.16)
     yaw = 2.0 * np.arctan2(q_fr[0, 2], q_fr[0, 3])
@@ -911,8 +911,8 @@ def test_connect_streams_and_still_writes_file(run, rerun_cli, tmp_path):
 def test_mujoco_run_records_the_mjcf_car(tmp_path):
     import xml.etree.ElementTree as ET
 
-    from sim import config
-    from sim.runner import execute, prepare
+    from sim.run.runner import execute, prepare
+    from sim.scenario import config
 
     prep = prepare(config.load("ellipse", {"plant.kind": "mujoco", "ilc.trials": 1}))
     execute(prep, tmp_path / "run", figures=False)

@@ -113,8 +113,9 @@ def test_an_unused_prestarted_writer_exits_with_the_run_writing_nothing(tmp_path
 )
 def test_the_scenario_chooses_who_writes(tmp_path, overrides, expected):
     # recording.process (default true): the writer process; false: the run's own process
-    from sim import build, config
-    from sim.runner import prepare
+    from sim.run import build
+    from sim.run.runner import prepare
+    from sim.scenario import config
 
     prep = prepare(config.load("ellipse", {"ilc.trials": 1, **overrides}))
     path = tmp_path / "r.rrd"
@@ -129,9 +130,10 @@ def test_the_scenario_chooses_who_writes(tmp_path, overrides, expected):
 def test_a_writer_that_cannot_start_falls_back_to_the_run_s_process(tmp_path, monkeypatch):
     # no process can be started (an embedded interpreter, a process limit): the run still
     # gets its recording, written in its own process, and says so once
-    from sim import build, config
     from sim.recording import writer
-    from sim.runner import prepare
+    from sim.run import build
+    from sim.run.runner import prepare
+    from sim.scenario import config
 
     def refuse():
         raise OSError(11, "Resource temporarily unavailable")

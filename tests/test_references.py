@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ilc.errors import JetracerError
-from sim.references import (
+from sim.scenario.references import (
     ellipse,
     lissajous,
     path_length,

@@ -10,8 +10,8 @@ import re
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.sweep import parse_sweep
+from sim.scenario import config
+from sim.sweeps.sweep import parse_sweep
 
 # (override, words the one-line message must hold)
 REFUSED = [
@@ -293,7 +293,7 @@ def test_waypoint_files(tmp_path, content, words):
 
 
 def test_a_diverged_run_finishes_with_its_summary(finished_run):
-    from sim.rundir import load_summary
+    from sim.run.rundir import load_summary
 
     s = load_summary(finished_run / "div")
     assert s["status"] == "diverged" and len(s["trials"]) == 6

@@ -1,6 +1,6 @@
 """measurement.kind = "rendered" (issue 25): the pose the rig measures is the ArUco
 logger's reading of frames MuJoCo renders of the car (carlab.sim_camera.RenderedFrames in
-sim.measurement.MeasuredPlant).
+sim.robots.measurement.MeasuredPlant).
 
 - refused in one line, exit 2 and nothing written, without OpenCV or without OpenGL, and
   for keys that do not apply;
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from scenarios import cli
-from sim import config
+from sim.scenario import config
 
 REPO = Path(__file__).resolve().parent.parent
 NO_GL = "cannot render here"
@@ -119,13 +119,13 @@ def _drive(plant, n: int) -> list[dict]:
 
 @pytest.mark.parametrize("latency", [0.0, 0.1])
 def test_a_frame_source_is_read_in_frame_order_and_a_missed_frame_is_lost(latency):
-    # sim/measurement.py: a source that reports the true pose gives what the noise-free
+    # sim/robots/measurement.py: a source that reports the true pose gives what the noise-free
     # model gives, to rounding (this source interpolates and wraps on its own), through
     # the rig's unwrapping of three turns; a frame it misses is lost as a dropped one (the
     # rig holds the frame before).
-    from sim.kinematic import KinematicPlant
-    from sim.measurement import MeasuredPlant, MeasurementParams
-    from sim.params import PlantParams
+    from sim.robots.kinematic import KinematicPlant
+    from sim.robots.measurement import MeasuredPlant, MeasurementParams
+    from sim.robots.params import PlantParams
 
     dt, period, n = 0.02, 0.05, 470  # frames between control samples: interpolated
     kin = PlantParams(control_period=dt, integrator="fixed")
@@ -156,8 +156,8 @@ def test_a_frame_source_is_read_in_frame_order_and_a_missed_frame_is_lost(latenc
 
 def test_rendered_without_a_frame_source_is_refused():
     from ilc.errors import JetracerError
-    from sim.kinematic import KinematicPlant
-    from sim.measurement import MeasuredPlant, MeasurementParams
+    from sim.robots.kinematic import KinematicPlant
+    from sim.robots.measurement import MeasuredPlant, MeasurementParams
 
     with pytest.raises(JetracerError, match="needs its frame source"):
         MeasuredPlant(KinematicPlant(), MeasurementParams(True, kind="rendered"))
@@ -166,7 +166,7 @@ def test_rendered_without_a_frame_source_is_refused():
 def _frame_errors(run: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """Position (m) and heading (rad) error of the camera's log against the true pose at
     the frames of trial 1, and the number of control samples."""
-    from sim.rundir import load_trials
+    from sim.run.rundir import load_trials
 
     t = load_trials(run)
     cam, frame = t["extra_camera_pose"][0], t["extra_camera_frame"][0]
@@ -213,8 +213,8 @@ def test_rendered_frames_read_within_the_loggers_accuracy(rendered_run):
 
 def test_a_run_through_rendered_frames(rendered_run):
     # The run's metrics: the logged trial (what the law learns from, the camera's log on the
-    # grid) against the true pose; the status judged on the true pose (sim/measurement.py).
-    from sim.rundir import load_summary
+    # grid) against the true pose; the status judged on the true pose (sim/robots/measurement.py).
+    from sim.run.rundir import load_summary
 
     s = load_summary(rendered_run)
     assert s["config"]["measurement"]["kind"] == "rendered"

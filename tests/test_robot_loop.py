@@ -1,4 +1,4 @@
-"""The real-robot loop through files (sim/robot_loop.py, `jetracer-ilc learn` / `replay`)."""
+"""The real-robot loop through files (sim/lab/robot_loop.py, `jetracer-ilc learn` / `replay`)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.experiment import run_experiment
-from sim.robot_loop import (
+from sim.lab.robot_loop import (
     FeedforwardPart,
     learn_scenario,
     limited_schedule,
@@ -20,9 +18,11 @@ from sim.robot_loop import (
     with_schedule,
     write_log,
 )
-from sim.runner import execute, prepare
-from sim.schedule import load_schedule
-from sim.vehicle import VehicleParams
+from sim.robots.vehicle import VehicleParams
+from sim.run.experiment import run_experiment
+from sim.run.runner import execute, prepare
+from sim.run.schedule import load_schedule
+from sim.scenario import config
 
 N_TRIALS = 3
 
@@ -122,7 +122,7 @@ def test_schedule_for_the_robot_is_within_the_limits():
 def _kinematic_loop_start(tmp_path):
     """learn's first turn on ellipse_slow (in process, through the files), and a log of
     trial 1 in which the reference itself stands in for the car's path."""
-    from sim.references import build_reference
+    from sim.scenario.references import build_reference
 
     scenario = config.load("ellipse_slow")
     out = tmp_path / "s1.csv"

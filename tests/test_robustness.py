@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from sim.robustness import _pearson, _ranks, draw_cars, parse_spread
+from sim.sweeps.robustness import _pearson, _ranks, draw_cars, parse_spread
 
 TRIM = "plant.car.steering_trim"
 

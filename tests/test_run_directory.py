@@ -9,8 +9,8 @@ import tomllib
 import pytest
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.rundir import check_out_dir, prepare_out_dir
+from sim.run.rundir import check_out_dir, prepare_out_dir
+from sim.scenario import config
 
 FAST = ["--trials", "2", "--no-recording", "--no-figures", "--quiet"]
 

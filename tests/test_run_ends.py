@@ -8,9 +8,9 @@ from __future__ import annotations
 import dataclasses
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.rundir import load_summary, load_trials
-from sim.runner import execute, prepare
+from sim.run.rundir import load_summary, load_trials
+from sim.run.runner import execute, prepare
+from sim.scenario import config
 
 
 @dataclasses.dataclass(frozen=True)

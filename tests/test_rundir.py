@@ -1,4 +1,4 @@
-"""The run directory (sim/rundir.py, docs/run_directory.md): appended trials read back
+"""The run directory (sim/run/rundir.py, docs/run_directory.md): appended trials read back
 exactly, earlier trials never rewritten, and every state a kill can leave readable.
 
 The expected arrays are the ones the run held in memory, stacked along a new trial axis
@@ -15,7 +15,7 @@ import pytest
 from conftest import paper_ellipse_experiment
 
 from ilc.errors import JetracerError
-from sim.rundir import LOCK_FILE, RunWriter, TrialStore, load_summary, load_trials
+from sim.run.rundir import LOCK_FILE, RunWriter, TrialStore, load_summary, load_trials
 
 HEADER = {
     "protocol": "in_loop",

@@ -1,6 +1,6 @@
 """Built-in scenarios as files and `base` (issue 11 item 4): each built-in is one TOML file of
 scenarios/, a scenario file may start from a base, merged the way a sweep's [set] changes its
-base (sim/scenario_files.py, docs/scenarios.md)."""
+base (sim/scenario/scenario_files.py, docs/scenarios.md)."""
 
 import json
 import re
@@ -11,10 +11,10 @@ import pytest
 
 from ilc.errors import JetracerError
 from scenarios.cmd_run import _description
-from sim import config, scenario_files
+from sim.scenario import config, scenario_files
 
 ROOT = Path(__file__).resolve().parent.parent
-# The tables the built-ins had when they were a dict in sim/config.py (before this change).
+# The tables the built-ins had when they were a dict in sim/scenario/config.py (before this change).
 BEFORE = json.loads((ROOT / "tests" / "data" / "builtin_tables_481257e.json").read_text())
 # Issue 6's disturbances: each is ellipse_robot with one change.
 DISTURBANCES = ("ellipse_fast", "ellipse_wet", "ellipse_wet_moving", "ellipse_friction_random",
@@ -169,7 +169,7 @@ def test_builtin_files_say_what_they_are_and_derived_ones_name_their_base():
 def test_a_sweep_over_a_file_with_a_base(tmp_path):
     # sweep base -> scenario file -> built-in: the sweep's runs are the file's merged table
     # with the [set] and axis keys on top, as `jetracer-ilc run FILE --set ...` gives them.
-    from sim.sweep import load_sweep, plan
+    from sim.sweeps.sweep import load_sweep, plan
 
     _write(tmp_path / "scen" / "fixed.toml", 'base = "ellipse"\n[plant]\nintegrator = "fixed"\n')
     sweep = _write(

@@ -10,9 +10,9 @@ import pytest
 from conftest import run_cli, run_scenario
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.runner import prepare
-from sim.schedule import load_schedule, replay
+from sim.run.runner import prepare
+from sim.run.schedule import load_schedule, replay
+from sim.scenario import config
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def test_both_protocols_side_by_side(tmp_path):
     rep, loop = s["replay"]["trials"], s["trials"]
     assert rep[0]["rms_error"] == pytest.approx(loop[0]["rms_error"], rel=1e-12)
     # The replay's learner is the kinematic model at the robot's period with the car's
-    # limits (sim/build.py learner): its trial 1 (u_1, no gains yet) is that plant's run of
+    # limits (sim/run/build.py learner): its trial 1 (u_1, no gains yet) is that plant's run of
     # the scenario, to rounding. Its learned trials, deterministic fixed-step arcs, pinned
     # to 1e-8 (tests/test_laws.py NOISE): 0.34177 and 0.069706 m at trials 2 and 3.
     _, kin = run_scenario(

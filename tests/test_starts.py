@@ -7,10 +7,10 @@ import pytest
 from conftest import run_scenario
 
 from ilc.errors import JetracerError
-from sim import config
-from sim.feasibility import check_reference
-from sim.references import ellipse, time_grid, with_run_up
-from sim.vehicle import G, VehicleParams
+from sim.robots.vehicle import G, VehicleParams
+from sim.scenario import config
+from sim.scenario.feasibility import check_reference
+from sim.scenario.references import ellipse, time_grid, with_run_up
 
 T = 2 * np.pi  # s, the paper's ellipse period
 
@@ -88,9 +88,9 @@ def test_rolling_start_sets_the_car_in_motion():
     # A rolling reset on the ellipse's start: every wheel spins at its hub's speed over r
     # (no slip), so the rear wheels at v -+ omega D/2 with v = 1 m/s, omega = 2 rad/s,
     # D = 0.16 m (the hub track): 0.84 / 0.033 and 1.16 / 0.033 rad/s (hand computation).
-    from sim.mujoco_plant import MujocoPlant
-    from sim.params import PlantParams
-    from sim.plant import StartMotion
+    from sim.robots.jetracer.plant import MujocoPlant
+    from sim.robots.params import PlantParams
+    from sim.robots.plant import StartMotion
 
     plant = MujocoPlant(VehicleParams(), PlantParams(kind="mujoco", control_period=0.06))
     res = plant.reset(np.zeros(3), 1, StartMotion(v=1.0, omega=2.0, delta=np.arctan(0.3)))

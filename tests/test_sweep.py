@@ -29,9 +29,9 @@ import pyarrow.csv as pacsv  # noqa: E402
 import pyarrow.parquet as pq  # noqa: E402
 
 from ilc.errors import JetracerError  # noqa: E402
-from sim import sweep as sw  # noqa: E402
-from sim.sweep_exec import LocalPool, make_backend, run_one, run_sweep  # noqa: E402
-from sim.sweep_table import identity  # noqa: E402
+from sim.sweeps import sweep as sw  # noqa: E402
+from sim.sweeps.sweep_exec import LocalPool, make_backend, run_one, run_sweep  # noqa: E402
+from sim.sweeps.sweep_table import identity  # noqa: E402
 
 SMALL = """
 name = "small"
@@ -277,7 +277,7 @@ def test_dask_and_local_pool_give_identical_tables(small_sweeps):
     rms = [m["rms_error"] for m in summary["trials"]]
     assert rows[0]["floor"] == pytest.approx(np.mean(rms), rel=1e-12)
     assert math.isnan(rows[0]["sideslip_peak"])  # the kinematic plant reports no slip
-    # wall_time is prepare + execute on the worker (sim/sweep_table.py); no bound on its
+    # wall_time is prepare + execute on the worker (sim/sweeps/sweep_table.py); no bound on its
     # size (no timing in tests), but nested intervals of one monotonic clock: each row's
     # wall_time holds its run's own wall_time (summary.json), which holds its trials'.
     for r in rows:
@@ -403,7 +403,7 @@ def raising_task(spec, run_dir, recording, figures):
 
 def test_a_task_that_raises_is_a_failed_row_and_the_sweep_goes_on(tmp_path):
     # Run 2 is a reference the limited kinematic plant cannot drive (12 m/s > 2.5 m/s):
-    # config.load accepts it, sim.runner.prepare raises JetracerError inside the task.
+    # config.load accepts it, sim.run.runner.prepare raises JetracerError inside the task.
     s = sw.parse_sweep(
         {
             "base": "ellipse",

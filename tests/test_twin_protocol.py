@@ -5,7 +5,7 @@ twin, play the learned schedule on the robot, then go on with the file loop.
 The robot is a stand-in: the MuJoCo car with a 0.02 rad steering trim, motor_kv -13 % and
 chassis +35 % (issue 24's car; tests/test_fit_car.py's TRUTH), which the fit does not know.
 Its trial is logged through the camera of [measurement] keys (2 mm / 0.01 rad, 5 % of the
-frames lost, theta wrapped: sim.fit_car.camera_log); the file-loop turns after the twin's
+frames lost, theta wrapped: sim.lab.fit_car.camera_log); the file-loop turns after the twin's
 schedule learn from exact logs (the camera's turns are tests of their own). Checked against
 issue 24's targets: the twin from one trial of ellipse_robot's first schedule predicts a
 held-out trial (the file loop's second schedule) within 3 cm RMS; the schedule learned
@@ -18,12 +18,18 @@ from __future__ import annotations
 import pytest
 from test_fit_car import CAMERA, TRUTH
 
-from sim import config
-from sim.fit_car import camera_log, fit_car, load_trial
-from sim.robot_loop import learn_scenario, played_input, replay_overrides, with_schedule, write_log
-from sim.runner import prepare, run_prepared
-from sim.schedule import Schedule, load_schedule, write_schedule
-from sim.vehicle import steering_from_omega
+from sim.lab.fit_car import camera_log, fit_car, load_trial
+from sim.lab.robot_loop import (
+    learn_scenario,
+    played_input,
+    replay_overrides,
+    with_schedule,
+    write_log,
+)
+from sim.robots.vehicle import steering_from_omega
+from sim.run.runner import prepare, run_prepared
+from sim.run.schedule import Schedule, load_schedule, write_schedule
+from sim.scenario import config
 
 
 @pytest.mark.slow

@@ -1,5 +1,6 @@
-"""The tyre-force option of the MuJoCo plant (sim/tyre.py) and its validation against the
-linear single-track model (sim/validate.py, docs/tyre_model.md)."""
+"""The tyre-force option of the MuJoCo plant (sim/robots/jetracer/tyre.py) and its validation
+against the
+linear single-track model (sim/validation/validate.py, docs/tyre_model.md)."""
 
 from __future__ import annotations
 
@@ -14,23 +15,23 @@ import pytest
 from conftest import drive, mujoco_plant, wavy_inputs
 
 from ilc.errors import JetracerError
-from sim import validate
-from sim.mujoco_plant import (
+from sim.robots.jetracer.plant import (
     DEFAULT_MODEL_PATH,
     MUJOCO_CHANNELS,
     FrictionPatch,
     MujocoPlant,
     Payload,
 )
-from sim.tyre import (
+from sim.robots.jetracer.tyre import (
     TyreParams,
     dugoff,
     dugoff_jacobian,
     single_track_steady_state,
     understeer_gradient,
 )
-from sim.validate import SingleTrack, TyreGrid, ValidationGrid, run_tyre_circle
-from sim.vehicle import G, VehicleParams
+from sim.robots.vehicle import G, VehicleParams
+from sim.validation import validate
+from sim.validation.validate import SingleTrack, TyreGrid, ValidationGrid, run_tyre_circle
 
 VEH = VehicleParams()
 DUGOFF = TyreParams(model="dugoff")
@@ -193,8 +194,8 @@ def test_model_without_wheels_is_a_user_error(tmp_path):
 
 def test_config_section_builds_the_tyre_plant():
     # [tyre] of a scenario is the plant's TyreParams (one class: one set of defaults).
-    from sim.build import true_plant
-    from sim.config import parse
+    from sim.run.build import true_plant
+    from sim.scenario.config import parse
 
     s = parse({"plant": {"kind": "mujoco"},
                "tyre": {"model": "dugoff", "cornering_stiffness_front": 10.0}})  # fmt: skip
@@ -264,11 +265,12 @@ def test_patch_friction_reaches_the_tyre_model():
 def hand_single_track(st: SingleTrack, v: float, delta: float) -> tuple[float, float]:
     """Yaw rate (rad/s) and CoG sideslip (rad) of the linear single-track model at CoG speed
     v and axle steer delta, solved here as the 2 x 2 linear system of its balances
-    (Rajamani 2012 sec. 3.2, plus the drive's yaw moment -c_d r of sim/validate.SingleTrack):
+    (Rajamani 2012 sec. 3.2, plus the drive's yaw moment -c_d r of
+    sim/validation/validate.SingleTrack):
         Fyf + Fyr = m v r,  l_f Fyf - l_r Fyr = c_d r,
         Fyf = C_f (delta - beta - l_f r / v),  Fyr = C_r (-beta + l_r r / v),
     with c_d = sum over the axles of k t^2 / (2 (r_w^2 + k v / C_kappa)). Only the
-    parameters come from the model; the algebra is not sim.tyre's closed form."""
+    parameters come from the model; the algebra is not sim.robots.jetracer.tyre's closed form."""
     c_d = sum(
         k * st.track**2 / (2.0 * (st.wheel_radius**2 + k * v / st.c_kappa))
         for k in (st.k_rear, st.k_front)

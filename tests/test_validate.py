@@ -1,4 +1,5 @@
-"""The MuJoCo JetRacer against the kinematic bicycle (sim/validate.py, issue #4 targets)."""
+"""The MuJoCo JetRacer against the kinematic bicycle (sim/validation/validate.py, issue #4
+targets)."""
 
 from __future__ import annotations
 
@@ -13,17 +14,17 @@ import numpy as np
 import pytest
 from conftest import mujoco_plant
 
-from sim import validate
-from sim.mujoco_plant import MujocoPlant
-from sim.params import PlantParams
-from sim.validate import (
+from sim.robots.jetracer.plant import MujocoPlant
+from sim.robots.params import PlantParams
+from sim.robots.vehicle import VehicleParams
+from sim.validation import validate
+from sim.validation.validate import (
     ValidationGrid,
     check_targets,
     fit_circle,
     run_circle,
     run_speed_step,
 )
-from sim.vehicle import VehicleParams
 
 VEH = VehicleParams()
 GRID = ValidationGrid()

@@ -1,4 +1,5 @@
-"""Bicycle steering (eq. 24-25), Ackermann (eq. 21) and the input limits of sim/vehicle.py."""
+"""Bicycle steering (eq. 24-25), Ackermann (eq. 21) and the input limits of
+sim/robots/vehicle.py."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from ilc.errors import JetracerError
-from sim.vehicle import (
+from sim.robots.vehicle import (
     VehicleParams,
     ackermann_angles,
     apply_limits,

@@ -13,9 +13,9 @@ import urllib.request
 import pytest
 from conftest import paper_ellipse_experiment
 
-from sim.plant import World
 from sim.recording import Recorder
 from sim.recording.viewer import free_port
+from sim.robots.plant import World
 
 
 def test_bad_run_dir_one_line_exit_2(cli, tmp_path):

@@ -31,10 +31,10 @@ from matplotlib.ticker import MaxNLocator
 
 from ilc.trial import TrialData
 from sim.colors import REFERENCE_RGB, grade, trial_rgb
-from sim.vehicle import VehicleParams, steering_from_omega
+from sim.robots.vehicle import VehicleParams, steering_from_omega
 
-if TYPE_CHECKING:  # figures draw samples; they compute nothing of sim.references
-    from sim.references import ReferenceSamples
+if TYPE_CHECKING:  # figures draw samples; they compute nothing of sim.scenario.references
+    from sim.scenario.references import ReferenceSamples
 
 DPI = 150
 SURFACE_MAX_COLUMNS = 200  # time samples per surface row (picked evenly): keeps files small
@@ -267,7 +267,7 @@ def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure
     return fig
 
 
-#: the run's figures, in the order render_figures writes them (sim.figure_workers shares
+#: the run's figures, in the order render_figures writes them (sim.run.figure_workers shares
 #: them among its processes by these names).
 FIGURE_NAMES = (
     "fig04_08_trajectories.png",
@@ -279,7 +279,7 @@ FIGURE_NAMES = (
 
 
 def warm_up() -> None:
-    """Draw a throw-away 3D figure: fonts and mplot3d loaded (sim/figure_workers.py does
+    """Draw a throw-away 3D figure: fonts and mplot3d loaded (sim/run/figure_workers.py does
     this while the trials run)."""
     fig = Figure(figsize=(1.0, 1.0), layout="constrained")
     fig.add_subplot(projection="3d").set_title("warm-up")
@@ -298,7 +298,7 @@ def render_figures(
     """Write the paper's figures for a run into out_dir (created, unless there is no
     trial to draw: then nothing is written), and with `vehicle`
     (the car's limits) the inputs figure; returns the PNG paths. only: the names (of
-    FIGURE_NAMES) to draw, default all (sim.figure_workers draws shares of them).
+    FIGURE_NAMES) to draw, default all (sim.run.figure_workers draws shares of them).
 
     The switching figure is left out when the final trial has no sector record and the
     law has more than one sector.
@@ -327,7 +327,7 @@ def render_figures(
 
 
 def comparison_figure(rows: Sequence[dict]) -> Figure:
-    """Error per trial of several runs (rows of sim.compare.row): rms_error and RMS position
+    """Error per trial of several runs (rows of sim.run.compare.row): rms_error and RMS position
     error on log scales, one line per run."""
     fig = Figure(figsize=(10.0, 4.4), layout="constrained")
     axes = fig.subplots(1, 2)

@@ -18,7 +18,7 @@ from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 if TYPE_CHECKING:  # the figure draws the table's cells; it computes nothing of the sweep
-    from sim.sweep_table import HeatmapCells
+    from sim.sweeps.sweep_table import HeatmapCells
 
 
 def _label(v: Any) -> str:

@@ -1,5 +1,5 @@
 """Figure of `jetracer-ilc validate-model` (matplotlib, Agg backend; no other module of
-sim/validate.py draws)."""
+sim/validation/validate.py draws)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-if TYPE_CHECKING:  # the figure draws results; it computes nothing of sim.validate
-    from sim.validate import CircleResult, TyreGrid, ValidationResult
+if TYPE_CHECKING:  # the figure draws results; it computes nothing of sim.validation.validate
+    from sim.validation.validate import CircleResult, TyreGrid, ValidationResult
 
 _MARKERS = ("o", "s", "^", "D", "v", "P")
 

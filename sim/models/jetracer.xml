@@ -2,12 +2,12 @@
   Waveshare JetRacer: four-wheel car, front Ackermann steering, one DC motor per rear wheel.
 
   Units: SI (m, kg, s, rad, N, N m). Sources: "paper" = Zaborniak et al. 2025 (docs/theory.md);
-  "vehicle.py" = sim/vehicle.py VehicleParams; "REF" = docs/theory.md §9 (MuJoCo facts);
+  "vehicle.py" = sim/robots/vehicle.py VehicleParams; "REF" = docs/theory.md §9 (MuJoCo facts);
   "est." = our estimate for the JetRacer (no datasheet at hand), to be replaced by measurement.
 
   Frames: the chassis body origin lies at mid-wheelbase on the centre line, at wheel-centre
   height; x forward, y left, z up. The kinematic reference point is the site "rear_axle".
-  sim/mujoco_plant.py reads wheelbase, track and wheel radius from this file (site, body and
+  sim/robots/jetracer/plant.py reads wheelbase, track and wheel radius from this file (site, body and
   geom positions) and refuses a VehicleParams that disagrees.
 
   Derived numbers (checked in tests/test_mujoco_plant.py):

@@ -8,10 +8,10 @@ The package, one concept per module:
     car.py        the car drawn in the 3D view (box car or the MJCF's geoms) and its motion
     arrow.py      Arrow columns built directly, sent through rerun's native calls (the one
                   module on rerun's private API; it says why)
-The channels and their groups come from sim/channels.py; what the world looks like from
-the plant (`Plant.world()`, sim/plant.World).
+The channels and their groups come from sim/robots/channels.py; what the world looks like from
+the plant (`Plant.world()`, sim/robots/plant.World).
 
-A `Recorder` is attached to `sim.experiment.run_experiment` through its `on_trial` callback:
+A `Recorder` is attached to `sim.run.experiment.run_experiment` through its `on_trial` callback:
 each finished trial is sent with one `send_columns` call per entity and flushed, so a run
 killed mid-way leaves every finished trial readable. The file carries a default blueprint
 (the views below) and the run's properties; log time is disabled and the recording id is the
@@ -25,7 +25,7 @@ trials never overwrite each other and views filter with a trailing `/**`):
 - /reference/path, /reference/start        static LineStrips2D / Points2D, x-y (m)
 - /trials/path/trial_NNN                   static LineStrips2D, the trial's x-y path (m)
 - /signals/trial_NNN                       every registered signal on `time`, one channel
-                                           each, the groups of sim/channels.py side by side
+                                           each, the groups of sim/robots/channels.py side by side
                                            in registry order (those present):
                                            error e_x (m), e_y (m), e_theta (rad);
                                            input v (m/s), omega (rad/s), v_applied,
@@ -70,7 +70,7 @@ trials never overwrite each other and views filter with a trailing `/**`):
                                            wheel's shapes (static, wheel frame)
 
 Channels that a plant does not report are not logged; groups and channel names are those of
-sim/channels.py. Signal rows are one per sample.
+sim/robots/channels.py. Signal rows are one per sample.
 /reference and /trials carry a static Transform3D mirroring y, because 2D views draw y
 down: the x-y view then shows y up; the logged values are the plain x, y (m).
 With `connect`, the same stream also goes live to a viewer (gRPC); the file is written

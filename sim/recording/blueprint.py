@@ -1,7 +1,7 @@
 """The default blueprint: the layout a recording opens with in the viewer.
 
 One function, `blueprint(layout, xy_bounds)`, from the channel names a run logs per signal
-group (sim/channels.layout) and the x-y extent of the reference.
+group (sim/robots/channels.layout) and the x-y extent of the reference.
 
 A trial's registered signals are one entity, /signals/trial_NNN, with the channels of every
 group side by side (`signal_names`); each time-series view shows some of them (a
@@ -15,7 +15,7 @@ from __future__ import annotations
 import rerun as rr
 import rerun.blueprint as rrb
 
-from sim.channels import SIGNALS, WHEELS
+from sim.robots.channels import SIGNALS, WHEELS
 
 SIGNALS_ROOT = "/signals"  # /signals/trial_NNN: every registered group's channels
 OTHER_ROOT = "/signals/other"  # /signals/other/trial_NNN: what no group registers
@@ -52,7 +52,7 @@ CHANNEL_VIEWS: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
 
 def signal_names(layout: dict[str, list[str]]) -> list[str]:
     """The channels of /signals/trial_NNN, in order: every group's but "other", group
-    after group as `layout` (and sim.channels.group_columns) orders them."""
+    after group as `layout` (and sim.robots.channels.group_columns) orders them."""
     return [n for group, names in layout.items() if group != "other" for n in names]
 
 

@@ -19,10 +19,10 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
-from sim.channels import WHEELS
-from sim.plant import World
 from sim.robots import ROBOTS
-from sim.vehicle import ackermann_angles
+from sim.robots.channels import WHEELS
+from sim.robots.plant import World
+from sim.robots.vehicle import ackermann_angles
 
 
 @dataclass(frozen=True)

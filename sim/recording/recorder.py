@@ -17,9 +17,7 @@ import rerun.blueprint as rrb
 
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
-from sim.channels import group_columns, layout
 from sim.colors import REFERENCE_RGB, grade, to_rgb8, trial_grade, trial_rgb8
-from sim.plant import World
 from sim.recording.arrow import (
     BAR_ABSCISSA,
     BAR_COLOR_ARROW,
@@ -51,9 +49,11 @@ from sim.recording.blueprint import (
 )
 from sim.recording.car import CarGeometry, car_geometry, shape_batches, wheels_motion
 from sim.recording.surface import SurfaceLayout
+from sim.robots.channels import group_columns, layout
+from sim.robots.plant import World
 
 if TYPE_CHECKING:  # the writer process (sim/recording/writer.py) need not import scipy
-    from sim.references import ReferenceSamples
+    from sim.scenario.references import ReferenceSamples
 
 APP_ID = "jetracer-ilc"
 SURFACE_MAX_COLUMNS = 300  # time columns of the error surface (samples are picked evenly)

@@ -23,7 +23,7 @@ from urllib.parse import quote
 
 from ilc.errors import JetracerError
 
-RECORDING = "recording.rrd"  # the file a run directory holds (sim/runner.py)
+RECORDING = "recording.rrd"  # the file a run directory holds (sim/run/runner.py)
 WEB_PORT = 9090  # rerun's default port of the web viewer's HTTP server
 STOP_GRACE = 3.0  # s the viewer has to exit on SIGTERM before it is killed
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h

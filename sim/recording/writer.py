@@ -83,10 +83,10 @@ def _widen(fd: int) -> None:
 
 
 def wanted(scenario: Any, connect: str | None = None) -> bool:
-    """Whether a run of `scenario` (sim.config.Scenario) has its recording written by a
+    """Whether a run of `scenario` (sim.scenario.config.Scenario) has its recording written by a
     writer process: unless recording.process is false or the run streams live (`connect`:
     the viewer's address is checked when the recording starts, in the run's process).
-    sim.build.recorder and the callers of `prestart` ask this; it imports nothing, so a
+    sim.run.build.recorder and the callers of `prestart` ask this; it imports nothing, so a
     caller can ask before the design."""
     return connect is None and bool(scenario.recording.process)
 

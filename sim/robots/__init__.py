@@ -14,13 +14,13 @@ Kinds today (the user-visible names of the scenario files, unchanged):
                with plant.limits = true, the kinematic bicycle (the car's steering and speed
                limits, ilc.limits); RK45 or the held input. One kind, two robots of the
                paper's class: the bicycle is the unicycle behind the car's input-limit map.
-    mujoco     the MuJoCo JetRacer (sim/mujoco_plant.py, sim/models/jetracer.xml): full
+    mujoco     the MuJoCo JetRacer (sim/robots/jetracer/plant.py, sim/models/jetracer.xml): full
                dynamics, always within the car's limits.
 
 A new robot is one folder (its model file, plant module and parameters; e.g.
 sim/robots/<name>/) plus one `register(Robot(...))` entry below. The entry holds data and
 names its factory as "module:function" (imported when a plant is made: reading a scenario
-loads no MuJoCo, and sim.params, which reads this registry, stays below the plants).
+loads no MuJoCo, and sim.robots.params, which reads this registry, stays below the plants).
 
 No MuJoCo and no plant module is imported here.
 """
@@ -35,12 +35,12 @@ from typing import TYPE_CHECKING, Any
 from ilc.errors import JetracerError
 
 if TYPE_CHECKING:
-    from sim.plant import Plant
+    from sim.robots.plant import Plant
 
 # export's CSV of a bicycle-steered robot: time, speed, bicycle angle, the Ackermann wheel
-# angles (eq. 21) and the rear wheel speed v / r (sim/schedule.py writes it)
+# angles (eq. 21) and the rear wheel speed v / r (sim/run/schedule.py writes it)
 BICYCLE_COLUMNS = ("t", "v", "delta", "delta_left", "delta_right", "wheel_speed")
-# the limits checks of a reference (sim/feasibility.py) a robot can enforce
+# the limits checks of a reference (sim/scenario/feasibility.py) a robot can enforce
 LIMIT_CHECKS = ("steering", "speed", "lateral_accel", "run_up_accel")
 # the [plant] keys every kind takes; the others belong to the kinds that declare them
 COMMON_KEYS = (
@@ -56,8 +56,9 @@ class Robot:
     kind: plant.kind, the scenario's name for it (also the run id's and summary.json's).
     summary: one line for `--help` and the docs.
     factory: "module:function", function(scenario, params) -> Plant: the plant of a
-        resolved scenario (sim.config.Scenario) with its [plant] made ready by sim.build
-        (params: sim.params.PlantParams, model path resolved, friction draws made).
+        resolved scenario (sim.scenario.config.Scenario) with its [plant] made ready by
+        sim.run.build
+        (params: sim.robots.params.PlantParams, model path resolved, friction draws made).
     control_period: s, plant.control_period when not given.
     keys: the [plant] keys that apply to this kind besides COMMON_KEYS; a key of another
         kind set in a scenario is refused.
@@ -65,16 +66,16 @@ class Robot:
     limits: "optional" (plant.limits, default false) or "always" (plant.limits = false is
         refused, with `limits_why`).
     enforced: the reference checks (LIMIT_CHECKS) the plant enforces with its limits on;
-        the others are information (sim/feasibility.py).
+        the others are information (sim/scenario/feasibility.py).
     integrators: plant.integrator values it runs; the first is the default, and a kind with
         one integrator takes it whatever the key says.
-    channels: the extras keys its plant reports per step (registered in sim/channels.py).
+    channels: the extras keys its plant reports per step (registered in sim/robots/channels.py).
     world: how the recording draws it (sim/recording/car.py): "box" (a box car of wheelbase
         x track) or "mjcf" (the geoms of its model file, World.model_path).
     export: the CSV columns `export` writes for a run on it.
     input_map: the map from the learner's input (v, omega) to what the robot executes of
         it, whole trials at once: (u (S, 2), vehicle) -> u (S, 2) within its limits (the
-        bicycle: ilc.limits.project with sim.vehicle.VehicleParams' limits; the plants
+        bicycle: ilc.limits.project with sim.robots.vehicle.VehicleParams' limits; the plants
         apply the same map per sample, ilc.limits.clip). The robot's own commands follow
         from it (the car: bicycle angle eq. 25, Ackermann eq. 21, wheel speed v / r).
     dynamics: whether it is a full-dynamics (MuJoCo) plant: a replay protocol's target
@@ -82,14 +83,14 @@ class Robot:
     learner_limits: whether that offline learner is the kinematic bicycle with the car's
         limits (plant.limits = true) or, False, the unicycle (a robot without steering).
     fitted: whether it is the car `fit-car` and `robustness` work on (its plant.car keys,
-        sim.params.CarParams).
+        sim.robots.params.CarParams).
     design_model: what design.model = "auto" means on it ("kinematic" | "lag").
     design_lags: the lag box design.model = "lag" takes on it where [design] leaves a key
         out ({key: (lo, hi)} of tau_v, delay_v, tau_delta, yaw_gain); empty: the MuJoCo
-        car's (sim.config.MUJOCO_LAG).
+        car's (sim.scenario.config.MUJOCO_LAG).
     validation: "module:function" of its `validate-model` check against the kinematic
         model, function(model path or None) -> (report lines, JSON-ready dict, all targets
-        met); empty: the car's (sim/validate.py, validate-model's own options).
+        met); empty: the car's (sim/validation/validate.py, validate-model's own options).
     in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
         protocols learn on the kinematic learner with dlrp).
     """
@@ -189,7 +190,7 @@ register(
     Robot(
         kind="kinematic",
         summary="the paper's kinematic model (eq. 23): unicycle, or bicycle with plant.limits",
-        factory="sim.kinematic:make",
+        factory="sim.robots.kinematic:make",
         # s, the paper's simulation grid
         control_period=0.02,
         limits="optional",
@@ -207,7 +208,7 @@ register(
     Robot(
         kind="mujoco",
         summary="the MuJoCo JetRacer (sim/models/jetracer.xml): full dynamics, Ackermann",
-        factory="sim.mujoco_plant:make",
+        factory="sim.robots.jetracer.plant:make",
         # s, the robot's control loop (the paper's Sec. 6), which the MuJoCo car reproduces
         control_period=0.06,
         keys=("friction_per_trial", "friction_random", "model", "patches", "car"),
@@ -216,7 +217,7 @@ register(
         limits_why="the car steers at most steering_limit_deg",
         enforced=("steering", "speed", "lateral_accel", "run_up_accel"),
         integrators=("fixed",),
-        # the extras every step reports (units, shapes and meaning: sim/channels.py)
+        # the extras every step reports (units, shapes and meaning: sim/robots/channels.py)
         channels=(
             "delta",
             "delta_cmd_left",
@@ -269,7 +270,7 @@ register(
         # limit scales the command and keeps the path (sim/robots/diffdrive/plant.py)
         enforced=(),
         integrators=("fixed",),
-        # the extras every step reports (units, shapes and meaning: sim/channels.py)
+        # the extras every step reports (units, shapes and meaning: sim/robots/channels.py)
         channels=(
             "drive_command",
             "drive_speed",
@@ -294,6 +295,6 @@ register(
             ("yaw_gain", (0.97, 1.0)),
         ),
         in_loop_law="dlrp",
-        validation="sim.validate_diffdrive:report",
+        validation="sim.validation.diffdrive:report",
     )
 )

@@ -1,5 +1,5 @@
 """What a scenario may set on the differential-drive robot: the subset of the car's
-PlantParams (sim/params.py) that applies to it. No mujoco import here (the CLI reads
+PlantParams (sim/robots/params.py) that applies to it. No mujoco import here (the CLI reads
 scenarios without loading MuJoCo)."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The MuJoCo differential-drive robot (diffdrive.xml) behind the Plant interface of
-sim/plant.py.
+sim/robots/plant.py.
 
 The learner's input u = [v, omega] is the unicycle's (eq. 23) and maps to the two wheel
 speeds w_left, w_right = (v -+ omega b / 2) / r (track b, wheel radius r, both read from the
@@ -11,9 +11,9 @@ steering: the robot turns in place (v = 0) and drives the paper's Lissajous (Sec
 
 One control period = an integer number of physics steps with the commands held (zero-order
 hold, as the robot's 60 ms loop), the sensor stage on only in the last of them (nothing
-reads the sensors in between: the same bits at less physics, as sim/mujoco_plant.py). The
+reads the sensors in between: the same bits at less physics, as sim/robots/jetracer/plant.py). The
 pose is the axle midpoint (site "rear_axle") at the end of the period; the channels
-(DIFFDRIVE_CHANNELS, registered in sim/channels.py) are derived from the stored sensor rows
+(DIFFDRIVE_CHANNELS, registered in sim/robots/channels.py) are derived from the stored sensor rows
 by one function, `_channels`, for a step and for a whole played trial alike.
 """
 
@@ -28,19 +28,19 @@ import numpy as np
 
 from ilc.errors import JetracerError
 from ilc.update import OpenLoop, TrialController
-from sim.channels import extras_template
-from sim.mujoco_plant import capture_mujoco_warnings, mjcf_error
-from sim.plant import PlayedTrial, StartMotion, StepResult, World, conforms
 from sim.robots import robot
+from sim.robots.channels import extras_template
 from sim.robots.diffdrive.limits import wheel_commands
 from sim.robots.diffdrive.params import DiffDriveParams
+from sim.robots.jetracer.plant import capture_mujoco_warnings, mjcf_error
+from sim.robots.plant import PlayedTrial, StartMotion, StepResult, World, conforms
 
 if TYPE_CHECKING:
-    from sim.config import Scenario
-    from sim.params import PlantParams
+    from sim.robots.params import PlantParams
+    from sim.scenario.config import Scenario
 
 ROBOT = robot("diffdrive")  # its entry in the registry (sim/robots)
-# the extras every step reports (units, shapes and meaning: sim/channels.py)
+# the extras every step reports (units, shapes and meaning: sim/robots/channels.py)
 DIFFDRIVE_CHANNELS = ROBOT.channels
 
 SETTLE_TIME = 0.6  # s, zero-input settle on the tyres and caster at construction
@@ -56,7 +56,7 @@ _SIDES = ("left", "right")
 
 def load_model(path: Path) -> mujoco.MjModel:
     """Compile the MJCF at `path` (a missing or malformed file is a JetracerError), with
-    MuJoCo's warnings counted by sim.mujoco_plant.MUJOCO_WARNINGS instead of printed."""
+    MuJoCo's warnings counted by sim.robots.jetracer.plant.MUJOCO_WARNINGS instead of printed."""
     capture_mujoco_warnings()
     path = Path(path)
     if not path.is_file():
@@ -73,7 +73,7 @@ def load_model(path: Path) -> mujoco.MjModel:
 def make(scenario: Scenario, params: PlantParams) -> DiffDrivePlant:
     """The registry's factory (sim.robots.Robot.factory): the robot of a scenario, from the
     [plant] keys that apply to it (friction_random is drawn into friction_per_trial by
-    sim.build; no model: the packaged diffdrive.xml)."""
+    sim.run.build; no model: the packaged diffdrive.xml)."""
     del scenario  # the [vehicle] is the car's; the robot's geometry is its model file's
     return DiffDrivePlant(
         DiffDriveParams(
@@ -93,7 +93,7 @@ class DiffDrivePlant:
 
     name = ROBOT.kind
     channels = DIFFDRIVE_CHANNELS
-    plays_trials = True  # sim.plant.TrialPlayer
+    plays_trials = True  # sim.robots.plant.TrialPlayer
 
     def __init__(self, params: DiffDriveParams | None = None) -> None:
         params = DiffDriveParams() if params is None else params
@@ -323,7 +323,7 @@ class DiffDrivePlant:
         trial: int,
         motion: StartMotion | None = None,
     ) -> PlayedTrial:
-        """One trial on the grid `time` (sim.plant.TrialPlayer): the bits of reset + step,
+        """One trial on the grid `time` (sim.robots.plant.TrialPlayer): the bits of reset + step,
         without a StepResult or channel dict per period (the sensor rows are stored and the
         channels derived once); an open-loop controller's inputs are taken before the trial."""
         time = np.asarray(time, float)
