@@ -286,7 +286,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             default=None,
             metavar="LO,HI",
             dest=key.replace("-", "_"),
-            help=f"lag box {key} {unit} (default: the MuJoCo car's, sim.scenario.config.MUJOCO_LAG)",
+            help=f"lag box {key} {unit} (default: the MuJoCo car's, "
+            "sim.scenario.config.MUJOCO_LAG)",
         )
     p.add_argument("--solver", default=None, help="cvxpy solver (default CLARABEL, then SCS)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -16,8 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Drive the MuJoCo JetRacer in steady-state circles over a grid of speed, "
         "steering angle and floor friction, and one straight-line speed step; compare the "
         "turning radius, yaw rate and sideslip with the kinematic bicycle (eq. 23-24). "
-        "With --tyre also the Dugoff tyre-force car (sim/robots/jetracer/tyre.py) in steady circles against "
-        "the linear single-track model (yaw rate, sideslip, saturation). "
+        "With --tyre also the Dugoff tyre-force car (sim/robots/jetracer/tyre.py) in steady "
+        "circles against the linear single-track model (yaw rate, sideslip, saturation). "
         "Exit code 1 when a target is missed.",
     )
     p.add_argument(

@@ -5,9 +5,11 @@ imports under `if TYPE_CHECKING:` are for annotations only and left out.
 - ilc/ is the theory: it imports nothing from sim/ or scenarios/, nor mujoco, rerun or
   matplotlib.
 - sim/ never imports scenarios/ (the command line sits on top).
+- inside sim/, each subpackage imports only those above it (ALLOWED, docs/architecture.md's
+  table), and no folder holds more than MAX_MODULES modules.
 - the plants, their parameters and the trial loop never import the scenario schema
-  (sim/scenario/config.py) or the run (sim/run/build.py, sim/run/runner.py): a scenario is turned
-  into plants and laws in one place, sim/run/build.py.
+  (sim/scenario/config.py) or the run (sim/run/build.py, sim/run/runner.py): a scenario is
+  turned into plants and laws in one place, sim/run/build.py.
 - figures draw data: sim/figures/ imports no computing module of sim/ at run time (the
   vehicle geometry, sim/robots/vehicle.py, it may: the inputs figure draws delta from omega).
 - the subcommands scenarios/cmd_*.py do not import the dispatcher scenarios/cli.py.
@@ -111,11 +113,59 @@ def test_sim_does_not_import_the_command_line():
     assert _offenders("sim", ("scenarios",)) == []
 
 
+# subpackage of sim/ -> the parts of sim/ it may import (docs/architecture.md, "Layers")
+ALLOWED = {
+    "sim.robots": ("sim.robots",),
+    "sim.scenario": ("sim.robots", "sim.scenario"),
+    "sim.recording": ("sim.robots", "sim.recording", "sim.colors"),
+    "sim.run": ("sim.robots", "sim.scenario", "sim.run", "sim.recording", "sim.figures"),
+    "sim.lab": ("sim.robots", "sim.scenario", "sim.run", "sim.lab"),
+    "sim.sweeps": ("sim.robots", "sim.scenario", "sim.run", "sim.lab", "sim.sweeps", "sim.figures"),
+    "sim.validation": ("sim.robots", "sim.run", "sim.validation"),
+}
+MAX_MODULES = 12  # per folder of sim/: a reader takes in a folder at a glance
+
+
+def test_each_subpackage_of_sim_imports_only_those_above_it():
+    bad = []
+    for pkg, allowed in ALLOWED.items():
+        for name, mods in IMPORTS.items():
+            if name != pkg and not name.startswith(pkg + "."):
+                continue
+            for m in mods:
+                p = _project(m)
+                if p is None or not p.startswith("sim.") and p != "sim":
+                    continue
+                if p != "sim" and not any(p == a or p.startswith(a + ".") for a in allowed):
+                    bad.append(f"{name} imports {p}")
+    assert bad == []
+    # every module of sim/ lies in a subpackage of the table, or is one of the top's own
+    top = {"sim", "sim.api", "sim.colors"}
+    loose = [
+        n
+        for n in MODULES
+        if n.startswith("sim")
+        and n not in top
+        and not n.startswith(("sim.figures", *(p for p in ALLOWED)))
+    ]
+    assert loose == []
+
+
+def test_no_folder_of_sim_holds_more_than_a_dozen_modules():
+    folders: dict[Path, int] = {}
+    for path in (ROOT / "sim").rglob("*.py"):
+        folders[path.parent] = folders.get(path.parent, 0) + (path.name != "__init__.py")
+    crowded = {str(f.relative_to(ROOT)): n for f, n in folders.items() if n > MAX_MODULES}
+    assert crowded == {}
+
+
 def test_plants_and_trial_loop_do_not_import_the_scenario_or_the_run():
     lower = (
-        "sim.robots", "sim.robots.params", "sim.robots.vehicle", "sim.robots.plant", "sim.robots.channels", "sim.robots.kinematic",
-        "sim.robots.jetracer.plant", "sim.robots.jetracer.tyre", "sim.robots.measurement", "sim.run.experiment", "sim.validation.check",
-        "sim.scenario.references", "sim.scenario.feasibility", "sim.run.metrics", "sim.run.schedule",
+        "sim.robots", "sim.robots.params", "sim.robots.vehicle", "sim.robots.plant",
+        "sim.robots.channels", "sim.robots.kinematic", "sim.robots.jetracer.plant",
+        "sim.robots.jetracer.tyre", "sim.robots.measurement", "sim.run.experiment",
+        "sim.validation.check", "sim.scenario.references", "sim.scenario.feasibility",
+        "sim.run.metrics", "sim.run.schedule",
     )  # fmt: skip
     bad = []
     for mod in lower:

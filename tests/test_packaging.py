@@ -114,7 +114,8 @@ def test_wheel_runs_the_mujoco_car_outside_the_source_tree(dist, tmp_path):
     builtins = run(
         str(py),
         "-c",
-        "import json; from sim.scenario import config, scenario_files as f; print(f.builtin_dir()); "
+        "import json; from sim.scenario import config, scenario_files as f; "
+        "print(f.builtin_dir()); "
         "print(json.dumps([config.BUILTINS, config.load('ellipse_payload').to_dict()]))",
     )
     assert builtins.returncode == 0, builtins.stderr
