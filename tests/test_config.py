@@ -163,7 +163,7 @@ def test_a_rule_is_checked_in_one_place_the_owner_s(rule):
     from ilc.laws import NoilcBoxOptions
 
     owner, fn, args, over, phrase = ONE_HOME_RULES[rule]
-    root = Path(config.__file__).resolve().parent.parent
+    root = Path(config.__file__).resolve().parents[2]  # sim/scenario/config.py -> the checkout
     module = importlib.import_module(owner.removesuffix(".py").replace("/", "."))
     check = getattr(module, fn)
     assert getattr(config, fn) is check  # the scenario check calls the owner's function

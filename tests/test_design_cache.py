@@ -84,7 +84,7 @@ def test_a_hit_imports_no_solver(cache):
     code = (
         "import sys\n"
         "from ilc.objective import DesignObjective, LagRange\n"
-        "from sim import design_cache as dc\n"
+        "from sim.run import design_cache as dc\n"
         "d, out = dc.design(n_sectors=2, objective=DesignObjective(6.0, 0.05), "
         "lag=LagRange(tau_v=(0.1, 0.2)))\n"
         "print(out.status, d.schedule.K2[0, 0, 0])\n"

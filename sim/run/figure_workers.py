@@ -36,7 +36,7 @@ FIGURE_NAMES = (
     "fig07_11_error_norm.png",
     "inputs.png",
 )
-_ROOT = Path(__file__).resolve().parents[1]  # the directory holding the `sim` package
+_ROOT = Path(__file__).resolve().parents[2]  # the directory holding the `sim` package
 #: worker processes (the machines this rig runs on have 2 cores and more).
 WORKERS = 2
 #: the extras of a trial that sim.figures reads.

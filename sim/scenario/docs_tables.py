@@ -27,7 +27,7 @@ from typing import Any
 from ilc.fields import Bound
 from ilc.laws import LAWS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # sim/scenario/docs_tables.py -> the checkout
 COMMAND = "python -m sim.scenario.docs_tables"
 
 
