@@ -4,6 +4,7 @@ the car's limits and the clipped samples, read back from the matplotlib objects.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ilc.trial import TrialData
 from sim.figures import inputs_figure, render_figures, shown_trials
@@ -67,3 +68,26 @@ def test_render_figures_writes_the_inputs_figure_with_the_vehicle(tmp_path):
     assert tmp_path / "inputs.png" not in render_figures(
         tmp_path / "b", samples, result.trials, result.metrics, 4
     )
+
+
+def test_a_robot_steered_by_its_wheels_draws_its_yaw_rate_against_the_wheels_limit():
+    """inputs_figure with `wheels` (the differential drive, docs/diffdrive.md): the second
+    panel is omega itself, and the limits are the wheels': a wheel at w_max r on a straight
+    line, |v| <= w_max r = 0.9 m/s for b = 0.12 m, r = 0.03 m, w_max = 30 rad/s; in a turn
+    the outer wheel reaches w_max r at |omega| = 2 (w_max r - |v|) / b, worked by hand from
+    w_outer = (|v| + |omega| b / 2) / r = w_max (at v = 0.5 m/s: 6.667 rad/s)."""
+    t = np.arange(0.0, 2.0 + 1e-9, 0.05)
+    u = np.column_stack([0.5 + 0.2 * np.sin(t), 3.0 * np.cos(t)])
+    zeros = np.zeros((len(t), 3))
+    tr = TrialData(t, zeros, u, zeros, {"applied_input": u, "saturated": np.zeros(len(t))})
+    fig = inputs_figure([tr], VEH, wheels=(0.12, 0.03, 30.0))
+    ax_v, ax_w = fig.axes
+    assert ax_w.get_ylabel() == "omega (rad/s)"
+    np.testing.assert_array_equal(_line(ax_w, "applied 1").get_ydata(), u[:, 1])
+    limits_v = sorted(ln.get_ydata()[0] for ln in ax_v.lines if ln.get_gid() == "limit")
+    np.testing.assert_allclose(limits_v, [-0.9, 0.9], rtol=1e-12)
+    upper = max(
+        (ln for ln in ax_w.lines if ln.get_gid() == "limit"), key=lambda ln: ln.get_ydata()[0]
+    )
+    np.testing.assert_allclose(upper.get_ydata(), 2 * (0.9 - u[:, 0]) / 0.12, rtol=1e-12)
+    assert upper.get_ydata()[0] == pytest.approx(2 * (0.9 - 0.5) / 0.12)  # 6.667 rad/s

@@ -228,11 +228,20 @@ def shown_trials(n: int, most: int = INPUT_TRIALS_SHOWN) -> list[int]:
     return sorted({int(round(k)) for k in np.linspace(1, n, most)})
 
 
-def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure:
+def inputs_figure(
+    trials: Sequence[TrialData],
+    vehicle: VehicleParams,
+    wheels: tuple[float, float, float] | None = None,
+) -> Figure:
     """Speed v and bicycle steering angle delta = arctan(omega L / v) (eq. 25) over time:
     per trial the input the law gave (learned, dashed) and the one the car got after its
     limits (applied, solid); the limits v_min, v_max, +-delta_max dotted red; the samples
-    where a limit clipped the input marked under each panel (last trial drawn)."""
+    where a limit clipped the input marked under each panel (last trial drawn).
+
+    wheels (track b, wheel radius r, wheel-speed limit w_max) of a robot steered by its
+    wheel speeds: the second panel is the yaw rate omega itself, and the limits are the
+    wheels': |v| <= w_max r, and |omega| <= 2 (w_max r - |v|) / b at the last trial's
+    applied speed (one wheel at w_max)."""
     n = len(trials)
     L = vehicle.wheelbase
     fig = Figure(figsize=(8.0, 5.8), layout="constrained")
@@ -244,14 +253,26 @@ def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure
         applied = tr.extras.get("applied_input", tr.input)
         for u, style, kind in ((tr.input, "--", "learned"), (applied, "-", "applied")):
             label = f"trial {k} {kind}" if k in (1, n) else None
-            delta = np.degrees(steering_from_omega(u[:, 0], u[:, 1], L))
+            if wheels is None:
+                second = np.degrees(steering_from_omega(u[:, 0], u[:, 1], L))
+            else:
+                second = u[:, 1]
             lw = 1.5 if k == n else 0.9
             ax_v.plot(tr.time, u[:, 0], style, color=color, lw=lw, label=label, gid=f"{kind} {k}")
-            ax_d.plot(tr.time, delta, style, color=color, lw=lw, label=label, gid=f"{kind} {k}")
-    for y in (vehicle.v_min, vehicle.v_max):
-        ax_v.axhline(y, gid="limit", **LIMIT_STYLE)
-    for y in (-np.degrees(vehicle.delta_max), np.degrees(vehicle.delta_max)):
-        ax_d.axhline(y, gid="limit", **LIMIT_STYLE)
+            ax_d.plot(tr.time, second, style, color=color, lw=lw, label=label, gid=f"{kind} {k}")
+    if wheels is None:
+        for y in (vehicle.v_min, vehicle.v_max):
+            ax_v.axhline(y, gid="limit", **LIMIT_STYLE)
+        for y in (-np.degrees(vehicle.delta_max), np.degrees(vehicle.delta_max)):
+            ax_d.axhline(y, gid="limit", **LIMIT_STYLE)
+    else:
+        track, radius, w_max = wheels
+        for y in (-w_max * radius, w_max * radius):
+            ax_v.axhline(y, gid="limit", **LIMIT_STYLE)
+        v_last = np.abs(last.extras.get("applied_input", last.input)[:, 0])
+        reach = 2.0 * np.maximum(w_max * radius - v_last, 0.0) / track
+        for sign in (-1.0, 1.0):
+            ax_d.plot(last.time, sign * reach, gid="limit", **LIMIT_STYLE)
     sat = np.asarray(last.extras.get("saturated", np.zeros(len(last.time))), float) > 0
     for ax in (ax_v, ax_d):
         if sat.any():
@@ -260,7 +281,7 @@ def inputs_figure(trials: Sequence[TrialData], vehicle: VehicleParams) -> Figure
                     label=f"trial {n}: clipped ({sat.sum()} samples)", gid="saturated")  # fmt: skip
         ax.grid(True, alpha=0.3)
     ax_v.set_ylabel("v (m/s)")
-    ax_d.set_ylabel("delta (deg)")
+    ax_d.set_ylabel("delta (deg)" if wheels is None else "omega (rad/s)")
     ax_d.set_xlabel("t (s)")
     ax_v.legend(loc="best", fontsize=7, ncol=2)
     ax_v.set_title("Inputs per trial: learned (dashed) and applied (solid); limits dotted red")
@@ -294,10 +315,12 @@ def render_figures(
     n_sectors: int,
     vehicle: VehicleParams | None = None,
     only: Sequence[str] | None = None,
+    wheels: tuple[float, float, float] | None = None,
 ) -> list[Path]:
     """Write the paper's figures for a run into out_dir (created, unless there is no
     trial to draw: then nothing is written), and with `vehicle`
-    (the car's limits) the inputs figure; returns the PNG paths. only: the names (of
+    (the car's limits; with `wheels` a robot steered by its wheel speeds, inputs_figure) the
+    inputs figure; returns the PNG paths. only: the names (of
     FIGURE_NAMES) to draw, default all (sim.run.figure_workers draws shares of them).
 
     The switching figure is left out when the final trial has no sector record and the
@@ -314,7 +337,7 @@ def render_figures(
         ),
         "fig06_10_error_surfaces.png": lambda: error_surfaces_figure(trials),
         "fig07_11_error_norm.png": lambda: error_norm_figure(metrics),
-        "inputs.png": lambda: None if vehicle is None else inputs_figure(trials, vehicle),
+        "inputs.png": lambda: None if vehicle is None else inputs_figure(trials, vehicle, wheels),
     }
     paths = []
     for name in FIGURE_NAMES:

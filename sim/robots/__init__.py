@@ -88,6 +88,10 @@ class Robot:
     design_lags: the lag box design.model = "lag" takes on it where [design] leaves a key
         out ({key: (lo, hi)} of tau_v, delay_v, tau_delta, yaw_gain); empty: the MuJoCo
         car's (sim.scenario.config.MUJOCO_LAG).
+    wheels: "module:function" of a robot steered by its wheel speeds, function(model path or
+        None) -> (track m, wheel radius m, wheel-speed limit rad/s): the inputs figure then
+        draws its yaw rate against the wheels' limit at the speed driven; empty: a robot
+        steered by a bicycle angle (the figure draws delta against delta_max).
     validation: "module:function" of its `validate-model` check against the kinematic
         model, function(model path or None) -> (report lines, JSON-ready dict, all targets
         met); empty: the car's (sim/validation/validate.py, validate-model's own options).
@@ -116,6 +120,7 @@ class Robot:
     design_lags: tuple[tuple[str, tuple[float, float]], ...] = ()
     in_loop_law: str = "dlrp"
     validation: str = ""
+    wheels: str = ""
 
     def __post_init__(self) -> None:
         if self.limits not in ("optional", "always"):
@@ -129,6 +134,14 @@ class Robot:
         """The plant of `scenario` with the [plant] parameters `params` (`factory`)."""
         module, _, name = self.factory.partition(":")
         return getattr(importlib.import_module(module), name)(scenario, params)
+
+    def wheel_geometry(self, model: Any = None) -> tuple[float, float, float] | None:
+        """(track, wheel radius, wheel-speed limit) of the model file `model` (`wheels`), or
+        None for a robot steered by a bicycle angle."""
+        if not self.wheels:
+            return None
+        module, _, name = self.wheels.partition(":")
+        return tuple(getattr(importlib.import_module(module), name)(model))
 
     def enforced_limits(self, limits: bool) -> tuple[str, ...]:
         """The reference checks the plant enforces with plant.limits = `limits`."""
@@ -296,5 +309,6 @@ register(
         ),
         in_loop_law="dlrp",
         validation="sim.validation.diffdrive:report",
+        wheels="sim.robots.diffdrive.limits:geometry",
     )
 )

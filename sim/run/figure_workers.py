@@ -93,6 +93,7 @@ class FigureWorkers:
         metrics: Sequence[dict],
         n_sectors: int,
         vehicle: Any = None,
+        wheels: Any = None,
     ) -> list[Path]:
         """sim.figures.render_figures, the figures shared among the workers; the paths in
         render_figures' order (none, and no folder, without a trial)."""
@@ -107,7 +108,7 @@ class FigureWorkers:
             for t in trials
         ]
         args = (out_dir, reference, slim, list(metrics), n_sectors)
-        kwargs = {"vehicle": vehicle}
+        kwargs = {"vehicle": vehicle, "wheels": wheels}
         sent, mine = [], []
         for proc, share in zip(self.procs, SHARES, strict=False):
             try:

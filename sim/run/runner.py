@@ -29,6 +29,7 @@ import numpy as np
 from ilc.errors import JetracerError
 from ilc.trial import TrialData
 from ilc.update import LearningLaw
+from sim.robots import robot
 from sim.robots.plant import Plant, StartMotion
 from sim.robots.vehicle import VehicleParams, steering_from_omega
 from sim.run import build
@@ -400,10 +401,18 @@ def _finish(
             writer.metrics,
             1 if prep.law.schedule is None else prep.law.schedule.n_sectors,
             vehicle=prep.vehicle,
+            wheels=_wheels(prep.scenario, prep.plant),
         )
     if recorder is not None:
         recorder.wait()
     return summary
+
+
+def _wheels(s: Scenario, plant: Plant) -> tuple[float, float, float] | None:
+    """The wheels the inputs figure draws the limits of (sim.robots.Robot.wheels), None
+    for a robot steered by a bicycle angle."""
+    entry = robot(s.plant.kind)
+    return entry.wheel_geometry(plant.world().model_path) if entry.wheels else None
 
 
 def progress_printer(stream=sys.stderr) -> Callable[[int, int, dict], None]:
