@@ -680,6 +680,50 @@ class NoilcBoxOptions(_LagOptions):
 
 
 @dataclass(frozen=True)
+class NoilcWheelsOptions(_LagOptions):
+    """Options of law "noilc_wheels" (ilc.wheel_ilc.WheelBoxNOILCLaw): noilc_box's on a
+    differential-drive robot; tau_delta is the yaw-rate lag, delay_v must be 0 (the model
+    has no dead time)."""
+
+    q_theta: float | None = param(
+        None,
+        "m^2/rad^2",
+        "heading weight relative to position (default b^2, the track)",
+        bound=Bound(1e-6, 1e6, "m^2/rad^2: b^2 = 0.0144 by default; only ratios count"),
+    )
+    r_scale: float | None = param(
+        None,
+        "",
+        "step weight relative to the model's gain (default 0.1, ilc.model_ilc)",
+        bound=Bound(1e-6, 1e6, "x the model's gain; 0.1 by default"),
+    )
+    reject_ratio: float | None = param(
+        None,
+        "",
+        "a trial above this x the best RMS error is not learned from (default 1.2)",
+        bound=Bound(1.0, 1e6, "x the best RMS error; 1e6 rejects nothing"),
+    )
+    min_step: float | None = param(
+        None,
+        "",
+        "smallest step fraction after repeated rejections (default 1/16)",
+        bound=Bound(1e-6, 1.0, "a fraction of the full step"),
+    )
+
+    def __post_init__(self) -> None:
+        _check_optional_numbers(self, "noilc_wheels", ("reject_ratio", "min_step"))
+        for key in ("q_theta", "r_scale"):
+            if getattr(self, key) is not None:
+                object.__setattr__(self, key, _number("noilc_wheels", key, getattr(self, key)))
+        _check_lag_keys(self, "noilc_wheels")
+        if self.delay_v not in (None, 0, 0.0):
+            raise JetracerError(
+                "[ilc] law 'noilc_wheels' models no speed delay (the wheel loops have none); "
+                "drop delay_v"
+            )
+
+
+@dataclass(frozen=True)
 class FeedbackOptions:
     """Options of law "feedback" (PurePursuitLaw)."""
 
@@ -890,6 +934,8 @@ class LawRequest:
     start_window: float  # s
     start_speed: float  # m/s
     friction: float  # the floor's nominal mu
+    # (track b m, wheel radius r m, wheel-speed limit rad/s) of a differential-drive robot
+    wheels: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -1005,6 +1051,51 @@ def _build_noilc_box(req: LawRequest) -> LearningLaw:
     )
 
 
+def _build_noilc_wheels(req: LawRequest) -> LearningLaw:
+    from ilc.model_ilc import Safeguards
+    from ilc.wheel_ilc import WheelBoxNOILCLaw, WheelLag
+
+    opts = req.options
+    if req.wheels is None:
+        raise JetracerError(
+            "[ilc] law 'noilc_wheels' learns in a differential-drive robot's wheel speeds; "
+            "use it with plant.kind = 'diffdrive'"
+        )
+    track, radius, w_max = req.wheels
+    check_lag_options(req.name, req.model, opts)
+    given = _given_lags(opts)
+    lag = WheelLag(
+        tau_v=float(given.get("tau_v", 0.0)),
+        tau_omega=float(given.get("tau_delta", 0.0)),
+        yaw_gain=float(given.get("yaw_gain", 1.0)),
+        track=float(track),
+        radius=float(radius),
+    )
+    # no launch cap (ilc.wheel_ilc); the trust region as noilc_box's
+    sg: dict[str, float] = {"launch_time": 0.0}
+    for key in ("reject_ratio", "min_step"):
+        if getattr(opts, key) is not None:
+            sg[key] = float(getattr(opts, key))
+    inputs = np.asarray(req.reference.inputs, float)
+    return WheelBoxNOILCLaw(
+        np.asarray(req.reference.time, float),
+        np.asarray(req.reference.state, float),
+        inputs[:, 0],
+        inputs[:, 1],
+        lag,  # type: ignore[arg-type]
+        -float(w_max) * radius,
+        float(w_max) * radius,
+        0.0,
+        identify=lag_identifies(req.model, opts),
+        model_name=req.model,
+        q_theta=float(track) ** 2 if opts.q_theta is None else opts.q_theta,
+        r_scale=0.1 if opts.r_scale is None else opts.r_scale,
+        safeguards=Safeguards(**sg),
+        start_speed=req.start_speed,
+        w_max=float(w_max),
+    )
+
+
 def _build_feedback(req: LawRequest) -> LearningLaw:
     opts = req.options
     speed = np.asarray(req.reference.inputs, float)[:, 0]
@@ -1067,6 +1158,15 @@ LAWS: dict[str, LawEntry] = {
             lifted=True,
         ),
         LawEntry(
+            "noilc_wheels",
+            "noilc_box in a differential-drive robot's wheel speeds, its wheel limit the box",
+            NoilcWheelsOptions,
+            ("lag", "unicycle"),
+            _build_noilc_wheels,
+            "ilc.wheel_ilc.WheelBoxNOILCLaw",
+            lifted=True,
+        ),
+        LawEntry(
             "feedback",
             "pure pursuit every trial, no learning: the floor",
             FeedbackOptions,
@@ -1097,6 +1197,7 @@ def make_law(
     model: str | None = None,
     start_speed: float = 0.0,
     friction: float = 1.0,
+    wheels: tuple[float, float, float] | None = None,
 ) -> LearningLaw:
     """The one law factory: law `name` (LAWS) for one reference on the trial grid of
     period dt (s), with its options (`law_options`: the law's options dataclass, a mapping
@@ -1106,7 +1207,9 @@ def make_law(
     used where the options leave it None. model: the learning model of the model-based
     laws (`LAW_MODELS`, default the first); start_speed (m/s): the car's speed at t = 0 (0
     from rest); friction: the floor's nominal mu, which sizes the launch cap of
-    "noilc_box". Bad names, keys and values raise JetracerError naming them."""
+    "noilc_box"; wheels: (track m, wheel radius m, wheel-speed limit rad/s) of a
+    differential-drive robot, which "noilc_wheels" needs. Bad names, keys and values raise
+    JetracerError naming them."""
     opts = law_options(name, options)
     _check_grid(reference, dt)
     model = law_model(name, model)
@@ -1127,5 +1230,6 @@ def make_law(
             start_window=start_window,
             start_speed=start_speed,
             friction=friction,
+            wheels=wheels,
         )
     )

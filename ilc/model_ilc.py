@@ -234,14 +234,7 @@ class BoxNOILCLaw(LawBase):
 
     def _build(self, model: LagModel) -> None:
         s = self._s
-        G = lifted_lag(
-            model,
-            self.reference_time,
-            self.reference_speed,
-            self.reference_omega,
-            self.reference_state,
-            self.start_speed,
-        )
+        G = self._lifted(model)
         p = len(self.reference_time) - 1
         q = np.tile([1.0, 1.0, self.q_theta], p)
         # R per channel: r_scale x the mean squared column norm of G's channel (its gain)
@@ -252,6 +245,34 @@ class BoxNOILCLaw(LawBase):
         s.G, s.model = G, model
         s.factor = (sla.cho_factor(H, check_finite=False), q, r, np.diag(H).copy())
         s.box_cache = {}
+
+    def _lifted(self, model: LagModel) -> np.ndarray:
+        """G of `model` along the reference (module docstring)."""
+        return lifted_lag(
+            model,
+            self.reference_time,
+            self.reference_speed,
+            self.reference_omega,
+            self.reference_state,
+            self.start_speed,
+        )
+
+    # the law's commands from and to the plants' input (v, omega), eqs. 24-25
+    def _commands_of(self, u: np.ndarray) -> np.ndarray:
+        return inputs_to_commands(u, self.model.wheelbase)
+
+    def _inputs_of(self, c: np.ndarray) -> np.ndarray:
+        return commands_to_inputs(c, self.model.wheelbase)
+
+    def _fit(self, prev: TrialData) -> LagModel:
+        """The lag model fitted to trial `prev` (ilc.identify)."""
+        from ilc.identify import LoggedTrial, identify_trials
+
+        applied = prev.extras.get("applied_input", prev.input)
+        v0 = self.start_speed
+        w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
+        logged = LoggedTrial(np.asarray(prev.state), np.asarray(applied), v0, w0)
+        return identify_trials([logged], self.dt, self.model.wheelbase, predict=False).model
 
     # -- the update -------------------------------------------------------------------
 
@@ -282,20 +303,13 @@ class BoxNOILCLaw(LawBase):
         """c_{k+1} (S, 2) from trial k."""
         s = self._s
         s.trials += 1
-        L = self.model.wheelbase
-        flown = inputs_to_commands(prev.input, L)
+        flown = self._commands_of(prev.input)
         restart = None  # the identified model's own commands: trial 2's step from trial 1
         if s.G is None:
             model = self.model
             if self.identify:
-                from ilc.identify import LoggedTrial, identify_trials
-
+                model = self._fit(prev)
                 applied = prev.extras.get("applied_input", prev.input)
-                v0 = self.start_speed
-                w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
-                logged = LoggedTrial(np.asarray(prev.state), np.asarray(applied), v0, w0)
-                fit = identify_trials([logged], self.dt, L, predict=False)
-                model = fit.model
                 s.fit_pose, s.fit_command = np.array(prev.state), np.array(applied)
                 restart = self.clip(self.reference_commands(model))
             self._build(model)
@@ -341,34 +355,36 @@ class BoxNOILCLaw(LawBase):
         trial 1 repeats). A model with a steering trim or a speed gain that trial 1's
         commands did not know moves the car far from the linearisation the step is taken
         on; its own commands then start the learning near the path."""
-        from ilc.lag import simulate, steering_angle
-
-        model, dt = self._s.model, self.dt
-        v0 = self.start_speed
-        w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
-        d0 = float(steering_angle(np.array([v0]), np.array([w0]), model)[0]) if v0 > 0 else 0.0
-        pose0 = np.asarray(prev.state[0], float)
-        x0 = np.array([pose0[0], pose0[1], pose0[2], v0, d0])
-        base = simulate(model, flown[:-1], dt, x0)[:, :3]
+        base = self._simulate_pose(flown, prev)
         step = self.clip(np.vstack([flown[:-1] + dc, flown[-1:] + dc[-1:]]))
 
         def predicted_rms(c: np.ndarray) -> float:
-            pose = np.asarray(prev.state, float) + simulate(model, c[:-1], dt, x0)[:, :3] - base
+            pose = np.asarray(prev.state, float) + self._simulate_pose(c, prev) - base
             e = pose[:, :2] - self.reference_state[:, :2]
             return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
         return predicted_rms(restart) < predicted_rms(step)
 
+    def _simulate_pose(self, c: np.ndarray, prev: TrialData) -> np.ndarray:
+        """(S, 3) pose of the law's model under commands c (S, 2) from trial `prev`'s start."""
+        from ilc.lag import simulate, steering_angle
+
+        model = self._s.model
+        v0 = self.start_speed
+        w0 = float(self.reference_omega[0]) if v0 > 0 else 0.0
+        d0 = float(steering_angle(np.array([v0]), np.array([w0]), model)[0]) if v0 > 0 else 0.0
+        pose0 = np.asarray(prev.state[0], float)
+        x0 = np.array([pose0[0], pose0[1], pose0[2], v0, d0])
+        return simulate(model, c[:-1], self.dt, x0)[:, :3]
+
     def first_controller(self, time, first_input, reference) -> FeedforwardController:
         del first_input, reference  # trial 1 plays the model's own reference commands
-        return FeedforwardController(
-            time, commands_to_inputs(self.first_commands(), self.model.wheelbase)
-        )
+        return FeedforwardController(time, self._inputs_of(self.first_commands()))
 
     def controller(self, prev: TrialData, reference: np.ndarray) -> FeedforwardController:
         del reference
         c = self.next_commands(prev)
-        return FeedforwardController(prev.time, commands_to_inputs(c, self.model.wheelbase))
+        return FeedforwardController(prev.time, self._inputs_of(c))
 
     @property
     def identified(self) -> LagModel | None:

@@ -91,8 +91,11 @@ class Robot:
     validation: "module:function" of its `validate-model` check against the kinematic
         model, function(model path or None) -> (report lines, JSON-ready dict, all targets
         met); empty: the car's (sim/validation/validate.py, validate-model's own options).
-    in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
-        protocols learn on the kinematic learner with dlrp).
+    in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box" |
+        "noilc_wheels"; the replay protocols learn on the kinematic learner with dlrp).
+    wheels: "module:function" of a differential-drive robot's wheels, function(model path
+        or None) -> (track m, wheel radius m, wheel-speed limit rad/s), which law
+        "noilc_wheels" learns in; empty: the robot has none.
     """
 
     kind: str
@@ -116,6 +119,7 @@ class Robot:
     design_lags: tuple[tuple[str, tuple[float, float]], ...] = ()
     in_loop_law: str = "dlrp"
     validation: str = ""
+    wheels: str = ""
 
     def __post_init__(self) -> None:
         if self.limits not in ("optional", "always"):
@@ -129,6 +133,13 @@ class Robot:
         """The plant of `scenario` with the [plant] parameters `params` (`factory`)."""
         module, _, name = self.factory.partition(":")
         return getattr(importlib.import_module(module), name)(scenario, params)
+
+    def wheel_geometry(self, model: Any = None) -> tuple[float, float, float] | None:
+        """(track, wheel radius, wheel-speed limit) of its model file `model` (`wheels`)."""
+        if not self.wheels:
+            return None
+        module, _, name = self.wheels.partition(":")
+        return getattr(importlib.import_module(module), name)(model)
 
     def enforced_limits(self, limits: bool) -> tuple[str, ...]:
         """The reference checks the plant enforces with plant.limits = `limits`."""
@@ -294,7 +305,10 @@ register(
             ("tau_delta", (0.12, 0.17)),
             ("yaw_gain", (0.97, 1.0)),
         ),
-        in_loop_law="dlrp",
+        # the car's default law in its own commands: noilc_box in the wheel speeds, the
+        # wheel limit its box (ilc.wheel_ilc; docs/diffdrive.md)
+        in_loop_law="noilc_wheels",
         validation="sim.validation.diffdrive:report",
+        wheels="sim.robots.diffdrive.limits:geometry",
     )
 )

@@ -302,6 +302,7 @@ def law(
         model=ilc.model,
         start_speed=float(samples.speed[0]) if scenario.plant.start == "rolling" else 0.0,
         friction=design_friction(scenario),
+        wheels=robot(scenario.plant.kind).wheel_geometry(scenario.plant.model),
     )
     if scenario.measurement.enabled and LAWS[ilc.law].camera:  # the law is a DLRPLaw
         # the camera's model, and the Q-filter its noise and frame period ask for

@@ -137,14 +137,15 @@ class ILCConfig:
         "learning law: "
         + " | ".join(f"{name} ({law.what})" for name, law in LAWS.items())
         + ". Default: noilc_box on the mujoco plant in the loop (trial 1 plays the model's own "
-        "commands), else dlrp",
+        "commands), noilc_wheels on the diffdrive plant in the loop, else dlrp",
     )
     model: str | None = _f(
         None,
         "",
         "learning model of the law: unicycle (eq. 23; dlrp, noilc default) | bicycle (the "
         "kinematics in (v, delta)) | lag (bicycle behind the car's lags, identified from trial "
-        "1 unless given; noilc_box default); none for p, pd, feedback",
+        "1 unless given; noilc_box default; for noilc_wheels the unicycle behind the wheel "
+        "lags); none for p, pd, feedback",
     )
     options: LawOptions = _f(
         None,
