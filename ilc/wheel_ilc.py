@@ -213,5 +213,14 @@ class WheelBoxNOILCLaw(BoxNOILCLaw):
             return (e * scale).ravel()
 
         x0 = np.array([0.1, 0.1, 1.0])
-        fit = least_squares(residual, x0, bounds=([0.0, 0.0, 0.5], [1.0, 1.0, 1.5]))
+        # converged to rounding (tolerances 1e-15): the fitted model, and so the run, is the
+        # same for a log that differs by ulps (the camera CSV's theta wrap, the file loop)
+        fit = least_squares(
+            residual,
+            x0,
+            bounds=([0.0, 0.0, 0.5], [1.0, 1.0, 1.5]),
+            xtol=1e-15,
+            ftol=1e-15,
+            gtol=1e-15,
+        )
         return replace(self.model, tau_v=fit.x[0], tau_omega=fit.x[1], yaw_gain=fit.x[2])

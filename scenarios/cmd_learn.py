@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the logged trial (CSV with columns t, x, y, theta at the camera's rate, t = 0 when the "
         "schedule starts), run one update of the scenario's law and write the next schedule "
         "in export's format (t, v, delta, delta_left, delta_right, wheel_speed at "
-        "plant.control_period, clipped to the car's limits).",
+        "plant.control_period, clipped to the car's limits; on the diffdrive t, v, omega, "
+        "wheel_left, wheel_right, both wheels scaled into the motors' range).",
     )
     p.add_argument("scenario", help="built-in name or path to a .toml scenario")
     p.add_argument("--trial", type=Path, metavar="LOG.csv", help="the logged trial")

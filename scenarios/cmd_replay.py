@@ -14,7 +14,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "held until the next) open loop on the plant for one trial, measured against the "
         "scenario's reference, and write a run directory as `run` does. A schedule with a "
         "row outside the car's limits (speed in [0, vehicle.speed_max], |delta| <= "
-        "vehicle.steering_limit_deg) is refused, or with --clip played clipped to them.",
+        "vehicle.steering_limit_deg) is refused, or with --clip played clipped to them. On "
+        "the diffdrive the schedule is the robot's (t, v, omega, wheel_left, wheel_right) "
+        "and its limit each wheel's top speed.",
     )
     p.add_argument("schedule", type=Path, help="schedule CSV (t, v, delta, ...)")
     p.add_argument(
@@ -69,7 +71,13 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from scenarios.guard import check_creatable, check_not_inside
-    from sim.lab.robot_loop import check_car_schedule, played_input, replay_overrides, with_schedule
+    from sim.lab.robot_loop import (
+        check_car_schedule,
+        played_input,
+        replay_overrides,
+        wheels_of,
+        with_schedule,
+    )
     from sim.run.rundir import check_out_dir
     from sim.run.runner import execute, prepare
     from sim.run.schedule import load_schedule
@@ -87,7 +95,12 @@ def main(args: argparse.Namespace) -> int:
     check_not_inside(out, [args.schedule], "the schedule")
     if args.log is not None:
         check_log_path(args.log, args.schedule, out, args.force)
-    sched, clipped = within_limits(load_schedule(args.schedule), scenario.vehicle, args)
+    wheels = wheels_of(scenario)  # a differential-drive robot's wheel-speed schedule
+    sched = load_schedule(args.schedule, wheels)
+    if wheels is None:
+        sched, clipped = within_limits(sched, scenario.vehicle, args)
+    else:
+        sched, clipped = within_wheel_limits(sched, args)
     prep = prepare(scenario)
     # the file as written (its name and hash for the summary); a clipped one is played
     # instead, so the file's own values may overflow on the way (v tan(delta) / L)
@@ -98,10 +111,17 @@ def main(args: argparse.Namespace) -> int:
         u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(args.schedule))
         prep = dataclasses.replace(prep, first_input=u)
         extra["replay_clipped"] = clipped
+        if wheels is not None:
+            what = f"wheel speed by up to {clipped['max_wheel_excess']:.4g} rad/s"
+        else:
+            what = (
+                f"speed by up to {clipped['max_speed_excess']:.4g} m/s, steering by up to "
+                f"{clipped['max_steering_excess_deg']:.4g} deg"
+            )
+        limits = "the car's limits" if wheels is None else "the robot's limits"
         sys.stderr.write(
             f"replay: clipped {clipped['rows']} of {clipped['of']} rows of {args.schedule} to "
-            f"the car's limits (speed by up to {clipped['max_speed_excess']:.4g} m/s, steering "
-            f"by up to {clipped['max_steering_excess_deg']:.4g} deg)\n"
+            f"{limits} ({what})\n"
         )
     summary = execute(
         prep,
@@ -240,3 +260,31 @@ def within_limits(sched, vehicle, args):
         "max_steering_excess_deg": steer_excess,
     }
     return Schedule(sched.time, v_c, d_c), clipped
+
+
+def within_wheel_limits(sched, args):
+    """within_limits for a differential-drive robot's schedule (sim.run.schedule.WheelSchedule):
+    a row whose wheel speeds leave the motors' range (export's LIMIT_SLACK) is refused in
+    one line; with args.clip every such row is scaled into it as the robot's input map
+    does (both wheels together, the curvature kept)."""
+    import numpy as np
+
+    from ilc.errors import JetracerError
+    from sim.run.schedule import LIMIT_SLACK, wheel_schedule
+
+    w_max = sched.wheels[2]
+    peak = sched.peak_wheel_speed()
+    bad = peak > w_max * (1 + LIMIT_SLACK)
+    if not bad.any():
+        return sched, None
+    n, rows = int(bad.sum()), len(peak)
+    if not args.clip:
+        i = int(np.argmax(bad))
+        raise JetracerError(
+            f"schedule {args.schedule}: {n} of {rows} rows outside the robot's limits; first "
+            f"row {i + 1} (t = {sched.time[i]:.6g} s): a wheel at {peak[i]:.6g} rad/s beyond "
+            f"the motors' {w_max:g} rad/s. Fix the schedule, or pass --clip to play it "
+            "clipped to the limits"
+        )
+    clipped = {"rows": n, "of": rows, "max_wheel_excess": float(np.max(peak - w_max))}
+    return wheel_schedule(sched.time, sched.inputs(), sched.wheels), clipped

@@ -232,15 +232,19 @@ def test_export_writes_the_wheel_speeds_the_robot_was_commanded(cli, tmp_path):
     np.testing.assert_allclose(table[:-1, 3:5], z["extra_drive_command"][-1][1:], rtol=1e-12)
 
 
-def test_the_file_loop_refuses_the_robot_with_one_line(cli, tmp_path):
-    # learn / replay / rehearse read and write the car's (v, delta) schedule only: on the
-    # diffdrive they refuse (exit 2, one line, nothing written) instead of sending it the
-    # car's steering-limited schedule
-    out = tmp_path / "s1.csv"
-    proc = cli("learn", "lissajous_diffdrive", "--out", str(out))
+def test_replay_refuses_the_cars_schedule_on_the_robot_with_one_line(cli, tmp_path):
+    # the file loop plays the robot's own wheel-speed schedule (t, v, omega, wheel_left,
+    # wheel_right; tests/test_file_loop.py): the car's (v, delta) CSV given to the diffdrive
+    # is refused (exit 2, one line naming the columns, nothing written)
+    sched = tmp_path / "car.csv"
+    sched.write_text(
+        "t,v,delta,delta_left,delta_right,wheel_speed\n0,0.3,0,0,0,10\n0.06,0.3,0,0,0,10\n"
+    )
+    out = tmp_path / "run"
+    proc = cli("replay", str(sched), "--scenario", "ellipse_diffdrive", "--out", str(out))
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "own (t, v, omega, wheel_left, wheel_right)" in proc.stderr
-    assert list(tmp_path.iterdir()) == []
+    assert "needs numeric columns t, v, omega" in proc.stderr
+    assert not out.exists()
 
 
 def test_the_recording_draws_the_robot_from_its_model_and_spins_each_wheel(plant):

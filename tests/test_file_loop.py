@@ -15,6 +15,7 @@ from sim.lab.robot_loop import (
     checkpoint,
     learn_scenario,
     replay_overrides,
+    wheels_of,
     with_schedule,
     write_log,
 )
@@ -32,7 +33,7 @@ N_TRIALS = 3
 
 def _in_loop(scenario, n):
     prep = prepare(scenario)
-    law = FeedforwardPart(prep.law, prep.vehicle)
+    law = FeedforwardPart(prep.law, prep.vehicle, wheels_of(scenario))
     ref = prep.samples
     res = run_experiment(prep.plant, law, ref.time, ref.state, prep.first_input, n)
     assert res.status != "failed", res.reason
@@ -83,6 +84,34 @@ def test_file_loop_is_the_in_loop_run_of_the_feedforward_part(tmp_path, law):
     # moves with them; its bound is 1e-8 m, 4x the measured value, until the fit is made
     # insensitive to them.
     atol = 1e-8 if law == "noilc_box" else 1e-9
+    np.testing.assert_allclose(file_loop, in_states, rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize("law", ("dlrp", "noilc_wheels"))
+def test_file_loop_of_the_diffdrive_is_its_in_loop_feedforward_run(tmp_path, law):
+    """The same on the differential-drive robot (issue 26: the file loop with its wheel-speed
+    schedule): learn writes its CSV (t, v, omega, wheel_left, wheel_right), replay plays it
+    on the MuJoCo diffdrive, for the paper's law and the robot's default in-loop law
+    (noilc_wheels, its wheel-lag model identified from trial 1). ellipse_diffdrive's path at
+    0.3 x its size over 8 s (its speed, peak ~0.47 m/s; 134 samples at 60 ms), 3 trials: a
+    short trial keeps the test cheap."""
+    small = {"reference.a": 0.6, "reference.b": 0.3, "reference.duration": 8.0}
+    over = {**small, "ilc.law": law, "ilc.trials": N_TRIALS}
+    scenario = config.load("ellipse_diffdrive", over)
+    prep, _, in_loop = _in_loop(scenario, N_TRIALS)
+    replay = config.load("ellipse_diffdrive", {**over, **replay_overrides()})
+    file_loop, results = _file_loop(tmp_path, scenario, replay, N_TRIALS, prep.samples.time)
+    header = (tmp_path / "schedule_2.csv").read_text().splitlines()[0]
+    assert header == "t,v,omega,wheel_left,wheel_right"
+    in_states = np.stack([t.state for t in in_loop.trials])
+    assert np.max(np.abs(file_loop[-1] - file_loop[0])) > 1e-3  # the loop moves
+    # Issue 23's bound, 1e-9 m. Measured (largest over trials 2-3): dlrp 1.3e-13 m, rounding.
+    # noilc_wheels misses it as noilc_box does: 2.6e-9 m. Its speed lag, fitted to trial 1
+    # by least squares, lands near 0 where the fit is flat (the robot's PI wheel loops leave
+    # no position lag, docs/diffdrive.md), so the ulps of the logged theta's wrap move the
+    # fitted model (the fit runs to tolerances of 1e-15). Its bound is noilc_box's, 1e-8 m,
+    # 4x the measured value, until the fit is made insensitive to them.
+    atol = 1e-8 if law == "noilc_wheels" else 1e-9
     np.testing.assert_allclose(file_loop, in_states, rtol=0, atol=atol)
 
 

@@ -54,7 +54,14 @@ from ilc.update import FeedforwardController, GainSchedule, LearningLaw, OpenLoo
 from sim.robots import robot
 from sim.robots.vehicle import VehicleParams, steering_from_omega
 from sim.run.rundir import TMP_SUFFIX
-from sim.run.schedule import Schedule, load_schedule, write_schedule
+from sim.run.schedule import (
+    Schedule,
+    WheelSchedule,
+    load_schedule,
+    wheel_schedule,
+    write_schedule,
+    write_wheel_schedule,
+)
 from sim.scenario.config import Scenario
 
 LOG_COLUMNS = ("t", "x", "y", "theta")
@@ -66,6 +73,14 @@ STATE_VERSION = 2  # 2: the law's memory and a content hash (1 kept u_k only)
 MAX_GAP = 0.3
 
 CAR = robot("mujoco")  # the file loop plays the MuJoCo car's (v, delta) schedule
+# or a differential-drive robot's wheel-speed schedule (sim.robots.Robot.wheels): `wheels`
+# below is its (track, wheel radius, wheel-speed limit), None for the car
+Wheels = tuple[float, float, float] | None
+
+
+def wheels_of(s: Scenario) -> Wheels:
+    """The wheels of the scenario's robot when it is driven by two wheel speeds, else None."""
+    return robot(s.plant.kind).wheel_geometry(s.plant.model)
 
 
 def first_open_loop_input(
@@ -99,10 +114,12 @@ class FeedforwardPart:
     vehicle: None (the plant is given u_{k+1} itself and applies its limits) or the car,
     whose limits and (v, delta) schedule the input then goes through before the plant gets
     it (`schedule_input`): the plant plays the bits the robot reads from the schedule file.
-    Either way the law learns from u_k before the limits, as `learn` does."""
+    Either way the law learns from u_k before the limits, as `learn` does. wheels: a
+    differential-drive robot's (`wheels_of`), whose wheel-speed schedule it then plays."""
 
     law: LearningLaw
     vehicle: VehicleParams | None = None
+    wheels: Wheels = None
     _u: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -111,7 +128,7 @@ class FeedforwardPart:
 
     def _play(self, time: np.ndarray, u: np.ndarray) -> FeedforwardController:
         self._u["u"] = u
-        played = u if self.vehicle is None else schedule_input(time, u, self.vehicle)
+        played = u if self.vehicle is None else schedule_input(time, u, self.vehicle, self.wheels)
         return FeedforwardController(time, played)
 
     @property
@@ -147,16 +164,24 @@ class FeedforwardPart:
         return self.law.settled
 
 
-def schedule_input(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+def schedule_input(
+    time: np.ndarray, u: np.ndarray, vehicle: VehicleParams, wheels: Wheels = None
+) -> np.ndarray:
     """What a plant gets from the schedule file written for u (S, 2): its (v, delta) rows
-    (`limited_schedule`, 17 digits: read back exactly) as [v, omega], omega = v tan(delta)/L."""
-    return limited_schedule(time, u, vehicle).inputs(vehicle.wheelbase)
+    (`limited_schedule`, 17 digits: read back exactly) as [v, omega], omega = v tan(delta)/L;
+    with `wheels`, the wheel-speed schedule's (v, omega) rows."""
+    return limited_schedule(time, u, vehicle, wheels).inputs(vehicle.wheelbase)
 
 
-def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) -> Schedule:
+def limited_schedule(
+    time: np.ndarray, u: np.ndarray, vehicle: VehicleParams, wheels: Wheels = None
+) -> Schedule | WheelSchedule:
     """The (v, delta) schedule the robot can play for the input u (S, 2) [v, omega]: v
     clipped to [v_min, v_max], omega to the steering limit |omega| <= v tan(delta_max) / L
-    (as sim.robots.vehicle.apply_limits does per sample), delta = arctan(omega L / v) (eq. 25)."""
+    (as sim.robots.vehicle.apply_limits does per sample), delta = arctan(omega L / v) (eq. 25).
+    With `wheels`, the differential-drive robot's (sim.run.schedule.wheel_schedule)."""
+    if wheels is not None:
+        return wheel_schedule(time, u, wheels)
     v, w = limited_input(u, vehicle).T
     return Schedule(
         np.asarray(time, float), v, np.asarray(steering_from_omega(v, w, vehicle.wheelbase))
@@ -164,10 +189,11 @@ def limited_schedule(time: np.ndarray, u: np.ndarray, vehicle: VehicleParams) ->
 
 
 def check_car_schedule(s: Scenario, what: str) -> None:
-    """Refuse a robot whose schedule is not the car's (v, delta) CSV (sim.robots: its entry's
-    export columns): the file loop reads and writes only that one."""
+    """Refuse a robot whose schedule is neither the car's (v, delta) CSV nor a
+    differential-drive robot's wheel-speed one (sim.robots: its entry's export columns and
+    wheels): the file loop reads and writes only those."""
     entry = robot(s.plant.kind)
-    if entry.export != CAR.export:
+    if entry.export != CAR.export and not entry.wheels:
         raise JetracerError(
             f"{what}: the file loop plays the car's (v, delta) schedule; plant.kind "
             f"'{s.plant.kind}' has its own ({', '.join(entry.export)}), which `jetracer-ilc "
@@ -182,7 +208,7 @@ def limited_input(u: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
     return CAR.input_map(np.asarray(u, float)[:, :2], vehicle)
 
 
-def saturated_samples(u: np.ndarray, sched: Schedule, wheelbase: float) -> int:
+def saturated_samples(u: np.ndarray, sched: Schedule | WheelSchedule, wheelbase: float) -> int:
     """Samples where the limits changed u (S, 2)."""
     clipped = sched.inputs(wheelbase)
     return int(np.sum(np.any(~np.isclose(clipped, u, rtol=1e-12, atol=1e-12), axis=1)))
@@ -439,7 +465,7 @@ def check_paths(out: Path, state: Path, inputs: dict[str, Path | None]) -> None:
 
 def commit(
     out: Path,
-    sched: Schedule,
+    sched: Schedule | WheelSchedule,
     wheel: tuple[float, float, float],
     state_path: Path,
     state_of: Callable[[str], LoopState],
@@ -451,7 +477,10 @@ def commit(
     tmp_out = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     tmp_state = state_path.with_name(f".{state_path.name}.{os.getpid()}.tmp")
     try:
-        write_schedule(tmp_out, sched, *wheel)
+        if isinstance(sched, WheelSchedule):  # a differential-drive robot's: its own columns
+            write_wheel_schedule(tmp_out, sched)
+        else:
+            write_schedule(tmp_out, sched, *wheel)
         state = state_of(sha256_file(tmp_out))
         state.write(tmp_state)
         os.replace(tmp_out, out)  # the schedule first: the state is the commit
@@ -486,6 +515,7 @@ def learn(
     state_path = Path(state_path) if state_path is not None else default_state_path(out)
     fp = fingerprint(scenario)
     wheel = (vehicle.wheelbase, vehicle.track, scenario.vehicle.wheel_radius)
+    wheels = wheels_of(scenario)
     if law.name == "feedback":
         raise JetracerError("law 'feedback' does not learn: choose a learning law (ilc.law)")
     check_paths(out, state_path, {"--trial": trial_log, "--schedule": played})
@@ -544,14 +574,16 @@ def learn(
             k_prev, u_prev, logs = state.trial, state.learned, state.logs
             played_shas = (*state.played, state.schedule_sha)
             # what the car was sent: the schedule written from u_k, as it reads it back
-            extras["applied_input"] = schedule_input(time, u_prev, vehicle)
+            extras["applied_input"] = schedule_input(time, u_prev, vehicle, wheels)
         else:
             if played is None:
                 raise JetracerError(
                     f"no state file {state_path}: pass the schedule that was played "
                     "(--schedule SCHEDULE.csv) or the --state of the loop"
                 )
-            u_prev = played_input(load_schedule(played), time, vehicle.wheelbase, str(played))
+            u_prev = played_input(
+                load_schedule(played, wheels), time, vehicle.wheelbase, str(played)
+            )
             k_prev, logs = 1, ()
             played_shas = (sha256_file(played),)
         pose = resample_log(t_log, pose_log, time, float(reference[0, 2]), max_gap, str(trial_log))
@@ -561,7 +593,7 @@ def learn(
         logs = (*logs, log_sha)
     if not np.all(np.isfinite(u_next)):
         raise JetracerError("the update gave a non-finite input; nothing written")
-    sched = limited_schedule(time, u_next, vehicle)
+    sched = limited_schedule(time, u_next, vehicle, wheels)
     saturated = saturated_samples(u_next, sched, vehicle.wheelbase)
     memory = law.memory()
     commit(
@@ -609,14 +641,16 @@ def checkpoint(
     name = law.law.name if part else law.name
     return commit(
         out,
-        limited_schedule(time, u, vehicle),
+        limited_schedule(time, u, vehicle, wheels_of(scenario)),
         wheel,
         state_path,
         lambda sha: LoopState(fp, k, time, u, sha, (), name, memory),
     )
 
 
-def played_input(sched: Schedule, time: np.ndarray, wheelbase: float, source: str) -> np.ndarray:
+def played_input(
+    sched: Schedule | WheelSchedule, time: np.ndarray, wheelbase: float, source: str
+) -> np.ndarray:
     """A played schedule held on the control grid `time`, as [v, omega] (S, 2). Each row is
     held until the next, the last for the schedule's own period (the one before it): the
     rows must cover the trial [0, T] so, whatever the grid (a 60 ms schedule on the
@@ -750,7 +784,7 @@ def with_schedule(prep, schedule_path: Path):
     trial plays the schedule file open loop, held on the control grid (for every law:
     `PlaysFirstInput`); and the summary entry that names the schedule."""
     check_car_schedule(prep.scenario, "replay")
-    sched = load_schedule(schedule_path)
+    sched = load_schedule(schedule_path, wheels_of(prep.scenario))
     u = played_input(sched, prep.samples.time, prep.vehicle.wheelbase, str(schedule_path))
     entry = {"file": str(Path(schedule_path).resolve()), "sha256": sha256_file(schedule_path)}
     played = dataclasses.replace(prep, first_input=u, law=PlaysFirstInput(prep.law))
@@ -776,6 +810,7 @@ class FileLoop:
     wheelbase: float  # m, the robot's: its schedule's (v, delta) -> omega
     max_gap: float = MAX_GAP
     camera_period: float | None = None  # s, the robot camera's frame period
+    wheels: Wheels = None  # a differential-drive robot's (`wheels_of`): its schedule
     _s: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     schedule = None  # no heading-sector gains of its own
@@ -800,7 +835,7 @@ class FileLoop:
             max_gap=self.max_gap,
         )
         self._s.setdefault("turns", []).append(res)
-        u = played_input(load_schedule(out), time, self.wheelbase, str(out))
+        u = played_input(load_schedule(out, self.wheels), time, self.wheelbase, str(out))
         return FeedforwardController(time, u)
 
     def first_controller(
@@ -853,6 +888,11 @@ def rehearse(
         raise JetracerError("the robot scenario of a rehearsal plays in the loop (protocol.kind)")
     for s in (scenario, robot):
         check_car_schedule(s, "rehearse")
+    if wheels_of(scenario) != wheels_of(robot):
+        raise JetracerError(
+            f"the scenario's robot ({scenario.plant.kind}) and the robot scenario's "
+            f"({robot.plant.kind}) play different schedules: give both the same kind of robot"
+        )
     t_learn, t_robot = (
         with_run_up(build_reference(x.reference), x.reference.run_up).duration
         for x in (scenario, robot)
@@ -864,7 +904,13 @@ def rehearse(
         )
     prep = prepare(robot)
     period = robot.measurement.period if robot.measurement.enabled else None
-    loop = FileLoop(scenario, Path(out) / "loop", prep.vehicle.wheelbase, camera_period=period)
+    loop = FileLoop(
+        scenario,
+        Path(out) / "loop",
+        prep.vehicle.wheelbase,
+        camera_period=period,
+        wheels=wheels_of(robot),
+    )
     extra = {"rehearsal": {"scenario": scenario.name, "law": scenario.ilc.law, "folder": "loop"}}
     return execute(
         dataclasses.replace(prep, law=loop),

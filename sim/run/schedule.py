@@ -55,6 +55,68 @@ class Schedule:
         return np.column_stack([self.v, omega_from_steering(self.v, self.delta, wheelbase)])
 
 
+@dataclass(frozen=True)
+class WheelSchedule:
+    """A differential-drive robot's open-loop schedule (sim/robots/diffdrive): time (S,) s,
+    the learner's input v (S,) m/s, omega (S,) rad/s, held from each sample to the next, and
+    the robot's wheels (track m, wheel radius m, wheel-speed limit rad/s: its model file's,
+    sim.robots.diffdrive.limits.geometry), which give the CSV's wheel-speed columns."""
+
+    time: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    wheels: tuple[float, float, float]
+
+    def inputs(self, wheelbase: float | None = None) -> np.ndarray:
+        """(S, 2) [v, omega] (`wheelbase` is the car's and does not apply)."""
+        del wheelbase
+        return np.column_stack([self.v, self.omega])
+
+    def wheel_speeds(self) -> np.ndarray:
+        """(S, 2) [w_left, w_right] rad/s the robot drives: the input map's, both scaled into
+        the motors' range where one exceeds it (sim.robots.diffdrive.limits.wheel_rows)."""
+        from sim.robots.diffdrive.limits import wheel_rows
+
+        rows = wheel_rows(np.nan_to_num(self.inputs()), *self.wheels)
+        return rows[:, 3:5]
+
+    def peak_wheel_speed(self) -> np.ndarray:
+        """(S,) the larger |wheel speed| of each row before the limit, rad/s."""
+        track, radius, _ = self.wheels
+        half = 0.5 * track * self.omega
+        return np.maximum(np.abs(self.v - half), np.abs(self.v + half)) / radius
+
+
+def wheel_schedule(
+    time: np.ndarray, u: np.ndarray, wheels: tuple[float, float, float]
+) -> WheelSchedule:
+    """The schedule the robot of `wheels` drives for the input u (S, 2) [v, omega]: its
+    input map (sim.robots.diffdrive.limits.wheel_rows: both wheels scaled into range)."""
+    from sim.robots.diffdrive.limits import wheel_rows
+
+    rows = wheel_rows(np.asarray(u, float)[:, :2], *wheels)
+    return WheelSchedule(np.asarray(time, float), rows[:, 0], rows[:, 1], tuple(wheels))
+
+
+def write_wheel_schedule(out: Path, sched: WheelSchedule, comment: str | None = None) -> Path:
+    """Write `sched` as the robot's CSV (WHEEL_COLUMNS, every value to 17 digits: it reads
+    back bit for bit), atomically; a `comment` goes first, as a line `# <comment>`."""
+    from sim.run.rundir import atomic_write
+
+    wheel = sched.wheel_speeds()
+
+    def write(fh) -> None:
+        if comment:
+            fh.write(f"# {comment}\n")
+        w = csv.writer(fh)
+        w.writerow(WHEEL_COLUMNS)
+        for row in zip(sched.time, sched.v, sched.omega, wheel[:, 0], wheel[:, 1], strict=True):
+            w.writerow([f"{x:.17g}" for x in row])
+
+    atomic_write(Path(out), write, mode="w")
+    return Path(out)
+
+
 def schedule_of_run(run_dir: Path, trial: int | None = None) -> tuple[Schedule, dict, int]:
     """The input the car received in a run's trial (default: the last): the applied input
     (after limits, including the current-trial feedback), as (v, delta); with the summary
@@ -161,8 +223,8 @@ def _export_wheels(
     trial's applied (v, omega) at `period` (sample and hold), with the wheel-speed commands
     of its input map (sim.robots.diffdrive.limits, the run's model file), as WHEEL_COLUMNS.
     The gate: the trial finished, every value finite, no wheel beyond the motors' range."""
-    from sim.robots.diffdrive.limits import geometry, wheel_rows
-    from sim.run.rundir import atomic_write, load_summary, load_trials
+    from sim.robots.diffdrive.limits import geometry
+    from sim.run.rundir import load_summary, load_trials
 
     run_dir = Path(run_dir)
     summary, z = load_summary(run_dir), load_trials(run_dir)
@@ -182,7 +244,7 @@ def _export_wheels(
     u = np.asarray(u, float)[idx]
     model = summary["config"]["plant"].get("model")
     track, radius, w_max = geometry(None if model is None else Path(model))
-    rows = wheel_rows(np.nan_to_num(u), track, radius, w_max)
+    sched = WheelSchedule(t, u[:, 0], u[:, 1], (track, radius, w_max))
     problems = []
     metrics = next((m for m in summary["trials"] if m.get("trial") == k), None)
     if metrics is not None and metrics.get("failed"):
@@ -192,12 +254,7 @@ def _export_wheels(
         problems.append(f"trial {k} has non-finite inputs")
     else:
         # the applied input is the plant's, within the range up to rounding (LIMIT_SLACK)
-        peak = (
-            np.maximum(
-                np.abs(u[:, 0] - 0.5 * track * u[:, 1]), np.abs(u[:, 0] + 0.5 * track * u[:, 1])
-            )
-            / radius
-        )
+        peak = sched.peak_wheel_speed()
         if peak.max() > w_max * (1 + LIMIT_SLACK):
             problems.append(
                 f"wheel speeds reach {peak.max():.4g} rad/s, beyond the motors' {w_max:g} rad/s"
@@ -209,18 +266,8 @@ def _export_wheels(
             + (", or --allow-unsafe to write it with an UNSAFE header line" if finite else "")
         )
     # the wheel columns of the input as the robot receives it (no wheel beyond w_max)
-    left, right = rows[:, 3], rows[:, 4]
-
-    def write(fh) -> None:
-        if problems:
-            fh.write(f"# UNSAFE (--allow-unsafe): {'; '.join(problems)}\n")
-        w = csv.writer(fh)
-        w.writerow(WHEEL_COLUMNS)
-        for row in zip(t, u[:, 0], u[:, 1], left, right, strict=True):
-            w.writerow([f"{x:.17g}" for x in row])
-
-    atomic_write(Path(out), write, mode="w")
-    return Path(out)
+    comment = f"UNSAFE (--allow-unsafe): {'; '.join(problems)}" if problems else None
+    return write_wheel_schedule(out, sched, comment)
 
 
 def write_schedule(
@@ -252,8 +299,14 @@ def write_schedule(
     return Path(out)
 
 
-def load_schedule(path: Path) -> Schedule:
-    """Read a CSV written by export_schedule (extra columns are ignored)."""
+def load_schedule(
+    path: Path, wheels: tuple[float, float, float] | None = None
+) -> Schedule | WheelSchedule:
+    """Read a CSV written by export_schedule (extra columns are ignored): the car's (t, v,
+    delta), or with `wheels` (a differential-drive robot's, sim.robots.Robot.wheel_geometry)
+    its WheelSchedule from the columns t, v, omega."""
+    if wheels is not None:
+        return _load_wheel_schedule(Path(path), wheels)
     path = Path(path)
     if not path.is_file():
         raise JetracerError(f"schedule file {path} not found")
@@ -273,6 +326,29 @@ def load_schedule(path: Path) -> Schedule:
     if len(t) < 2 or np.any(np.diff(t) <= 0):
         raise JetracerError(f"{path}: need at least two rows with increasing t")
     return Schedule(t, v, d)
+
+
+def _load_wheel_schedule(path: Path, wheels: tuple[float, float, float]) -> WheelSchedule:
+    """load_schedule of a differential-drive robot's CSV (WHEEL_COLUMNS; t, v, omega read)."""
+    if not path.is_file():
+        raise JetracerError(f"schedule file {path} not found")
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    except UnicodeDecodeError:
+        raise JetracerError(f"{path} is not a UTF-8 text file") from None
+    try:
+        t, v, w = (np.array([float(r[c]) for r in rows]) for c in ("t", "v", "omega"))
+    except (KeyError, TypeError, ValueError):
+        raise JetracerError(
+            f"{path} needs numeric columns t, v, omega (the differential-drive robot's "
+            f"schedule: {', '.join(WHEEL_COLUMNS)}, as export writes it)"
+        ) from None
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+        raise JetracerError(f"{path}: t, v, omega must be finite numbers")
+    if len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise JetracerError(f"{path}: need at least two rows with increasing t")
+    return WheelSchedule(t, v, w, tuple(wheels))
 
 
 def replay(
