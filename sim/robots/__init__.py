@@ -88,15 +88,16 @@ class Robot:
     design_lags: the lag box design.model = "lag" takes on it where [design] leaves a key
         out ({key: (lo, hi)} of tau_v, delay_v, tau_delta, yaw_gain); empty: the MuJoCo
         car's (sim.scenario.config.MUJOCO_LAG).
-    wheels: "module:function" of a robot steered by its wheel speeds, function(model path or
-        None) -> (track m, wheel radius m, wheel-speed limit rad/s): the inputs figure then
-        draws its yaw rate against the wheels' limit at the speed driven; empty: a robot
-        steered by a bicycle angle (the figure draws delta against delta_max).
     validation: "module:function" of its `validate-model` check against the kinematic
         model, function(model path or None) -> (report lines, JSON-ready dict, all targets
         met); empty: the car's (sim/validation/validate.py, validate-model's own options).
-    in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box"; the replay
-        protocols learn on the kinematic learner with dlrp).
+    in_loop_law: ilc.law when not given, in the loop ("dlrp" | "noilc_box" |
+        "noilc_wheels"; the replay protocols learn on the kinematic learner with dlrp).
+    wheels: "module:function" of a robot steered by its wheel speeds (a differential
+        drive), function(model path or None) -> (track m, wheel radius m, wheel-speed limit
+        rad/s): law "noilc_wheels" learns in them, and the inputs figure draws the yaw rate
+        against the wheels' limit at the speed driven; empty: a robot steered by a bicycle
+        angle (the figure draws delta against delta_max).
     """
 
     kind: str
@@ -307,7 +308,9 @@ register(
             ("tau_delta", (0.12, 0.17)),
             ("yaw_gain", (0.97, 1.0)),
         ),
-        in_loop_law="dlrp",
+        # the car's default law in its own commands: noilc_box in the wheel speeds, the
+        # wheel limit its box (ilc.wheel_ilc; docs/diffdrive.md)
+        in_loop_law="noilc_wheels",
         validation="sim.validation.diffdrive:report",
         wheels="sim.robots.diffdrive.limits:geometry",
     )
