@@ -470,17 +470,16 @@ class MujocoPlant:
         self._s_steer = [adr(f"steer_{w}_pos", 1) for w in ("fl", "fr")]
         self._s_spin = [adr(f"spin_{w}_vel", 1) for w in WHEELS]
         self._s_contact = [adr(f"tyre_{w}_contact", 7) for w in WHEELS]
-        # sensordata indices for _extras, read per step by fancy indexing (one C call, and no
-        # tolist of the whole sensordata): the floats it computes with, in its unpack order,
-        # and the channels copied as they are; contact slot = [found, f_normal, f_t1, f_t2,
-        # px, py, pz], all 0 when the tyre is off the floor
+        # sensordata indices of the channels (`_extras_rows`), read with one fancy index:
+        # the CoG's and the four hubs' (x, y) velocities interleaved, the wheel spins, the
+        # knuckle angles and the normal forces (contact slot = [found, f_normal, f_t1, f_t2,
+        # px, py, pz], all 0 when the tyre is off the floor)
         self._gather = np.array((
             self._s_cog, self._s_cog + 1,
             *(a + j for a in self._s_hub for j in (0, 1)),
             *self._s_spin, *self._s_steer,
+            *(a + 1 for a in self._s_contact),
         ), dtype=np.intp)  # fmt: skip
-        self._gather_spin = np.array(self._s_spin, dtype=np.intp)
-        self._gather_normal = np.array([a + 1 for a in self._s_contact], dtype=np.intp)
 
     def _move_cog_site(self) -> None:
         """Put site 'cog' at the whole car's centre of mass (chassis frame, wheels straight)."""
@@ -690,21 +689,26 @@ class MujocoPlant:
             return self._failed_result(self._failed)
         if not (math.isfinite(v_in) and math.isfinite(w_in)):
             return self._failed_result(f"non-finite input u = [{v_in}, {w_in}]")
-        v, w, saturated, delta, left, right = self._command(v_in, w_in)
-        ctrl, act = self._ctrl, self._act
-        ctrl[act[0]] = left
-        ctrl[act[1]] = right
-        ctrl[act[2]] = ctrl[act[3]] = v / self.drive_radius
-
-        if self._plain():  # what _advance would do, without its checks
-            self._coarse()
-        else:
-            self._advance()
+        v, w, saturated, delta, left, right = self._period(v_in, w_in)
         pose, failed = self._measure()
         self._failed = failed
         return StepResult(
             pose, np.array((v, w)), saturated, self._extras(delta, left, right), failed
         )
+
+    def _period(self, v_in: float, w_in: float) -> tuple[float, float, bool, float, float, float]:
+        """One control period of the finite input (v_in, w_in) (`step` and `_play_closed`):
+        `_command`, the servo and motor targets, the physics; returns `_command`'s tuple."""
+        c = self._command(v_in, w_in)
+        ctrl, act = self._ctrl, self._act
+        ctrl[act[0]] = c[4]
+        ctrl[act[1]] = c[5]
+        ctrl[act[2]] = ctrl[act[3]] = c[0] / self.drive_radius
+        if self._plain():  # what _advance would do, without its checks
+            self._coarse()
+        else:
+            self._advance()
+        return c
 
     def _command(self, v_in: float, w_in: float) -> tuple[float, float, bool, float, float, float]:
         """(v, omega, saturated, delta, left, right) for the finite input (v_in, w_in): the
@@ -766,8 +770,6 @@ class MujocoPlant:
         poses = [pose]
         given: list[np.ndarray] = []
         cols = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]  # v, omega, saturated, delta, left, right
-        ctrl, act, r = self._ctrl, self._act, self.drive_radius
-        plain = self._plain()
         times = time.tolist()
         bad = None
         for j in range(n):
@@ -783,45 +785,45 @@ class MujocoPlant:
             if not (math.isfinite(v_in) and math.isfinite(w_in)):
                 bad = (v_in, w_in)
                 break
-            c = self._command(v_in, w_in)
-            cols.append(c)
-            ctrl[act[0]] = c[4]
-            ctrl[act[1]] = c[5]
-            ctrl[act[2]] = ctrl[act[3]] = c[0] / r
-            if plain:
-                self._coarse()
-            else:
-                self._advance()
+            cols.append(self._period(v_in, w_in))
             pose, failed = self._measure()
             poses.append(pose)
             sdrows[j + 1] = sd
-        got = len(poses)
-        table = np.array(cols, float)
-        extras = self._extras_rows(sdrows[:got], table[:, 3], table[:, 4], table[:, 5])
-        applied, saturated = table[:, :2], table[:, 2]
-        self._failed = failed
-        pose_rows = np.array(poses)
-        if bad is not None:  # the step that got the non-finite input
-            pose_rows, applied, saturated, extras, failed = self._non_finite(
-                pose_rows, applied, saturated, extras, bad
-            )
         command = np.array(given, float).reshape(len(given), 2)
-        return PlayedTrial(pose_rows, applied, saturated, extras, command, failed)
+        return self._played(np.array(poses), np.array(cols, float), sdrows, failed, bad, command)
 
-    def _non_finite(self, poses, applied, saturated, extras, u):
-        """The rows of a trial with the failed step of the non-finite input u appended, as
-        `step` reports it (the last pose, no input applied, every channel NaN)."""
-        last = self._failed_result(f"non-finite input u = [{u[0]}, {u[1]}]")
-        return (
-            np.concatenate((poses, last.pose[None])),
-            np.concatenate((applied, np.zeros((1, 2)))),
-            np.concatenate((saturated, np.zeros(1))),
-            {
+    def _played(
+        self,
+        poses: np.ndarray,
+        cols: np.ndarray,
+        sdrows: np.ndarray,
+        failed: str | None,
+        bad: Sequence[float] | None,
+        inputs: np.ndarray,
+    ) -> PlayedTrial:
+        """The PlayedTrial of the P samples measured, `step`'s rows (`_play_closed`,
+        `_play_open`): poses (P, 3); the `_command` columns cols and the sensordata rows
+        sdrows of the samples (first P rows used, row 0 the reset's); the failure; `bad`,
+        the non-finite input that ended the trial unfailed (its step appended as `step`
+        reports it: the last pose, no input applied, every channel NaN); the inputs the
+        controller gave (the first of them kept: all, or one per period stepped)."""
+        got = len(poses)
+        cols = cols[:got]
+        extras = self._extras_rows(sdrows[:got], cols[:, 3], cols[:, 4], cols[:, 5])
+        applied, saturated = cols[:, :2], cols[:, 2]
+        self._failed = failed
+        if failed is None and bad is not None:
+            last = self._failed_result(f"non-finite input u = [{bad[0]}, {bad[1]}]")
+            poses = np.concatenate((poses, last.pose[None]))
+            applied = np.concatenate((applied, np.zeros((1, 2))))
+            saturated = np.concatenate((saturated, np.zeros(1)))
+            extras = {
                 k: np.concatenate((a, np.asarray(last.extras[k], float)[None]))
                 for k, a in extras.items()
-            },
-            last.failed,
-        )
+            }
+            failed = last.failed
+        given = len(inputs) if failed is None else len(poses) - 1
+        return PlayedTrial(poses, applied, saturated, extras, inputs[:given].copy(), failed)
 
     def _play_open(
         self,
@@ -879,16 +881,8 @@ class MujocoPlant:
         if self._warnings.tobytes() != self._no_warnings:
             return None
         poses, failed = self._poses(pose, qrows[1:])
-        got = len(poses)  # samples measured
-        extras = self._extras_rows(sdrows[:got], cols[:got, 3], cols[:got, 4], cols[:got, 5])
-        applied, saturated = cols[:got, :2], cols[:got, 2]
-        self._failed = failed
-        if failed is None and bad is not None:
-            poses, applied, saturated, extras, failed = self._non_finite(
-                poses, applied, saturated, extras, held[bad].tolist()
-            )
-        given = len(inputs) if failed is None else len(poses) - 1
-        return PlayedTrial(poses, applied, saturated, extras, inputs[:given].copy(), failed)
+        nonfinite = None if bad is None else held[bad].tolist()
+        return self._played(poses, cols, sdrows, failed, nonfinite, inputs)
 
     def _poses(self, pose0: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, str | None]:
         """`_measure` of the chassis qpos rows q (R, 7) stored after R periods without a
@@ -938,24 +932,24 @@ class MujocoPlant:
     def _extras_rows(
         self, sdrows: np.ndarray, delta: np.ndarray, left: np.ndarray, right: np.ndarray
     ) -> dict[str, np.ndarray]:
-        """`_extras` of R stored sensordata rows (R, nsensordata) at once, channel -> (R, ...):
-        the same bits (arithmetic is elementwise IEEE in numpy as in Python; the angles go
-        through math.atan2 / atan / tan per value, as numpy's SIMD arctan2 and tan may
-        differ from them in the last bit)."""
+        """The channels of MUJOCO_CHANNELS, channel -> (R, ...), from R sensordata rows
+        (R, nsensordata) and the R commanded angles (rad): the bicycle angle delta and the
+        knuckle targets left, right. The one derivation of the channels: a played trial
+        passes its stored rows, `_extras` the current sensordata as one row. The arithmetic
+        is numpy's, elementwise IEEE; the angles go through math.atan2 / atan / tan value by
+        value (numpy's SIMD arctan2 and tan may differ from them in the last bit), so a
+        value does not depend on how many rows came with it."""
         g = sdrows[:, self._gather]
-        hx = g[:, 2:10:2]  # (R, 4) hub velocity, wheel frame
-        eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
+        hx = g[:, 2:10:2]  # (R, 4) hub velocity along the wheel (wheel frame)
+        spin = g[:, 10:14]
+        eps, eps2 = SLIP_EPS, SLIP_EPS * SLIP_EPS
         atan2, atan, tan = math.atan2, math.atan, math.tan
-        # the CoG's and the four hubs' velocity angles in one pass: (R, 5) y and x
-        y, x = g[:, 1:10:2], g[:, 0:10:2]
-        moving = (x * x + y * y > eps2).ravel().tolist()
+        # the CoG's and the four hubs' velocity angles in one pass: (x, y) pairs, row by row
+        xy = iter(g[:, :10].ravel().tolist())
         angles = np.array(
-            [
-                atan2(b, a) if keep else 0.0
-                for b, a, keep in zip(y.ravel().tolist(), x.ravel().tolist(), moving, strict=True)
-            ],
+            [atan2(y, x) if x * x + y * y > eps2 else 0.0 for x, y in zip(xy, xy, strict=True)],
             float,
-        ).reshape(x.shape)
+        ).reshape(len(g), 5)
         cog, wheelbase = self.cog_distance, self.wheelbase
         return {
             "delta": delta,
@@ -963,14 +957,14 @@ class MujocoPlant:
             "delta_cmd_right": right,
             "delta_left": g[:, 14],
             "delta_right": g[:, 15],
-            "wheel_speed": g[:, 10:14],
+            "wheel_speed": spin,
             "sideslip": angles[:, 0],
             "sideslip_kinematic": np.array(
                 [atan(cog * tan(d) / wheelbase) for d in delta.tolist()], float
             ),
             "slip_angle": angles[:, 1:],
-            "slip_ratio": (g[:, 10:14] * r - hx) / np.maximum(np.abs(hx), eps),
-            "normal_force": sdrows[:, self._gather_normal],
+            "slip_ratio": (spin * self.wheel_radius - hx) / np.maximum(np.abs(hx), eps),
+            "normal_force": g[:, 16:20],
         }
 
     def _commands(self, u: np.ndarray, out: np.ndarray) -> None:
@@ -1134,36 +1128,13 @@ class MujocoPlant:
         return pose, failed
 
     def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
-        """The per-step channels of MUJOCO_CHANNELS from fancy-indexed reads of the sensor
-        data (unrolled over the four wheels: this runs every control period)."""
-        sd = self._sd
-        (cx, cy, h0x, h0y, h1x, h1y, h2x, h2y, h3x, h3y,
-         w0, w1, w2, w3, steer_l, steer_r) = sd[self._gather].tolist()  # fmt: skip
-        eps, eps2, r = SLIP_EPS, SLIP_EPS * SLIP_EPS, self.wheel_radius
-        atan2 = math.atan2
-        return {
-            "delta": delta,
-            "delta_cmd_left": left,
-            "delta_cmd_right": right,
-            "delta_left": steer_l,
-            "delta_right": steer_r,
-            "wheel_speed": sd[self._gather_spin],
-            "sideslip": atan2(cy, cx) if cx * cx + cy * cy > eps2 else 0.0,
-            "sideslip_kinematic": math.atan(self.cog_distance * math.tan(delta) / self.wheelbase),
-            "slip_angle": np.array((
-                atan2(h0y, h0x) if h0x * h0x + h0y * h0y > eps2 else 0.0,
-                atan2(h1y, h1x) if h1x * h1x + h1y * h1y > eps2 else 0.0,
-                atan2(h2y, h2x) if h2x * h2x + h2y * h2y > eps2 else 0.0,
-                atan2(h3y, h3x) if h3x * h3x + h3y * h3y > eps2 else 0.0,
-            )),
-            "slip_ratio": np.array((
-                (w0 * r - h0x) / max(abs(h0x), eps),
-                (w1 * r - h1x) / max(abs(h1x), eps),
-                (w2 * r - h2x) / max(abs(h2x), eps),
-                (w3 * r - h3x) / max(abs(h3x), eps),
-            )),
-            "normal_force": sd[self._gather_normal],
-        }  # fmt: skip
+        """The channels of MUJOCO_CHANNELS at the current sensordata and commanded angles
+        (rad): `_extras_rows` of one row, each channel's row 0 (a scalar channel a numpy
+        float, a per-wheel channel a fresh (4,) array)."""
+        rows = self._extras_rows(
+            self._sd[None], np.array((delta,)), np.array((left,)), np.array((right,))
+        )
+        return {key: a[0] for key, a in rows.items()}
 
     def _failed_result(self, reason: str) -> StepResult:
         self._failed = reason
