@@ -73,6 +73,7 @@ PATCH_REACH_MARGIN = 0.01  # m, extra distance to a patch edge that triggers fin
 WHEEL_REACH_ARM = 0.25  # m, bound on a wheel's distance from the chassis origin (yaw term)
 
 _F64 = np.dtype(np.float64)  # numpy's float64 dtype instance (native byte order)
+_SLIP_EPS = np.float64(SLIP_EPS)  # as a numpy scalar: no conversion in each np.maximum
 # MuJoCo's disable bit for its sensor stage: set on every physics step of a control period
 # but the last (`_coarse`), where nothing reads the sensors
 _SENSORS_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
@@ -470,7 +471,7 @@ class MujocoPlant:
         self._s_steer = [adr(f"steer_{w}_pos", 1) for w in ("fl", "fr")]
         self._s_spin = [adr(f"spin_{w}_vel", 1) for w in WHEELS]
         self._s_contact = [adr(f"tyre_{w}_contact", 7) for w in WHEELS]
-        # sensordata indices of the channels (`_extras_rows`), read with one fancy index:
+        # sensordata indices of the channels (`_channels`), read with one take:
         # the CoG's and the four hubs' (x, y) velocities interleaved, the wheel spins, the
         # knuckle angles and the normal forces (contact slot = [found, f_normal, f_t1, f_t2,
         # px, py, pz], all 0 when the tyre is off the floor)
@@ -593,7 +594,7 @@ class MujocoPlant:
         rest or rolling with `motion` (`_set_rolling`), with trial `trial`'s friction
         (1-based); returns the first sample."""
         pose, failed = self._reset(pose0, trial, motion)
-        return StepResult(pose, np.zeros(2), False, self._extras(0.0, 0.0, 0.0), failed)
+        return StepResult(pose, np.zeros(2), False, self._channels(self._sd, 0.0, 0.0, 0.0), failed)
 
     def _reset(
         self, pose0: np.ndarray, trial: int, motion: StartMotion | None
@@ -693,7 +694,7 @@ class MujocoPlant:
         pose, failed = self._measure()
         self._failed = failed
         return StepResult(
-            pose, np.array((v, w)), saturated, self._extras(delta, left, right), failed
+            pose, np.array((v, w)), saturated, self._channels(self._sd, delta, left, right), failed
         )
 
     def _period(self, v_in: float, w_in: float) -> tuple[float, float, bool, float, float, float]:
@@ -741,7 +742,7 @@ class MujocoPlant:
         motion), then u_j = controller(t_j, pose_j) held for each period, stopping after the
         first failed step; the same bits as reset + step. No StepResult or channel dict is
         built per period: the sensordata of every period is stored and the channels are
-        derived once after the trial (`_extras_rows`). An open-loop controller on the plain
+        derived once after the trial (`_channels`). An open-loop controller on the plain
         model (no physics hooks, patches or tyre model) takes the faster `_play_open`."""
         time = np.asarray(time, float)
         if conforms(controller, OpenLoop) and not (
@@ -809,7 +810,7 @@ class MujocoPlant:
         controller gave (the first of them kept: all, or one per period stepped)."""
         got = len(poses)
         cols = cols[:got]
-        extras = self._extras_rows(sdrows[:got], cols[:, 3], cols[:, 4], cols[:, 5])
+        extras = self._channels(sdrows[:got], cols[:, 3], cols[:, 4], cols[:, 5])
         applied, saturated = cols[:, :2], cols[:, 2]
         self._failed = failed
         if failed is None and bad is not None:
@@ -929,42 +930,49 @@ class MujocoPlant:
         poses[cut + 1] = pose
         return poses[: cut + 2], failed
 
-    def _extras_rows(
-        self, sdrows: np.ndarray, delta: np.ndarray, left: np.ndarray, right: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """The channels of MUJOCO_CHANNELS, channel -> (R, ...), from R sensordata rows
-        (R, nsensordata) and the R commanded angles (rad): the bicycle angle delta and the
-        knuckle targets left, right. The one derivation of the channels: a played trial
-        passes its stored rows, `_extras` the current sensordata as one row. The arithmetic
-        is numpy's, elementwise IEEE; the angles go through math.atan2 / atan / tan value by
-        value (numpy's SIMD arctan2 and tan may differ from them in the last bit), so a
-        value does not depend on how many rows came with it."""
-        g = sdrows[:, self._gather]
-        hx = g[:, 2:10:2]  # (R, 4) hub velocity along the wheel (wheel frame)
-        spin = g[:, 10:14]
-        eps, eps2 = SLIP_EPS, SLIP_EPS * SLIP_EPS
+    def _channels(
+        self,
+        sd: np.ndarray,
+        delta: np.ndarray | float,
+        left: np.ndarray | float,
+        right: np.ndarray | float,
+    ) -> dict[str, np.ndarray | float]:
+        """The channels of MUJOCO_CHANNELS from sensordata and the commanded angles (rad):
+        the bicycle angle delta and the knuckle targets left, right. The one derivation of
+        the channels, over leading axes: R rows sd (R, nsensordata) and angles (R,) give
+        channel -> (R, ...) (a played trial's stored rows), one row sd (nsensordata,) and
+        angles as numbers give one sample, a number or a (4,) array per channel (`step`).
+        The arithmetic is numpy's, elementwise IEEE; the angles go through math.atan2 /
+        atan / tan value by value (numpy's SIMD arctan2 and tan may differ from them in the
+        last bit), so a value does not depend on how many rows came with it."""
+        g = sd.take(self._gather, axis=-1)
+        lead = g.shape[:-1]  # (R,) or ()
+        hx = g[..., 2:10:2]  # hub velocity along the wheel (wheel frame)
+        spin = g[..., 10:14]
+        eps2 = SLIP_EPS * SLIP_EPS
         atan2, atan, tan = math.atan2, math.atan, math.tan
-        # the CoG's and the four hubs' velocity angles in one pass: (x, y) pairs, row by row
-        xy = iter(g[:, :10].ravel().tolist())
+        # the CoG's and the four hubs' velocity angles in one pass over their (x, y) pairs
+        xy = iter(g[..., :10].ravel().tolist())
         angles = np.array(
             [atan2(y, x) if x * x + y * y > eps2 else 0.0 for x, y in zip(xy, xy, strict=True)],
             float,
-        ).reshape(len(g), 5)
+        ).reshape(*lead, 5)
         cog, wheelbase = self.cog_distance, self.wheelbase
-        return {
+        kinematic = np.array(
+            [atan(cog * tan(d) / wheelbase) for d in np.asarray(delta).ravel().tolist()], float
+        ).reshape(lead)
+        return {  # [()]: a number for one sample, the (R,) rows as they are
             "delta": delta,
             "delta_cmd_left": left,
             "delta_cmd_right": right,
-            "delta_left": g[:, 14],
-            "delta_right": g[:, 15],
+            "delta_left": g[..., 14][()],
+            "delta_right": g[..., 15][()],
             "wheel_speed": spin,
-            "sideslip": angles[:, 0],
-            "sideslip_kinematic": np.array(
-                [atan(cog * tan(d) / wheelbase) for d in delta.tolist()], float
-            ),
-            "slip_angle": angles[:, 1:],
-            "slip_ratio": (spin * self.wheel_radius - hx) / np.maximum(np.abs(hx), eps),
-            "normal_force": g[:, 16:20],
+            "sideslip": angles[..., 0][()],
+            "sideslip_kinematic": kinematic[()],
+            "slip_angle": angles[..., 1:],
+            "slip_ratio": (spin * self.wheel_radius - hx) / np.maximum(np.abs(hx), _SLIP_EPS),
+            "normal_force": g[..., 16:20],
         }
 
     def _commands(self, u: np.ndarray, out: np.ndarray) -> None:
@@ -1126,15 +1134,6 @@ class MujocoPlant:
         elif not Z_MIN <= pz <= Z_MAX:
             failed = f"car left the floor: chassis height {pz:.3f} m"
         return pose, failed
-
-    def _extras(self, delta: float, left: float, right: float) -> dict[str, object]:
-        """The channels of MUJOCO_CHANNELS at the current sensordata and commanded angles
-        (rad): `_extras_rows` of one row, each channel's row 0 (a scalar channel a numpy
-        float, a per-wheel channel a fresh (4,) array)."""
-        rows = self._extras_rows(
-            self._sd[None], np.array((delta,)), np.array((left,)), np.array((right,))
-        )
-        return {key: a[0] for key, a in rows.items()}
 
     def _failed_result(self, reason: str) -> StepResult:
         self._failed = reason
