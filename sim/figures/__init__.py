@@ -61,9 +61,14 @@ def _colorbar(fig: Figure, ax, n_trials: int) -> None:
         cb.set_ticks(np.arange(1, n_trials + 1))
 
 
+#: zlib level of the PNGs: level 1 encodes the 2250 x 720 px surfaces in about half the
+#: time of PIL's default 6 for files ~6 % larger (issue 27)
+PNG_COMPRESS_LEVEL = 1
+
+
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return path
 
 
@@ -75,7 +80,10 @@ def trajectories_figure(reference: ReferenceSamples, trials: Sequence[TrialData]
     k-1 is trial k, the last drawn thicker), rasterised: a vector path of 50 trials x 467
     samples buys nothing in a PNG and costs drawing time."""
     n = len(trials)
-    fig = Figure(figsize=(7.0, 5.6), layout="constrained")
+    # fixed margins here and in the other run figures: the constrained layout draws a
+    # figure once more to measure it, about a quarter of its cost (issue 27)
+    fig = Figure(figsize=(7.0, 5.6))
+    fig.subplots_adjust(left=0.1, right=0.93, bottom=0.08, top=0.95)
     ax = fig.add_subplot()
     paths = []
     for tr in trials:
@@ -117,7 +125,8 @@ def switching_figure(
             return None
         sector = np.zeros(len(trial.time))
     sector = np.asarray(sector, float)
-    fig = Figure(figsize=(7.5, 5.0), layout="constrained")
+    fig = Figure(figsize=(7.5, 5.0))
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.94, hspace=0.08)
     ax, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[1.2, 1.0])
     color = (0.15, 0.3, 0.7)
     ax.step(trial.time, sector, where="post", color=color, lw=1.5)
@@ -193,7 +202,8 @@ def error_norm_figure(metrics: Sequence[dict]) -> Figure:
     k = np.array([m.get("trial", i + 1) for i, m in enumerate(metrics)], float)
     rms = np.array([m.get("rms_error", np.nan) for m in metrics], float)
     peak = np.array([m.get("max_error", np.nan) for m in metrics], float)
-    fig = Figure(figsize=(7.0, 4.6), layout="constrained")
+    fig = Figure(figsize=(7.0, 4.6))
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.11, top=0.93)
     ax = fig.add_subplot()
     ax.semilogy(k, peak, color="0.6", lw=1.0, marker="^", ms=4, label="max over t of ||e||")
     ax.semilogy(k, rms, color="0.25", lw=1.2, label="rms over t of ||e||")
@@ -244,7 +254,8 @@ def inputs_figure(
     applied speed (one wheel at w_max)."""
     n = len(trials)
     L = vehicle.wheelbase
-    fig = Figure(figsize=(8.0, 5.8), layout="constrained")
+    fig = Figure(figsize=(8.0, 5.8))
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.08, top=0.95, hspace=0.08)
     ax_v, ax_d = fig.subplots(2, 1, sharex=True)
     last = trials[-1]
     for k in shown_trials(n):
