@@ -956,6 +956,7 @@ class LawEntry:
     gains: bool = False  # takes the heading-sector gains K1, K2 (the LMI design or the paper's)
     camera: bool = False  # takes the camera's model and the Q-filter its noise asks for
     lifted: bool = False  # learns on a dense lifted model of the whole trial (sim.scenario.bounds)
+    learns: bool = True  # False: a law that repeats itself every trial (the feedback floor)
 
 
 def _build_dlrp(req: LawRequest) -> LearningLaw:
@@ -1173,6 +1174,7 @@ LAWS: dict[str, LawEntry] = {
             ("none",),
             _build_feedback,
             "ilc.laws.PurePursuitLaw",
+            learns=False,
         ),
     )
 }

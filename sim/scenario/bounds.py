@@ -76,10 +76,12 @@ def check_run_size(trials: int, duration: float, control_period: float, run_up: 
 def check_lifted_size(law: str, samples: int) -> None:
     """A law on a lifted model (LIFTED_LAWS) refused above MAX_LIFTED_SAMPLES a trial."""
     if law in LIFTED_LAWS and samples > MAX_LIFTED_SAMPLES:
+        others = [repr(n) for n, e in LAWS.items() if e.learns and not e.lifted]
         raise JetracerError(
             f"law {law!r} learns on a dense lifted model of the trial's {samples} samples (its "
             f"memory grows as their square); at most {MAX_LIFTED_SAMPLES}: lengthen "
-            "plant.control_period, shorten the trial, or choose ilc.law = 'dlrp', 'p' or 'pd'"
+            "plant.control_period, shorten the trial, or choose ilc.law = "
+            f"{', '.join(others[:-1])} or {others[-1]}"
         )
 
 
