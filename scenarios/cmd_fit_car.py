@@ -147,5 +147,10 @@ def main(args: argparse.Namespace) -> int:
     command = "jetracer-ilc fit-car " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     atomic_write(out, lambda fh: fh.write(car_toml(result, command)))
     print("\n".join(summary_lines(result)))
+    from sim.lab.steering_speed import report_lines, speed_dependence
+
+    steering = report_lines(speed_dependence([*trials, *([holdout] if holdout else [])], L))
+    if steering:
+        print("\n".join(steering))
     print(f'-> {out} (use: --set plant.car="{out}")')
     return 0
