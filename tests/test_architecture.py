@@ -119,7 +119,8 @@ ALLOWED = {
     "sim.scenario": ("sim.robots", "sim.scenario"),
     "sim.recording": ("sim.robots", "sim.recording", "sim.colors"),
     "sim.run": ("sim.robots", "sim.scenario", "sim.run", "sim.recording", "sim.figures"),
-    "sim.lab": ("sim.robots", "sim.scenario", "sim.run", "sim.lab"),
+    # the lab's steering-speed check fits circles as validate-model does
+    "sim.lab": ("sim.robots", "sim.scenario", "sim.run", "sim.validation", "sim.lab"),
     "sim.sweeps": ("sim.robots", "sim.scenario", "sim.run", "sim.lab", "sim.sweeps", "sim.figures"),
     "sim.validation": ("sim.robots", "sim.run", "sim.validation"),
 }
