@@ -703,21 +703,74 @@ def _cmd_live(args) -> int:
 
     def frames() -> Iterator[tuple[float, np.ndarray]]:
         end = time.time() + args.duration if args.duration else math.inf
+        last = time.time()
         try:
             while time.time() < end:
                 ok, image = cap.read()
+                now = time.time()
                 if ok:
-                    yield time.time(), image
+                    last = now
+                    yield now, image
+                elif now - last > args.lost_after:
+                    print(f"no frame from camera {args.camera} for {args.lost_after:g} s: "
+                          "logging ends", file=sys.stderr)  # fmt: skip
+                    return
+                else:
+                    time.sleep(0.005)  # a camera between frames, or gone: no busy loop
         except KeyboardInterrupt:
             return
 
     print("logging; Ctrl-C ends", file=sys.stderr)
     rows = log_frames(rig, frames(), 0.0)
     cap.release()
-    t0 = t0_of_record(args.sync)
+    try:
+        t0 = t0_of_record(args.sync)
+    except JetracerError as exc:
+        # the frames are the lab's data: kept on the wall clock, synced later
+        raw, n = args.out.with_name(args.out.stem + ".unsynced.csv"), 1
+        while raw.exists():  # never over an earlier run's frames
+            n += 1
+            raw = args.out.with_name(f"{args.out.stem}.unsynced-{n}.csv")
+        write_log(raw, rows)
+        raise JetracerError(
+            f"{exc}; the {len(rows)} frames are kept in {raw} (t on the wall clock): "
+            f"carlab-aruco sync {raw} --sync RECORD --out {args.out}"
+        ) from None
     write_log(args.out, [(t - t0, pose) for t, pose in rows])
     print(f"{len(rows)} frames with the car -> {args.out}")
     return 0
+
+
+def _cmd_sync(args) -> int:
+    """A log on the wall clock (live's .unsynced.csv) put on the schedule's clock."""
+    _check_out(args.out)
+    rows = read_log_rows(args.log)
+    t0 = t0_of_record(args.sync)
+    write_log(args.out, [(t - t0, pose) for t, pose in rows])
+    print(f"{len(rows)} frames, t0 {t0!r} -> {args.out}")
+    return 0
+
+
+def read_log_rows(path: Path) -> list[tuple[float, np.ndarray]]:
+    """The rows (t, [x, y, theta]) of a log write_log wrote."""
+    path = Path(path)
+    if not path.is_file():
+        raise JetracerError(f"log {path} not found")
+    rows = []
+    with path.open(newline="") as fh:
+        for n, rec in enumerate(csv.reader(line for line in fh if not line.startswith("#"))):
+            if n == 0:
+                if [c.strip() for c in rec] != list(LOG_COLUMNS):
+                    raise JetracerError(f"{path}: not a camera log (header t, x, y, theta)")
+                continue
+            try:
+                t, *pose = (float(c) for c in rec)
+            except ValueError:
+                raise JetracerError(f"{path}: line {n + 1} is not four numbers") from None
+            if len(pose) != 3:
+                raise JetracerError(f"{path}: line {n + 1} is not four numbers")
+            rows.append((t, np.array(pose)))
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -742,8 +795,15 @@ def main(argv: list[str] | None = None) -> int:
     lv.add_argument("--rig", type=Path, required=True)
     lv.add_argument("--sync", type=Path, required=True, help="the player's record (t0_unix)")
     lv.add_argument("--duration", type=float, default=None, help="s (default: until Ctrl-C)")
+    lv.add_argument("--lost-after", type=float, default=2.0,
+                    help="s without a frame after which logging ends (a camera gone)")  # fmt: skip
     lv.add_argument("--out", type=Path, required=True)
     lv.set_defaults(func=_cmd_live)
+    sy = sub.add_parser("sync", help="a log on the wall clock -> the schedule's clock")
+    sy.add_argument("log", type=Path, help="live's OUT.unsynced.csv")
+    sy.add_argument("--sync", type=Path, required=True, help="the player's record (t0_unix)")
+    sy.add_argument("--out", type=Path, required=True)
+    sy.set_defaults(func=_cmd_sync)
     args = ap.parse_args(argv)
     try:
         return args.func(args)

@@ -259,3 +259,41 @@ def test_file_mode_log_reads_into_learn(rendered, tmp_path):
     assert a.metrics["rms_position_error"] == pytest.approx(
         b.metrics["rms_position_error"], abs=1e-3
     )
+
+
+def test_live_mode_on_a_stream_that_ends_keeps_every_frame_and_syncs(rendered, tmp_path):
+    # The live mode reads any OpenCV stream; the rendered frames as an image sequence
+    # (f%04d.png) are a camera whose stream ends. It must end by itself (--lost-after), give
+    # the file mode's poses frame for frame (the same detector on the same images), and,
+    # with no player record yet, keep the frames on the wall clock instead of losing them;
+    # `sync` then puts them on the schedule's clock: t = wall time - the record's t0.
+    rig = str(rendered / "rig.json")
+    with (rendered / "frames" / "frames.csv").open(newline="") as fh:
+        names = [r["file"] for r in csv.DictReader(fh)]
+    seq = tmp_path / "seq"  # the frames numbered without gaps, as a camera's sequence
+    seq.mkdir()
+    for j, name in enumerate(names):
+        (seq / f"s{j:04d}.png").symlink_to(rendered / "frames" / name)
+    stream = str(seq / "s%04d.png")
+    out, record = tmp_path / "live.csv", tmp_path / "played.csv"
+    argv = ["live", "--camera", stream, "--rig", rig, "--sync", str(record),
+            "--lost-after", "0.5", "--out", str(out)]  # fmt: skip
+    assert al.main(argv) == 2  # no record: refused, the frames kept
+    raw = tmp_path / "live.unsynced.csv"
+    assert not out.exists() and raw.is_file()
+    rows = al.read_log_rows(raw)
+    by_file = al.log_frames(al.Rig.load(rendered / "rig.json"), frames_of(rendered), 0.0)
+    assert len(rows) == len(by_file) == 156
+    live, files = np.array([p for _, p in rows]), np.array([p for _, p in by_file])
+    # bit for bit but the one frame the detector misses (test above: 155 detected, 1
+    # tracked): its fit starts where the last two frames predict at its time, which is the
+    # wall clock here, so it converges to a slightly other point (measured 2.9e-5)
+    differ = np.flatnonzero(np.any(live != files, axis=1))
+    assert len(differ) <= 1
+    np.testing.assert_allclose(live, files, rtol=0, atol=1e-4)
+    assert al.main(argv) == 2  # a second failed run writes beside the first, not over it
+    assert (tmp_path / "live.unsynced-2.csv").is_file()
+    record.write_text("# t0_unix = 1000.25\nt,v,delta\n")
+    assert al.main(["sync", str(raw), "--sync", str(record), "--out", str(out)]) == 0
+    synced = al.read_log_rows(out)
+    np.testing.assert_array_equal([t for t, _ in synced], [t - 1000.25 for t, _ in rows])
