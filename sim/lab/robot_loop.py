@@ -660,7 +660,9 @@ def played_input(
     if sched.time[0] > 1e-9 or end < time[-1] - 1e-9:
         raise JetracerError(
             f"schedule {source} covers {sched.time[0]:.3f}..{end:.3f} s (its last row held for "
-            f"its {period:.3f} s period); the trial lasts 0..{time[-1]:.3f} s"
+            f"its {period:.3f} s period); the trial lasts 0..{time[-1]:.3f} s: give a schedule "
+            f"that starts at 0 and covers the trial, or play it on a trial as long as it "
+            f"(--set reference.duration={end:.6g})"
         )
     idx = np.clip(
         np.searchsorted(sched.time, time + 1e-9, side="right") - 1, 0, len(sched.time) - 1
