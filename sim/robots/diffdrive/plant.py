@@ -30,6 +30,15 @@ from ilc.errors import JetracerError
 from ilc.update import OpenLoop, TrialController
 from sim.robots import robot
 from sim.robots.channels import extras_template
+from sim.robots.chassis import (
+    chassis_frame,
+    check_start,
+    drop_to_floor,
+    floor_half,
+    place,
+    roll,
+    sensor_adr,
+)
 from sim.robots.diffdrive.limits import wheel_commands
 from sim.robots.diffdrive.params import DiffDriveParams
 from sim.robots.jetracer.plant import capture_mujoco_warnings, mjcf_error
@@ -132,16 +141,8 @@ class DiffDrivePlant:
 
     def _lookup(self, m: mujoco.MjModel) -> None:
         """Ids, addresses and the geometry of every element the plant uses, by name."""
-        self._body_chassis = m.body("chassis").id
-        jnt = m.joint("root")
-        if int(jnt.type[0]) != mujoco.mjtJoint.mjJNT_FREE:
-            raise JetracerError("model joint 'root' must be a free joint")
-        self._qadr_root = int(jnt.qposadr[0])
-        self._vadr_root = int(jnt.dofadr[0])
-        site = m.site("rear_axle")
-        if site.bodyid[0] != self._body_chassis or not np.allclose(site.quat, [1, 0, 0, 0]):
-            raise JetracerError("model site 'rear_axle' must sit on 'chassis' with its axes")
-        self._axle_offset = tuple(float(c) for c in site.pos)  # m, chassis frame
+        # m, the axle in the chassis frame
+        self._body_chassis, self._qadr_root, self._vadr_root, self._axle_offset = chassis_frame(m)
         wheels = [m.body(f"wheel_{s}") for s in _SIDES]
         for s, b in zip(_SIDES, wheels, strict=True):
             if b.parentid[0] != self._body_chassis:
@@ -169,16 +170,10 @@ class DiffDrivePlant:
         #: rad/s, the largest wheel speed both motors reach both ways (their ctrlrange)
         self.wheel_speed_max = float(np.min(np.abs(ranges)))
         self._vadr_spin = [int(m.joint(f"spin_{s}").dofadr[0]) for s in _SIDES]
-        floor = m.geom("floor")
-        if int(floor.type[0]) != mujoco.mjtGeom.mjGEOM_PLANE:
-            raise JetracerError("model geom 'floor' must be a plane (docs/theory.md §9)")
-        self._floor_half = (float(floor.size[0]), float(floor.size[1]))
+        self._floor_half = floor_half(m)
 
         def adr(name: str, dim: int) -> int:
-            s = m.sensor(name)
-            if s.dim[0] != dim:
-                raise JetracerError(f"model sensor {name!r} has dim {s.dim[0]}, expected {dim}")
-            return int(s.adr[0])
+            return sensor_adr(m, name, dim)
 
         axle = adr("axle_vel", 3)
         hubs = [adr(f"hub_{s}_vel", 3) for s in _SIDES]
@@ -196,14 +191,7 @@ class DiffDrivePlant:
         chassis dropped from where the lowest geom just touches z = 0, left SETTLE_TIME with
         the motors holding the wheels still (deterministic)."""
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        q = self._qadr_root
-        d.qpos[q + 2] = 0.0
-        mujoco.mj_kinematics(m, d)
-        caster = m.geom("caster").id
-        ids = [*self._tyre, caster]
-        bottom = float(np.min(d.geom_xpos[ids, 2] - m.geom_size[ids, 0]))
-        d.qpos[q + 2] = -bottom
+        drop_to_floor(m, d, self._qadr_root, [*self._tyre, m.geom("caster").id])
         self._set_friction(self.params.friction)
         mujoco.mj_step(m, d, nstep=round(SETTLE_TIME / m.opt.timestep))
         if not np.all(np.isfinite(d.qpos)) or self._warnings.any():
@@ -233,11 +221,7 @@ class DiffDrivePlant:
     def _reset(
         self, pose0: np.ndarray, trial: int, motion: StartMotion | None
     ) -> tuple[np.ndarray, str | None]:
-        pose0 = np.asarray(pose0, float)
-        if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
-            raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
-        if int(trial) != trial or trial < 1:
-            raise ValueError(f"trial must be an integer >= 1, got {trial}")
+        pose0 = check_start(pose0, trial)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         qpos, origin = self._place(pose0)
@@ -257,37 +241,15 @@ class DiffDrivePlant:
 
     def _place(self, pose0: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
         """qpos of the settled robot moved so that its axle midpoint is at pose0, and the
-        chassis origin's offset from the axle then (world frame, m)."""
-        qs = self._settled_qpos
-        qpos = qs.copy()
-        q = self._qadr_root
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, qs[q + 3 : q + 7])
-        r = rot.tolist()
-        sx, sy, sz = self._axle_offset
-        ax = qs[q] + r[0] * sx + r[1] * sy + r[2] * sz
-        ay = qs[q + 1] + r[3] * sx + r[4] * sy + r[5] * sz
-        dpsi = float(pose0[2]) - math.atan2(r[3], r[0])
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        bx, by = qs[q] - ax, qs[q + 1] - ay
-        qpos[q] = pose0[0] + c * bx - s * by
-        qpos[q + 1] = pose0[1] + s * bx + c * by
-        qz = np.array([math.cos(0.5 * dpsi), 0.0, 0.0, math.sin(0.5 * dpsi)])
-        quat = np.empty(4)
-        mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
-        qpos[q + 3 : q + 7] = quat
-        return qpos, (c * bx - s * by, s * bx + c * by)
+        chassis origin's offset from the axle then (world frame, m): sim.robots.chassis."""
+        return place(self._settled_qpos, self._qadr_root, self._axle_offset, pose0)
 
     def _set_rolling(self, motion: StartMotion, theta: float, origin: tuple[float, float]) -> None:
         """Velocities of a robot already driving with (v, omega): the axle midpoint at v along
         theta, the chassis turning at omega, each wheel spinning at its hub's forward speed
         over r (no slip)."""
         m, d = self.model, self.data
-        v, w = float(motion.v), float(motion.omega)
-        a = self._vadr_root
-        d.qvel[a] = v * math.cos(theta) - w * origin[1]
-        d.qvel[a + 1] = v * math.sin(theta) + w * origin[0]
-        d.qvel[a + 5] = w  # the free joint's angular velocity is in the chassis frame
+        roll(d, self._vadr_root, float(motion.v), float(motion.omega), theta, origin)
         mujoco.mj_forward(m, d)
         for k, hub in enumerate(self._s_hub):
             d.qvel[self._vadr_spin[k]] = d.sensordata[hub] / self.wheel_radius

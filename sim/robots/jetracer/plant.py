@@ -38,6 +38,15 @@ from ilc.limits import inside
 from ilc.update import OpenLoop, TrialController
 from sim.robots import robot
 from sim.robots.channels import extras_template
+from sim.robots.chassis import (
+    chassis_frame,
+    check_start,
+    drop_to_floor,
+    floor_half,
+    place,
+    roll,
+    sensor_adr,
+)
 from sim.robots.jetracer.tyre import WHEELS, TyreForces, add_tyre_actuators
 from sim.robots.params import (
     DEFAULT_MODEL_PATH,
@@ -301,16 +310,6 @@ def mjcf_error(exc: ValueError) -> str:
     return "; ".join(lines)
 
 
-def _mat_from_quat(q: Sequence[float]) -> tuple[float, ...]:
-    """Row-major 3x3 rotation of the unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q
-    return (
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    )  # fmt: skip
-
-
 def make(scenario: Scenario, params: PlantParams) -> MujocoPlant:
     """The registry's factory (sim.robots.Robot.factory): the car of a scenario, with its
     tyre model and payload; the scenario's wheel radius must be the model file's."""
@@ -439,31 +438,17 @@ class MujocoPlant:
 
     def _lookup(self, m: mujoco.MjModel) -> None:
         """Ids and addresses of every element the plant uses, by name."""
-        self._body_chassis = m.body("chassis").id
-        jnt = m.joint("root")
-        if int(jnt.type[0]) != mujoco.mjtJoint.mjJNT_FREE:
-            raise JetracerError("model joint 'root' must be a free joint")
-        self._qadr_root = int(jnt.qposadr[0])
-        self._vadr_root = int(jnt.dofadr[0])
-        site = m.site("rear_axle")
-        if site.bodyid[0] != self._body_chassis or not np.allclose(site.quat, [1, 0, 0, 0]):
-            raise JetracerError("model site 'rear_axle' must sit on 'chassis' with its axes")
-        self._axle_offset = tuple(float(c) for c in site.pos)  # m, in the chassis frame
+        # m, the rear axle in the chassis frame
+        self._body_chassis, self._qadr_root, self._vadr_root, self._axle_offset = chassis_frame(m)
         self._qadr_steer = [int(m.joint(f"steer_{w}").qposadr[0]) for w in ("fl", "fr")]
         self._vadr_spin = [int(m.joint(f"spin_{w}").dofadr[0]) for w in WHEELS]
         self._act = [m.actuator(f"servo_{w}").id for w in ("fl", "fr")]
         self._act += [m.actuator(f"motor_{w}").id for w in ("rl", "rr")]
         self._tyre = [m.geom(f"tyre_{w}").id for w in WHEELS]
-        floor = m.geom("floor")
-        if int(floor.type[0]) != mujoco.mjtGeom.mjGEOM_PLANE:
-            raise JetracerError("model geom 'floor' must be a plane (docs/theory.md §9)")
-        self._floor_half = (float(floor.size[0]), float(floor.size[1]))  # m; 0 = infinite
+        self._floor_half = floor_half(m)  # m; 0 = infinite
 
         def adr(name: str, dim: int) -> int:
-            s = m.sensor(name)
-            if s.dim[0] != dim:
-                raise JetracerError(f"model sensor {name!r} has dim {s.dim[0]}, expected {dim}")
-            return int(s.adr[0])
+            return sensor_adr(m, name, dim)
 
         # sensordata addresses, read with one tolist() per step
         self._s_cog = adr("cog_vel", 3)
@@ -552,13 +537,7 @@ class MujocoPlant:
         left for SETTLE_TIME with zero inputs, so the soft contacts reach their static sink.
         """
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
-        q = self._qadr_root
-        d.qpos[q + 2] = 0.0
-        mujoco.mj_kinematics(m, d)
-        sizes = m.geom_size[self._tyre, 0]
-        bottom = float(np.min(d.geom_xpos[self._tyre, 2] - sizes))
-        d.qpos[q + 2] = -bottom
+        drop_to_floor(m, d, self._qadr_root, self._tyre)
         for g in self._tyre:
             self._geom_friction[g, 0] = self.params.friction * self._grip
         mujoco.mj_step(m, d, nstep=round(SETTLE_TIME / m.opt.timestep))
@@ -601,11 +580,7 @@ class MujocoPlant:
     ) -> tuple[np.ndarray, str | None]:
         """`reset` up to its first pose and failure (mj_kinematics only where friction
         patches need the tyres' positions: mj_forward computes them again anyway)."""
-        pose0 = np.asarray(pose0, float)
-        if pose0.shape != (3,) or not np.all(np.isfinite(pose0)):
-            raise JetracerError(f"start pose must be 3 finite numbers [x, y, theta], got {pose0}")
-        if int(trial) != trial or trial < 1:
-            raise ValueError(f"trial must be an integer >= 1, got {trial}")
+        pose0 = check_start(pose0, trial)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         if self.tyre is not None:
@@ -636,26 +611,10 @@ class MujocoPlant:
     def _place(self, pose0: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
         """qpos of the settled car moved so its rear axle is at pose0, and where the
         chassis origin then lies from the axle (world frame, m): the planar rigid motion
-        mapping the settled rear axle (a, yaw_s) onto pose0."""
-        qs = self._settled_qpos
-        qpos = qs.copy()
-        q = self._qadr_root
-        r = _mat_from_quat(qs[q + 3 : q + 7])
-        sx, sy, sz = self._axle_offset
-        ax = qs[q] + r[0] * sx + r[1] * sy + r[2] * sz
-        ay = qs[q + 1] + r[3] * sx + r[4] * sy + r[5] * sz
-        dpsi = float(pose0[2]) - math.atan2(r[3], r[0])
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        bx, by = qs[q] - ax, qs[q + 1] - ay
-        qpos[q] = pose0[0] + c * bx - s * by
-        qpos[q + 1] = pose0[1] + s * bx + c * by
-        qz = np.array([math.cos(0.5 * dpsi), 0.0, 0.0, math.sin(0.5 * dpsi)])
-        quat = np.empty(4)
-        mujoco.mju_mulQuat(quat, qz, qs[q + 3 : q + 7])
-        qpos[q + 3 : q + 7] = quat
+        mapping the settled rear axle (a, yaw_s) onto pose0 (sim.robots.chassis.place)."""
         if len(self._placed) >= 16:  # a few start poses per run; keep the memory bounded
             self._placed.clear()
-        return qpos, (c * bx - s * by, s * bx + c * by)
+        return place(self._settled_qpos, self._qadr_root, self._axle_offset, pose0)
 
     def _set_rolling(self, motion: StartMotion, theta: float, origin: tuple[float, float]) -> None:
         """Velocities of a car already driving with `motion`: the rear axle at speed v along
@@ -663,11 +622,7 @@ class MujocoPlant:
         frame, moves with v + omega x r), the knuckles at the Ackermann angles of delta
         (eq. 21) and every wheel spinning at its hub's forward speed over r (no slip)."""
         m, d = self.model, self.data
-        v, w = float(motion.v), float(motion.omega)
-        a = self._vadr_root
-        d.qvel[a] = v * math.cos(theta) - w * origin[1]
-        d.qvel[a + 1] = v * math.sin(theta) + w * origin[0]
-        d.qvel[a + 5] = w  # the free joint's angular velocity is in the chassis frame (z up)
+        roll(d, self._vadr_root, float(motion.v), float(motion.omega), theta, origin)
         left, right = ackermann_angles(float(motion.delta), self.wheelbase, self.track)
         d.qpos[self._qadr_steer[0]] = left
         d.qpos[self._qadr_steer[1]] = right
@@ -1097,7 +1052,8 @@ class MujocoPlant:
         q: the chassis' 7 qpos values stored after a period (`play`) instead of the current
         ones; warnings=False: MuJoCo's warning counts are known to have been zero then."""
         px, py, pz, qw, qx, qy, qz = self._root_qpos.tolist() if q is None else q
-        # the entries of _mat_from_quat used here (r0..r5 and r8), its expressions inlined
+        # the entries of sim.robots.chassis.mat_from_quat used here (r0..r5 and r8), its
+        # expressions inlined
         r0 = 1 - 2 * (qy * qy + qz * qz)
         r1 = 2 * (qx * qy - qw * qz)
         r2 = 2 * (qx * qz + qw * qy)
