@@ -628,7 +628,31 @@ class NOILCOptions(_LagOptions):
 
 
 @dataclass(frozen=True)
-class NoilcBoxOptions(_LagOptions):
+class _BoxOptions(_LagOptions):
+    """The step and safeguard keys noilc_box and noilc_wheels share (ilc.model_ilc)."""
+
+    r_scale: float | None = param(
+        None,
+        "",
+        "step weight relative to the model's gain (default 0.1, ilc.model_ilc)",
+        bound=Bound(1e-6, 1e6, "x the model's gain; 0.1 by default"),
+    )
+    reject_ratio: float | None = param(
+        None,
+        "",
+        "a trial above this x the best RMS error is not learned from (default 1.2)",
+        bound=Bound(1.0, 1e6, "x the best RMS error; 1e6 rejects nothing"),
+    )
+    min_step: float | None = param(
+        None,
+        "",
+        "smallest step fraction after repeated rejections (default 1/16)",
+        bound=Bound(1e-6, 1.0, "a fraction of the full step"),
+    )
+
+
+@dataclass(frozen=True)
+class NoilcBoxOptions(_BoxOptions):
     """Options of law "noilc_box" (ilc.model_ilc.BoxNOILCLaw and its Safeguards). None: the
     default that follows from the car and the floor, stated per key."""
 
@@ -637,12 +661,6 @@ class NoilcBoxOptions(_LagOptions):
         "m^2/rad^2",
         "heading weight relative to position (default L^2, the wheelbase)",
         bound=Bound(1e-6, 1e6, "m^2/rad^2: L^2 = 0.02 by default; only ratios count"),
-    )
-    r_scale: float | None = param(
-        None,
-        "",
-        "step weight relative to the model's gain (default 0.1, ilc.model_ilc)",
-        bound=Bound(1e-6, 1e6, "x the model's gain; 0.1 by default"),
     )
     launch_time: float | None = param(
         None,
@@ -656,18 +674,6 @@ class NoilcBoxOptions(_LagOptions):
         "lateral acceleration the launch may ask (default half of mu g, mu = plant.friction)",
         bound=Bound(1e-3, 100.0, "m/s^2: mu g is 9.8 on a dry floor"),
     )
-    reject_ratio: float | None = param(
-        None,
-        "",
-        "a trial above this x the best RMS error is not learned from (default 1.2)",
-        bound=Bound(1.0, 1e6, "x the best RMS error; 1e6 rejects nothing"),
-    )
-    min_step: float | None = param(
-        None,
-        "",
-        "smallest step fraction after repeated rejections (default 1/16)",
-        bound=Bound(1e-6, 1.0, "a fraction of the full step"),
-    )
 
     def __post_init__(self) -> None:
         _check_optional_numbers(
@@ -680,7 +686,7 @@ class NoilcBoxOptions(_LagOptions):
 
 
 @dataclass(frozen=True)
-class NoilcWheelsOptions(_LagOptions):
+class NoilcWheelsOptions(_BoxOptions):
     """Options of law "noilc_wheels" (ilc.wheel_ilc.WheelBoxNOILCLaw): noilc_box's on a
     differential-drive robot; tau_delta is the yaw-rate lag, delay_v must be 0 (the model
     has no dead time)."""
@@ -690,24 +696,6 @@ class NoilcWheelsOptions(_LagOptions):
         "m^2/rad^2",
         "heading weight relative to position (default b^2, the track)",
         bound=Bound(1e-6, 1e6, "m^2/rad^2: b^2 = 0.0144 by default; only ratios count"),
-    )
-    r_scale: float | None = param(
-        None,
-        "",
-        "step weight relative to the model's gain (default 0.1, ilc.model_ilc)",
-        bound=Bound(1e-6, 1e6, "x the model's gain; 0.1 by default"),
-    )
-    reject_ratio: float | None = param(
-        None,
-        "",
-        "a trial above this x the best RMS error is not learned from (default 1.2)",
-        bound=Bound(1.0, 1e6, "x the best RMS error; 1e6 rejects nothing"),
-    )
-    min_step: float | None = param(
-        None,
-        "",
-        "smallest step fraction after repeated rejections (default 1/16)",
-        bound=Bound(1e-6, 1.0, "a fraction of the full step"),
     )
 
     def __post_init__(self) -> None:
