@@ -305,31 +305,22 @@ def load_schedule(
     """Read a CSV written by export_schedule (extra columns are ignored): the car's (t, v,
     delta), or with `wheels` (a differential-drive robot's, sim.robots.Robot.wheel_geometry)
     its WheelSchedule from the columns t, v, omega."""
-    if wheels is not None:
-        return _load_wheel_schedule(Path(path), wheels)
     path = Path(path)
-    if not path.is_file():
-        raise JetracerError(f"schedule file {path} not found")
-    try:
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    except UnicodeDecodeError:
-        raise JetracerError(f"{path} is not a UTF-8 text file") from None
-    try:
-        t = np.array([float(r["t"]) for r in rows])
-        v = np.array([float(r["v"]) for r in rows])
-        d = np.array([float(r["delta"]) for r in rows])
-    except (KeyError, TypeError, ValueError):
-        raise JetracerError(f"{path} needs numeric columns t, v, delta") from None
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.isfinite(d))):
-        raise JetracerError(f"{path}: t, v, delta must be finite numbers")
-    if len(t) < 2 or np.any(np.diff(t) <= 0):
-        raise JetracerError(f"{path}: need at least two rows with increasing t")
+    if wheels is not None:
+        needs = (
+            f"{path} needs numeric columns t, v, omega (the differential-drive robot's "
+            f"schedule: {', '.join(WHEEL_COLUMNS)}, as export writes it)"
+        )
+        t, v, w = _columns(path, ("t", "v", "omega"), needs)
+        return WheelSchedule(t, v, w, tuple(wheels))
+    t, v, d = _columns(path, ("t", "v", "delta"), f"{path} needs numeric columns t, v, delta")
     return Schedule(t, v, d)
 
 
-def _load_wheel_schedule(path: Path, wheels: tuple[float, float, float]) -> WheelSchedule:
-    """load_schedule of a differential-drive robot's CSV (WHEEL_COLUMNS; t, v, omega read)."""
+def _columns(path: Path, names: tuple[str, ...], needs: str) -> list[np.ndarray]:
+    """The columns `names` of a schedule CSV (comment lines skipped), each finite, the
+    first (t) increasing over at least two rows; `needs` is the line for a missing or
+    non-numeric column."""
     if not path.is_file():
         raise JetracerError(f"schedule file {path} not found")
     try:
@@ -338,17 +329,14 @@ def _load_wheel_schedule(path: Path, wheels: tuple[float, float, float]) -> Whee
     except UnicodeDecodeError:
         raise JetracerError(f"{path} is not a UTF-8 text file") from None
     try:
-        t, v, w = (np.array([float(r[c]) for r in rows]) for c in ("t", "v", "omega"))
+        cols = [np.array([float(r[c]) for r in rows]) for c in names]
     except (KeyError, TypeError, ValueError):
-        raise JetracerError(
-            f"{path} needs numeric columns t, v, omega (the differential-drive robot's "
-            f"schedule: {', '.join(WHEEL_COLUMNS)}, as export writes it)"
-        ) from None
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-        raise JetracerError(f"{path}: t, v, omega must be finite numbers")
-    if len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise JetracerError(needs) from None
+    if not all(np.all(np.isfinite(c)) for c in cols):
+        raise JetracerError(f"{path}: {', '.join(names)} must be finite numbers")
+    if len(cols[0]) < 2 or np.any(np.diff(cols[0]) <= 0):
         raise JetracerError(f"{path}: need at least two rows with increasing t")
-    return WheelSchedule(t, v, w, tuple(wheels))
+    return cols
 
 
 def replay(
