@@ -252,16 +252,10 @@ class RenderedFrames:
         return rows[-1][1] if rows else None
 
     def _state_at(self, t: float) -> np.ndarray:
-        if t <= 0.0:
-            return self._q[0]
-        f = t / self.dt
-        i = math.floor(f + 1e-9)
-        frac = f - i
-        if abs(frac) < 1e-9 or i + 1 >= len(self._q):
-            return self._q[min(i, len(self._q) - 1)]
-        q = self._q[i] * (1.0 - frac) + self._q[i + 1] * frac
-        self._mj.mj_normalizeQuat(self.renderer.model, q)
-        return q
+        from sim.robots.measurement import linear_at
+
+        model = self.renderer.model  # between two states the quaternions made unit again
+        return linear_at(self._q, self.dt, t, lambda q: self._mj.mj_normalizeQuat(model, q))
 
 
 def _joint_map(lab, plant_model) -> tuple[np.ndarray, np.ndarray]:

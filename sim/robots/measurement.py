@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -84,6 +85,25 @@ def wrap_angle(theta: float) -> float:
 def unwrap_near(theta: float, last: float) -> float:
     """The 2 pi branch of theta nearest `last` (rad); theta itself when it is on it."""
     return theta + TWO_PI * round((last - theta) / TWO_PI)
+
+
+def linear_at(
+    rows: Sequence[np.ndarray], dt: float, t: float, fix: Callable | None = None
+) -> np.ndarray:
+    """The samples `rows` (taken every dt from 0) at time t: linear between two samples, the
+    sample itself on one (to 1e-9 of dt) or past the last, the first before 0. fix: applied
+    in place to an interpolated sample only (a quaternion made unit again)."""
+    if t <= 0.0:
+        return rows[0]
+    f = t / dt
+    i = math.floor(f + 1e-9)
+    frac = f - i
+    if abs(frac) < 1e-9 or i + 1 >= len(rows):
+        return rows[min(i, len(rows) - 1)]
+    out = rows[i] * (1.0 - frac) + rows[i + 1] * frac
+    if fix is not None:
+        fix(out)
+    return out
 
 
 class FrameSource(Protocol):
@@ -189,14 +209,7 @@ class MeasuredPlant:
 
     def _true_at(self, t: float) -> np.ndarray:
         """True pose at time t <= t_j, linear between control samples; pose0 before 0."""
-        if t <= 0.0:
-            return self._true[0]
-        f = t / self.control_period
-        i = math.floor(f + 1e-9)
-        frac = f - i
-        if abs(frac) < 1e-9 or i + 1 >= len(self._true):
-            return self._true[min(i, len(self._true) - 1)]
-        return self._true[i] * (1.0 - frac) + self._true[i + 1] * frac
+        return linear_at(self._true, self.control_period, t)
 
     def _frame_noise(self, m: int) -> np.ndarray:
         """n_m, drawn in frame order from the trial's first frame on."""
